@@ -1,0 +1,586 @@
+# Run the controller for one example (a simulator or a robot publishes `state` or `odom`):
+#   ros2 run gradnmpc_ros controller --ros-args --params-file config/unicycle.yaml
+# Lockstep with the simulator (answer every state exactly once, deterministic):
+#   ros2 run gradnmpc_ros controller --ros-args --params-file config/unicycle.yaml \
+#       -p tick_on_state:=true
+"""The controller node: one pass of Algorithm 1 (Wen & Jung) per tick, over ROS 2 topics."""
+
+import math
+import sys
+import time
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import PoseStamped, Twist, TwistStamped
+from nav_msgs.msg import Odometry, Path
+import numpy as np
+import rclpy
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Bool, Float64, Float64MultiArray, MultiArrayDimension
+from std_srvs.srv import SetBool, Trigger
+
+from gradnmpc_ros import GradientNMPC, get_model
+from gradnmpc_ros.ros.params import CONTROLLER_PARAMS, Param, ParamTable
+
+# The safety rules live in a small rclpy-free class so that it can move into the core.
+WATCHDOG_RULES = (
+    'disabled through ~/enable -> publish u_d',
+    'no state received yet -> publish u_d',
+    'the latest state message is malformed (wrong size, non-finite, names that do not match the '
+    "model's state labels, outside the model's domain) -> drop it, publish u_d until a good one "
+    'arrives',
+    'the latest good state was received more than state_timeout seconds ago on the node clock '
+    '(0 disables the rule) -> publish u_d',
+    'otherwise run one step of Algorithm 1 on the latest state',
+)
+
+
+class StateWatchdog:
+    """Decide in one place whether the controller may act on the latest state.
+
+    The rules, checked in this order (see ``WATCHDOG_RULES``):
+
+    1. disabled -> hold (publish u_d);
+    2. no state received yet -> hold;
+    3. the latest state sample was malformed -> hold until a good one arrives;
+    4. the latest good state is older than ``timeout`` seconds (``0`` disables) -> hold;
+    5. otherwise act on the latest state.
+
+    Time is whatever clock the caller passes (the node clock, so simulated time works), which
+    lets tests inject timestamps.  The age of a state is measured from when it was received,
+    not from its header stamp, so a robot whose clock has another epoch is judged correctly.
+
+    Parameters
+    ----------
+    check : callable
+        ``check(x) -> ndarray`` returns the state as a float array of shape (n,) or raises
+        ValueError naming the problem (e.g. ``Model.check_state`` plus a domain test).
+    timeout : float
+        Maximum age of the latest state [s]; ``0`` disables the staleness rule.
+
+    """
+
+    def __init__(self, check, timeout=0.0):
+        self._check = check
+        self.timeout = timeout
+        self.enabled = True
+        self._state = None
+        self._received = None
+        self._problem = None
+
+    @property
+    def timeout(self):
+        """Maximum state age [s]; ``0`` disables the staleness rule."""
+        return self._timeout
+
+    @timeout.setter
+    def timeout(self, value):
+        value = float(value)
+        if not math.isfinite(value) or value < 0.0:
+            raise ValueError(f'timeout must be a finite number >= 0, got {value!r}')
+        self._timeout = value
+
+    def offer(self, x, now):
+        """Take a state sample received at time ``now`` [s].
+
+        Parameters
+        ----------
+        x : array_like, shape (n,)
+            The measured state.
+        now : float
+            Receipt time on the node clock [s].
+
+        Returns
+        -------
+        str or None
+            The reason the sample was dropped, or None when it was accepted.
+
+        """
+        try:
+            state = self._check(x)
+        except (ValueError, TypeError) as error:
+            self._problem = f'dropped a malformed state: {error}'
+            return self._problem
+        self._state = np.array(state, dtype=float)
+        self._received = float(now)
+        self._problem = None
+        return None
+
+    def age(self, now):
+        """Seconds since the latest good state was received, or None if there is none."""
+        if self._received is None:
+            return None
+        return float(now) - self._received
+
+    def decide(self, now):
+        """Apply the rules at time ``now`` [s].
+
+        Returns
+        -------
+        state : ndarray, shape (n,), or None
+            The state to act on, or None when the controller must publish u_d.
+        reason : str
+            Why the controller holds (empty when ``state`` is not None).
+
+        """
+        if not self.enabled:
+            return None, 'disabled through ~/enable'
+        if self._problem is not None:
+            return None, self._problem
+        if self._state is None:
+            return None, 'no state received yet'
+        age = self.age(now)
+        if self._timeout > 0.0 and age > self._timeout:
+            return None, (f'state is stale: last received {age:.3f} s ago '
+                          f'(state_timeout {self._timeout:g} s)')
+        return self._state, ''
+
+    def forget(self):
+        """Drop the stored state (e.g. after a reset); the next decision holds until one arrives."""
+        self._state = None
+        self._received = None
+        self._problem = None
+
+    def reject(self, problem):
+        """Record a sample that could not even be read (e.g. wrong state names)."""
+        self._problem = f'dropped a malformed state: {problem}'
+        return self._problem
+
+
+# Entries the controller needs that are not (yet) in the shared table; declared only when the
+# shared table lacks them, so they move there without a change here.
+_EXTRA_PARAMS = (
+    Param('tick_on_state', 'bool', False,
+          'tick when a state message arrives instead of on the timer: every state is answered '
+          'exactly once with the command computed from it (use with the simulator in '
+          'lockstep); false = tick on a timer of period ts on the node clock', read_only=True),
+    Param('sigma_min_warn', 'double', 1e-6,
+          '/diagnostics warns when sigma_min(D_k) falls below this (near-singular gradient '
+          'matrix, Wen & Jung Sec. II.B); 0 disables the warning', min=0.0),
+)
+EXTRA_PARAMS = ParamTable('controller', tuple(
+    p for p in _EXTRA_PARAMS if p.name not in CONTROLLER_PARAMS.by_name))
+
+# Applied through the core's setters at the next tick (the others are read-only or node-level).
+CORE_PARAMETERS = ('horizon', 'u_max', 'goal', 'h0', 'h_min', 'error_tolerance', 'refinement')
+METRICS = ('predicted_error', 'predicted_error_before', 'state_error', 'step_size', 'sigma_min',
+           'compute_time')
+ODOM_FRAME = 'odom'
+BASE_FRAME = 'base_link'
+HOLD_LOG_PERIOD = 5.0  # [s, wall] between repeated warnings for the same reason
+
+
+def yaw_from_quaternion(q):
+    """Yaw [rad] of a quaternion with fields x, y, z, w (rotation about z, REP 103)."""
+    return math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
+
+
+def _core_settings(values):
+    """Turn parameter values into GradientNMPC keyword arguments (empty arrays mean None)."""
+    return {
+        'horizon': int(values['horizon']),
+        'u_max': list(values['u_max']) or None,
+        'goal': list(values['goal']) or None,
+        'h0': float(values['h0']),
+        'h_min': float(values['h_min']),
+        'refinement': values['refinement'],
+        'error_tolerance': float(values['error_tolerance']),
+    }
+
+
+class _TickStats:
+    """Counters for /diagnostics: totals since start and a window since the last report."""
+
+    def __init__(self):
+        self.ticks = 0
+        self.overruns = 0
+        self.halvings = 0
+        self.open_loop = 0
+        self.held = 0
+        self.last = None
+        self.new_window()
+
+    def new_window(self):
+        """Start a new reporting window."""
+        self.window_times = []
+        self.window_sigma = math.inf
+        self.window_overruns = 0
+
+    def add(self, diag, tick_time, period):
+        """Count one refining tick (core diagnostics, wall time of the whole tick [s])."""
+        self.ticks += 1
+        self.last = diag
+        self.halvings += int(diag.halvings)
+        self.open_loop += int(bool(diag.open_loop))
+        self.window_times.append(float(diag.compute_time))
+        if math.isfinite(diag.sigma_min):
+            self.window_sigma = min(self.window_sigma, float(diag.sigma_min))
+        if tick_time > period:
+            self.overruns += 1
+            self.window_overruns += 1
+
+
+class ControllerNode(Node):
+    """Gradient-based NMPC of Wen & Jung as a ROS 2 node.
+
+    Each tick takes the latest state, asks :class:`StateWatchdog` whether it may act on it,
+    runs one pass of Algorithm 1 (:meth:`GradientNMPC.step`, eqs. (7)-(12) and the shift (9))
+    and publishes the command; otherwise it publishes u_d and says why. Parameters come from
+    the shared table (``gradnmpc_ros.ros.params``); ``horizon``, ``u_max``, ``goal``, ``h0``,
+    ``h_min``, ``error_tolerance`` and ``refinement`` apply at the next tick, ``model``, ``ts``,
+    ``interface``, ``stamped_cmd_vel`` and ``tick_on_state`` are read-only (restart the node),
+    ``initial_sequence`` and ``seed`` apply at the next ``~/reset``.
+    """
+
+    def __init__(self, **kwargs):
+        super().__init__('controller', **kwargs)
+        values = CONTROLLER_PARAMS.declare(self)
+        values.update(EXTRA_PARAMS.declare(self))
+        self._model = get_model(values['model'], ts=values['ts'])
+        self._dims = {'n': self._model.state_dim, 'm': self._model.input_dim}
+        problem = (CONTROLLER_PARAMS.check_values(values, self._dims, self._check_combination)
+                   or EXTRA_PARAMS.check_values(values, self._dims))
+        if problem is not None:
+            raise ValueError(f'bad controller parameters: {problem}')
+        self._ts = float(values['ts'])
+        self._interface = values['interface']
+        if self._interface == 'diff_drive' and self._model.name != 'unicycle':
+            raise ValueError(f"interface 'diff_drive' needs the unicycle model "
+                             f"(got {self._model.name!r})")
+        self._ctrl = self._build(values)
+        self._u_d = np.asarray(self._model.equilibrium_input, dtype=float)
+        self._watchdog = StateWatchdog(self._checked_state, values['state_timeout'])
+        self._tick_on_state = bool(values['tick_on_state'])
+        self._sigma_warn = float(values['sigma_min_warn'])
+        self._publish_predicted = bool(values['publish_predicted'])
+        self._pending = {}
+        self._reset_requested = False
+        self._hold_reason = None
+        self._hold_logged = -math.inf
+        self._stats = _TickStats()
+        self._is_unicycle = self._model.name == 'unicycle'
+
+        if self._interface == 'vector':
+            self._cmd_pub = self.create_publisher(Float64MultiArray, 'cmd', 10)
+            self.create_subscription(JointState, 'state', self._on_state, 10)
+        else:
+            cmd_type = TwistStamped if values['stamped_cmd_vel'] else Twist
+            self._cmd_pub = self.create_publisher(cmd_type, 'cmd_vel', 10)
+            self.create_subscription(Odometry, 'odom', self._on_odom, 10)
+        self._metric_pubs = {name: self.create_publisher(Float64, '~/' + name, 10)
+                             for name in METRICS}
+        self._open_loop_pub = self.create_publisher(Bool, '~/open_loop', 10)
+        self._states_pub = self.create_publisher(Float64MultiArray, '~/predicted_states', 10)
+        self._path_pub = (self.create_publisher(Path, '~/predicted_path', 10)
+                          if self._is_unicycle else None)
+        self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self.create_subscription(Float64MultiArray, 'goal', self._on_goal, 10)
+        if self._is_unicycle:
+            self.create_subscription(PoseStamped, 'goal_pose', self._on_goal_pose, 10)
+        self.create_service(Trigger, '~/reset', self._on_reset)
+        self.create_service(SetBool, '~/enable', self._on_enable)
+
+        CONTROLLER_PARAMS.install(self, lambda: CONTROLLER_PARAMS.values(self), self._dims,
+                                  self._check_combination)
+        if EXTRA_PARAMS.params:
+            EXTRA_PARAMS.install(self, lambda: EXTRA_PARAMS.values(self), self._dims)
+        self.add_post_set_parameters_callback(self._after_set_parameters)
+
+        if not self._tick_on_state:
+            self.create_timer(self._ts, self._tick)
+        if values['diagnostics_period'] > 0.0:
+            self.create_timer(values['diagnostics_period'], self._publish_diagnostics)
+        mode = 'on every state' if self._tick_on_state else f'every {self._ts:g} s'
+        self.get_logger().info(
+            f'{self._model.name}: horizon {self._ctrl.horizon}, u_max {values["u_max"] or "none"}, '
+            f'interface {self._interface}, ticking {mode}')
+
+    # -- configuration -------------------------------------------------------------------------
+
+    def _build(self, values):
+        """Make a controller from parameter values (raises ValueError with the core's reason)."""
+        return GradientNMPC(self._model, initial_sequence=values['initial_sequence'],
+                            seed=int(values['seed']), **_core_settings(values))
+
+    def _check_combination(self, values):
+        """Cross-parameter rules: the goal lies in the model's domain and the core accepts all."""
+        goal = list(values['goal'])
+        if goal and not self._model.in_domain(np.asarray(goal, dtype=float)):
+            return f"goal: outside the {self._model.name} model's domain (got {goal})"
+        try:
+            self._build(values)
+        except (ValueError, TypeError) as error:
+            return str(error)
+        return None
+
+    def _after_set_parameters(self, parameters):
+        """Stage accepted changes; the core ones are applied at the start of the next tick."""
+        for param in parameters:
+            if param.name in CORE_PARAMETERS:
+                self._pending[param.name] = CONTROLLER_PARAMS.values(self)[param.name]
+            elif param.name == 'state_timeout':
+                self._watchdog.timeout = param.value
+            elif param.name == 'sigma_min_warn':
+                self._sigma_warn = float(param.value)
+            elif param.name == 'publish_predicted':
+                self._publish_predicted = bool(param.value)
+
+    def _apply_pending(self):
+        """Hand staged parameter changes and a requested reset to the core."""
+        if self._reset_requested:
+            self._ctrl = self._build(CONTROLLER_PARAMS.values(self))
+            self._pending.clear()
+            self._reset_requested = False
+        if not self._pending:
+            return
+        settings = _core_settings({**CONTROLLER_PARAMS.values(self), **self._pending})
+        for name in list(self._pending):
+            setattr(self._ctrl, name, settings[name])
+            self.get_logger().info(f'{name} is now {self._pending.pop(name)}')
+
+    # -- inputs --------------------------------------------------------------------------------
+
+    def _now(self):
+        """Node-clock time [s] (simulated time under use_sim_time)."""
+        return self.get_clock().now().nanoseconds * 1e-9
+
+    def _checked_state(self, x):
+        """Return ``x`` as a valid state or raise ValueError naming the problem."""
+        x = self._model.check_state(x)
+        if not self._model.in_domain(x):
+            raise ValueError(f"state {np.array2string(np.asarray(x), precision=4)} is outside "
+                             f"the {self._model.name} model's domain")
+        return x
+
+    def _on_state(self, msg):
+        """Take a sensor_msgs/JointState (position = x, names = the model's state labels)."""
+        labels = list(self._model.state_labels)
+        if msg.name and list(msg.name) != labels:
+            self._watchdog.reject(f'state names {list(msg.name)} are not {labels}')
+        else:
+            self._watchdog.offer(np.array(msg.position, dtype=float), self._now())
+        if self._tick_on_state:
+            self._tick()
+
+    def _on_odom(self, msg):
+        """Take a nav_msgs/Odometry: x, y and the yaw of the orientation quaternion."""
+        pose = msg.pose.pose
+        x = np.array([pose.position.x, pose.position.y, yaw_from_quaternion(pose.orientation)])
+        self._watchdog.offer(x, self._now())
+        if self._tick_on_state:
+            self._tick()
+
+    def _request_goal(self, goal, source):
+        """Set the ``goal`` parameter (so it is validated once and visible to ros2 param)."""
+        goal = [float(v) for v in goal]
+        if len(goal) != self._model.state_dim:
+            self.get_logger().warning(
+                f'{source} refused: goal must have {self._model.state_dim} values '
+                f'{list(self._model.state_labels)} (got {len(goal)})')
+            return
+        result = self.set_parameters([Parameter('goal', Parameter.Type.DOUBLE_ARRAY, goal)])[0]
+        if result.successful:
+            self.get_logger().info(f'{source}: new goal {goal}')
+        else:
+            self.get_logger().warning(f'{source} refused: {result.reason}')
+
+    def _on_goal(self, msg):
+        """Take a goal x_d (std_msgs/Float64MultiArray of n values)."""
+        self._request_goal(msg.data, 'goal')
+
+    def _on_goal_pose(self, msg):
+        """Take a unicycle goal (geometry_msgs/PoseStamped, e.g. RViz's 2D Goal Pose)."""
+        frame = msg.header.frame_id
+        if frame not in ('', ODOM_FRAME):
+            self.get_logger().warning(
+                f"goal_pose refused: frame '{frame}' is not '{ODOM_FRAME}' (no tf lookup here)")
+            return
+        pose = msg.pose
+        self._request_goal([pose.position.x, pose.position.y,
+                            yaw_from_quaternion(pose.orientation)], 'goal_pose')
+
+    def _on_reset(self, request, response):
+        """Forget the plan: the next tick starts from a fresh initial sequence."""
+        self._reset_requested = True
+        response.success = True
+        response.message = 'plan forgotten; a new initial sequence is used at the next tick'
+        return response
+
+    def _on_enable(self, request, response):
+        """Enable (true) or disable (false: publish u_d) the controller."""
+        self._watchdog.enabled = bool(request.data)
+        response.success = True
+        response.message = 'enabled' if request.data else 'disabled: publishing u_d'
+        self.get_logger().info(response.message)
+        return response
+
+    # -- the tick ------------------------------------------------------------------------------
+
+    def _tick(self):
+        """One tick: the watchdog's verdict, then Algorithm 1 or u_d."""
+        started = time.perf_counter()
+        self._apply_pending()
+        state, reason = self._watchdog.decide(self._now())
+        if state is None:
+            self._hold(reason)
+            return
+        try:
+            u = self._ctrl.step(state)
+        except (ValueError, ArithmeticError, np.linalg.LinAlgError) as error:
+            self._hold(f'the controller step failed: {error}')
+            return
+        self._publish_command(u)
+        if self._hold_reason is not None:
+            self.get_logger().info(f'acting again after: {self._hold_reason}')
+            self._hold_reason = None
+        self._publish_outputs()
+        self._stats.add(self._ctrl.last, time.perf_counter() - started, self._ts)
+
+    def _hold(self, reason):
+        """Publish u_d and say why (at once when the reason changes, then throttled)."""
+        self._publish_command(self._u_d)
+        self._stats.held += 1
+        wall = time.monotonic()
+        if reason != self._hold_reason or wall - self._hold_logged >= HOLD_LOG_PERIOD:
+            self.get_logger().warning(f'publishing u_d: {reason}')
+            self._hold_logged = wall
+        self._hold_reason = reason
+
+    def _publish_command(self, u):
+        """Publish u on ``cmd`` (vector) or as a twist on ``cmd_vel`` (diff_drive)."""
+        u = [float(v) for v in u]
+        if self._interface == 'vector':
+            self._cmd_pub.publish(Float64MultiArray(data=u))
+            return
+        twist = Twist()
+        twist.linear.x, twist.angular.z = u[0], u[1]
+        if self._cmd_pub.msg_type is Twist:
+            self._cmd_pub.publish(twist)
+            return
+        msg = TwistStamped(twist=twist)
+        msg.header.stamp = self.get_clock().now().to_msg()
+        msg.header.frame_id = BASE_FRAME
+        self._cmd_pub.publish(msg)
+
+    def _publish_outputs(self):
+        """Per-tick metrics and the predicted trajectory."""
+        diag = self._ctrl.last
+        for name, pub in self._metric_pubs.items():
+            pub.publish(Float64(data=float(getattr(diag, name))))
+        self._open_loop_pub.publish(Bool(data=bool(diag.open_loop)))
+        if not self._publish_predicted:
+            return
+        states = np.asarray(self._ctrl.predicted_states, dtype=float)
+        rows, cols = states.shape
+        msg = Float64MultiArray(data=states.ravel().tolist())
+        msg.layout.dim = [MultiArrayDimension(label='step', size=rows, stride=rows * cols),
+                          MultiArrayDimension(label='state', size=cols, stride=cols)]
+        self._states_pub.publish(msg)
+        if self._path_pub is not None:
+            self._path_pub.publish(self._path(states))
+
+    def _path(self, states):
+        """nav_msgs/Path of the predicted unicycle poses, in the odom frame."""
+        now = self.get_clock().now()
+        path = Path()
+        path.header.stamp = now.to_msg()
+        path.header.frame_id = ODOM_FRAME
+        step_ns = int(round(self._ts * 1e9))
+        for i, (px, py, yaw) in enumerate(states[:, :3]):
+            pose = PoseStamped()
+            pose.header.frame_id = ODOM_FRAME
+            stamp_ns = now.nanoseconds + i * step_ns
+            pose.header.stamp.sec, pose.header.stamp.nanosec = divmod(stamp_ns, 10 ** 9)
+            pose.pose.position.x, pose.pose.position.y = float(px), float(py)
+            pose.pose.orientation.z = math.sin(0.5 * yaw)
+            pose.pose.orientation.w = math.cos(0.5 * yaw)
+            path.poses.append(pose)
+        return path
+
+    # -- diagnostics ---------------------------------------------------------------------------
+
+    def health(self):
+        """Aggregate status: (level, message, key-values) for /diagnostics.
+
+        ERROR while the watchdog holds for a state reason (missing, stale, malformed); WARN when
+        disabled, when sigma_min(D_k) fell below ``sigma_min_warn`` or a tick overran ts in the
+        last window; OK otherwise.
+        """
+        stats = self._stats
+        state, reason = self._watchdog.decide(self._now())
+        warnings = []
+        level = DiagnosticStatus.OK
+        if state is None and not self._watchdog.enabled:
+            level = DiagnosticStatus.WARN
+            warnings.append('disabled: publishing u_d')
+        elif state is None:
+            level = DiagnosticStatus.ERROR
+            warnings.append(f'publishing u_d: {reason}')
+        if self._sigma_warn > 0.0 and stats.window_sigma < self._sigma_warn:
+            level = max(level, DiagnosticStatus.WARN)
+            warnings.append(f'D_k near-singular: sigma_min {stats.window_sigma:.3g} < '
+                            f'{self._sigma_warn:g}')
+        if stats.window_overruns:
+            level = max(level, DiagnosticStatus.WARN)
+            warnings.append(f'{stats.window_overruns} tick(s) overran the period {self._ts:g} s')
+        last = stats.last
+        if not warnings:
+            warnings.append('controlling' if last is None else
+                            f'controlling: predicted error {last.predicted_error:.3g}')
+        times = stats.window_times
+        age = self._watchdog.age(self._now())
+        values = {
+            'model': self._model.name,
+            'horizon': self._ctrl.horizon,
+            'predicted error': None if last is None else last.predicted_error,
+            'state error': None if last is None else last.state_error,
+            'sigma_min': None if last is None else last.sigma_min,
+            'mean compute time [ms]': 1e3 * float(np.mean(times)) if times else None,
+            'max compute time [ms]': 1e3 * float(np.max(times)) if times else None,
+            'ticks': stats.ticks,
+            'overruns': stats.overruns,
+            'halvings': stats.halvings,
+            'open-loop ticks': stats.open_loop,
+            'held ticks (u_d)': stats.held,
+            'state age [s]': age,
+            'enabled': self._watchdog.enabled,
+        }
+        return level, '; '.join(warnings), values
+
+    def _publish_diagnostics(self):
+        """Publish the aggregate status and start a new statistics window."""
+        level, message, values = self.health()
+        status = DiagnosticStatus(level=level, name=f'{self.get_fully_qualified_name()}: NMPC',
+                                  message=message, hardware_id=self._model.name)
+        status.values = [KeyValue(key=key, value='n/a' if value is None else
+                                  (f'{value:.6g}' if isinstance(value, float) else str(value)))
+                         for key, value in values.items()]
+        array = DiagnosticArray(status=[status])
+        array.header.stamp = self.get_clock().now().to_msg()
+        self._diag_pub.publish(array)
+        self._stats.new_window()
+
+
+def main(args=None):
+    """Run the controller node until Ctrl-C or an external shutdown."""
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = ControllerNode()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except ValueError as error:
+        print(f'controller: {error}', file=sys.stderr)
+        return 2
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
