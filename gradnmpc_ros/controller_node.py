@@ -18,10 +18,11 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Bool, Float64, Float64MultiArray, MultiArrayDimension
+from std_msgs.msg import Bool, Float64, Float64MultiArray
 from std_srvs.srv import SetBool, Trigger
 
 from gradnmpc_ros import GradientNMPC, get_model
+from gradnmpc_ros.ros import conversions
 from gradnmpc_ros.ros.params import CONTROLLER_PARAMS, Param, ParamTable
 
 # The safety rules live in a small rclpy-free class so that it can move into the core.
@@ -172,9 +173,15 @@ BASE_FRAME = 'base_link'
 HOLD_LOG_PERIOD = 5.0  # [s, wall] between repeated warnings for the same reason
 
 
-def yaw_from_quaternion(q):
-    """Yaw [rad] of a quaternion with fields x, y, z, w (rotation about z, REP 103)."""
-    return math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
+def unwrap_angle(angle, previous):
+    """Return ``angle`` shifted by a multiple of 2 pi to lie within pi of ``previous`` [rad].
+
+    Odometry reports the yaw in (-pi, pi]; the unicycle model's theta is continuous, so a
+    robot that turned past pi must not see a 2 pi jump in its state (and its error).
+    """
+    if previous is None:
+        return angle
+    return previous + math.remainder(angle - previous, 2.0 * math.pi)
 
 
 def _core_settings(values):
@@ -261,6 +268,7 @@ class ControllerNode(Node):
         self._hold_logged = -math.inf
         self._stats = _TickStats()
         self._is_unicycle = self._model.name == 'unicycle'
+        self._last_yaw = None
 
         if self._interface == 'vector':
             self._cmd_pub = self.create_publisher(Float64MultiArray, 'cmd', 10)
@@ -305,10 +313,7 @@ class ControllerNode(Node):
                             seed=int(values['seed']), **_core_settings(values))
 
     def _check_combination(self, values):
-        """Cross-parameter rules: the goal lies in the model's domain and the core accepts all."""
-        goal = list(values['goal'])
-        if goal and not self._model.in_domain(np.asarray(goal, dtype=float)):
-            return f"goal: outside the {self._model.name} model's domain (got {goal})"
+        """Cross-parameter rules (e.g. the goal in the model's domain): the core accepts all."""
         try:
             self._build(values)
         except (ValueError, TypeError) as error:
@@ -356,19 +361,25 @@ class ControllerNode(Node):
 
     def _on_state(self, msg):
         """Take a sensor_msgs/JointState (position = x, names = the model's state labels)."""
-        labels = list(self._model.state_labels)
-        if msg.name and list(msg.name) != labels:
-            self._watchdog.reject(f'state names {list(msg.name)} are not {labels}')
+        try:
+            x = conversions.from_joint_state(msg, self._model.state_labels)
+        except ValueError as error:
+            self._watchdog.reject(str(error))
         else:
-            self._watchdog.offer(np.array(msg.position, dtype=float), self._now())
+            self._watchdog.offer(x, self._now())
         if self._tick_on_state:
             self._tick()
 
     def _on_odom(self, msg):
-        """Take a nav_msgs/Odometry: x, y and the yaw of the orientation quaternion."""
-        pose = msg.pose.pose
-        x = np.array([pose.position.x, pose.position.y, yaw_from_quaternion(pose.orientation)])
-        self._watchdog.offer(x, self._now())
+        """Take a nav_msgs/Odometry: x, y and the yaw of the orientation (unwrapped)."""
+        try:
+            x = conversions.from_odometry(msg)
+        except ValueError as error:
+            self._watchdog.reject(str(error))
+        else:
+            x[2] = unwrap_angle(x[2], self._last_yaw)
+            if self._watchdog.offer(x, self._now()) is None:
+                self._last_yaw = float(x[2])
         if self._tick_on_state:
             self._tick()
 
@@ -388,7 +399,12 @@ class ControllerNode(Node):
 
     def _on_goal(self, msg):
         """Take a goal x_d (std_msgs/Float64MultiArray of n values)."""
-        self._request_goal(msg.data, 'goal')
+        try:
+            goal = conversions.from_float64_array(msg, self._model.state_dim, 'goal')
+        except ValueError as error:
+            self.get_logger().warning(f'goal refused: {error}')
+            return
+        self._request_goal(goal, 'goal')
 
     def _on_goal_pose(self, msg):
         """Take a unicycle goal (geometry_msgs/PoseStamped, e.g. RViz's 2D Goal Pose)."""
@@ -397,9 +413,12 @@ class ControllerNode(Node):
             self.get_logger().warning(
                 f"goal_pose refused: frame '{frame}' is not '{ODOM_FRAME}' (no tf lookup here)")
             return
-        pose = msg.pose
-        self._request_goal([pose.position.x, pose.position.y,
-                            yaw_from_quaternion(pose.orientation)], 'goal_pose')
+        try:
+            goal = conversions.pose_to_goal(msg)
+        except ValueError as error:
+            self.get_logger().warning(f'goal_pose refused: {error}')
+            return
+        self._request_goal(goal, 'goal_pose')
 
     def _on_reset(self, request, response):
         """Forget the plan: the next tick starts from a fresh initial sequence."""
@@ -450,19 +469,13 @@ class ControllerNode(Node):
 
     def _publish_command(self, u):
         """Publish u on ``cmd`` (vector) or as a twist on ``cmd_vel`` (diff_drive)."""
-        u = [float(v) for v in u]
         if self._interface == 'vector':
-            self._cmd_pub.publish(Float64MultiArray(data=u))
-            return
-        twist = Twist()
-        twist.linear.x, twist.angular.z = u[0], u[1]
-        if self._cmd_pub.msg_type is Twist:
-            self._cmd_pub.publish(twist)
-            return
-        msg = TwistStamped(twist=twist)
-        msg.header.stamp = self.get_clock().now().to_msg()
-        msg.header.frame_id = BASE_FRAME
-        self._cmd_pub.publish(msg)
+            self._cmd_pub.publish(conversions.to_float64_array(u))
+        elif self._cmd_pub.msg_type is Twist:
+            self._cmd_pub.publish(conversions.input_to_twist(u))
+        else:
+            self._cmd_pub.publish(conversions.input_to_twist_stamped(
+                u, self.get_clock().now().nanoseconds, BASE_FRAME))
 
     def _publish_outputs(self):
         """Per-tick metrics and the predicted trajectory."""
@@ -473,31 +486,10 @@ class ControllerNode(Node):
         if not self._publish_predicted:
             return
         states = np.asarray(self._ctrl.predicted_states, dtype=float)
-        rows, cols = states.shape
-        msg = Float64MultiArray(data=states.ravel().tolist())
-        msg.layout.dim = [MultiArrayDimension(label='step', size=rows, stride=rows * cols),
-                          MultiArrayDimension(label='state', size=cols, stride=cols)]
-        self._states_pub.publish(msg)
+        self._states_pub.publish(conversions.to_float64_array(states))
         if self._path_pub is not None:
-            self._path_pub.publish(self._path(states))
-
-    def _path(self, states):
-        """nav_msgs/Path of the predicted unicycle poses, in the odom frame."""
-        now = self.get_clock().now()
-        path = Path()
-        path.header.stamp = now.to_msg()
-        path.header.frame_id = ODOM_FRAME
-        step_ns = int(round(self._ts * 1e9))
-        for i, (px, py, yaw) in enumerate(states[:, :3]):
-            pose = PoseStamped()
-            pose.header.frame_id = ODOM_FRAME
-            stamp_ns = now.nanoseconds + i * step_ns
-            pose.header.stamp.sec, pose.header.stamp.nanosec = divmod(stamp_ns, 10 ** 9)
-            pose.pose.position.x, pose.pose.position.y = float(px), float(py)
-            pose.pose.orientation.z = math.sin(0.5 * yaw)
-            pose.pose.orientation.w = math.cos(0.5 * yaw)
-            path.poses.append(pose)
-        return path
+            self._path_pub.publish(conversions.trajectory_to_path(
+                states, self.get_clock().now().nanoseconds, self._ts, ODOM_FRAME))
 
     # -- diagnostics ---------------------------------------------------------------------------
 
