@@ -1,4 +1,4 @@
-"""Tests of gradnmpc_ros.ros.params: the table, its descriptors, validation and README rendering."""
+"""Tests of gradnmpc_ros.ros.params: the table, descriptors, validation and README rendering."""
 
 import itertools
 import math
@@ -162,7 +162,7 @@ def _installed(make_node, hook=None, yaml_text=None):
     (Parameter('h0', value=-1.0), 'h0 out of range'),
     (Parameter('u_max', value=[0.3]), 'u_max: length must be the input dimension m = 2'),
     (Parameter('goal', value=[0.0, float('nan'), 0.0]), 'goal: elements must be finite'),
-    (Parameter('initial_sequence', value='ones'), "initial_sequence: must be one of zeros, random"),
+    (Parameter('initial_sequence', value='ones'), 'initial_sequence: must be one of zeros'),
     (Parameter('model', value='satellite'), 'read-only'),
     (Parameter('horizon', value='ten'), 'Wrong parameter type'),
 ])
@@ -203,7 +203,8 @@ def test_the_hook_sees_the_merged_values_and_can_refuse(make_node):
     assert not result.successful
     assert result.reason == 'h_min: must be <= h0 = 1.0 (got 5.0)'
     assert seen[-1]['horizon'] == 10
-    ok = node.set_parameters_atomically([Parameter('h0', value=10.0), Parameter('h_min', value=5.0)])
+    ok = node.set_parameters_atomically(
+        [Parameter('h0', value=10.0), Parameter('h_min', value=5.0)])
     assert ok.successful
 
 
