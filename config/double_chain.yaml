@@ -1,0 +1,30 @@
+# Double chain (30), Fig. 4: x0 = (-5, 5, 10, -20, 8), M = 10, unconstrained, zero u_{0,M}.
+#   ros2 launch gradnmpc_ros double_chain.launch.py config:=double_chain.yaml
+#   ros2 run gradnmpc_ros experiment config/double_chain.yaml [--lockstep]
+/**/sim:
+  ros__parameters:
+    model: double_chain
+    ts: 0.01
+    x0: [-5.0, 5.0, 10.0, -20.0, 8.0]
+    integrator: euler
+    process_noise: 0.0
+    seed: 0
+    lockstep: false
+/**/controller:
+  ros__parameters:
+    model: double_chain
+    ts: 0.01
+    horizon: 10
+    u_max: []
+    initial_sequence: zeros
+    seed: 0
+    h0: 1.0
+    h_min: 1.0e-6
+    refinement: newton
+    state_timeout: 1.0
+    tick_on_state: false
+experiment:
+  ros__parameters:
+    tolerance: 0.01
+    settle_time: 0.5
+    max_time: 20.0
