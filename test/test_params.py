@@ -15,7 +15,8 @@ SIM_NAMES = {'model', 'ts', 'x0', 'integrator', 'substeps', 'process_noise', 'se
              'odom_frame', 'base_frame'}
 CONTROLLER_NAMES = {'model', 'ts', 'horizon', 'u_max', 'goal', 'h0', 'h_min', 'refinement',
                     'error_tolerance', 'initial_sequence', 'seed', 'state_timeout', 'interface',
-                    'stamped_cmd_vel', 'publish_predicted', 'diagnostics_period'}
+                    'stamped_cmd_vel', 'publish_predicted', 'diagnostics_period',
+                    'tick_on_state', 'sigma_min_warn'}
 _names = itertools.count()
 
 

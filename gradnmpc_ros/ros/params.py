@@ -514,6 +514,13 @@ CONTROLLER_PARAMS = ParamTable('controller', (
           'diff_drive: publish geometry_msgs/TwistStamped; false = plain Twist', read_only=True),
     Param('publish_predicted', 'bool', True,
           'publish `~/predicted_states` (and `~/predicted_path` for the unicycle) each tick'),
+    Param('tick_on_state', 'bool', False,
+          'tick when a state message arrives instead of on the timer: every state is answered '
+          'exactly once with the command computed from it (use with the simulator in '
+          'lockstep); false = tick on a timer of period ts on the node clock', read_only=True),
+    Param('sigma_min_warn', 'double', 1e-6,
+          '/diagnostics warns when sigma_min(D_k) falls below this (near-singular gradient '
+          'matrix, Wen & Jung Sec. II.B); 0 disables the warning', min=0.0),
     Param('diagnostics_period', 'double', 1.0,
           'period of the /diagnostics summary [s, node clock]; 0 disables', min=0.0,
           read_only=True),
