@@ -1,0 +1,14 @@
+"""The numerical core of gradnmpc_ros: pure numpy, no ROS anywhere below this package."""
+
+from .closed_loop import closed_loop, INTEGRATORS, Plant, Trajectory
+from .models import get_model, Model, model_names, ModelError, register_model, UserModel
+from .nmpc import GradientNMPC, REFINEMENTS, sensitivity_matrix, TickDiagnostics
+from .saturation import Saturation
+from .systems import DoubleChain, Example, Grimm, PAPER_EXAMPLES, Satellite, Unicycle
+
+__all__ = [
+    'closed_loop', 'DoubleChain', 'Example', 'get_model', 'GradientNMPC', 'Grimm', 'INTEGRATORS',
+    'Model', 'model_names', 'ModelError', 'PAPER_EXAMPLES', 'Plant', 'REFINEMENTS',
+    'register_model', 'Satellite', 'Saturation', 'sensitivity_matrix', 'TickDiagnostics',
+    'Trajectory', 'Unicycle', 'UserModel',
+]

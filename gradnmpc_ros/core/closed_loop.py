@@ -1,0 +1,200 @@
+"""The plant and the offline closed loop: Plant + GradientNMPC in one deterministic loop.
+
+The plant integrates the model: ``'euler'`` is exactly the model's f, the finite difference (2)
+(and the map (32) for Grimm's example); ``'rk4'`` integrates the continuous-time g(x) u over one
+sampling period with ``substeps`` classical Runge-Kutta steps, for a plant finer than the model.
+The simulator node uses the same Plant, so a lockstep ROS run reproduces :func:`closed_loop`.
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ['INTEGRATORS', 'Plant', 'Trajectory', 'closed_loop']
+
+INTEGRATORS = ('euler', 'rk4')
+
+
+class Plant:
+    """A model stepped one sampling period at a time, with optional Gaussian process noise.
+
+    Parameters
+    ----------
+    model : Model
+    x0 : array_like, shape (n,)
+    integrator : {'euler', 'rk4'}
+    substeps : int
+        RK4 steps per sampling period (ignored by 'euler').
+    process_noise : float
+        Standard deviation sigma of the noise added after each step:
+        x_{k+1} = step(x_k, u_k) + sigma * w_k, w_k ~ N(0, I), drawn from
+        ``numpy.random.default_rng(seed)``.
+    seed : int
+    """
+
+    def __init__(self, model, x0, integrator='euler', substeps=1, process_noise=0.0, seed=0):
+        if integrator not in INTEGRATORS:
+            raise ValueError(f"integrator must be one of {', '.join(INTEGRATORS)} "
+                             f'(got {integrator!r})')
+        if integrator == 'rk4' and not model.has_continuous:
+            raise ValueError(f"model '{model.name}' is discrete-time: only the 'euler' "
+                             'integrator (its own map) applies')
+        if isinstance(substeps, bool) or int(substeps) != substeps or substeps < 1:
+            raise ValueError(f'substeps must be an integer >= 1 (got {substeps!r})')
+        self.model = model
+        self.integrator = integrator
+        self.substeps = int(substeps)
+        self.process_noise = process_noise
+        self.seed = int(seed)
+        self._x0 = model.check_state(x0, what='x0')
+        self.reset()
+
+    @property
+    def process_noise(self):
+        """Standard deviation of the additive state noise (0 = none)."""
+        return self._noise
+
+    @process_noise.setter
+    def process_noise(self, value):
+        value = float(value)
+        if not np.isfinite(value) or value < 0.0:
+            raise ValueError(f'process_noise must be a finite number >= 0 (got {value})')
+        self._noise = value
+
+    @property
+    def state(self):
+        """The current state, a copy of shape (n,)."""
+        return self._x.copy()
+
+    def reset(self, x0=None):
+        """Go back to ``x0`` (or the initial state) and restart the noise stream from the seed."""
+        if x0 is not None:
+            self._x0 = self.model.check_state(x0, what='x0')
+        self._x = self._x0.copy()
+        self._rng = np.random.default_rng(self.seed)
+        return self.state
+
+    def set_state(self, x):
+        """Put the plant at ``x`` (validated) without touching the noise stream."""
+        self._x = self.model.check_state(x)
+        return self.state
+
+    def step(self, u):
+        """Apply ``u`` for one sampling period and return the new state."""
+        u = self.model.check_input(u)
+        if self.integrator == 'euler':
+            x = np.asarray(self.model.f(self._x, u), dtype=float)
+        else:
+            x = rk4(self.model.continuous, self._x, u, self.model.ts, self.substeps)
+        if self._noise > 0.0:
+            x = x + self._noise * self._rng.standard_normal(x.shape)
+        self._x = x
+        return self.state
+
+
+def rk4(rhs, x, u, duration, substeps=1):
+    """Integrate xdot = rhs(x, u) with u held over ``duration``, classical Runge-Kutta."""
+    h = duration / substeps
+    for _ in range(substeps):
+        k1 = rhs(x, u)
+        k2 = rhs(x + 0.5 * h * k1, u)
+        k3 = rhs(x + 0.5 * h * k2, u)
+        k4 = rhs(x + h * k3, u)
+        x = x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+    return x
+
+
+@dataclass
+class Trajectory:
+    """A closed-loop run as numpy arrays; per-tick fields have one entry per tick k.
+
+    Attributes
+    ----------
+    times : ndarray, shape (steps + 1,)
+        k ts, seconds.
+    states : ndarray, shape (steps + 1, n)
+        x_0 .. x_steps.
+    inputs : ndarray, shape (steps, m)
+        u_0 .. u_{steps-1}.
+    goal : ndarray, shape (n,)
+    predicted_error, predicted_error_before, state_error, step_size, sigma_min, compute_time :
+        ndarray, shape (steps,), float; see :class:`~gradnmpc_ros.core.nmpc.TickDiagnostics`.
+    halvings : ndarray, shape (steps,), int
+    open_loop, skipped : ndarray, shape (steps,), bool
+    """
+
+    times: np.ndarray
+    states: np.ndarray
+    inputs: np.ndarray
+    goal: np.ndarray
+    predicted_error: np.ndarray
+    predicted_error_before: np.ndarray
+    state_error: np.ndarray
+    step_size: np.ndarray
+    halvings: np.ndarray
+    sigma_min: np.ndarray
+    open_loop: np.ndarray
+    skipped: np.ndarray
+    compute_time: np.ndarray
+
+    def errors(self):
+        """|x_k - x_d| for every state, shape (steps + 1,)."""
+        return np.linalg.norm(self.states - self.goal, axis=1)
+
+    def converged_tick(self, tolerance=1e-3):
+        """First k from which |x_j - x_d| < tolerance for every j >= k, or None."""
+        outside = np.flatnonzero(self.errors() >= tolerance)
+        if outside.size == 0:
+            return 0
+        k = int(outside[-1]) + 1
+        return k if k < len(self.times) else None
+
+
+_TICK_FIELDS = ('predicted_error', 'predicted_error_before', 'state_error', 'step_size',
+                'halvings', 'sigma_min', 'open_loop', 'skipped', 'compute_time')
+
+
+def closed_loop(model, controller, x0, steps, process_noise=0.0, seed=0, integrator='euler',
+                substeps=1):
+    """Run the plant and the controller together for ``steps`` ticks.
+
+    Tick k reads x_k, computes u_k = controller.step(x_k) and applies it:
+    x_{k+1} = plant(x_k, u_k) (+ noise). Deterministic for a seed (the noise's; the controller's
+    random initial sequence has its own seed).
+
+    Parameters
+    ----------
+    model : Model
+        The plant's model (usually the controller's).
+    controller : GradientNMPC
+    x0 : array_like, shape (n,)
+    steps : int
+    process_noise : float
+        See :class:`Plant`.
+    seed : int
+        Seed of the process noise.
+    integrator, substeps :
+        See :class:`Plant`.
+
+    Returns
+    -------
+    Trajectory
+    """
+    if isinstance(steps, bool) or int(steps) != steps or steps < 0:
+        raise ValueError(f'steps must be an integer >= 0 (got {steps!r})')
+    steps = int(steps)
+    plant = Plant(model, x0, integrator, substeps, process_noise, seed)
+    states = np.empty((steps + 1, model.state_dim))
+    inputs = np.empty((steps, model.input_dim))
+    ticks = {name: [] for name in _TICK_FIELDS}
+    states[0] = plant.state
+    for k in range(steps):
+        inputs[k] = controller.step(states[k])
+        for name in _TICK_FIELDS:
+            ticks[name].append(getattr(controller.last, name))
+        states[k + 1] = plant.step(inputs[k])
+    kinds = {'halvings': int, 'open_loop': bool, 'skipped': bool}
+    arrays = {name: np.array(values, dtype=kinds.get(name, float)).reshape(steps)
+              for name, values in ticks.items()}
+    return Trajectory(times=np.arange(steps + 1) * model.ts, states=states, inputs=inputs,
+                      goal=controller.goal, **arrays)

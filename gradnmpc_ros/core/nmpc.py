@@ -1,0 +1,461 @@
+"""Algorithm 1 of Wen & Jung: gradient-based NMPC on the M-step predicted state error.
+
+Each tick, from the measured state x_k and the M-step-ahead input sequence u_{k,M} (5):
+
+1. roll out the predicted states and the predicted error e_{k,M} = phi_M(x_k, u_{k,M}) - x_d (6);
+2. build D_k = d phi_M / d u_{k,M} by the sensitivity recursion (13)-(14);
+3. refine the sequence, v_{k,M} = u_{k,M} + h Delta u (7), with the Newton direction (10) found by
+   solving (12), D_k Delta u = -e_{k,M}, in minimum norm, and the step h from Armijo halving as
+   Section III states it (start at h0, halve until the predicted error decreases, h = 0 below
+   h_min: the tick then runs open loop);
+4. apply the first block u_k = Lambda v_{k,M} (8);
+5. shift, u_{k+1,M} = Gamma v_{k,M} + Phi u~_k (9), with u~_k = u_d.
+
+With an input bound the sequence lives in the unbounded variable v of the transform (28) and the
+plant sees s(v) (see :mod:`gradnmpc_ros.core.saturation`).
+"""
+
+from dataclasses import dataclass
+import math
+import time
+
+import numpy as np
+
+from .saturation import Saturation
+
+__all__ = ['GradientNMPC', 'REFINEMENTS', 'TickDiagnostics', 'sensitivity_matrix']
+
+REFINEMENTS = ('newton', 'steepest_descent', 'levenberg_marquardt')
+INITIAL_SEQUENCES = ('zeros', 'random')
+
+
+@dataclass(frozen=True)
+class TickDiagnostics:
+    """What one pass of Algorithm 1 did.
+
+    Attributes
+    ----------
+    predicted_error_before : float
+        |e_{k,M}| under the sequence u_{k,M} the tick started from, eq. (6).
+    predicted_error : float
+        |phi_M(x_k, v_{k,M}) - x_d| under the refined sequence (the left side of (21)).
+    state_error : float
+        |x_k - x_d|.
+    step_size : float
+        h, the Armijo step; 0 when the search failed (open loop) or was skipped.
+    halvings : int
+        How many times h was halved.
+    sigma_min : float
+        Smallest singular value of D_k among its n rows (0 when n > mM); NaN when skipped.
+    open_loop : bool
+        True when no step decreased the predicted error (h = 0).
+    skipped : bool
+        True when |e_{k,M}| was at or below ``error_tolerance`` and the search was not run.
+    compute_time : float
+        Wall time of the tick in seconds.
+    """
+
+    predicted_error_before: float
+    predicted_error: float
+    state_error: float
+    step_size: float
+    halvings: int
+    sigma_min: float
+    open_loop: bool
+    skipped: bool
+    compute_time: float
+
+
+def sensitivity_matrix(jac_a, jac_b):
+    """D_k of eq. (14) from the Jacobians along the predicted trajectory, eq. (13).
+
+    D_k = [A_{M-1} ... A_1 B_0 | ... | A_{M-1} B_{M-2} | B_{M-1}], built backwards with one
+    matrix product per step: P = I, then for i = M-1 .. 0, block i = P B_i and P = P A_i.
+
+    Parameters
+    ----------
+    jac_a : ndarray, shape (M, n, n)
+        A_i = df/dx at (x_{k+i}, u_{i+1}).
+    jac_b : ndarray, shape (M, n, m)
+        B_i = df/du at the same points.
+
+    Returns
+    -------
+    ndarray, shape (n, M m)
+    """
+    horizon, n, m = jac_b.shape
+    stacked = np.concatenate([jac_a, jac_b], axis=-1)
+    blocks = np.empty((horizon, n, m))
+    product = np.eye(n)
+    for i in range(horizon - 1, -1, -1):
+        both = product @ stacked[i]
+        blocks[i] = both[:, n:]
+        product = both[:, :n]
+    return blocks.transpose(1, 0, 2).reshape(n, horizon * m)
+
+
+def _solve_min_norm(jac, error, gram, rcond):
+    """Minimum-norm solution of D du = -e, eq. (12), and sigma_min of D (n rows).
+
+    Solves the n x n system D D^T y = e through the eigen-decomposition of the gram matrix when
+    it is well conditioned, lambda_min > rcond lambda_max (then du = -D^T y, the right inverse
+    (11)); otherwise falls back to the SVD least-squares solution with numpy's machine-precision
+    cut-off, which is D^+ e of (10) also when D is rank deficient or n > mM.
+    """
+    eigvals, eigvecs = np.linalg.eigh(gram)
+    top = eigvals[-1]
+    sigma_min = math.sqrt(max(eigvals[0], 0.0)) if jac.shape[0] <= jac.shape[1] else 0.0
+    if top > 0.0 and eigvals[0] > rcond * top:
+        return -(jac.T @ (eigvecs @ ((eigvecs.T @ error) / eigvals))), sigma_min
+    step = np.linalg.lstsq(jac, -error, rcond=None)[0]
+    return step, sigma_min
+
+
+class GradientNMPC:
+    """The controller of Algorithm 1, one :meth:`step` per tick.
+
+    Parameters
+    ----------
+    model : Model
+        The prediction model x_{k+1} = f(x_k, u_k), eq. (3).
+    horizon : int
+        M, the number of steps of the look-ahead sequence (5).
+    u_max : None, float or array_like, shape (m,)
+        Input bounds for the transform (28); None is unconstrained; inf leaves a channel free.
+    goal : None or array_like, shape (n,)
+        x_d; the model's default goal (the origin) when None. Must lie in the model's domain.
+    h0 : float
+        First Armijo step size (1 is the full Newton step).
+    h_min : float
+        Smallest step tried; below it h = 0 and the tick runs open loop.
+    refinement : {'newton', 'steepest_descent', 'levenberg_marquardt'}
+        Step 1 of Algorithm 1: the Newton update (10), the steepest-descent direction -D^T e with
+        its Cauchy step, or the damped Newton step -D^T (D D^T + mu I)^-1 e.
+    initial_sequence : {'zeros', 'random'}
+        u_{0,M}: all u_d, or u_d + a n_j with |n_j| <= 1 random and a = initial_scale |x0 - x_d|
+        (the remark after Theorem 1; the unicycle needs it, u = 0 being singular).
+    seed : int
+        Seed of the random initial sequence; :meth:`reset` starts the same stream again.
+    error_tolerance : float
+        Skip the search when |e_{k,M}| is at or below it (0, the default, is the paper's rule).
+    initial_scale : float
+        The factor a / |x0 - x_d| of the random initial sequence.
+    lm_damping : float
+        mu / lambda_max(D D^T) for the Levenberg-Marquardt refinement.
+    rcond : float
+        Relative eigenvalue of D D^T below which (12) is solved by the SVD rather than through
+        D D^T (whose condition number is the square of D's).
+    """
+
+    def __init__(self, model, horizon, u_max=None, goal=None, h0=1.0, h_min=1e-6,
+                 refinement='newton', initial_sequence='zeros', seed=0, error_tolerance=0.0,
+                 initial_scale=0.1, lm_damping=1e-3, rcond=1e-10):
+        self.model = model
+        self._sat = None
+        self._sequence = None
+        self._horizon = None
+        self.horizon = horizon
+        self.u_max = u_max
+        self.goal = goal
+        self.h0 = h0
+        self.h_min = h_min
+        self.refinement = refinement
+        self.initial_sequence = initial_sequence
+        self.error_tolerance = error_tolerance
+        self.initial_scale = initial_scale
+        self.lm_damping = lm_damping
+        self.rcond = _positive('rcond', rcond)
+        self.seed = int(seed)
+        self._rng = np.random.default_rng(self.seed)
+        self.last = None
+        self.predicted_states = None
+
+    # -- settings, each validated; they take effect at the next step -------------------------
+
+    @property
+    def horizon(self):
+        """M; a change keeps the start of the plan and extends it with u_d or truncates it."""
+        return self._horizon
+
+    @horizon.setter
+    def horizon(self, value):
+        if isinstance(value, bool) or not _number('horizon', value).is_integer() or value < 1:
+            raise ValueError(f'horizon must be an integer >= 1 (got {value!r})')
+        value = int(value)
+        if self._sequence is not None and value != self._horizon:
+            if value < self._horizon:
+                self._sequence = self._sequence[:value].copy()
+            else:
+                tail = np.tile(self._hold_input(), (value - self._horizon, 1))
+                self._sequence = np.vstack([self._sequence, tail])
+        self._horizon = value
+
+    @property
+    def u_max(self):
+        """Input bounds of the transform (28), or None; a change keeps the planned inputs."""
+        return None if self._sat is None else self._sat.u_max.copy()
+
+    @u_max.setter
+    def u_max(self, value):
+        if value is not None and np.size(value) == 0:
+            value = None
+        new = None if value is None else Saturation(value, self.model.input_dim)
+        if self._sequence is not None:
+            planned = self._inputs(self._sequence)
+            self._sequence = planned if new is None else new.inverse(planned)
+        self._sat = new
+
+    @property
+    def goal(self):
+        """x_d, the desired state (4)."""
+        return self._goal.copy()
+
+    @goal.setter
+    def goal(self, value):
+        if value is None or np.size(value) == 0:
+            value = self.model.default_goal
+        goal = self.model.check_state(value, what='goal')
+        if not self.model.in_domain(goal):
+            raise ValueError(f"goal {goal.tolist()} is outside the domain of model "
+                             f"'{self.model.name}'")
+        self._goal = goal
+
+    @property
+    def h0(self):
+        """First Armijo step size."""
+        return self._h0
+
+    @h0.setter
+    def h0(self, value):
+        self._h0 = _positive('h0', value)
+
+    @property
+    def h_min(self):
+        """Smallest Armijo step size tried."""
+        return self._h_min
+
+    @h_min.setter
+    def h_min(self, value):
+        self._h_min = _positive('h_min', value)
+
+    @property
+    def refinement(self):
+        """Step 1 of Algorithm 1: one of REFINEMENTS."""
+        return self._refinement
+
+    @refinement.setter
+    def refinement(self, value):
+        if value not in REFINEMENTS:
+            raise ValueError(f"refinement must be one of {', '.join(REFINEMENTS)} "
+                             f'(got {value!r})')
+        self._refinement = value
+
+    @property
+    def initial_sequence(self):
+        """'zeros' or 'random': how u_{0,M} is chosen."""
+        return self._initial_sequence
+
+    @initial_sequence.setter
+    def initial_sequence(self, value):
+        if value not in INITIAL_SEQUENCES:
+            raise ValueError(f"initial_sequence must be one of {', '.join(INITIAL_SEQUENCES)} "
+                             f'(got {value!r})')
+        self._initial_sequence = value
+
+    @property
+    def error_tolerance(self):
+        """|e_{k,M}| at or below which the search is skipped (0 = never)."""
+        return self._error_tolerance
+
+    @error_tolerance.setter
+    def error_tolerance(self, value):
+        self._error_tolerance = _non_negative('error_tolerance', value)
+
+    @property
+    def initial_scale(self):
+        """a / |x0 - x_d| of the random initial sequence."""
+        return self._initial_scale
+
+    @initial_scale.setter
+    def initial_scale(self, value):
+        self._initial_scale = _non_negative('initial_scale', value)
+
+    @property
+    def lm_damping(self):
+        """Relative damping of the Levenberg-Marquardt refinement."""
+        return self._lm_damping
+
+    @lm_damping.setter
+    def lm_damping(self, value):
+        self._lm_damping = _positive('lm_damping', value)
+
+    @property
+    def plan(self):
+        """The physical inputs of the current sequence u_{k+1,M}, shape (M, m); None before a tick."""
+        return None if self._sequence is None else self._inputs(self._sequence)
+
+    def reset(self):
+        """Forget the sequence (it is chosen afresh at the next step) and restart the seed."""
+        self._sequence = None
+        self._rng = np.random.default_rng(self.seed)
+        self.last = None
+        self.predicted_states = None
+
+    # -- Algorithm 1 -----------------------------------------------------------------------
+
+    def step(self, x):
+        """Run one pass of Algorithm 1 from the measured state ``x`` and return u_k, eq. (8).
+
+        Parameters
+        ----------
+        x : array_like, shape (n,)
+
+        Returns
+        -------
+        ndarray, shape (m,)
+            The input to apply now (within u_max when bounded). Diagnostics in :attr:`last`.
+        """
+        start = time.perf_counter()
+        model = self.model
+        x = model.check_state(x)
+        if self._sequence is None:
+            self._sequence = self._initial(x)
+        sequence = self._sequence
+        states = model.rollout(x, self._inputs(sequence))
+        error = states[-1] - self._goal
+        error_norm = _norm(error)
+        step_size, halvings, sigma_min = 0.0, 0, math.nan
+        refined_norm, refined, skipped = error_norm, sequence, True
+        if not np.isfinite(error_norm):
+            raise ValueError(f"model '{model.name}' predicted a non-finite state from "
+                             f'{x.tolist()} under the current sequence')
+        if error_norm > self._error_tolerance:
+            skipped = False
+            direction, sigma_min = self._direction(states, sequence, error)
+            found = self._line_search(x, sequence, direction, error_norm)
+            if found is not None:
+                step_size, halvings, refined, refined_norm, states = found
+            else:
+                halvings = self._candidate_count()
+        u_now = self._inputs(refined[0])
+        self._sequence = np.vstack([refined[1:], self._hold_input()[None, :]])
+        self.predicted_states = states
+        self.last = TickDiagnostics(
+            predicted_error_before=error_norm, predicted_error=refined_norm,
+            state_error=_norm(x - self._goal), step_size=step_size, halvings=halvings,
+            sigma_min=sigma_min, open_loop=not skipped and step_size == 0.0, skipped=skipped,
+            compute_time=time.perf_counter() - start)
+        return u_now
+
+    def _inputs(self, sequence):
+        return sequence if self._sat is None else self._sat(sequence)
+
+    def _hold_input(self):
+        """u~_k of the shift (9) in the planning variable: u_d (alpha_k = 1 for driftless)."""
+        u_d = self.model.equilibrium_input
+        return u_d.copy() if self._sat is None else self._sat.inverse(u_d)
+
+    def _initial(self, x):
+        """u_{0,M}: u_d everywhere, or u_d + a n_j (remark after Theorem 1)."""
+        horizon, m = self._horizon, self.model.input_dim
+        inputs = np.tile(self.model.equilibrium_input, (horizon, 1))
+        if self._initial_sequence == 'random':
+            directions = self._rng.standard_normal((horizon, m))
+            directions /= np.maximum(np.linalg.norm(directions, axis=1, keepdims=True), 1e-300)
+            radii = self._rng.uniform(0.0, 1.0, (horizon, 1))
+            inputs = inputs + self._initial_scale * _norm(x - self._goal) * radii * directions
+        return inputs if self._sat is None else self._sat.inverse(inputs)
+
+    def _direction(self, states, sequence, error):
+        """Delta u for h = 1 by the chosen refinement, and sigma_min(D_k)."""
+        model = self.model
+        jac_a, jac_b = model.jacobians(states[:-1], self._inputs(sequence))
+        if self._sat is not None:
+            jac_b = jac_b * self._sat.derivative(sequence)[:, None, :]
+        jac = sensitivity_matrix(jac_a, jac_b)
+        gram = jac @ jac.T
+        if self._refinement == 'newton':
+            step, sigma_min = _solve_min_norm(jac, error, gram, self.rcond)
+        else:
+            eigvals = np.linalg.eigvalsh(gram)
+            sigma_min = math.sqrt(max(eigvals[0], 0.0)) if jac.shape[0] <= jac.shape[1] else 0.0
+            if self._refinement == 'steepest_descent':
+                gradient = jac.T @ error
+                curvature = _norm(jac @ gradient) ** 2
+                scale = _norm(gradient) ** 2 / curvature if curvature > 0.0 else 0.0
+                step = -scale * gradient
+            else:
+                damping = self._lm_damping * max(eigvals[-1], np.finfo(float).tiny)
+                step = -(jac.T @ np.linalg.solve(gram + damping * np.eye(len(error)), error))
+        return step.reshape(sequence.shape), sigma_min
+
+    def _candidate_count(self):
+        """Number of step sizes h0, h0/2, ... that are not below h_min."""
+        if self._h0 < self._h_min:
+            return 0
+        return int(math.floor(math.log2(self._h0 / self._h_min) + 1e-12)) + 1
+
+    def _line_search(self, x, sequence, direction, error_norm):
+        """Armijo halving of Section III: the largest h = h0 / 2^j with a smaller error.
+
+        The first candidate is tried alone (it is accepted on most ticks); the rest are rolled out
+        together as one batch. Returns (h, j, sequence, error, states) or None.
+        """
+        count = self._candidate_count()
+        if count == 0:
+            return None
+        steps = self._h0 * 0.5 ** np.arange(count)
+        first = self._try(x, sequence + steps[0] * direction, error_norm)
+        if first is not None:
+            return (steps[0], 0) + first
+        if count == 1:
+            return None
+        candidates = sequence + steps[1:, None, None] * direction
+        if self.model.batched:
+            rolled = self.model.rollout(x, self._inputs(candidates))
+            with np.errstate(invalid='ignore', over='ignore'):
+                norms = np.linalg.norm(rolled[:, -1, :] - self._goal, axis=-1)
+            better = np.flatnonzero(norms < error_norm)
+            if better.size == 0:
+                return None
+            j = better[0]
+            return steps[j + 1], int(j + 1), candidates[j], float(norms[j]), rolled[j]
+        for j, candidate in enumerate(candidates, start=1):
+            found = self._try(x, candidate, error_norm)
+            if found is not None:
+                return (steps[j], j) + found
+        return None
+
+    def _try(self, x, candidate, error_norm):
+        states = self.model.rollout(x, self._inputs(candidate))
+        with np.errstate(invalid='ignore', over='ignore'):
+            norm = _norm(states[-1] - self._goal)
+        if norm < error_norm:
+            return candidate, norm, states
+        return None
+
+
+def _norm(vector):
+    return float(np.sqrt(np.dot(vector, vector)))
+
+
+def _positive(name, value):
+    value = _number(name, value)
+    if not value > 0.0 or not np.isfinite(value):
+        raise ValueError(f'{name} must be a positive finite number (got {value!r})')
+    return value
+
+
+def _non_negative(name, value):
+    value = _number(name, value)
+    if not value >= 0.0 or not np.isfinite(value):
+        raise ValueError(f'{name} must be a finite number >= 0 (got {value!r})')
+    return value
+
+
+def _number(name, value):
+    try:
+        return float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f'{name} must be a number (got {value!r})') from None
+

@@ -1,0 +1,114 @@
+"""The model registry, import-string user models and their checks."""
+
+import textwrap
+
+import numpy as np
+import pytest
+
+from gradnmpc_ros import get_model, model_names, ModelError
+
+
+@pytest.fixture
+def user_module(tmp_path, monkeypatch):
+    """A module 'usermodels' on sys.path with a few user model factories."""
+    (tmp_path / 'usermodels.py').write_text(textwrap.dedent('''
+        import numpy as np
+
+        class Integrator:
+            """x+ = x + ts u, with Jacobians given."""
+            state_dim = 2
+            input_dim = 2
+            state_labels = ('p', 'q')
+            ts = 0.1
+            def f(self, x, u):
+                return x + self.ts * u
+            def jacobians(self, x, u):
+                return np.eye(2), self.ts * np.eye(2)
+
+        class Pendulumish:
+            """No Jacobians: the adapter falls back to finite differences."""
+            n = 2
+            m = 1
+            def f(self, x, u):
+                return np.array([x[0] + 0.01 * x[1], x[1] + 0.01 * (np.sin(x[0]) + u[0])])
+
+        class WrongShape:
+            state_dim = 2
+            input_dim = 1
+            def f(self, x, u):
+                return np.zeros(3)
+
+        class NotFinite:
+            state_dim = 1
+            input_dim = 1
+            def f(self, x, u):
+                return np.array([np.nan])
+
+        class NoF:
+            n = 1
+            m = 1
+
+        def integrator(ts=0.1):
+            model = Integrator()
+            model.ts = ts
+            return model
+    '''))
+    monkeypatch.syspath_prepend(str(tmp_path))
+    return 'usermodels'
+
+
+def test_registry_knows_the_four_paper_models():
+    assert model_names() == ['double_chain', 'grimm', 'satellite', 'unicycle']
+    assert get_model('double_chain').state_dim == 5
+
+
+def test_unknown_model_names_the_known_ones():
+    with pytest.raises(ModelError, match="unknown model 'bicycle'.*unicycle"):
+        get_model('bicycle')
+
+
+def test_unknown_keyword_is_a_type_error_naming_the_model():
+    with pytest.raises(TypeError, match="model 'unicycle'.*wheelbase"):
+        get_model('unicycle', wheelbase=0.3)
+
+
+def test_user_model_by_import_string_with_its_jacobians(user_module):
+    model = get_model(f'{user_module}:integrator', ts=0.2)
+    assert (model.state_dim, model.input_dim, model.ts) == (2, 2, 0.2)
+    assert model.state_labels == ('p', 'q') and model.input_labels == ('u1', 'u2')
+    np.testing.assert_allclose(model.f([1.0, 1.0], [1.0, -1.0]), [1.2, 0.8])
+    jac_a, jac_b = model.jacobians(np.zeros((4, 2)), np.zeros((4, 2)))
+    assert jac_a.shape == (4, 2, 2) and jac_b.shape == (4, 2, 2)
+
+
+def test_user_model_without_jacobians_falls_back_to_finite_differences(user_module):
+    model = get_model(f'{user_module}:Pendulumish')
+    jac_a, jac_b = model.jacobians([0.3, 0.0], [0.0])
+    np.testing.assert_allclose(jac_a, [[1.0, 0.01], [0.01 * np.cos(0.3), 1.0]], atol=1e-9)
+    np.testing.assert_allclose(jac_b, [[0.0], [0.01]], atol=1e-9)
+
+
+@pytest.mark.parametrize('factory, match', [
+    ('WrongShape', r"model 'usermodels:WrongShape': f returned shape \(3,\), expected \(2,\)"),
+    ('NotFinite', "model 'usermodels:NotFinite': f returned non-finite"),
+    ('missing', 'has no attribute missing'),
+    ('np', 'module object is not callable'),
+    ('NoF', 'must give f'),
+])
+def test_bad_user_models_fail_with_an_error_naming_them(user_module, factory, match):
+    with pytest.raises(ModelError, match=match):
+        get_model(f'{user_module}:{factory}')
+
+
+@pytest.mark.parametrize('spec, match', [
+    ('no_such_module_xyz:f', 'cannot import no_such_module_xyz'),
+    ('usermodels:', "form 'package.module:factory'"),
+    ('', 'non-empty string'),
+])
+def test_bad_import_strings(user_module, spec, match):
+    with pytest.raises(ModelError, match=match):
+        get_model(spec)
+
+
+def test_model_error_is_a_value_error():
+    assert issubclass(ModelError, ValueError)

@@ -1,0 +1,122 @@
+"""The paper's four systems: analytic Jacobians, vectorized rollouts, domains, labels."""
+
+import numpy as np
+import pytest
+
+from gradnmpc_ros import get_model, PAPER_EXAMPLES
+from gradnmpc_ros.core.models import central_difference_jacobians
+
+NAMES = sorted(PAPER_EXAMPLES)
+
+
+def random_points(model, rng, count=50):
+    """Random states in the model's domain and random inputs."""
+    n, m = model.state_dim, model.input_dim
+    states = rng.uniform(-3.0, 3.0, (count, n))
+    if model.name == 'satellite':
+        states *= rng.uniform(0.0, 0.95, (count, 1)) / np.linalg.norm(states, axis=1,
+                                                                        keepdims=True)
+    return states, rng.normal(0.0, 2.0, (count, m))
+
+
+@pytest.mark.parametrize('name', NAMES)
+def test_jacobians_match_central_differences_at_random_points(name):
+    model = get_model(name)
+    rng = np.random.default_rng(1)
+    for x, u in zip(*random_points(model, rng)):
+        jac_a, jac_b = model.jacobians(x, u)
+        fd_a, fd_b = central_difference_jacobians(model.f, x, u)
+        np.testing.assert_allclose(jac_a, fd_a, rtol=1e-6, atol=1e-8)
+        np.testing.assert_allclose(jac_b, fd_b, rtol=1e-6, atol=1e-8)
+
+
+@pytest.mark.parametrize('name', NAMES)
+def test_batched_jacobians_equal_pointwise(name):
+    model = get_model(name)
+    states, inputs = random_points(model, np.random.default_rng(2), 7)
+    jac_a, jac_b = model.jacobians(states, inputs)
+    for k in range(7):
+        single_a, single_b = model.jacobians(states[k], inputs[k])
+        np.testing.assert_array_equal(jac_a[k], single_a)
+        np.testing.assert_array_equal(jac_b[k], single_b)
+
+
+@pytest.mark.parametrize('name', NAMES)
+def test_rollout_equals_stepping_f_bit_for_bit(name):
+    model = get_model(name)
+    rng = np.random.default_rng(3)
+    x0 = random_points(model, rng, 1)[0][0]
+    inputs = rng.normal(0.0, 1.0, (4, 12, model.input_dim))
+    rolled = model.rollout(x0, inputs)
+    assert rolled.shape == (4, 13, model.state_dim)
+    for batch in range(4):
+        x = x0
+        for j in range(12):
+            x = model.f(x, inputs[batch, j])
+            np.testing.assert_array_equal(rolled[batch, j + 1], x)
+
+
+@pytest.mark.parametrize('name', ['unicycle', 'double_chain', 'satellite'])
+def test_driftless_models_are_the_euler_discretization_of_g(name):
+    model = get_model(name, ts=0.05)
+    x, u = (v[0] for v in random_points(model, np.random.default_rng(4), 1))
+    np.testing.assert_allclose(model.f(x, u), x + 0.05 * model.continuous(x, u))
+    np.testing.assert_array_equal(model.f(x, np.zeros(model.input_dim)), x)
+
+
+def test_unicycle_equations_29():
+    model = get_model('unicycle', ts=0.1)
+    np.testing.assert_allclose(model.continuous([0.0, 0.0, np.pi / 2], [2.0, 0.5]),
+                               [0.0, 2.0, 0.5], atol=1e-15)
+    assert model.state_labels == ('x', 'y', 'theta')
+    assert model.input_labels == ('v', 'omega')
+
+
+def test_double_chain_equations_30():
+    model = get_model('double_chain')
+    xdot = model.continuous([1.0, 2.0, 3.0, 4.0, 5.0], [0.5, -1.0, 2.0])
+    np.testing.assert_allclose(xdot, [0.5, -1.0, 1.0, 2.0, 2.0])
+
+
+def test_satellite_equations_31_and_domain():
+    model = get_model('satellite')
+    x = np.array([0.1, 0.2, 0.3])
+    w = np.array([1.0, -2.0, 0.0])
+    expected = 0.5 * (-np.cross(x, w) + np.sqrt(1 - x @ x) * w)
+    np.testing.assert_allclose(model.continuous(x, w[:2]), expected)
+    assert model.in_domain([0.1, 0.1, 0.707])
+    assert not model.in_domain([0.8, 0.8, 0.0])
+
+
+def test_grimm_equations_32_and_its_jacobian_at_the_origin():
+    model = get_model('grimm')
+    np.testing.assert_allclose(model.f([3.0, 4.0], [0.5]), [1.5, 2.5])
+    jac_a, jac_b = model.jacobians([0.0, 0.0], [0.3])
+    assert np.all(np.isfinite(jac_a)) and np.all(np.isfinite(jac_b))
+    assert not model.has_continuous
+    with pytest.raises(NotImplementedError, match='grimm'):
+        model.continuous([1.0, 1.0], [0.0])
+
+
+@pytest.mark.parametrize('name', NAMES)
+def test_goal_is_an_equilibrium_with_u_d(name):
+    model = get_model(name)
+    np.testing.assert_array_equal(
+        model.f(model.default_goal, model.equilibrium_input), model.default_goal)
+
+
+@pytest.mark.parametrize('bad, match', [
+    ([1.0, 2.0], r'shape \(2,\).*expects \(3,\)'),
+    ([1.0, np.nan, 0.0], 'not finite in y'),
+    ([1.0, np.inf, 0.0], 'not finite'),
+    ('abc', 'not numeric'),
+])
+def test_check_state_says_what_is_wrong(bad, match):
+    with pytest.raises(ValueError, match=match):
+        get_model('unicycle').check_state(bad)
+
+
+@pytest.mark.parametrize('ts', [0.0, -1.0, float('nan')])
+def test_sampling_period_must_be_positive(ts):
+    with pytest.raises(ValueError, match='ts must be a positive'):
+        get_model('unicycle', ts=ts)
