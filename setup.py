@@ -38,7 +38,7 @@ setup(
         ('share/' + PACKAGE + '/launch', _share('launch/*.launch.py')),
     ],
     # Only numpy is a pip requirement: rclpy, the message packages, matplotlib, PyYAML and the
-    # MCAP libraries come from ROS / rosdep (package.xml) or from the venv set-up (scripts/bootstrap).
+    # MCAP libraries come from ROS / rosdep (package.xml), or in a venv from scripts/bootstrap.
     install_requires=['setuptools', 'numpy'],
     zip_safe=True,
     maintainer='gradnmpc_ros team',

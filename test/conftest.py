@@ -20,12 +20,14 @@ def pytest_configure(config):
 
 @pytest.fixture(scope='session')
 def ros_env():
-    """Isolate ROS for the session: domain, localhost discovery, log dir, prefixes; init rclpy.
+    """
+    Isolate ROS for the session: domain, localhost discovery, log dir, prefixes; init rclpy.
 
     Yields
     ------
     dict
         The variables set (``ROS_DOMAIN_ID``, ``ROS_LOG_DIR``, ``AMENT_PREFIX_PATH``, ...).
+
     """
     previous = ros_harness.apply_isolated_environ()
     import rclpy

@@ -1,4 +1,5 @@
-"""A tiny rclpy node for the harness's own tests (run by the venv python, not installed).
+"""
+A tiny rclpy node for the harness's own tests (run by the venv python, not installed).
 
 It publishes its ``text`` parameter on ``chatter`` at 20 Hz, offers ``~/reset``
 (std_srvs/Trigger) and starts a ``sleep`` grandchild, so tests can check that stopping the process

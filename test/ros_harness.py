@@ -1,4 +1,5 @@
-"""Test harness: an isolated ROS graph, the installed executables, child processes and a probe node.
+"""
+Test harness: an isolated ROS graph, the installed executables, child processes and a probe node.
 
 Tests start the executables that the colcon build installed, resolved the way ``ros2 run`` does
 (the prefix on ``AMENT_PREFIX_PATH`` holding the package marker, then
@@ -66,7 +67,8 @@ def _colcon_environ(base):
 
 
 def isolated_environ():
-    """Return the variables of this session's isolated ROS environment (computed once).
+    """
+    Return the variables of this session's isolated ROS environment (computed once).
 
     ``ROS_DOMAIN_ID`` is ``GRADNMPC_TEST_DOMAIN`` if set, else random in 1..200;
     ``ROS_AUTOMATIC_DISCOVERY_RANGE`` is ``LOCALHOST``; ``ROS_LOG_DIR`` is a fresh temp dir;
@@ -78,11 +80,13 @@ def isolated_environ():
     -------
     dict of str to str
         The variables to put into ``os.environ`` and into every child's environment.
+
     """
     with _isolated_lock:
         if _isolated:
             return dict(_isolated)
-        domain = os.environ.get('GRADNMPC_TEST_DOMAIN') or str(random.SystemRandom().randint(1, 200))
+        domain = os.environ.get('GRADNMPC_TEST_DOMAIN')
+        domain = domain or str(random.SystemRandom().randint(1, 200))
         base = dict(os.environ)
         base['AMENT_PREFIX_PATH'] = _prepend(base.get('AMENT_PREFIX_PATH', ''), [sys.prefix])
         base['PATH'] = _prepend(base.get('PATH', ''), [pathlib.Path(sys.executable).parent])
@@ -122,7 +126,8 @@ def restore_environ(previous):
 
 
 def package_prefix(env=None):
-    """Return the first ``AMENT_PREFIX_PATH`` prefix holding the package marker, like ``ros2 run``.
+    """
+    Return the first ``AMENT_PREFIX_PATH`` prefix holding the package marker, like ``ros2 run``.
 
     Parameters
     ----------
@@ -138,6 +143,7 @@ def package_prefix(env=None):
     ------
     NotBuiltError
         If no prefix holds the marker.
+
     """
     env = isolated_environ() if env is None else env
     prefixes = [p for p in env.get('AMENT_PREFIX_PATH', '').split(os.pathsep) if p]
@@ -145,12 +151,13 @@ def package_prefix(env=None):
         if (pathlib.Path(prefix) / MARKER).is_file():
             return pathlib.Path(prefix)
     raise NotBuiltError(
-        'package %s is not built: no prefix on AMENT_PREFIX_PATH (%s) holds %s; run scripts/bootstrap'
-        % (PACKAGE, os.pathsep.join(prefixes) or 'empty', MARKER))
+        'package %s is not built: no prefix on AMENT_PREFIX_PATH (%s) holds %s; '
+        'run scripts/bootstrap' % (PACKAGE, os.pathsep.join(prefixes) or 'empty', MARKER))
 
 
 def executable(name):
-    """Return the installed executable ``name``, resolved the way ``ros2 run gradnmpc_ros`` does.
+    """
+    Return the installed executable ``name``, resolved the way ``ros2 run gradnmpc_ros`` does.
 
     Parameters
     ----------
@@ -166,6 +173,7 @@ def executable(name):
     ------
     NotBuiltError
         If the package or the executable is not installed (the message says what to run).
+
     """
     prefix = package_prefix()
     path = prefix / 'lib' / PACKAGE / name
@@ -200,11 +208,12 @@ def _needs_quotes(text):
 
 
 class NodeProcess:
-    """A child process running an installed executable (or a given command), as a context manager.
+    """
+    A child process running an installed executable (or a given command), as a context manager.
 
     The child runs ``<lib>/<exe> [args] --ros-args -r __ns:=NS -r __node:=NAME -p k:=v ...
-    [ros_args]`` in its own session (process group) with the isolated environment, stdout and stderr
-    going to one temp file. Leaving the ``with`` block stops the group (:meth:`stop`).
+    [ros_args]`` in its own session (process group) with the isolated environment, stdout and
+    stderr going to one temp file. Leaving the ``with`` block stops the group (:meth:`stop`).
 
     Parameters
     ----------
@@ -221,6 +230,7 @@ class NodeProcess:
         Remap the node namespace (``__ns``) and name (``__node``).
     env : dict or None
         Extra environment variables for the child (on top of the isolated environment).
+
     """
 
     def __init__(self, exe, args=(), ros_args=(), params=None, namespace=None, name=None,
@@ -303,12 +313,14 @@ class NodeProcess:
                 self.output()[-8000:]))
 
     def wait(self, timeout=60):
-        """Wait for the child to exit by itself and return its exit status.
+        """
+        Wait for the child to exit by itself and return its exit status.
 
         Raises
         ------
         AssertionError
             If it is still running after ``timeout`` seconds (the group is then stopped).
+
         """
         try:
             return self.proc.wait(timeout)
@@ -328,12 +340,14 @@ class NodeProcess:
         return True
 
     def stop(self, sig=signal.SIGINT, timeout=10):
-        """Send ``sig`` to the child's process group, wait, then SIGKILL what is left.
+        """
+        Send ``sig`` to the child's process group, wait, then SIGKILL what is left.
 
         Returns
         -------
         int or None
             The child's exit status.
+
         """
         if self.proc is None:
             return None
@@ -388,7 +402,8 @@ def _python_value(value):
 
 
 class Probe:
-    """A test's own rclpy node, spun by an executor in a daemon thread.
+    """
+    A test's own rclpy node, spun by an executor in a daemon thread.
 
     Parameters
     ----------
@@ -396,6 +411,7 @@ class Probe:
         Node name prefix (a unique suffix is added).
     context : rclpy.context.Context or None
         The rclpy context (default: the global one, initialised by the ``ros_env`` fixture).
+
     """
 
     _count = 0
@@ -424,7 +440,8 @@ class Probe:
             pass
 
     def collect(self, topic, msg_type, qos=10):
-        """Subscribe to ``topic`` and return the list that received messages are appended to.
+        """
+        Subscribe to ``topic`` and return the list that received messages are appended to.
 
         Parameters
         ----------
@@ -439,6 +456,7 @@ class Probe:
         -------
         list
             Messages in arrival order; appended from the spin thread (list.append is atomic).
+
         """
         received = []
         sub = self.node.create_subscription(msg_type, topic, received.append, qos)
@@ -451,7 +469,8 @@ class Probe:
         return self.node.create_publisher(msg_type, topic, qos)
 
     def wait_for(self, predicate, timeout=15.0, what=None, alive=()):
-        """Wait until ``predicate()`` is truthy and return its value.
+        """
+        Wait until ``predicate()`` is truthy and return its value.
 
         Parameters
         ----------
@@ -469,6 +488,7 @@ class Probe:
         ------
         AssertionError
             On timeout (naming ``what``) or when a process in ``alive`` exited.
+
         """
         what = what or getattr(predicate, '__name__', repr(predicate))
         deadline = time.monotonic() + timeout
@@ -501,12 +521,14 @@ class Probe:
             return self._clients[key]
 
     def call(self, srv_type, name, request, timeout=10.0):
-        """Call service ``name`` with ``request`` and return the response.
+        """
+        Call service ``name`` with ``request`` and return the response.
 
         Raises
         ------
         AssertionError
             If the service does not appear or answer within ``timeout`` seconds.
+
         """
         deadline = time.monotonic() + timeout
         client = self._client(srv_type, name)
@@ -526,7 +548,7 @@ class Probe:
 
     @staticmethod
     def _service(node, service):
-        """Return the name of a node's parameter service, e.g. ``/robot1/controller/set_parameters``."""
+        """Return a node's parameter service name, e.g. ``/robot1/controller/set_parameters``."""
         return node.rstrip('/') + '/' + service
 
     def _parameter_values(self, node, names, timeout):
@@ -537,12 +559,14 @@ class Probe:
         return list(response.values)
 
     def get_parameters(self, node, names, timeout=10.0):
-        """Get parameters of ``node`` (its name, with namespace if any) through its service.
+        """
+        Get parameters of ``node`` (its name, with namespace if any) through its service.
 
         Returns
         -------
         dict
             Parameter name to Python value (None if the node does not have it).
+
         """
         names = list(names)
         values = self._parameter_values(node, names, timeout)
@@ -552,7 +576,8 @@ class Probe:
         return {n: None if v is None else _python_value(v) for n, v in zip(names, values)}
 
     def set_parameters(self, node, values, timeout=10.0):
-        """Set parameters of ``node`` through its ``set_parameters`` service (as ``ros2 param set``).
+        """
+        Set parameters of ``node`` through its ``set_parameters`` service (as ``ros2 param set``).
 
         Parameters
         ----------
@@ -562,11 +587,14 @@ class Probe:
             Name to value; types follow the Python values (float -> double, list of float ->
             double array). An empty list takes the type of the parameter's current value.
             An ``rclpy.parameter.Parameter`` value is sent as it is.
+        timeout : float
+            Seconds to wait for the service and for its answer.
 
         Returns
         -------
         list of rcl_interfaces.msg.SetParametersResult
             One per parameter, in order: ``successful`` and ``reason``.
+
         """
         from rclpy.parameter import Parameter
         from rcl_interfaces.srv import SetParameters
