@@ -23,7 +23,7 @@ from std_srvs.srv import SetBool, Trigger
 
 from gradnmpc_ros import GradientNMPC, get_model
 from gradnmpc_ros.ros import conversions
-from gradnmpc_ros.ros.params import CONTROLLER_PARAMS, Param, ParamTable
+from gradnmpc_ros.ros.params import CONTROLLER_PARAMS
 
 # The safety rules live in a small rclpy-free class so that it can move into the core.
 WATCHDOG_RULES = (
@@ -150,20 +150,6 @@ class StateWatchdog:
         return self._problem
 
 
-# Entries the controller needs that are not (yet) in the shared table; declared only when the
-# shared table lacks them, so they move there without a change here.
-_EXTRA_PARAMS = (
-    Param('tick_on_state', 'bool', False,
-          'tick when a state message arrives instead of on the timer: every state is answered '
-          'exactly once with the command computed from it (use with the simulator in '
-          'lockstep); false = tick on a timer of period ts on the node clock', read_only=True),
-    Param('sigma_min_warn', 'double', 1e-6,
-          '/diagnostics warns when sigma_min(D_k) falls below this (near-singular gradient '
-          'matrix, Wen & Jung Sec. II.B); 0 disables the warning', min=0.0),
-)
-EXTRA_PARAMS = ParamTable('controller', tuple(
-    p for p in _EXTRA_PARAMS if p.name not in CONTROLLER_PARAMS.by_name))
-
 # Applied through the core's setters at the next tick (the others are read-only or node-level).
 CORE_PARAMETERS = ('horizon', 'u_max', 'goal', 'h0', 'h_min', 'error_tolerance', 'refinement')
 METRICS = ('predicted_error', 'predicted_error_before', 'state_error', 'step_size', 'sigma_min',
@@ -244,11 +230,9 @@ class ControllerNode(Node):
     def __init__(self, **kwargs):
         super().__init__('controller', **kwargs)
         values = CONTROLLER_PARAMS.declare(self)
-        values.update(EXTRA_PARAMS.declare(self))
         self._model = get_model(values['model'], ts=values['ts'])
         self._dims = {'n': self._model.state_dim, 'm': self._model.input_dim}
-        problem = (CONTROLLER_PARAMS.check_values(values, self._dims, self._check_combination)
-                   or EXTRA_PARAMS.check_values(values, self._dims))
+        problem = CONTROLLER_PARAMS.check_values(values, self._dims, self._check_combination)
         if problem is not None:
             raise ValueError(f'bad controller parameters: {problem}')
         self._ts = float(values['ts'])
@@ -292,8 +276,6 @@ class ControllerNode(Node):
 
         CONTROLLER_PARAMS.install(self, lambda: CONTROLLER_PARAMS.values(self), self._dims,
                                   self._check_combination)
-        if EXTRA_PARAMS.params:
-            EXTRA_PARAMS.install(self, lambda: EXTRA_PARAMS.values(self), self._dims)
         self.add_post_set_parameters_callback(self._after_set_parameters)
 
         if not self._tick_on_state:
