@@ -1,0 +1,344 @@
+"""The simulator node `sim`: steps a model of the core and talks to the controller over topics.
+
+Run it (after ``colcon build`` and ``source install/setup.bash``)::
+
+    ros2 run gradnmpc_ros sim --ros-args -p model:=unicycle -p ts:=0.01 -p x0:='[0.0, 5.0, 0.0]'
+    ros2 run gradnmpc_ros sim --ros-args --params-file config/unicycle.yaml -p lockstep:=true
+    ros2 run gradnmpc_ros sim --ros-args -r __ns:=/robot1 -p model:=grimm -p process_noise:=0.1
+
+Interface (all names relative, so a namespace or a remap moves them):
+
+* publishes ``state`` (sensor_msgs/JointState: name = state labels, position = x, stamp =
+  simulated time), for the unicycle also ``odom`` (nav_msgs/Odometry, ``odom`` -> ``base_link``),
+  and ``/clock`` in lockstep (or with ``publish_clock``);
+* subscribes ``cmd`` (std_msgs/Float64MultiArray, u) and for the unicycle ``cmd_vel``
+  (geometry_msgs/TwistStamped, or Twist when ``stamped_cmd_vel`` is false);
+* services ``~/reset`` (std_srvs/Trigger) and topic ``~/set_state`` (Float64MultiArray).
+
+Rules for input, in one place (:meth:`Simulator._input`): a malformed command (wrong length,
+non-finite) is dropped with a throttled warning and never applied; the latest valid command is
+held; after ``cmd_timeout`` simulated seconds without one the input is u_d (zero), 0 disables.
+
+Time: in lockstep or with ``publish_clock`` the simulated time is ``k * ts`` from 0 (published on
+/clock, stamps follow it, it keeps running through a reset); otherwise stamps are the node clock.
+
+Modes:
+
+* real time: a timer of period ``ts`` on the node clock steps with the current input, then
+  publishes the new state;
+* lockstep: state k is published, the first valid command received after it is u_k, and
+  x_{k+1} = Plant.step(u_k) is published at once; so with one command per state the run is the
+  core's ``closed_loop`` exactly. If no command comes within ``lockstep_timeout`` wall seconds
+  the step is taken with the held input (warning). Until the first command ever arrives, state
+  0 is re-published every ``REPUBLISH_PERIOD`` wall seconds so that a late controller gets it.
+
+Parameters ``model``, ``ts``, ``integrator``, ``substeps``, ``lockstep``, ``publish_clock`` and
+``stamped_cmd_vel`` are read-only (they fix the plant and the topic types); the others apply
+live: ``process_noise``, ``cmd_timeout``, ``lockstep_timeout`` and the frames at the next step,
+``x0`` and ``seed`` at the next reset.
+"""
+
+import sys
+import time
+
+from geometry_msgs.msg import Twist
+from geometry_msgs.msg import TwistStamped
+from gradnmpc_ros import get_model
+from gradnmpc_ros import PAPER_EXAMPLES
+from gradnmpc_ros import Plant
+from gradnmpc_ros.ros import conversions
+from gradnmpc_ros.ros.params import SIM_PARAMS
+from nav_msgs.msg import Odometry
+import numpy as np
+import rclpy
+from rclpy.clock import Clock
+from rclpy.clock import ClockType
+from rclpy.exceptions import ParameterException
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock as ClockMsg
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+from std_srvs.srv import Trigger
+
+__all__ = ['Simulator', 'ConfigurationError', 'main', 'REPUBLISH_PERIOD']
+
+# Wall seconds between re-publications of state 0 in lockstep until the first command arrives.
+REPUBLISH_PERIOD = 0.5
+# Wall seconds between repeats of the same warning.
+WARN_PERIOD = 2.0
+_NS = 1_000_000_000
+
+
+class ConfigurationError(ValueError):
+    """The start-up parameters cannot make a simulator (the message names the parameter)."""
+
+
+class Simulator(Node):
+    """Simulate one model of the core as a ROS node (see the module docstring).
+
+    Parameters
+    ----------
+    **kwargs
+        Passed to :class:`rclpy.node.Node` (e.g. ``parameter_overrides``, ``namespace``).
+
+    Raises
+    ------
+    ConfigurationError
+        A start-up parameter is invalid (unknown model, x0 of the wrong length, ...).
+    """
+
+    def __init__(self, **kwargs):
+        super().__init__('sim', **kwargs)
+        try:
+            values = SIM_PARAMS.declare(self)
+        except ParameterException as error:
+            raise ConfigurationError(str(error)) from None
+        try:
+            self._model = get_model(values['model'], ts=values['ts'])
+        except Exception as error:  # a user import string can fail in any way
+            raise ConfigurationError(f"model: cannot load {values['model']!r}: {error}") from None
+        model = self._model
+        self._dims = {'n': model.state_dim, 'm': model.input_dim}
+        reason = SIM_PARAMS.check_values(values, self._dims, self._check_combination)
+        if reason is not None:
+            raise ConfigurationError(reason)
+        self._values = values
+        self._ts_ns = int(round(values['ts'] * _NS))
+        self._lockstep = values['lockstep']
+        self._sim_clock = self._lockstep or values['publish_clock']
+        self._unicycle = model.name == 'unicycle'
+        self._u_d = np.asarray(model.equilibrium_input, dtype=float)
+        try:
+            self._plant = Plant(model, self._initial_state(values['x0']), values['integrator'],
+                                values['substeps'], values['process_noise'], values['seed'])
+        except ValueError as error:
+            raise ConfigurationError(str(error)) from None
+        self._k = 0                      # steps taken; simulated time is k * ts
+        self._u_applied = self._u_d.copy()
+        self._u_held = None              # latest valid command
+        self._u_received_ns = None       # when it arrived [ns, see _now_ns]
+        self._stale = False              # the held command timed out (warned once)
+        self._started = False            # lockstep: a first command has arrived
+        self._published_wall = 0.0       # lockstep: wall time of the last state publication
+        self._last_warn = {}
+
+        self._state_pub = self.create_publisher(JointState, 'state', 10)
+        self._odom_pub = self.create_publisher(Odometry, 'odom', 10) if self._unicycle else None
+        self._clock_pub = (self.create_publisher(ClockMsg, '/clock', 10)
+                           if self._sim_clock else None)
+        self._cmd_sub = self.create_subscription(Float64MultiArray, 'cmd', self._on_cmd, 10)
+        if self._unicycle:
+            twist = TwistStamped if values['stamped_cmd_vel'] else Twist
+            self.create_subscription(twist, 'cmd_vel', self._on_cmd_vel, 10)
+        self.create_service(Trigger, '~/reset', self._on_reset)
+        self.create_subscription(Float64MultiArray, '~/set_state', self._on_set_state, 10)
+
+        SIM_PARAMS.install(self, lambda: dict(self._values), self._dims, self._check_combination)
+        self.add_post_set_parameters_callback(self._after_set_parameters)
+
+        if self._lockstep:
+            self._wall = Clock(clock_type=ClockType.STEADY_TIME)
+            self.create_timer(0.05, self._lockstep_watch, clock=self._wall)
+        else:
+            self.create_timer(values['ts'], self._tick)
+        self._publish()
+        mode = 'lockstep' if self._lockstep else f'real time at {1.0 / values["ts"]:g} Hz'
+        self.get_logger().info(
+            f'{model.name} ({values["integrator"]}), {mode}, x0 = '
+            f'{np.array2string(self._plant.state, precision=6)}')
+
+    # -- configuration -------------------------------------------------------------------------
+
+    def _initial_state(self, x0):
+        """Return the start state: ``x0``, or the paper example's, or zeros."""
+        if len(x0):
+            return np.asarray(x0, dtype=float)
+        example = PAPER_EXAMPLES.get(self._model.name)
+        if example is not None:
+            return np.asarray(example.x0, dtype=float)
+        return np.zeros(self._model.state_dim)
+
+    def _check_combination(self, values):
+        """Cross-parameter rules that need the model; return the refusal reason or None."""
+        if values['integrator'] == 'rk4' and not self._model.has_continuous:
+            return (f"integrator: 'rk4' needs a continuous-time model, {self._model.name} is "
+                    "discrete (got 'rk4')")
+        if len(values['x0']):
+            try:
+                x0 = self._model.check_state(values['x0'], what='x0')
+            except ValueError as error:
+                return f'x0: {error}'
+            if not self._model.in_domain(x0):
+                return f'x0: outside the {self._model.name} domain (got {list(values["x0"])})'
+        return None
+
+    def _after_set_parameters(self, parameters):
+        """Apply accepted live changes (validation already passed)."""
+        for param in parameters:
+            if param.name not in SIM_PARAMS.by_name:
+                continue
+            self._values = SIM_PARAMS.values(self)
+            if param.name == 'process_noise':
+                self._plant.process_noise = self._values['process_noise']
+        self.get_logger().info('parameters set: ' + ', '.join(
+            f'{p.name}={p.value!r}' for p in parameters))
+
+    # -- time and input ------------------------------------------------------------------------
+
+    def _now_ns(self):
+        """Return the current time [ns]: simulated (k * ts) or the node clock."""
+        if self._sim_clock:
+            return self._k * self._ts_ns
+        return self.get_clock().now().nanoseconds
+
+    def _warn(self, key, text):
+        """Log a warning at most once per WARN_PERIOD wall seconds for each key."""
+        now = time.monotonic()
+        if now - self._last_warn.get(key, -1e9) >= WARN_PERIOD:
+            self._last_warn[key] = now
+            self.get_logger().warning(text)
+
+    def _input(self):
+        """Return the input to apply now: the held command, or u_d if none or too old."""
+        if self._u_held is None:
+            return self._u_d
+        timeout = self._values['cmd_timeout']
+        if timeout > 0.0 and self._now_ns() - self._u_received_ns > timeout * _NS:
+            if not self._stale:
+                self._stale = True
+                self.get_logger().warning(
+                    f'no command for {timeout:g} s (cmd_timeout): applying u_d '
+                    f'{self._u_d.tolist()}')
+            return self._u_d
+        return self._u_held
+
+    def _accept(self, u):
+        """Take a valid command: hold it and, in lockstep, step if it answers the state."""
+        self._u_held = u
+        self._u_received_ns = self._now_ns()
+        if self._stale:
+            self._stale = False
+            self.get_logger().info('commands are back')
+        if self._lockstep:
+            # State k was published when the previous command arrived (or at the start), so
+            # this command is u_k: one step per command.
+            self._started = True
+            self._step_and_publish(u)
+
+    def _on_cmd(self, msg):
+        """Take u from std_msgs/Float64MultiArray (dropped with a warning if malformed)."""
+        try:
+            u = conversions.from_float64_array(msg, self._model.input_dim, 'cmd')
+            u = self._model.check_input(u, what='cmd')
+        except ValueError as error:
+            self._warn('cmd', f'dropped a malformed command: {error}')
+            return
+        self._accept(u)
+
+    def _on_cmd_vel(self, msg):
+        """Take the unicycle's (v, omega) from cmd_vel (linear.x, angular.z)."""
+        try:
+            u = conversions.twist_to_input(msg)
+        except ValueError as error:
+            self._warn('cmd_vel', f'dropped a malformed cmd_vel: {error}')
+            return
+        self._accept(u)
+
+    # -- stepping ------------------------------------------------------------------------------
+
+    def _step(self, u):
+        """Advance the plant one sampling period with input ``u``."""
+        before = self._plant.state
+        x = self._plant.step(u)
+        self._k += 1
+        self._u_applied = np.asarray(u, dtype=float).copy()
+        if not np.all(np.isfinite(x)):
+            self._plant.set_state(before)
+            self._warn('diverged', f'the step from {before.tolist()} with u = {list(u)} gave a '
+                                   'non-finite state: holding the last finite state')
+
+    def _publish(self):
+        """Publish /clock (if simulated), the state and, for the unicycle, odom."""
+        stamp = self._now_ns()
+        x = self._plant.state
+        if self._clock_pub is not None:
+            self._clock_pub.publish(conversions.clock_message(stamp))
+        self._state_pub.publish(conversions.to_joint_state(x, self._model.state_labels, stamp))
+        if self._odom_pub is not None:
+            self._odom_pub.publish(conversions.to_odometry(
+                x, stamp, self._u_applied, self._values['odom_frame'],
+                self._values['base_frame']))
+        self._published_wall = time.monotonic()
+
+    def _step_and_publish(self, u):
+        """Lockstep: x_{k+1} = Plant.step(u_k), then publish it (it awaits its own answer)."""
+        self._step(u)
+        self._publish()
+
+    def _tick(self):
+        """Real-time timer: step with the current input, publish the new state."""
+        self._step(self._input())
+        self._publish()
+
+    def _lockstep_watch(self):
+        """Lockstep, on the wall clock: re-publish state 0 until started, or time a step out."""
+        waited = time.monotonic() - self._published_wall
+        if not self._started:
+            if waited >= REPUBLISH_PERIOD and self._state_pub.get_subscription_count() > 0:
+                self._publish()
+            return
+        timeout = self._values['lockstep_timeout']
+        if timeout > 0.0 and waited >= timeout:
+            u = self._input()
+            self._warn('lockstep', f'lockstep: no command for step {self._k} within '
+                                   f'{timeout:g} s (wall): stepping with {u.tolist()}')
+            self._step_and_publish(u)
+
+    # -- services ------------------------------------------------------------------------------
+
+    def _on_reset(self, request, response):
+        """Go back to x0 (the parameter's current value), re-seed the noise, drop the command."""
+        self._plant.seed = self._values['seed']
+        x = self._plant.reset(self._initial_state(self._values['x0']))
+        self._u_held = None
+        self._u_applied = self._u_d.copy()
+        self._publish()
+        response.success = True
+        response.message = f'reset to x0 = {x.tolist()} (seed {self._values["seed"]})'
+        self.get_logger().info(response.message)
+        return response
+
+    def _on_set_state(self, msg):
+        """Put the plant at the received state (validated; a bad one is refused with a log)."""
+        try:
+            x = conversions.from_float64_array(msg, self._model.state_dim, 'set_state')
+            x = self._model.check_state(x, what='set_state')
+            if not self._model.in_domain(x):
+                raise ValueError(f'set_state: {x.tolist()} is outside the {self._model.name} '
+                                 'domain')
+        except ValueError as error:
+            self.get_logger().warning(f'refused: {error}')
+            return
+        self._plant.set_state(x)
+        self._publish()
+        self.get_logger().info(f'state set to {x.tolist()}')
+
+
+def main(args=None):
+    """Run the `sim` node until interrupted; exit 2 on a bad configuration."""
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = Simulator()
+        rclpy.spin(node)
+    except ConfigurationError as error:
+        print(f'sim: bad configuration: {error}', file=sys.stderr)
+        return 2
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
