@@ -1,0 +1,411 @@
+"""Run one example end to end: simulator, controller and recorder, then a one-screen summary.
+
+    experiment config/unicycle.yaml                 # real time, recorded to runs/
+    experiment config/unicycle.yaml --lockstep --no-record --tolerance 1e-3
+
+The three nodes run as separate processes (the installed executables, found through the ament
+index the way ``ros2 run`` finds them), each in its own process group with the config as
+``--params-file``. A small watcher node follows ``state``, the command and the controller's
+``~/compute_time`` and stops the run when the state error |x - x_d| has stayed below the
+tolerance for ``settle_time`` simulated seconds, or when ``max_time`` simulated seconds passed.
+The recorder is stopped last, with SIGINT, so it finalizes its file.
+
+Exit status: 0 converged, 1 not converged (or a node failed), 2 bad config or missing executable.
+"""
+
+import argparse
+import datetime
+import math
+import os
+import pathlib
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+
+import numpy as np
+import yaml
+
+from gradnmpc_ros import get_model
+
+PACKAGE = 'gradnmpc_ros'
+EXIT_CONVERGED, EXIT_NOT_CONVERGED, EXIT_BAD_CONFIG = 0, 1, 2
+EXPERIMENT_DEFAULTS = {'tolerance': 0.01, 'settle_time': 0.5, 'max_time': 30.0,
+                       'startup_timeout': 30.0, 'stall_timeout': 10.0}
+
+
+class ConfigError(ValueError):
+    """A config file that cannot drive an experiment (the message names the problem)."""
+
+
+class Config:
+    """The parts of a params file an experiment needs.
+
+    Parameters
+    ----------
+    path : path-like
+        ROS params file with ``/**/sim``, ``/**/controller`` and ``experiment`` sections.
+
+    Raises
+    ------
+    ConfigError
+        Missing file, not YAML, a missing section, or a value the shared table refuses.
+    """
+
+    def __init__(self, path):
+        from gradnmpc_ros.ros.params import CONTROLLER_PARAMS, SIM_PARAMS
+        self.path = pathlib.Path(path)
+        if not self.path.is_file():
+            raise ConfigError(f'{self.path}: no such file')
+        try:
+            data = yaml.safe_load(self.path.read_text())
+        except yaml.YAMLError as error:
+            raise ConfigError(f'{self.path}: not valid YAML ({error})') from None
+        if not isinstance(data, dict):
+            raise ConfigError(f'{self.path}: expected a mapping of node sections')
+        self.sim = self._section(data, 'sim', SIM_PARAMS)
+        self.controller = self._section(data, 'controller', CONTROLLER_PARAMS)
+        extra = data.get('experiment', {}) or {}
+        extra = extra.get('ros__parameters', extra) if isinstance(extra, dict) else None
+        if not isinstance(extra, dict):
+            raise ConfigError(f'{self.path}: the experiment section must be a mapping')
+        unknown = sorted(set(extra) - set(EXPERIMENT_DEFAULTS))
+        if unknown:
+            raise ConfigError(f'{self.path}: unknown experiment keys {unknown} '
+                              f'(known: {sorted(EXPERIMENT_DEFAULTS)})')
+        self.experiment = {**EXPERIMENT_DEFAULTS, **extra}
+        for key, value in self.experiment.items():
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not value > 0:
+                raise ConfigError(f'{self.path}: experiment {key} must be a number > 0 '
+                                  f'(got {value!r})')
+        if self.sim['model'] != self.controller['model']:
+            raise ConfigError(f"{self.path}: sim model {self.sim['model']!r} and controller "
+                              f"model {self.controller['model']!r} differ")
+        try:
+            self.model = get_model(self.controller['model'], ts=self.controller['ts'])
+        except ValueError as error:
+            raise ConfigError(f'{self.path}: {error}') from None
+        dims = {'n': self.model.state_dim, 'm': self.model.input_dim}
+        for name, table, values in (('sim', SIM_PARAMS, self.sim),
+                                    ('controller', CONTROLLER_PARAMS, self.controller)):
+            problem = table.check_values(values, dims)
+            if problem is not None:
+                raise ConfigError(f'{self.path}: {name}: {problem}')
+        goal = self.controller['goal']
+        self.goal = np.asarray(goal, dtype=float) if goal else self.model.default_goal
+
+    def _section(self, data, node, table):
+        """Merge the node's sections (``/**/node``, ``node``, ...) over the table defaults."""
+        values = table.defaults()
+        found = False
+        for key, section in data.items():
+            if str(key).rstrip('/').split('/')[-1] != node:
+                continue
+            params = (section or {}).get('ros__parameters') if isinstance(section, dict) else None
+            if not isinstance(params, dict):
+                raise ConfigError(f'{self.path}: section {key!r} has no ros__parameters mapping')
+            found = True
+            for name, value in params.items():
+                if name == 'use_sim_time':
+                    continue
+                if name not in table.by_name:
+                    raise ConfigError(f'{self.path}: {key}: unknown parameter {name!r}')
+                values[name] = _plain_value(table[name].type, value)
+        if not found:
+            raise ConfigError(f'{self.path}: no /**/{node} section')
+        return values
+
+
+def _plain_value(kind, value):
+    """Bring a YAML value to the table's type where YAML is lenient (1 for 1.0, [] untyped)."""
+    def number(item):
+        if isinstance(item, int) and not isinstance(item, bool):
+            return float(item)
+        return item
+    if kind == 'double':
+        return number(value)
+    if kind == 'double_array' and isinstance(value, list):
+        return [number(item) for item in value]
+    return value
+
+
+def package_prefix(env=None):
+    """Return the AMENT_PREFIX_PATH entry that holds the package marker, as ros2 run does."""
+    env = os.environ if env is None else env
+    for prefix in env.get('AMENT_PREFIX_PATH', '').split(os.pathsep):
+        marker = pathlib.Path(prefix, 'share', 'ament_index', 'resource_index', 'packages',
+                              PACKAGE)
+        if prefix and marker.is_file():
+            return pathlib.Path(prefix)
+    raise FileNotFoundError(f'package {PACKAGE} not found on AMENT_PREFIX_PATH (build it and '
+                            'source install/setup.bash)')
+
+
+def executable(name, env=None):
+    """Return ``<prefix>/lib/gradnmpc_ros/<name>`` (FileNotFoundError naming it if missing)."""
+    path = package_prefix(env) / 'lib' / PACKAGE / name
+    if not os.access(path, os.X_OK):
+        raise FileNotFoundError(f'executable {path} is missing (rebuild the package)')
+    return path
+
+
+class Child:
+    """One node process in its own process group, its output in a log file."""
+
+    def __init__(self, name, argv, log_dir):
+        self.name = name
+        self.log_path = pathlib.Path(log_dir, f'{name}.log')
+        self._log = open(self.log_path, 'wb')
+        self.process = subprocess.Popen([str(a) for a in argv], stdout=self._log,
+                                        stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+                                        start_new_session=True)
+
+    def alive(self):
+        """Whether the process still runs."""
+        return self.process.poll() is None
+
+    def stop(self, timeout=10.0):
+        """SIGINT the group, wait, then SIGKILL; return the exit code."""
+        if self.alive():
+            self._signal(signal.SIGINT)
+            try:
+                self.process.wait(timeout)
+            except subprocess.TimeoutExpired:
+                self._signal(signal.SIGKILL)
+                self.process.wait(5.0)
+        self._log.close()
+        return self.process.returncode
+
+    def _signal(self, sig):
+        try:
+            os.killpg(self.process.pid, sig)
+        except ProcessLookupError:
+            pass
+
+    def tail(self, lines=5):
+        """The last lines of the process output."""
+        try:
+            text = self.log_path.read_text(errors='replace').splitlines()
+        except OSError:
+            return ''
+        return '\n'.join(text[-lines:])
+
+
+class Watch:
+    """What the watcher saw: state errors by simulated time, commands, compute times."""
+
+    def __init__(self, goal, ts, tolerance, settle_time):
+        self.goal = np.asarray(goal, dtype=float)
+        self.ts = float(ts)
+        self.tolerance = float(tolerance)
+        self.settle_time = float(settle_time)
+        self.time = None
+        self.error = math.nan
+        self.states = 0
+        self.below_since = None
+        self.max_input = 0.0
+        self.compute_times = []
+        self.last_state_wall = None
+
+    def on_state(self, stamp_s, x):
+        """Record a state at simulated time ``stamp_s`` [s]."""
+        self.states += 1
+        self.last_state_wall = time.monotonic()
+        self.time = stamp_s
+        self.error = float(np.linalg.norm(np.asarray(x, dtype=float) - self.goal))
+        if self.error < self.tolerance:
+            if self.below_since is None:
+                self.below_since = stamp_s
+        else:
+            self.below_since = None
+
+    def on_input(self, u):
+        """Record a command."""
+        if len(u):
+            self.max_input = max(self.max_input, float(np.max(np.abs(u))))
+
+    @property
+    def converged(self):
+        """The error has stayed below the tolerance for ``settle_time``."""
+        return (self.below_since is not None
+                and self.time - self.below_since >= self.settle_time - 1e-9)
+
+
+def _watcher(watch, interface, stamped):
+    """Make the rclpy node that feeds ``watch`` (imported lazily: no rclpy at import)."""
+    from geometry_msgs.msg import Twist, TwistStamped
+    from rclpy.node import Node
+    from rclpy.qos import QoSProfile
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64, Float64MultiArray
+
+    from gradnmpc_ros.ros import conversions
+
+    node = Node('experiment', start_parameter_services=False)
+    qos = QoSProfile(depth=1000)
+
+    def on_state(msg):
+        watch.on_state(conversions.stamp_to_ns(msg.header.stamp) * 1e-9, msg.position)
+
+    node.create_subscription(JointState, 'state', on_state, qos)
+    if interface == 'diff_drive':
+        node.create_subscription(TwistStamped if stamped else Twist, 'cmd_vel',
+                                 lambda m: watch.on_input(conversions.twist_to_input(m)), qos)
+    else:
+        node.create_subscription(Float64MultiArray, 'cmd',
+                                 lambda m: watch.on_input(list(m.data)), qos)
+    node.create_subscription(Float64, '/controller/compute_time',
+                             lambda m: watch.compute_times.append(m.data), qos)
+    return node
+
+
+def default_output(config_path, output=None, now=None):
+    """Where the recording goes: ``output`` if it names an .mcap, else DIR/<stem>-<time>.mcap."""
+    now = now or datetime.datetime.now()
+    name = f'{pathlib.Path(config_path).stem}-{now:%Y%m%d-%H%M%S}.mcap'
+    if output is None:
+        return pathlib.Path('runs') / name
+    output = pathlib.Path(output)
+    return output if output.suffix == '.mcap' else output / name
+
+
+def summary(config, mode, watch, converged, log_path, reason):
+    """Format the one-screen summary."""
+    ctrl = config.controller
+    times = np.asarray(watch.compute_times, dtype=float) * 1e3
+    conv_time = watch.below_since if converged else None
+    lines = [
+        f'experiment {config.path.name}: {"CONVERGED" if converged else "NOT CONVERGED"}'
+        + ('' if converged else f' ({reason})'),
+        f'  model            {config.model.name} (n={config.model.state_dim}, '
+        f'm={config.model.input_dim}), ts {ctrl["ts"]:g} s, {mode}',
+        f'  horizon M        {ctrl["horizon"]}',
+        f'  u_max            {ctrl["u_max"] or "unconstrained"}',
+        f'  tolerance        |x - x_d| < {watch.tolerance:g} for {watch.settle_time:g} s',
+        '  convergence      ' + ('-' if conv_time is None else
+                                 f'tick {int(round(conv_time / watch.ts))}, t = {conv_time:.2f} s'),
+        f'  final error      {watch.error:.3g} at t = {(watch.time or 0.0):.2f} s '
+        f'({watch.states} states seen)',
+        f'  max |u|          {watch.max_input:.4g}',
+        '  tick compute     ' + (f'mean {times.mean():.3f} ms, p99 {np.percentile(times, 99):.3f}'
+                                 f' ms over {times.size} ticks' if times.size else '-'),
+        f'  log              {log_path or "not recorded"}',
+    ]
+    return '\n'.join(lines)
+
+
+def run(config, mode, record_path, work_dir, out=sys.stdout):
+    """Bring the nodes up, watch until convergence or the limit, stop them; return the exit code."""
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+
+    lockstep = mode == 'lockstep'
+    exp = config.experiment
+    params = ['--ros-args', '--params-file', config.path.resolve()]
+    sim_args = params + ['-p', f'lockstep:={str(lockstep).lower()}']
+    ctrl_args = params + ['-p', f'tick_on_state:={str(lockstep).lower()}']
+    exes = {name: executable(name) for name in ('sim', 'controller')
+            + (('record',) if record_path else ())}
+    watch = Watch(config.goal, config.controller['ts'], exp['tolerance'], exp['settle_time'])
+    rclpy.init(args=[])
+    node = _watcher(watch, config.controller['interface'], config.controller['stamped_cmd_vel'])
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    children = {}
+    reason = 'time limit'
+    converged = False
+    try:
+        def wait(predicate, timeout, what):
+            deadline = time.monotonic() + timeout
+            while not predicate():
+                for child in children.values():
+                    if not child.alive():
+                        raise RuntimeError(f'{child.name} exited ({child.process.returncode}): '
+                                           f'{child.tail()}')
+                if time.monotonic() > deadline:
+                    raise RuntimeError(f'timed out waiting for {what}')
+                executor.spin_once(timeout_sec=0.05)
+
+        cmd_topic = 'cmd_vel' if config.controller['interface'] == 'diff_drive' else 'cmd'
+        children['controller'] = Child('controller', [exes['controller']] + ctrl_args, work_dir)
+        wait(lambda: node.count_publishers(cmd_topic) > 0, exp['startup_timeout'],
+             'the controller')
+        if record_path:
+            record_path.parent.mkdir(parents=True, exist_ok=True)
+            children['recorder'] = Child('recorder', [exes['record'], '--output', record_path,
+                                                      '--ros-args', '-r', '__node:=recorder'],
+                                         work_dir)
+            wait(lambda: 'recorder' in node.get_node_names(), exp['startup_timeout'],
+                 'the recorder')
+        children['sim'] = Child('sim', [exes['sim']] + sim_args, work_dir)
+        wait(lambda: watch.states > 0, exp['startup_timeout'], 'the first state')
+        while True:
+            executor.spin_once(timeout_sec=0.05)
+            if watch.converged:
+                converged, reason = True, ''
+                break
+            if watch.time is not None and watch.time >= exp['max_time']:
+                reason = f'time limit {exp["max_time"]:g} s reached'
+                break
+            if time.monotonic() - watch.last_state_wall > exp['stall_timeout']:
+                reason = f'no state for {exp["stall_timeout"]:g} s'
+                break
+            dead = [c for c in children.values() if not c.alive()]
+            if dead:
+                reason = f'{dead[0].name} exited ({dead[0].process.returncode}): {dead[0].tail()}'
+                break
+    except RuntimeError as error:
+        reason = str(error)
+    except KeyboardInterrupt:
+        reason = 'interrupted'
+    finally:
+        for name in ('sim', 'controller', 'recorder'):
+            if name in children:
+                children[name].stop()
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown()
+    print(summary(config, mode, watch, converged, record_path, reason), file=out)
+    return EXIT_CONVERGED if converged else EXIT_NOT_CONVERGED
+
+
+def main(argv=None):
+    """Parse the command line, run the experiment and exit with its status."""
+    parser = argparse.ArgumentParser(prog='experiment', description=__doc__.split('\n')[0])
+    parser.add_argument('config', help='params file (e.g. config/unicycle.yaml)')
+    parser.add_argument('--output', help='recording: an .mcap path, or a directory '
+                        '(default runs/<config-stem>-<timestamp>.mcap)')
+    parser.add_argument('--no-record', action='store_true', help='run without the recorder')
+    parser.add_argument('--duration', type=float,
+                        help='time limit [simulated s] (default: the config\'s max_time)')
+    parser.add_argument('--tolerance', type=float,
+                        help='state error |x - x_d| that counts as converged')
+    mode = parser.add_mutually_exclusive_group()
+    mode.add_argument('--lockstep', dest='mode', action='store_const', const='lockstep',
+                      help='simulator steps when the command arrives (deterministic, fast)')
+    mode.add_argument('--realtime', dest='mode', action='store_const', const='real time',
+                      help='simulator steps on a timer at 1/ts (default unless the config '
+                      'sets lockstep)')
+    args = parser.parse_args(argv)
+    try:
+        config = Config(args.config)
+        for key, option, value in (('max_time', '--duration', args.duration),
+                                   ('tolerance', '--tolerance', args.tolerance)):
+            if value is not None:
+                if not math.isfinite(value) or value <= 0:
+                    raise ConfigError(f'{option} must be a number > 0 (got {value})')
+                config.experiment[key] = value
+        for name in ('sim', 'controller') + (() if args.no_record else ('record',)):
+            executable(name)
+    except (ConfigError, FileNotFoundError) as error:
+        print(f'experiment: {error}', file=sys.stderr)
+        return EXIT_BAD_CONFIG
+    mode = args.mode or ('lockstep' if config.sim['lockstep'] else 'real time')
+    record_path = None if args.no_record else default_output(config.path, args.output)
+    with tempfile.TemporaryDirectory(prefix='experiment-') as work_dir:
+        return run(config, mode, record_path, work_dir)
+
+
+if __name__ == '__main__':
+    sys.exit(main())
