@@ -29,7 +29,13 @@
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
-  <!-- MCAP: see below -->
+  <!-- MCAP logs (gradnmpc_ros/logs) use the PyPI packages mcap, mcap-ros2-support and rosbags.
+       The rosdep database has no key for them (rosdistro rosdep/python.yaml has no python3-mcap*
+       and no python3-rosbags* entry), so these three keys do not resolve yet: on a Jazzy install
+       pass them to rosdep's skip-keys option and pip install mcap mcap-ros2-support rosbags. -->
+  <exec_depend>python3-mcap</exec_depend>
+  <exec_depend>python3-mcap-ros2-support</exec_depend>
+  <exec_depend>python3-rosbags</exec_depend>
 
   <test_depend>ament_flake8</test_depend>
   <test_depend>ament_pep257</test_depend>
