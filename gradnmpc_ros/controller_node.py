@@ -11,6 +11,9 @@ import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped, Twist, TwistStamped
+from gradnmpc_ros import get_model, GradientNMPC
+from gradnmpc_ros.ros import conversions
+from gradnmpc_ros.ros.params import CONTROLLER_PARAMS
 from nav_msgs.msg import Odometry, Path
 import numpy as np
 import rclpy
@@ -20,10 +23,6 @@ from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool, Float64, Float64MultiArray
 from std_srvs.srv import SetBool, Trigger
-
-from gradnmpc_ros import GradientNMPC, get_model
-from gradnmpc_ros.ros import conversions
-from gradnmpc_ros.ros.params import CONTROLLER_PARAMS
 
 # The safety rules live in a small rclpy-free class so that it can move into the core.
 WATCHDOG_RULES = (
@@ -138,12 +137,6 @@ class StateWatchdog:
                           f'(state_timeout {self._timeout:g} s)')
         return self._state, ''
 
-    def forget(self):
-        """Drop the stored state (e.g. after a reset); the next decision holds until one arrives."""
-        self._state = None
-        self._received = None
-        self._problem = None
-
     def reject(self, problem):
         """Record a sample that could not even be read (e.g. wrong state names)."""
         self._problem = f'dropped a malformed state: {problem}'
@@ -239,7 +232,7 @@ class ControllerNode(Node):
         self._interface = values['interface']
         if self._interface == 'diff_drive' and self._model.name != 'unicycle':
             raise ValueError(f"interface 'diff_drive' needs the unicycle model "
-                             f"(got {self._model.name!r})")
+                             f'(got {self._model.name!r})')
         self._ctrl = self._build(values)
         self._u_d = np.asarray(self._model.equilibrium_input, dtype=float)
         self._watchdog = StateWatchdog(self._checked_state, values['state_timeout'])
@@ -253,6 +246,8 @@ class ControllerNode(Node):
         self._stats = _TickStats()
         self._is_unicycle = self._model.name == 'unicycle'
         self._last_yaw = None
+        self._answered_key = None
+        self._answered_command = None
 
         if self._interface == 'vector':
             self._cmd_pub = self.create_publisher(Float64MultiArray, 'cmd', 10)
@@ -284,7 +279,8 @@ class ControllerNode(Node):
             self.create_timer(values['diagnostics_period'], self._publish_diagnostics)
         mode = 'on every state' if self._tick_on_state else f'every {self._ts:g} s'
         self.get_logger().info(
-            f'{self._model.name}: horizon {self._ctrl.horizon}, u_max {values["u_max"] or "none"}, '
+            f'{self._model.name}: horizon {self._ctrl.horizon}, '
+            f'u_max {values["u_max"] or "none"}, '
             f'interface {self._interface}, ticking {mode}')
 
     # -- configuration -------------------------------------------------------------------------
@@ -337,12 +333,14 @@ class ControllerNode(Node):
         """Return ``x`` as a valid state or raise ValueError naming the problem."""
         x = self._model.check_state(x)
         if not self._model.in_domain(x):
-            raise ValueError(f"state {np.array2string(np.asarray(x), precision=4)} is outside "
-                             f"the {self._model.name} model's domain")
+            raise ValueError(f'state {np.array2string(np.asarray(x), precision=4)} is outside '
+                             f'the domain of model {self._model.name!r}')
         return x
 
     def _on_state(self, msg):
         """Take a sensor_msgs/JointState (position = x, names = the model's state labels)."""
+        if self._tick_on_state and self._repeat(msg.header.stamp, msg.position):
+            return
         try:
             x = conversions.from_joint_state(msg, self._model.state_labels)
         except ValueError as error:
@@ -352,8 +350,27 @@ class ControllerNode(Node):
         if self._tick_on_state:
             self._tick()
 
+    def _repeat(self, stamp, values):
+        """tick_on_state: answer a re-sent state again with the same command, without a step.
+
+        A state with the stamp and the values of the one answered last (the simulator
+        re-publishes state 0 until its first command arrives) is the same sample, not a new
+        tick: stepping again would advance the plan twice for one plant step.
+        """
+        key = (conversions.stamp_to_ns(stamp), tuple(values))
+        if key == self._answered_key and self._answered_command is not None:
+            self._publish_command(self._answered_command)
+            return True
+        self._answered_key = key
+        return False
+
     def _on_odom(self, msg):
         """Take a nav_msgs/Odometry: x, y and the yaw of the orientation (unwrapped)."""
+        pose = msg.pose.pose
+        raw = (pose.position.x, pose.position.y, pose.orientation.x, pose.orientation.y,
+               pose.orientation.z, pose.orientation.w)
+        if self._tick_on_state and self._repeat(msg.header.stamp, raw):
+            return
         try:
             x = conversions.from_odometry(msg)
         except ValueError as error:
@@ -451,6 +468,7 @@ class ControllerNode(Node):
 
     def _publish_command(self, u):
         """Publish u on ``cmd`` (vector) or as a twist on ``cmd_vel`` (diff_drive)."""
+        self._answered_command = u
         if self._interface == 'vector':
             self._cmd_pub.publish(conversions.to_float64_array(u))
         elif self._cmd_pub.msg_type is Twist:

@@ -24,10 +24,9 @@ import sys
 import tempfile
 import time
 
+from gradnmpc_ros import get_model
 import numpy as np
 import yaml
-
-from gradnmpc_ros import get_model
 
 PACKAGE = 'gradnmpc_ros'
 EXIT_CONVERGED, EXIT_NOT_CONVERGED, EXIT_BAD_CONFIG = 0, 1, 2
@@ -284,7 +283,8 @@ def summary(config, mode, watch, converged, log_path, reason):
         f'  u_max            {ctrl["u_max"] or "unconstrained"}',
         f'  tolerance        |x - x_d| < {watch.tolerance:g} for {watch.settle_time:g} s',
         '  convergence      ' + ('-' if conv_time is None else
-                                 f'tick {int(round(conv_time / watch.ts))}, t = {conv_time:.2f} s'),
+                                 f'tick {int(round(conv_time / watch.ts))}, '
+                                 f't = {conv_time:.2f} s'),
         f'  final error      {watch.error:.3g} at t = {(watch.time or 0.0):.2f} s '
         f'({watch.states} states seen)',
         f'  max |u|          {watch.max_input:.4g}',
@@ -296,7 +296,7 @@ def summary(config, mode, watch, converged, log_path, reason):
 
 
 def run(config, mode, record_path, work_dir, out=sys.stdout):
-    """Bring the nodes up, watch until convergence or the limit, stop them; return the exit code."""
+    """Bring the nodes up, watch to convergence or the limit, stop them; return the exit code."""
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
 
@@ -378,7 +378,7 @@ def main(argv=None):
                         '(default runs/<config-stem>-<timestamp>.mcap)')
     parser.add_argument('--no-record', action='store_true', help='run without the recorder')
     parser.add_argument('--duration', type=float,
-                        help='time limit [simulated s] (default: the config\'s max_time)')
+                        help="time limit [simulated s] (default: the config's max_time)")
     parser.add_argument('--tolerance', type=float,
                         help='state error |x - x_d| that counts as converged')
     mode = parser.add_mutually_exclusive_group()
