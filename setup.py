@@ -45,7 +45,6 @@ setup(
     maintainer_email='gradnmpc_ros@example.com',
     description='Gradient-based NMPC with predicted-error refinement (Wen & Jung) for ROS 2.',
     license='Apache-2.0',
-    tests_require=['pytest'],
     entry_points={
         'console_scripts': ['%s = %s' % item for item in ENTRY_POINTS.items()],
     },
