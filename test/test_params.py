@@ -4,11 +4,11 @@ import itertools
 import math
 
 from gradnmpc_ros.ros import params as P
+import pytest
 from rcl_interfaces.msg import ParameterType
 from rclpy.exceptions import InvalidParameterValueException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-import pytest
 
 SIM_NAMES = {'model', 'ts', 'x0', 'integrator', 'substeps', 'process_noise', 'seed',
              'cmd_timeout', 'lockstep', 'lockstep_timeout', 'publish_clock', 'stamped_cmd_vel',
@@ -213,7 +213,7 @@ def test_markdown_has_one_row_per_parameter_with_range_and_read_only():
     text = P.markdown_table('sim')
     rows = [line for line in text.splitlines() if line.startswith('| `')]
     assert [r.split('`')[1] for r in rows] == [p.name for p in P.SIM_PARAMS]
-    assert '| `integrator` | string (read-only) | `\'euler\'` | one of euler, rk4 |' in text
+    assert '| `integrator` | string (read-only) | `euler` | one of euler, rk4 |' in text
     assert '| `cmd_timeout` | double | `0` | >= 0 |' in text
     with pytest.raises(ValueError, match='node must be one of'):
         P.markdown_table('planner')

@@ -326,4 +326,3 @@ def trajectory_to_path(states, stamp_ns: int, ts: float, frame_id: str = 'odom')
         pose.pose.orientation = yaw_to_quaternion(yaw)
         msg.poses.append(pose)
     return msg
-

@@ -25,7 +25,6 @@ from typing import Any, Callable, Dict, Iterable, List, Mapping, Optional, Seque
 from rcl_interfaces.msg import FloatingPointRange
 from rcl_interfaces.msg import IntegerRange
 from rcl_interfaces.msg import ParameterDescriptor
-from rcl_interfaces.msg import ParameterType
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.parameter import Parameter
 
@@ -81,11 +80,11 @@ class Param:
     """
 
     name: str
-    type: str
+    type: str  # noqa: A003 (the table's column names)
     default: Any
     description: str
-    min: Optional[float] = None
-    max: Optional[float] = None
+    min: Optional[float] = None  # noqa: A003
+    max: Optional[float] = None  # noqa: A003
     min_exclusive: bool = False
     choices: Tuple[str, ...] = ()
     length: str = ''
@@ -416,7 +415,8 @@ class ParamTable:
         for spec in self.params:
             flag = ' (read-only)' if spec.read_only else ''
             desc = spec.description.replace('|', '\\|')
-            lines.append(f'| `{spec.name}` | {spec.type}{flag} | `{_show(spec.default)}` | '
+            default = spec.default if spec.type == 'string' else _show(spec.default)
+            lines.append(f'| `{spec.name}` | {spec.type}{flag} | `{default}` | '
                          f'{spec.rule().replace("|", "/")} | {desc} |')
         return '\n'.join(lines) + '\n'
 
@@ -444,11 +444,11 @@ SIM_PARAMS = ParamTable('sim', (
           'sampling period [s]: one simulation step; the real-time timer runs at 1/ts',
           min=0.0, min_exclusive=True, max=3600.0, read_only=True),
     Param('x0', 'double_array', (),
-          'initial state, also the target of `~/reset`; empty = the paper example\'s x0 '
+          "initial state, also the target of `~/reset`; empty = the paper example's x0 "
           '(zeros for a model without one); a change takes effect at the next reset',
           length='n', empty_ok=True),
     Param('integrator', 'string', 'euler',
-          '`euler` is exactly the model\'s discrete map f (the paper\'s (2)); `rk4` integrates '
+          "`euler` is exactly the model's discrete map f (the paper's (2)); `rk4` integrates "
           'the continuous model g(x)u with `substeps` steps per tick',
           choices=('euler', 'rk4'), read_only=True),
     Param('substeps', 'integer', 1, 'RK4 sub-steps per tick (ignored by euler)',
@@ -472,7 +472,7 @@ SIM_PARAMS = ParamTable('sim', (
           'publish /clock (simulated time) in real-time mode too (lockstep always does)',
           read_only=True),
     Param('stamped_cmd_vel', 'bool', True,
-          'unicycle: `cmd_vel` is geometry_msgs/TwistStamped (as Jazzy\'s diff_drive_controller); '
+          "unicycle: `cmd_vel` is geometry_msgs/TwistStamped (as Jazzy's diff_drive_controller); "
           'false = plain Twist', read_only=True),
     Param('odom_frame', 'string', 'odom', 'frame id of `odom` (REP 105)'),
     Param('base_frame', 'string', 'base_link', 'child frame id of `odom` (REP 105)'),
@@ -481,7 +481,7 @@ SIM_PARAMS = ParamTable('sim', (
 CONTROLLER_PARAMS = ParamTable('controller', (
     Param('model', 'string', 'unicycle', _MODEL + ' (must match the simulator)', read_only=True),
     Param('ts', 'double', 0.01,
-          'tick period [s] on the node clock (`use_sim_time` works) and the model\'s sampling '
+          "tick period [s] on the node clock (`use_sim_time` works) and the model's sampling "
           'period', min=0.0, min_exclusive=True, max=3600.0, read_only=True),
     Param('horizon', 'integer', 10, 'prediction horizon M [ticks]; effective at the next tick',
           min=1, max=100000),
@@ -489,7 +489,7 @@ CONTROLLER_PARAMS = ParamTable('controller', (
           'input saturation levels (28), one per input; empty = unconstrained; effective at '
           'the next tick', min=0.0, min_exclusive=True, length='m', empty_ok=True),
     Param('goal', 'double_array', (),
-          'desired state x_d; empty = the model\'s default goal; effective at the next tick',
+          "desired state x_d; empty = the model's default goal; effective at the next tick",
           length='n', empty_ok=True),
     Param('h0', 'double', 1.0, 'initial step size h of the update (10)/(12), per tick',
           min=0.0, min_exclusive=True),
