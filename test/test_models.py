@@ -2,15 +2,14 @@
 
 import textwrap
 
+from gradnmpc_ros import get_model, model_names, ModelError
 import numpy as np
 import pytest
-
-from gradnmpc_ros import get_model, model_names, ModelError
 
 
 @pytest.fixture
 def user_module(tmp_path, monkeypatch):
-    """A module 'usermodels' on sys.path with a few user model factories."""
+    """Put a module 'usermodels' with a few user model factories on sys.path."""
     (tmp_path / 'usermodels.py').write_text(textwrap.dedent('''
         import numpy as np
 

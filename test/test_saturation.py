@@ -1,9 +1,8 @@
 """The bounded saturation transform, the corrected form of eq. (28)."""
 
+from gradnmpc_ros import Saturation
 import numpy as np
 import pytest
-
-from gradnmpc_ros import Saturation
 
 
 def test_bounded_for_every_v_and_tends_to_u_max():

@@ -1,10 +1,10 @@
 """The paper's four systems: analytic Jacobians, vectorized rollouts, domains, labels."""
 
+from gradnmpc_ros import get_model, PAPER_EXAMPLES
+from gradnmpc_ros.core.models import central_difference_jacobians
 import numpy as np
 import pytest
 
-from gradnmpc_ros import get_model, PAPER_EXAMPLES
-from gradnmpc_ros.core.models import central_difference_jacobians
 
 NAMES = sorted(PAPER_EXAMPLES)
 
@@ -14,8 +14,8 @@ def random_points(model, rng, count=50):
     n, m = model.state_dim, model.input_dim
     states = rng.uniform(-3.0, 3.0, (count, n))
     if model.name == 'satellite':
-        states *= rng.uniform(0.0, 0.95, (count, 1)) / np.linalg.norm(states, axis=1,
-                                                                        keepdims=True)
+        radii = rng.uniform(0.0, 0.95, (count, 1))
+        states *= radii / np.linalg.norm(states, axis=1, keepdims=True)
     return states, rng.normal(0.0, 2.0, (count, m))
 
 

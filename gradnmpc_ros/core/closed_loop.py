@@ -1,4 +1,5 @@
-"""The plant and the offline closed loop: Plant + GradientNMPC in one deterministic loop.
+"""
+The plant and the offline closed loop: Plant + GradientNMPC in one deterministic loop.
 
 The plant integrates the model: ``'euler'`` is exactly the model's f, the finite difference (2)
 (and the map (32) for Grimm's example); ``'rk4'`` integrates the continuous-time g(x) u over one
@@ -16,7 +17,8 @@ INTEGRATORS = ('euler', 'rk4')
 
 
 class Plant:
-    """A model stepped one sampling period at a time, with optional Gaussian process noise.
+    """
+    A model stepped one sampling period at a time, with optional Gaussian process noise.
 
     Parameters
     ----------
@@ -30,6 +32,7 @@ class Plant:
         x_{k+1} = step(x_k, u_k) + sigma * w_k, w_k ~ N(0, I), drawn from
         ``numpy.random.default_rng(seed)``.
     seed : int
+
     """
 
     def __init__(self, model, x0, integrator='euler', substeps=1, process_noise=0.0, seed=0):
@@ -51,7 +54,7 @@ class Plant:
 
     @property
     def process_noise(self):
-        """Standard deviation of the additive state noise (0 = none)."""
+        """Get or set the standard deviation of the additive state noise (0 = none)."""
         return self._noise
 
     @process_noise.setter
@@ -63,7 +66,7 @@ class Plant:
 
     @property
     def state(self):
-        """The current state, a copy of shape (n,)."""
+        """Return a copy of the current state, shape (n,)."""
         return self._x.copy()
 
     def reset(self, x0=None):
@@ -106,7 +109,8 @@ def rk4(rhs, x, u, duration, substeps=1):
 
 @dataclass
 class Trajectory:
-    """A closed-loop run as numpy arrays; per-tick fields have one entry per tick k.
+    """
+    A closed-loop run as numpy arrays; per-tick fields have one entry per tick k.
 
     Attributes
     ----------
@@ -121,6 +125,7 @@ class Trajectory:
         ndarray, shape (steps,), float; see :class:`~gradnmpc_ros.core.nmpc.TickDiagnostics`.
     halvings : ndarray, shape (steps,), int
     open_loop, skipped : ndarray, shape (steps,), bool
+
     """
 
     times: np.ndarray
@@ -156,7 +161,8 @@ _TICK_FIELDS = ('predicted_error', 'predicted_error_before', 'state_error', 'ste
 
 def closed_loop(model, controller, x0, steps, process_noise=0.0, seed=0, integrator='euler',
                 substeps=1):
-    """Run the plant and the controller together for ``steps`` ticks.
+    """
+    Run the plant and the controller together for ``steps`` ticks.
 
     Tick k reads x_k, computes u_k = controller.step(x_k) and applies it:
     x_{k+1} = plant(x_k, u_k) (+ noise). Deterministic for a seed (the noise's; the controller's
@@ -167,8 +173,11 @@ def closed_loop(model, controller, x0, steps, process_noise=0.0, seed=0, integra
     model : Model
         The plant's model (usually the controller's).
     controller : GradientNMPC
+        The controller; its state (plan, seed stream) advances with the run.
     x0 : array_like, shape (n,)
+        Initial state.
     steps : int
+        Number of ticks.
     process_noise : float
         See :class:`Plant`.
     seed : int
@@ -179,6 +188,7 @@ def closed_loop(model, controller, x0, steps, process_noise=0.0, seed=0, integra
     Returns
     -------
     Trajectory
+
     """
     if isinstance(steps, bool) or int(steps) != steps or steps < 0:
         raise ValueError(f'steps must be an integer >= 0 (got {steps!r})')

@@ -1,4 +1,5 @@
-"""The model protocol, the registry of named models and the adapter for user models.
+"""
+The model protocol, the registry of named models and the adapter for user models.
 
 A model is the discrete-time system x_{k+1} = f(x_k, u_k) of Wen & Jung, eq. (3), with its
 analytic Jacobians A = df/dx and B = df/du (used by the sensitivity recursion (13)-(14)).
@@ -17,7 +18,8 @@ class ModelError(ValueError):
 
 
 class Model:
-    """Base class of a discrete-time model x_{k+1} = f(x_k, u_k), Wen & Jung eq. (3).
+    """
+    Base class of a discrete-time model x_{k+1} = f(x_k, u_k), Wen & Jung eq. (3).
 
     Subclasses set ``name``, ``state_labels``, ``input_labels`` and ``ts`` and implement
     :meth:`continuous` and :meth:`continuous_jacobians` (driftless models, discretized by
@@ -41,12 +43,12 @@ class Model:
 
     @property
     def state_dim(self):
-        """Number of states n."""
+        """Return n, the number of states."""
         return len(self.state_labels)
 
     @property
     def input_dim(self):
-        """Number of inputs m."""
+        """Return m, the number of inputs."""
         return len(self.input_labels)
 
     @property
@@ -72,27 +74,32 @@ class Model:
         raise NotImplementedError(f"model '{self.name}' has no continuous-time Jacobians")
 
     def f(self, x, u):
-        """Next state by the finite difference x + ts g(x) u, eq. (2).
+        """
+        Next state by the finite difference x + ts g(x) u, eq. (2).
 
         Parameters
         ----------
         x : array_like, shape (..., n)
+            States.
         u : array_like, shape (..., m)
+            Inputs.
 
         Returns
         -------
         ndarray, shape (..., n)
+
         """
         x = np.asarray(x, dtype=float)
         return x + self.ts * self.continuous(x, u)
 
     def jacobians(self, x, u):
-        """Jacobians of :meth:`f`: A = I + ts dg/dx, B = ts g(x), shapes (..., n, n), (..., n, m)."""
+        """Return A = I + ts dg/dx (..., n, n) and B = ts g(x) (..., n, m), the Jacobians of f."""
         jx, ju = self.continuous_jacobians(x, u)
         return np.eye(self.state_dim) + self.ts * jx, self.ts * ju
 
     def rollout(self, x0, inputs):
-        """States x_0 .. x_M under an input sequence, the map phi of eq. (6).
+        """
+        States x_0 .. x_M under an input sequence, the map phi of eq. (6).
 
         Parameters
         ----------
@@ -105,6 +112,7 @@ class Model:
         -------
         ndarray, shape (..., M + 1, n)
             The predicted states; the last row is phi_M(x0, inputs).
+
         """
         inputs = np.asarray(inputs, dtype=float)
         batch = inputs.shape[:-2]
@@ -115,7 +123,7 @@ class Model:
         return states
 
     def check_state(self, x, what='state'):
-        """Return ``x`` as a float array of shape (n,), or raise ValueError saying what is wrong."""
+        """Return ``x`` as floats of shape (n,), or raise ValueError saying what is wrong."""
         try:
             arr = np.asarray(x, dtype=float)
         except (TypeError, ValueError):
@@ -130,7 +138,7 @@ class Model:
         return arr
 
     def check_input(self, u, what='input'):
-        """Return ``u`` as a float array of shape (m,), or raise ValueError saying what is wrong."""
+        """Return ``u`` as floats of shape (m,), or raise ValueError saying what is wrong."""
         try:
             arr = np.asarray(u, dtype=float)
         except (TypeError, ValueError):
@@ -150,7 +158,8 @@ class Model:
 
 
 def central_difference_jacobians(func, x, u, name='model'):
-    """Jacobians of ``func(x, u)`` at one point by central finite differences.
+    """
+    Jacobians of ``func(x, u)`` at one point by central finite differences.
 
     The step for each coordinate is eps**(1/3) * max(1, |value|), the usual balance of
     truncation and rounding error for a central difference.
@@ -158,6 +167,7 @@ def central_difference_jacobians(func, x, u, name='model'):
     Returns
     -------
     (ndarray (n, n), ndarray (n, m))
+
     """
     x = np.asarray(x, dtype=float)
     u = np.asarray(u, dtype=float)
@@ -179,7 +189,8 @@ def central_difference_jacobians(func, x, u, name='model'):
 
 
 class UserModel(Model):
-    """Adapter that turns any object with ``f`` and its dimensions into a :class:`Model`.
+    """
+    Adapter that turns any object with ``f`` and its dimensions into a :class:`Model`.
 
     The object needs ``f(x, u)`` (one state, one input) and ``state_dim``/``input_dim`` (or
     ``n``/``m``). Optional: ``jacobians(x, u)`` returning (A, B), ``continuous(x, u)``, ``ts``,
@@ -265,18 +276,18 @@ class UserModel(Model):
             super().in_domain(x)
 
     def f(self, x, u):
-        """The user's f, checked for shape (n,) and finite values."""
+        """Evaluate the user's f, checked for shape (n,) and finite values."""
         n = self.state_dim
         return self._pointwise(self._spec.f, x, u, [(n,)], 'f')
 
     def continuous(self, x, u):
-        """The user's continuous-time right-hand side, if given."""
+        """Evaluate the user's continuous-time right-hand side, if given."""
         if not self.has_continuous:
             return super().continuous(x, u)
         return self._pointwise(self._spec.continuous, x, u, [(self.state_dim,)], 'continuous')
 
     def jacobians(self, x, u):
-        """The user's Jacobians, or central finite differences of f where none are given."""
+        """Evaluate the user's Jacobians, or central differences of f where none are given."""
         n, m = self.state_dim, self.input_dim
         given = getattr(self._spec, 'jacobians', None)
         if callable(given):
@@ -316,7 +327,7 @@ def _import_factory(spec):
 
 
 def validate_model(model):
-    """Evaluate f and the Jacobians once at (x_d, u_d); raise ModelError on wrong shapes or values."""
+    """Evaluate f and the Jacobians at (x_d, u_d); raise ModelError on wrong shapes or values."""
     n, m = model.state_dim, model.input_dim
     x, u = model.default_goal, model.equilibrium_input
     for value, shape, what in ((x, (n,), 'default_goal'), (u, (m,), 'equilibrium_input'),
@@ -333,7 +344,8 @@ def validate_model(model):
 
 
 def get_model(name, **params):
-    """Build a model by registry name or import string.
+    """
+    Build a model by registry name or import string.
 
     Parameters
     ----------
@@ -348,6 +360,7 @@ def get_model(name, **params):
     Returns
     -------
     Model
+
     """
     if not isinstance(name, str) or not name:
         raise ModelError(f'model name must be a non-empty string (got {name!r})')

@@ -1,4 +1,5 @@
-"""Algorithm 1 of Wen & Jung: gradient-based NMPC on the M-step predicted state error.
+"""
+Algorithm 1 of Wen & Jung: gradient-based NMPC on the M-step predicted state error.
 
 Each tick, from the measured state x_k and the M-step-ahead input sequence u_{k,M} (5):
 
@@ -31,7 +32,8 @@ INITIAL_SEQUENCES = ('zeros', 'random')
 
 @dataclass(frozen=True)
 class TickDiagnostics:
-    """What one pass of Algorithm 1 did.
+    """
+    What one pass of Algorithm 1 did.
 
     Attributes
     ----------
@@ -53,6 +55,7 @@ class TickDiagnostics:
         True when |e_{k,M}| was at or below ``error_tolerance`` and the search was not run.
     compute_time : float
         Wall time of the tick in seconds.
+
     """
 
     predicted_error_before: float
@@ -67,7 +70,8 @@ class TickDiagnostics:
 
 
 def sensitivity_matrix(jac_a, jac_b):
-    """D_k of eq. (14) from the Jacobians along the predicted trajectory, eq. (13).
+    """
+    D_k of eq. (14) from the Jacobians along the predicted trajectory, eq. (13).
 
     D_k = [A_{M-1} ... A_1 B_0 | ... | A_{M-1} B_{M-2} | B_{M-1}], built backwards with one
     matrix product per step: P = I, then for i = M-1 .. 0, block i = P B_i and P = P A_i.
@@ -82,6 +86,7 @@ def sensitivity_matrix(jac_a, jac_b):
     Returns
     -------
     ndarray, shape (n, M m)
+
     """
     horizon, n, m = jac_b.shape
     stacked = np.concatenate([jac_a, jac_b], axis=-1)
@@ -95,7 +100,8 @@ def sensitivity_matrix(jac_a, jac_b):
 
 
 def _solve_min_norm(jac, error, gram, rcond):
-    """Minimum-norm solution of D du = -e, eq. (12), and sigma_min of D (n rows).
+    """
+    Minimum-norm solution of D du = -e, eq. (12), and sigma_min of D (n rows).
 
     Solves the n x n system D D^T y = e through the eigen-decomposition of the gram matrix when
     it is well conditioned, lambda_min > rcond lambda_max (then du = -D^T y, the right inverse
@@ -112,7 +118,8 @@ def _solve_min_norm(jac, error, gram, rcond):
 
 
 class GradientNMPC:
-    """The controller of Algorithm 1, one :meth:`step` per tick.
+    """
+    The controller of Algorithm 1, one :meth:`step` per tick.
 
     Parameters
     ----------
@@ -137,7 +144,8 @@ class GradientNMPC:
     seed : int
         Seed of the random initial sequence; :meth:`reset` starts the same stream again.
     error_tolerance : float
-        Skip the search when |e_{k,M}| is at or below it (0, the default, is the paper's rule).
+        Skip the search when |e_{k,M}| is at or below it; 0, the default, never skips (the
+        paper's rule).
     initial_scale : float
         The factor a / |x0 - x_d| of the random initial sequence.
     lm_damping : float
@@ -145,6 +153,7 @@ class GradientNMPC:
     rcond : float
         Relative eigenvalue of D D^T below which (12) is solved by the SVD rather than through
         D D^T (whose condition number is the square of D's).
+
     """
 
     def __init__(self, model, horizon, u_max=None, goal=None, h0=1.0, h_min=1e-6,
@@ -216,8 +225,8 @@ class GradientNMPC:
             value = self.model.default_goal
         goal = self.model.check_state(value, what='goal')
         if not self.model.in_domain(goal):
-            raise ValueError(f"goal {goal.tolist()} is outside the domain of model "
-                             f"'{self.model.name}'")
+            raise ValueError(f'goal {goal.tolist()} is outside the domain of model '
+                             f"{self.model.name}'")
         self._goal = goal
 
     @property
@@ -273,7 +282,7 @@ class GradientNMPC:
 
     @property
     def initial_scale(self):
-        """a / |x0 - x_d| of the random initial sequence."""
+        """Get or set a / |x0 - x_d|, the scale of the random initial sequence."""
         return self._initial_scale
 
     @initial_scale.setter
@@ -291,7 +300,7 @@ class GradientNMPC:
 
     @property
     def plan(self):
-        """The physical inputs of the current sequence u_{k+1,M}, shape (M, m); None before a tick."""
+        """Return the physical inputs of the current sequence, shape (M, m); None before a tick."""
         return None if self._sequence is None else self._inputs(self._sequence)
 
     def reset(self):
@@ -304,16 +313,19 @@ class GradientNMPC:
     # -- Algorithm 1 -----------------------------------------------------------------------
 
     def step(self, x):
-        """Run one pass of Algorithm 1 from the measured state ``x`` and return u_k, eq. (8).
+        """
+        Run one pass of Algorithm 1 from the measured state ``x`` and return u_k, eq. (8).
 
         Parameters
         ----------
         x : array_like, shape (n,)
+            The measured state x_k.
 
         Returns
         -------
         ndarray, shape (m,)
             The input to apply now (within u_max when bounded). Diagnostics in :attr:`last`.
+
         """
         start = time.perf_counter()
         model = self.model
@@ -329,7 +341,7 @@ class GradientNMPC:
         if not np.isfinite(error_norm):
             raise ValueError(f"model '{model.name}' predicted a non-finite state from "
                              f'{x.tolist()} under the current sequence')
-        if error_norm > self._error_tolerance:
+        if self._error_tolerance == 0.0 or error_norm > self._error_tolerance:
             skipped = False
             direction, sigma_min = self._direction(states, sequence, error)
             found = self._line_search(x, sequence, direction, error_norm)
@@ -390,13 +402,14 @@ class GradientNMPC:
         return step.reshape(sequence.shape), sigma_min
 
     def _candidate_count(self):
-        """Number of step sizes h0, h0/2, ... that are not below h_min."""
+        """Count the step sizes h0, h0/2, ... that are not below h_min."""
         if self._h0 < self._h_min:
             return 0
         return int(math.floor(math.log2(self._h0 / self._h_min) + 1e-12)) + 1
 
     def _line_search(self, x, sequence, direction, error_norm):
-        """Armijo halving of Section III: the largest h = h0 / 2^j with a smaller error.
+        """
+        Armijo halving of Section III: the largest h = h0 / 2^j with a smaller error.
 
         The first candidate is tried alone (it is accepted on most ticks); the rest are rolled out
         together as one batch. Returns (h, j, sequence, error, states) or None.
@@ -458,4 +471,3 @@ def _number(name, value):
         return float(value)
     except (TypeError, ValueError):
         raise ValueError(f'{name} must be a number (got {value!r})') from None
-

@@ -1,4 +1,5 @@
-"""Input saturation by a smooth transform, the bounded form of Wen & Jung eq. (28).
+"""
+Input saturation by a smooth transform, the bounded form of Wen & Jung eq. (28).
 
 The paper writes u = (pi/2) u_max atan(2 v / (pi u_max)), whose limit is (pi^2/4) u_max, not
 u_max, and whose slope at zero is 1: the constants are swapped. The map used here,
@@ -16,7 +17,8 @@ __all__ = ['Saturation']
 
 
 class Saturation:
-    """The transform s(v) per input channel; a channel with u_max = inf is left unbounded.
+    """
+    The transform s(v) per input channel; a channel with u_max = inf is left unbounded.
 
     Parameters
     ----------
@@ -24,12 +26,13 @@ class Saturation:
         Positive bounds; a scalar applies to every channel.
     input_dim : int
         m, the number of inputs.
+
     """
 
     def __init__(self, u_max, input_dim):
-        arr = np.array(u_max, dtype=float, ndmin=1)
-        if arr.size == 1 and input_dim > 1:
-            arr = np.full(input_dim, arr[0])
+        arr = np.array(u_max, dtype=float)
+        if arr.ndim == 0:
+            arr = np.full(input_dim, arr)
         if arr.shape != (input_dim,):
             raise ValueError(f'u_max has {arr.size} values, the model has {input_dim} inputs')
         if np.any(np.isnan(arr)) or np.any(arr <= 0.0):
@@ -40,7 +43,7 @@ class Saturation:
                                0.0)
 
     def __call__(self, v):
-        """u = s(v), shape of ``v`` (..., m)."""
+        """Map v to u = s(v), shape of ``v`` (..., m)."""
         v = np.asarray(v, dtype=float)
         with np.errstate(invalid='ignore'):
             bounded = np.arctan(self._scale * v) / np.where(self._bounded, self._scale, 1.0)
@@ -52,7 +55,7 @@ class Saturation:
         return 1.0 / (1.0 + (self._scale * v) ** 2)
 
     def inverse(self, u, margin=1e-9):
-        """v = s^-1(u), with |u| clipped to (1 - margin) u_max first so the result is finite."""
+        """Map u back to v = s^-1(u), |u| clipped to (1 - margin) u_max so that v is finite."""
         u = np.asarray(u, dtype=float)
         limit = np.where(self._bounded, (1.0 - margin) * self.u_max, np.inf)
         clipped = np.clip(u, -limit, limit)
@@ -61,5 +64,5 @@ class Saturation:
         return np.where(self._bounded, bounded, u)
 
     def __repr__(self):
-        """The bounds."""
+        """Show the bounds."""
         return f'Saturation(u_max={self.u_max.tolist()})'

@@ -1,4 +1,5 @@
-"""The four example systems of Wen & Jung, Section III, eqs. (29)-(32), with analytic Jacobians.
+"""
+The four example systems of Wen & Jung, Section III, eqs. (29)-(32), with analytic Jacobians.
 
 The unicycle, the double chain and the satellite are driftless, xdot = g(x) u, discretized by the
 finite difference (2) with the sampling period ``ts``; the example of Grimm et al. (32) is a
@@ -15,7 +16,8 @@ __all__ = ['DoubleChain', 'Example', 'Grimm', 'PAPER_EXAMPLES', 'Satellite', 'Un
 
 
 def _prepend(first, increments):
-    """Cumulative sums that start at ``first``: the exact Euler recursion s_{j+1} = s_j + d_j.
+    """
+    Cumulative sums that start at ``first``: the exact Euler recursion s_{j+1} = s_j + d_j.
 
     ``first`` has shape (...), ``increments`` shape (..., M); returns (..., M + 1), summed in the
     same order as a step-by-step loop so a vectorized rollout equals the loop bit for bit.
@@ -25,7 +27,8 @@ def _prepend(first, increments):
 
 
 class Unicycle(Model):
-    """Kinematic unicycle, eq. (29): xdot = cos(theta) v, ydot = sin(theta) v, thetadot = omega.
+    """
+    Kinematic unicycle, eq. (29): xdot = cos(theta) v, ydot = sin(theta) v, thetadot = omega.
 
     State (x, y, theta) in metres and radians; input (v, omega), the driving and steering
     velocities. The only singular control is v = omega = 0 over the whole horizon (Section III-A),
@@ -69,7 +72,8 @@ class Unicycle(Model):
 
 
 class DoubleChain(Model):
-    """Double chain of depth 2, eq. (30): x1' = u1, x2' = u2, x3' = x2 u1, x4' = u3, x5' = x4 u1.
+    """
+    Double chain of depth 2, eq. (30): x1' = u1, x2' = u2, x3' = x2 u1, x4' = u3, x5' = x4 u1.
 
     Singular only when u1 is zero over the whole horizon (Section III-B).
     """
@@ -114,7 +118,8 @@ class DoubleChain(Model):
 
 
 class Satellite(Model):
-    """Under-actuated satellite in vector quaternion form, eq. (31), with u3 = 0.
+    """
+    Under-actuated satellite in vector quaternion form, eq. (31), with u3 = 0.
 
     xdot = 1/2 (-x^ + sqrt(1 - |x|^2) I) (u1, u2, 0), where x^ is the cross-product matrix. The
     domain is |x| <= 1; the Euler step (2) can leave it by O(ts^2), so the square root is taken of
@@ -156,7 +161,7 @@ class Satellite(Model):
 
 
 def _cross_matrix(a):
-    """The matrix a^ with a^ b = a x b, shape (..., 3, 3)."""
+    """Return the matrix a^ with a^ b = a x b, shape (..., 3, 3)."""
     out = np.zeros(a.shape[:-1] + (3, 3))
     out[..., 0, 1], out[..., 0, 2] = -a[..., 2], a[..., 1]
     out[..., 1, 0], out[..., 1, 2] = a[..., 2], -a[..., 0]
@@ -165,7 +170,8 @@ def _cross_matrix(a):
 
 
 class Grimm(Model):
-    """The discrete-time example of Grimm et al., eq. (32).
+    """
+    The discrete-time example of Grimm et al., eq. (32).
 
     x1+ = x1 (1 - u), x2+ = sqrt(x1^2 + x2^2) u. Not a discretized driftless system: ``ts`` only
     sets the tick period. At the origin the square root is not differentiable; its Jacobian row is
@@ -185,7 +191,7 @@ class Grimm(Model):
                         axis=-1)
 
     def jacobians(self, x, u):
-        """A = [[1 - u, 0], [u x1 / r, u x2 / r]], B = [[-x1], [r]] with r = |x|."""
+        """Return A = [[1 - u, 0], [u x1 / r, u x2 / r]] and B = [[-x1], [r]], r = |x|."""
         x, u = np.asarray(x, dtype=float), np.asarray(u, dtype=float)
         batch = np.broadcast_shapes(x.shape[:-1], u.shape[:-1])
         x = np.broadcast_to(x, batch + (2,))

@@ -1,0 +1,231 @@
+"""Algorithm 1: sensitivity matrix, update (12), Armijo rule, shift, settings and bad input."""
+
+from gradnmpc_ros import get_model, GradientNMPC, PAPER_EXAMPLES, sensitivity_matrix
+from gradnmpc_ros.core.models import Model
+import numpy as np
+import pytest
+
+
+class Linear(Model):
+    """x+ = A x + B u, a controllable LTI system in companion form."""
+
+    name = 'linear'
+    state_labels = ('a', 'b', 'c')
+    input_labels = ('u',)
+    has_continuous = False
+    A = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [0.5, -1.2, 1.3]])
+    B = np.array([[0.0], [0.0], [1.0]])
+
+    def f(self, x, u):
+        return np.asarray(x) @ self.A.T + np.asarray(u) @ self.B.T
+
+    def jacobians(self, x, u):
+        batch = np.broadcast_shapes(np.shape(x)[:-1], np.shape(u)[:-1])
+        return (np.broadcast_to(self.A, batch + (3, 3)).copy(),
+                np.broadcast_to(self.B, batch + (3, 1)).copy())
+
+
+@pytest.mark.parametrize('name', sorted(PAPER_EXAMPLES))
+def test_sensitivity_matrix_matches_finite_differences_of_the_rollout(name):
+    model = get_model(name)
+    rng = np.random.default_rng(5)
+    horizon = 6
+    x = np.asarray(PAPER_EXAMPLES[name].x0, dtype=float)
+    inputs = rng.normal(0.0, 0.5, (horizon, model.input_dim))
+    states = model.rollout(x, inputs)
+    jac = sensitivity_matrix(*model.jacobians(states[:-1], inputs))
+    assert jac.shape == (model.state_dim, horizon * model.input_dim)
+    flat = inputs.ravel()
+    h = 1e-6
+    columns = []
+    for i in range(flat.size):
+        step = np.zeros_like(flat)
+        step[i] = h
+        plus = model.rollout(x, (flat + step).reshape(inputs.shape))[-1]
+        minus = model.rollout(x, (flat - step).reshape(inputs.shape))[-1]
+        columns.append((plus - minus) / (2 * h))
+    np.testing.assert_allclose(jac, np.stack(columns, axis=1), rtol=1e-5, atol=1e-8)
+
+
+def test_linear_system_with_horizon_n_and_full_step_is_dead_beat():
+    model = Linear()
+    ctrl = GradientNMPC(model, horizon=3, h0=1.0)
+    x = np.array([1.0, -2.0, 0.5])
+    for _ in range(3):
+        x = model.f(x, ctrl.step(x))
+    np.testing.assert_allclose(x, 0.0, atol=1e-9)
+    assert ctrl.last.predicted_error < 1e-9
+
+
+def test_newton_step_makes_the_linearized_error_vanish():
+    model = Linear()
+    ctrl = GradientNMPC(model, horizon=5)
+    ctrl.step([1.0, 2.0, 3.0])
+    assert ctrl.last.step_size == 1.0 and ctrl.last.halvings == 0
+    assert ctrl.last.predicted_error < 1e-9 < ctrl.last.predicted_error_before
+
+
+def test_first_block_is_applied_and_the_plan_shifted_with_u_d():
+    model = get_model('double_chain')
+    ctrl = GradientNMPC(model, horizon=4)
+    x = np.array(PAPER_EXAMPLES['double_chain'].x0)
+    u = ctrl.step(x)
+    np.testing.assert_allclose(model.rollout(x, np.vstack([u, ctrl.plan[:-1]]))[-1],
+                               ctrl.predicted_states[-1])
+    np.testing.assert_array_equal(ctrl.plan[-1], model.equilibrium_input)
+    assert ctrl.predicted_states.shape == (5, 5)
+
+
+def test_armijo_halves_until_the_predicted_error_decreases():
+    model = get_model('satellite')
+    ctrl = GradientNMPC(model, horizon=2, h0=64.0)
+    ctrl.step([0.1, 0.1, 0.707])
+    last = ctrl.last
+    assert last.step_size == 64.0 / 2 ** last.halvings
+    assert last.halvings >= 1 and last.predicted_error < last.predicted_error_before
+
+
+def test_below_h_min_the_step_is_zero_and_the_tick_runs_open_loop():
+    model = get_model('unicycle')
+    ctrl = GradientNMPC(model, horizon=5, initial_sequence='zeros')
+    ctrl.step([0.0, 0.0, 0.0])
+    assert ctrl.last.predicted_error_before == 0.0
+    assert ctrl.last.open_loop and ctrl.last.step_size == 0.0 and ctrl.last.halvings == 20
+
+
+def test_error_tolerance_skips_the_futile_search():
+    model = get_model('unicycle')
+    ctrl = GradientNMPC(model, horizon=5, error_tolerance=1e-9)
+    ctrl.step([0.0, 0.0, 0.0])
+    assert ctrl.last.skipped and not ctrl.last.open_loop and ctrl.last.halvings == 0
+    assert np.isnan(ctrl.last.sigma_min)
+
+
+def test_rank_deficient_d_with_more_states_than_inputs_still_steps():
+    model = get_model('grimm')
+    ctrl = GradientNMPC(model, horizon=1)
+    ctrl.step([5.0, 10.0])
+    assert ctrl.last.sigma_min == 0.0
+    assert ctrl.last.predicted_error < ctrl.last.predicted_error_before
+
+
+@pytest.mark.parametrize('refinement', ['newton', 'steepest_descent', 'levenberg_marquardt'])
+def test_every_refinement_decreases_the_predicted_error(refinement):
+    model = get_model('double_chain')
+    ctrl = GradientNMPC(model, horizon=10, refinement=refinement)
+    ctrl.step(PAPER_EXAMPLES['double_chain'].x0)
+    assert ctrl.last.predicted_error < ctrl.last.predicted_error_before
+
+
+def test_random_initial_sequence_is_seeded_and_bounded_by_the_state_error():
+    model = get_model('unicycle')
+    plans = []
+    for _ in range(2):
+        ctrl = GradientNMPC(model, horizon=10, initial_sequence='random', seed=7,
+                            initial_scale=0.1, h0=1e-9, h_min=1e-9)
+        ctrl._sequence = ctrl._initial(np.array([0.0, 5.0, 0.0]))
+        plans.append(ctrl.plan)
+    np.testing.assert_array_equal(plans[0], plans[1])
+    assert np.all(np.linalg.norm(plans[0], axis=1) <= 0.1 * 5.0)
+    assert np.linalg.norm(plans[0]) > 0.0
+
+
+def test_reset_restarts_the_seeded_sequence():
+    model = get_model('unicycle')
+    ctrl = GradientNMPC(model, horizon=10, initial_sequence='random', seed=3)
+    first = ctrl.step([0.0, 5.0, 0.0])
+    ctrl.step([0.1, 5.0, 0.0])
+    ctrl.reset()
+    np.testing.assert_array_equal(ctrl.step([0.0, 5.0, 0.0]), first)
+
+
+def test_horizon_change_keeps_the_start_of_the_plan():
+    model = get_model('double_chain')
+    ctrl = GradientNMPC(model, horizon=10)
+    ctrl.step(PAPER_EXAMPLES['double_chain'].x0)
+    plan = ctrl.plan
+    ctrl.horizon = 14
+    np.testing.assert_array_equal(ctrl.plan[:10], plan)
+    np.testing.assert_array_equal(ctrl.plan[10:], 0.0)
+    ctrl.horizon = 4
+    np.testing.assert_array_equal(ctrl.plan, plan[:4])
+    ctrl.step(PAPER_EXAMPLES['double_chain'].x0)
+    assert ctrl.predicted_states.shape == (5, 5)
+
+
+def test_u_max_change_keeps_the_planned_inputs_inside_the_new_bound():
+    model = get_model('double_chain')
+    ctrl = GradientNMPC(model, horizon=10, u_max=[2.0, 2.0, 2.0])
+    ctrl.step(PAPER_EXAMPLES['double_chain'].x0)
+    plan = ctrl.plan
+    ctrl.u_max = [5.0, 5.0, 5.0]
+    np.testing.assert_allclose(ctrl.plan, plan, rtol=1e-9, atol=1e-12)
+    ctrl.u_max = [1.0, 1.0, 1.0]
+    assert np.all(np.abs(ctrl.plan) < 1.0)
+    ctrl.u_max = None
+    assert ctrl.u_max is None and np.all(np.abs(ctrl.plan) < 1.0)
+
+
+def test_goal_change_applies_at_the_next_step():
+    model = get_model('double_chain')
+    ctrl = GradientNMPC(model, horizon=10)
+    ctrl.goal = [1.0, 0.0, 0.0, 0.0, 0.0]
+    ctrl.step(np.zeros(5))
+    assert ctrl.last.state_error == pytest.approx(1.0)
+    np.testing.assert_allclose(ctrl.predicted_states[-1], ctrl.goal, atol=1e-9)
+
+
+def test_unknown_keyword_is_a_type_error():
+    with pytest.raises(TypeError, match='horizn'):
+        GradientNMPC(get_model('unicycle'), horizn=3)
+
+
+@pytest.mark.parametrize('kwargs, match', [
+    ({'horizon': 0}, 'horizon must be an integer >= 1'),
+    ({'horizon': 2.5}, 'horizon must be an integer'),
+    ({'horizon': 'ten'}, 'horizon must be a number'),
+    ({'u_max': [0.3]}, '1 values, the model has 2'),
+    ({'u_max': [0.3, 0.3, 0.3]}, '3 values'),
+    ({'u_max': [0.3, -1.0]}, 'positive'),
+    ({'u_max': 0.0}, 'positive'),
+    ({'goal': [0.0, 0.0]}, r'goal has shape \(2,\)'),
+    ({'goal': [0.0, np.nan, 0.0]}, 'goal is not finite'),
+    ({'refinement': 'bfgs'}, 'refinement must be one of newton'),
+    ({'initial_sequence': 'ones'}, 'initial_sequence must be one of'),
+    ({'h0': 0.0}, 'h0 must be a positive'),
+    ({'h_min': -1.0}, 'h_min must be a positive'),
+    ({'error_tolerance': -1e-3}, 'error_tolerance must be'),
+])
+def test_bad_settings_raise_value_errors_that_say_what_was_wrong(kwargs, match):
+    settings = {'horizon': 10, **kwargs}
+    with pytest.raises(ValueError, match=match):
+        GradientNMPC(get_model('unicycle'), **settings)
+
+
+def test_goal_outside_the_domain_is_refused():
+    with pytest.raises(ValueError, match='outside the domain'):
+        GradientNMPC(get_model('satellite'), horizon=10, goal=[1.0, 1.0, 0.0])
+
+
+@pytest.mark.parametrize('state, match', [
+    ([0.0, 5.0], r'shape \(2,\)'),
+    ([0.0, np.nan, 0.0], 'not finite'),
+    ([np.inf, 0.0, 0.0], 'not finite'),
+])
+def test_bad_states_raise_and_leave_the_plan_untouched(state, match):
+    ctrl = GradientNMPC(get_model('unicycle'), horizon=10, initial_sequence='random')
+    ctrl.step([0.0, 5.0, 0.0])
+    plan = ctrl.plan
+    with pytest.raises(ValueError, match=match):
+        ctrl.step(state)
+    np.testing.assert_array_equal(ctrl.plan, plan)
+
+
+def test_a_refused_setting_changes_nothing():
+    ctrl = GradientNMPC(get_model('unicycle'), horizon=10, u_max=[1.0, 1.0])
+    with pytest.raises(ValueError):
+        ctrl.u_max = [1.0]
+    with pytest.raises(ValueError):
+        ctrl.horizon = -3
+    np.testing.assert_array_equal(ctrl.u_max, [1.0, 1.0])
+    assert ctrl.horizon == 10
