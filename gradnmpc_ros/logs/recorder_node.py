@@ -1,0 +1,469 @@
+"""
+The recorder node: subscribe to a run's topics as raw CDR and write them to an MCAP log.
+
+Run it as its own process, so that writing never delays the control loop::
+
+    ros2 run gradnmpc_ros record --output runs/demo.mcap
+    ros2 run gradnmpc_ros record --topics state cmd --ros-args -r __ns:=/robot1
+    ros2 run gradnmpc_ros record --ros-args -p output:=runs/ -p compression:=lz4
+
+Subscription callbacks only put the received bytes on a queue; a writer thread writes them (see
+:class:`LogSink`). Topics are found by polling the ROS graph, so a topic that appears later is
+recorded from then on. SIGINT, SIGTERM and a normal exit finalize the file; after a SIGKILL the
+chunks written so far (at least one per second) stay readable. An unwritable output is an error
+at start (exit 1, one line); a write failure during the run is logged and ends the process with
+exit code 1.
+"""
+
+import argparse
+import datetime
+import importlib
+from pathlib import Path
+import queue
+import signal
+import sys
+import threading
+import time
+from typing import Any, Dict, List, Optional, Sequence
+
+from gradnmpc_ros.logs import mcap_io
+from gradnmpc_ros.logs.mcap_io import LogWriteError, LogWriter
+from rcl_interfaces.msg import ParameterDescriptor, ParameterEvent, ParameterType
+from rcl_interfaces.srv import GetParameters, ListParameters
+import rclpy
+from rclpy.exceptions import ParameterUninitializedException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
+
+#: Topics of a run (relative names resolve in the recorder's namespace).
+DEFAULT_TOPICS = (
+    'state', 'cmd', 'odom', 'cmd_vel', 'goal', 'goal_pose',
+    'controller/predicted_error', 'controller/predicted_error_before', 'controller/state_error',
+    'controller/step_size', 'controller/sigma_min', 'controller/compute_time',
+    'controller/open_loop', 'controller/predicted_path', 'controller/predicted_states',
+    '/diagnostics', '/parameter_events', '/clock',
+)
+DEFAULT_PARAMETER_NODES = ('sim', 'controller')
+DISCOVERY_PERIOD = 0.25
+QUEUE_DEPTH = 1000
+
+_NODE_PARAMETERS = (
+    ('output', ParameterType.PARAMETER_STRING, '',
+     'log file, or a directory for a timestamped file; empty = ./runs/<timestamp>.mcap. '
+     'An existing file is never overwritten'),
+    ('topics', ParameterType.PARAMETER_STRING_ARRAY, None,
+     'topics to record (relative names resolve in the namespace); empty = the run set '
+     '(state, cmd, odom, cmd_vel, goal, goal_pose, controller/*, /diagnostics, '
+     '/parameter_events, /clock)'),
+    ('parameter_nodes', ParameterType.PARAMETER_STRING_ARRAY, list(DEFAULT_PARAMETER_NODES),
+     'nodes whose parameters are stored as metadata at start and on every change; '
+     'empty = none'),
+    ('chunk_size', ParameterType.PARAMETER_INTEGER, mcap_io.DEFAULT_CHUNK_SIZE,
+     'uncompressed bytes per MCAP chunk [B]; a chunk is also closed after 1 s'),
+    ('compression', ParameterType.PARAMETER_STRING, 'zstd',
+     'chunk compression: zstd, lz4 or none'),
+)
+
+
+def default_output(directory: Path = Path('runs')) -> Path:
+    """Return a fresh ``<directory>/run-YYYYmmdd-HHMMSS.mcap`` path (``-N`` added if taken)."""
+    stamp = datetime.datetime.now().strftime('%Y%m%d-%H%M%S')
+    candidate = directory / f'run-{stamp}.mcap'
+    index = 1
+    while candidate.exists():
+        candidate = directory / f'run-{stamp}-{index}.mcap'
+        index += 1
+    return candidate
+
+
+def resolve_output(output: str) -> Path:
+    """Return the file to write for the ``output`` parameter (creating a default directory)."""
+    if not output:
+        directory = Path('runs')
+        try:
+            directory.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise LogWriteError(directory.resolve(), f'cannot create: {exc.strerror}') from None
+        return default_output(directory)
+    path = Path(output).expanduser()
+    if path.is_dir() or output.endswith('/'):
+        return default_output(path)
+    return path
+
+
+def message_class(type_name: str):
+    """Import the Python class of ``pkg/msg/Type``; ValueError if the package is not built."""
+    package, namespace, name = mcap_io.normalize_type(type_name).split('/')
+    try:
+        return getattr(importlib.import_module(f'{package}.{namespace}'), name)
+    except (ImportError, AttributeError):
+        raise ValueError(f'message type {type_name} is not importable') from None
+
+
+def offered_profile(qos) -> mcap_io.QosProfile:
+    """Convert an rclpy QoS profile of a publisher to the log's :class:`QosProfile`."""
+    def ns(duration) -> int:
+        value = getattr(duration, 'nanoseconds', duration)
+        return mcap_io.INFINITE_NS if value is None or value >= mcap_io.INFINITE_NS else \
+            int(value)
+    return mcap_io.QosProfile(
+        history=qos.history.name.lower(), depth=int(qos.depth),
+        reliability=qos.reliability.name.lower(), durability=qos.durability.name.lower(),
+        deadline_ns=ns(qos.deadline), lifespan_ns=ns(qos.lifespan),
+        liveliness=qos.liveliness.name.lower(),
+        liveliness_lease_duration_ns=ns(qos.liveliness_lease_duration),
+        avoid_ros_namespace_conventions=bool(qos.avoid_ros_namespace_conventions))
+
+
+def subscription_qos(offered: Sequence[Any]) -> QoSProfile:
+    """
+    Return a QoS that matches every offered publisher profile and loses as little as possible.
+
+    Reliable if every publisher is reliable, transient local if every publisher is (then the
+    latched history arrives), keep-last with a depth of at least 100.
+    """
+    reliable = bool(offered) and all(
+        q.reliability == ReliabilityPolicy.RELIABLE for q in offered)
+    latched = bool(offered) and all(
+        q.durability == DurabilityPolicy.TRANSIENT_LOCAL for q in offered)
+    depth = max([100] + [int(q.depth) for q in offered])
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST, depth=depth,
+        reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
+
+
+def parameter_value(value) -> Any:
+    """Return the Python value of an ``rcl_interfaces/ParameterValue`` (None if not set)."""
+    kind = value.type
+    table = {
+        ParameterType.PARAMETER_BOOL: lambda: bool(value.bool_value),
+        ParameterType.PARAMETER_INTEGER: lambda: int(value.integer_value),
+        ParameterType.PARAMETER_DOUBLE: lambda: float(value.double_value),
+        ParameterType.PARAMETER_STRING: lambda: str(value.string_value),
+        ParameterType.PARAMETER_BYTE_ARRAY: lambda: [int(b[0]) if isinstance(b, bytes) else int(b)
+                                                     for b in value.byte_array_value],
+        ParameterType.PARAMETER_BOOL_ARRAY: lambda: [bool(v) for v in value.bool_array_value],
+        ParameterType.PARAMETER_INTEGER_ARRAY: lambda: [int(v)
+                                                        for v in value.integer_array_value],
+        ParameterType.PARAMETER_DOUBLE_ARRAY: lambda: [float(v)
+                                                       for v in value.double_array_value],
+        ParameterType.PARAMETER_STRING_ARRAY: lambda: [str(v) for v in value.string_array_value],
+    }
+    return table[kind]() if kind in table else None
+
+
+class LogSink:
+    """
+    Own a :class:`LogWriter` on a writer thread fed by a queue; the callers never block.
+
+    Parameters
+    ----------
+    writer : LogWriter
+        An open writer; the sink closes it.
+    logger : rclpy logger
+        Where a write failure is reported (once, as an error).
+
+    """
+
+    _STOP = object()
+
+    def __init__(self, writer: LogWriter, logger):
+        self.writer = writer
+        self.error: Optional[LogWriteError] = None
+        self.dropped = 0
+        self._logger = logger
+        self._queue: 'queue.SimpleQueue' = queue.SimpleQueue()
+        self._thread = threading.Thread(target=self._run, name='mcap-writer', daemon=True)
+        self._thread.start()
+
+    def channel(self, topic: str, type_name: str, offered: Sequence[mcap_io.QosProfile]) -> None:
+        """Queue the registration of a topic."""
+        self._queue.put(('channel', topic, type_name, tuple(offered)))
+
+    def message(self, topic: str, log_time_ns: int, data: bytes,
+                publish_time_ns: Optional[int] = None) -> None:
+        """Queue one received payload."""
+        self._queue.put(('message', topic, log_time_ns, data, publish_time_ns))
+
+    def parameters(self, node: str, values: Dict[str, Any], log_time_ns: int) -> None:
+        """Queue a parameter snapshot of a node."""
+        self._queue.put(('parameters', node, dict(values), log_time_ns))
+
+    def _handle(self, item) -> None:
+        kind = item[0]
+        if kind == 'message':
+            self.writer.write(item[1], item[2], item[3], item[4])
+        elif kind == 'channel':
+            self.writer.add_channel(item[1], item[2], item[3])
+        elif kind == 'parameters':
+            self.writer.add_parameters(item[1], item[2], item[3])
+
+    def _run(self) -> None:
+        while True:
+            try:
+                item = self._queue.get(timeout=0.2)
+            except queue.Empty:
+                item = None
+            if item is self._STOP:
+                break
+            if self.error is not None:
+                self.dropped += item is not None and item[0] == 'message'
+                continue
+            try:
+                if item is not None:
+                    self._handle(item)
+                self.writer.flush_if_due()
+            except LogWriteError as exc:
+                self.error = exc
+                self._logger.error(f'recording failed, no more messages are stored: {exc}')
+            except (ValueError, KeyError, mcap_io.SchemaError) as exc:
+                self._logger.error(f'cannot record {item[1]!r}: {exc}')
+        try:
+            self.writer.close()
+        except LogWriteError as exc:
+            if self.error is None:
+                self.error = exc
+                self._logger.error(f'finalizing the log failed: {exc}')
+
+    def close(self, timeout: float = 30.0) -> bool:
+        """Write what is queued, finalize the file; return True if nothing was lost."""
+        if self._thread.is_alive():
+            self._queue.put(self._STOP)
+            self._thread.join(timeout)
+        return self.error is None and not self._thread.is_alive()
+
+
+class Recorder(Node):
+    """
+    Node ``recorder``: record the wanted topics (raw CDR) and the parameters of the run's nodes.
+
+    Parameters
+    ----------
+    **kwargs
+        Passed to :class:`rclpy.node.Node` (e.g. ``parameter_overrides``, ``namespace``).
+
+    Raises
+    ------
+    LogWriteError
+        If the output file cannot be created.
+    ValueError
+        If a parameter value is invalid (compression, chunk size).
+
+    """
+
+    def __init__(self, **kwargs):
+        super().__init__('recorder', **kwargs)
+        for name, kind, default, text in _NODE_PARAMETERS:
+            descriptor = ParameterDescriptor(description=text, type=kind, read_only=True)
+            if default is None:
+                self.declare_parameter(name, Parameter.Type.STRING_ARRAY, descriptor)
+            else:
+                self.declare_parameter(name, default, descriptor)
+        self.path = resolve_output(self._param('output') or '')
+        chunk_size = int(self._param('chunk_size'))
+        compression = str(self._param('compression'))
+        writer = LogWriter(self.path, chunk_size=chunk_size, compression=compression,
+                           library='gradnmpc_ros recorder')
+        self.sink = LogSink(writer, self.get_logger())
+        topics = list(self._param('topics') or []) or list(DEFAULT_TOPICS)
+        self.wanted = {self.resolve_topic_name(t) for t in topics}
+        self._recording: Dict[str, Any] = {}
+        self._param_nodes = [self._node_name(n) for n in self._param('parameter_nodes') or [] if n]
+        self._param_cache: Dict[str, Dict[str, Any]] = {}
+        self._param_clients: Dict[str, Any] = {}
+        for target in self._param_nodes:
+            self._param_clients[target] = (
+                self.create_client(ListParameters, f'{target}/list_parameters'),
+                self.create_client(GetParameters, f'{target}/get_parameters'))
+        self._param_pending: set = set()
+        if self._param_nodes:
+            self.create_subscription(ParameterEvent, '/parameter_events', self._on_event,
+                                     QoSProfile(depth=1000))
+        self.get_logger().info(f'recording to {self.path}')
+        self._discover()
+        self.create_timer(DISCOVERY_PERIOD, self._discover)
+
+    def _param(self, name: str):
+        try:
+            return self.get_parameter(name).value
+        except ParameterUninitializedException:
+            return None
+
+    def _node_name(self, name: str) -> str:
+        if name.startswith('/'):
+            return name
+        namespace = self.get_namespace().rstrip('/')
+        return f'{namespace}/{name}'
+
+    @property
+    def error(self) -> Optional[LogWriteError]:
+        """Return the write failure that stopped recording, if any."""
+        return self.sink.error
+
+    @property
+    def recorded_topics(self) -> List[str]:
+        """Return the topics subscribed to so far."""
+        return sorted(self._recording)
+
+    def _discover(self) -> None:
+        for topic, types in self.get_topic_names_and_types():
+            if topic not in self.wanted or topic in self._recording:
+                continue
+            infos = self.get_publishers_info_by_topic(topic)
+            if not infos:
+                continue
+            if len(set(types)) != 1:
+                self._recording[topic] = None
+                self.get_logger().error(f'not recording {topic}: publishers disagree on the '
+                                        f'type ({", ".join(types)})')
+                continue
+            self._subscribe(topic, types[0], [i.qos_profile for i in infos])
+        for target in self._param_nodes:
+            if target not in self._param_cache and target not in self._param_pending:
+                list_client, _get = self._param_clients[target]
+                if list_client.service_is_ready():
+                    self._fetch(target)
+
+    def _subscribe(self, topic: str, type_name: str, offered) -> None:
+        try:
+            cls = message_class(type_name)
+            mcap_io.message_definition(type_name)
+        except (ValueError, mcap_io.SchemaError) as exc:
+            self._recording[topic] = None
+            self.get_logger().error(f'not recording {topic}: {exc}')
+            return
+        self.sink.channel(topic, type_name, [offered_profile(q) for q in offered])
+        sink = self.sink
+
+        def on_message(data: bytes, info: Dict[str, Any]) -> None:
+            sink.message(topic, time.time_ns(), data, info.get('source_timestamp') or None)
+
+        self._recording[topic] = self.create_subscription(
+            cls, topic, on_message, subscription_qos(offered), raw=True)
+        self.get_logger().info(f'recording {topic} [{type_name}]')
+
+    def _fetch(self, target: str) -> None:
+        list_client, get_client = self._param_clients[target]
+        self._param_pending.add(target)
+
+        def on_values(names: List[str], future) -> None:
+            self._param_pending.discard(target)
+            result = future.result()
+            if result is None:
+                return
+            self._param_cache[target] = {
+                n: parameter_value(v) for n, v in zip(names, result.values)}
+            self.sink.parameters(target, self._param_cache[target], time.time_ns())
+
+        def on_names(future) -> None:
+            result = future.result()
+            if result is None:
+                self._param_pending.discard(target)
+                return
+            names = list(result.result.names)
+            request = GetParameters.Request(names=names)
+            get_client.call_async(request).add_done_callback(
+                lambda f: on_values(names, f))
+
+        list_client.call_async(ListParameters.Request(depth=0)).add_done_callback(on_names)
+
+    def _on_event(self, event: ParameterEvent) -> None:
+        target = event.node
+        if target not in self._param_clients:
+            return
+        cache = self._param_cache.get(target)
+        if cache is None:
+            if target not in self._param_pending and \
+                    self._param_clients[target][0].service_is_ready():
+                self._fetch(target)
+            return
+        for item in list(event.new_parameters) + list(event.changed_parameters):
+            cache[item.name] = parameter_value(item.value)
+        for item in event.deleted_parameters:
+            cache.pop(item.name, None)
+        self.sink.parameters(target, cache, time.time_ns())
+
+    def close(self) -> bool:
+        """Stop recording and finalize the file; return True if nothing was lost."""
+        ok = self.sink.close()
+        if self.sink.dropped:
+            self.get_logger().error(f'{self.sink.dropped} messages were not stored after the '
+                                    f'write failure')
+        self.get_logger().info(f'log {"finalized" if ok else "INCOMPLETE"}: {self.path} '
+                               f'({self.sink.writer.message_count} messages)')
+        return ok
+
+
+def build_parser(prog: str = 'record') -> argparse.ArgumentParser:
+    """Return the command line of ``record`` (a thin layer over the node's parameters)."""
+    parser = argparse.ArgumentParser(
+        prog=prog, description='Record a gradnmpc_ros run to an MCAP file (ros2 bag format). '
+        'Options set the node parameters of the same name; --ros-args -p works as well.')
+    parser.add_argument('-o', '--output', help='log file or directory (default: '
+                        './runs/run-<timestamp>.mcap); an existing file is never overwritten')
+    parser.add_argument('--topics', nargs='+', metavar='TOPIC',
+                        help='topics to record (default: the run set)')
+    parser.add_argument('--parameter-nodes', nargs='*', metavar='NODE',
+                        help='nodes whose parameters are stored (default: sim controller)')
+    parser.add_argument('--compression', choices=mcap_io.COMPRESSIONS)
+    parser.add_argument('--chunk-size', type=int, metavar='BYTES')
+    return parser
+
+
+def overrides(args: argparse.Namespace) -> List[Parameter]:
+    """Return the parameter overrides for the options given on the command line."""
+    found = []
+    if args.output is not None:
+        found.append(Parameter('output', Parameter.Type.STRING, args.output))
+    if args.topics:
+        found.append(Parameter('topics', Parameter.Type.STRING_ARRAY, list(args.topics)))
+    if args.parameter_nodes is not None:
+        found.append(Parameter('parameter_nodes', Parameter.Type.STRING_ARRAY,
+                               list(args.parameter_nodes) or ['']))
+    if args.compression is not None:
+        found.append(Parameter('compression', Parameter.Type.STRING, args.compression))
+    if args.chunk_size is not None:
+        found.append(Parameter('chunk_size', Parameter.Type.INTEGER, args.chunk_size))
+    return found
+
+
+def install_stop_handlers(stop: threading.Event) -> None:
+    """Make SIGINT and SIGTERM set ``stop`` (the spin loop then finalizes the log)."""
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+
+
+def main(args: Optional[List[str]] = None) -> int:
+    """Run the recorder until SIGINT/SIGTERM; return 0 if the log is complete, else 1."""
+    argv = list(sys.argv if args is None else args)
+    cli = build_parser().parse_args(rclpy.utilities.remove_ros_args(argv)[1:])
+    stop = threading.Event()
+    install_stop_handlers(stop)
+    rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
+    try:
+        node = Recorder(parameter_overrides=overrides(cli))
+    except (LogWriteError, ValueError) as exc:
+        print(f'record: error: {exc}', file=sys.stderr)
+        rclpy.try_shutdown()
+        return 1
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    try:
+        while not stop.is_set() and node.error is None and rclpy.ok():
+            executor.spin_once(timeout_sec=0.1)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        ok = node.close()
+        executor.remove_node(node)
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0 if ok else 1
+
+
+if __name__ == '__main__':
+    sys.exit(main())
