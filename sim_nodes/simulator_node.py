@@ -29,8 +29,11 @@ Modes:
 * lockstep: state k is published, the first valid command received after it is u_k, and
   x_{k+1} = Plant.step(u_k) is published at once; so with one command per state the run is the
   core's ``closed_loop`` exactly. If no command comes within ``lockstep_timeout`` wall seconds
-  the step is taken with the held input (warning). Until the first command ever arrives, state
-  0 is re-published every ``REPUBLISH_PERIOD`` wall seconds so that a late controller gets it.
+  the step is taken with the held input (warning); an answer arriving after that counts for the
+  next state. Until the first command ever arrives, state 0 is offered again whenever a new
+  reader of ``state`` or writer of ``cmd`` appears and every ``REPUBLISH_PERIOD`` wall seconds,
+  so that a late controller gets it (the controller answers a re-sent stamp with the same
+  command, so a lost first answer is repeated).
 
 Parameters ``model``, ``ts``, ``integrator``, ``substeps``, ``lockstep``, ``publish_clock`` and
 ``stamped_cmd_vel`` are read-only (they fix the plant and the topic types); the others apply
@@ -64,7 +67,7 @@ from std_srvs.srv import Trigger
 __all__ = ['Simulator', 'ConfigurationError', 'main', 'REPUBLISH_PERIOD']
 
 # Wall seconds between re-publications of state 0 in lockstep until the first command arrives.
-REPUBLISH_PERIOD = 0.5
+REPUBLISH_PERIOD = 1.0
 # Wall seconds between repeats of the same warning.
 WARN_PERIOD = 2.0
 _NS = 1_000_000_000
@@ -127,10 +130,13 @@ class Simulator(Node):
         self._odom_pub = self.create_publisher(Odometry, 'odom', 10) if self._unicycle else None
         self._clock_pub = (self.create_publisher(ClockMsg, '/clock', 10)
                            if self._sim_clock else None)
-        self._cmd_sub = self.create_subscription(Float64MultiArray, 'cmd', self._on_cmd, 10)
+        self._cmd_subs = [
+            self.create_subscription(Float64MultiArray, 'cmd', self._on_cmd, 10)]
         if self._unicycle:
             twist = TwistStamped if values['stamped_cmd_vel'] else Twist
-            self.create_subscription(twist, 'cmd_vel', self._on_cmd_vel, 10)
+            self._cmd_subs.append(
+                self.create_subscription(twist, 'cmd_vel', self._on_cmd_vel, 10))
+        self._peers = (0, 0)             # lockstep: state readers, cmd writers last seen
         self.create_service(Trigger, '~/reset', self._on_reset)
         self.create_subscription(Float64MultiArray, '~/set_state', self._on_set_state, 10)
 
@@ -282,10 +288,17 @@ class Simulator(Node):
         self._publish()
 
     def _lockstep_watch(self):
-        """Lockstep, on the wall clock: re-publish state 0 until started, or time a step out."""
+        """Lockstep, on the wall clock: offer state 0 until started, or time a step out."""
         waited = time.monotonic() - self._published_wall
         if not self._started:
-            if waited >= REPUBLISH_PERIOD and self._state_pub.get_subscription_count() > 0:
+            # A new reader of `state` or writer of `cmd` may be the controller: offer state 0
+            # at once; otherwise repeat it slowly. Every publication restarts the period, so a
+            # controller answering within REPUBLISH_PERIOD never sees state 0 twice.
+            peers = (self._state_pub.get_subscription_count(),
+                     sum(sub.get_publisher_count() for sub in self._cmd_subs))
+            joined = any(now > before for now, before in zip(peers, self._peers))
+            self._peers = peers
+            if peers[0] > 0 and (joined or waited >= REPUBLISH_PERIOD):
                 self._publish()
             return
         timeout = self._values['lockstep_timeout']
