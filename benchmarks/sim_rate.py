@@ -1,4 +1,5 @@
-"""Measure the `sim` node: real-time loop accuracy and lockstep steps per second.
+"""
+Measure the `sim` node: real-time loop accuracy and lockstep steps per second.
 
 Run (after ``scripts/bootstrap``)::
 

@@ -1,4 +1,5 @@
-"""The simulator node `sim`: steps a model of the core and talks to the controller over topics.
+"""
+The simulator node `sim`: steps a model of the core and talks to the controller over topics.
 
 Run it (after ``colcon build`` and ``source install/setup.bash``)::
 
@@ -78,7 +79,8 @@ class ConfigurationError(ValueError):
 
 
 class Simulator(Node):
-    """Simulate one model of the core as a ROS node (see the module docstring).
+    """
+    Simulate one model of the core as a ROS node (see the module docstring).
 
     Parameters
     ----------
@@ -89,6 +91,7 @@ class Simulator(Node):
     ------
     ConfigurationError
         A start-up parameter is invalid (unknown model, x0 of the wrong length, ...).
+
     """
 
     def __init__(self, **kwargs):

@@ -1,4 +1,5 @@
-"""Pure conversions between numpy arrays and the ROS messages the nodes exchange.
+"""
+Pure conversions between numpy arrays and the ROS messages the nodes exchange.
 
 Every function that reads a message checks it and raises :class:`ValueError` naming what is
 wrong (size, names, non-finite values), so a node can drop the message with a one-line reason.
@@ -73,7 +74,8 @@ def _finite_vector(values, what: str, size: Optional[int] = None) -> np.ndarray:
 
 
 def to_joint_state(x, labels: Sequence[str], stamp_ns: int, frame_id: str = '') -> JointState:
-    """Pack a state vector into ``sensor_msgs/JointState``.
+    """
+    Pack a state vector into ``sensor_msgs/JointState``.
 
     Parameters
     ----------
@@ -85,6 +87,7 @@ def to_joint_state(x, labels: Sequence[str], stamp_ns: int, frame_id: str = '') 
         Header stamp [ns] (simulated time).
     frame_id : str
         Header frame id.
+
     """
     vec = np.asarray(x, dtype=float).reshape(-1)
     if len(labels) != vec.shape[0]:
@@ -98,7 +101,8 @@ def to_joint_state(x, labels: Sequence[str], stamp_ns: int, frame_id: str = '') 
 
 
 def from_joint_state(msg: JointState, labels: Sequence[str]) -> np.ndarray:
-    """Read a state vector from ``sensor_msgs/JointState``.
+    """
+    Read a state vector from ``sensor_msgs/JointState``.
 
     Names, when given, must be the state labels (in any order; the result follows ``labels``).
     Without names, ``position`` is taken in label order.
@@ -111,6 +115,7 @@ def from_joint_state(msg: JointState, labels: Sequence[str]) -> np.ndarray:
     ------
     ValueError
         Wrong number of positions, unknown or missing names, non-finite values.
+
     """
     n = len(labels)
     position = list(msg.position)
@@ -127,7 +132,8 @@ def from_joint_state(msg: JointState, labels: Sequence[str]) -> np.ndarray:
 
 
 def to_float64_array(values) -> Float64MultiArray:
-    """Pack a vector or a 2-D array into ``std_msgs/Float64MultiArray``.
+    """
+    Pack a vector or a 2-D array into ``std_msgs/Float64MultiArray``.
 
     A 2-D array ``(rows, cols)`` gets a row-major layout with dims ``rows`` and ``cols``
     (size, stride); a vector gets no layout (the ros2_control command convention).
@@ -148,11 +154,13 @@ def to_float64_array(values) -> Float64MultiArray:
 
 def from_float64_array(msg: Float64MultiArray, size: Optional[int] = None,
                        what: str = 'array') -> np.ndarray:
-    """Read ``std_msgs/Float64MultiArray`` into an array.
+    """
+    Read ``std_msgs/Float64MultiArray`` into an array.
 
     Parameters
     ----------
     msg : Float64MultiArray
+        The message; ``data`` holds the values (row-major for a 2-D layout).
     size : int, optional
         Required number of values (a command of m inputs, a state of n values).
     what : str
@@ -167,6 +175,7 @@ def from_float64_array(msg: Float64MultiArray, size: Optional[int] = None,
     ------
     ValueError
         Wrong size, a layout that does not match the data, non-finite values.
+
     """
     data = _finite_vector(list(msg.data), what, size)
     dims = list(msg.layout.dim)
@@ -188,12 +197,14 @@ def yaw_to_quaternion(yaw: float) -> Quaternion:
 
 
 def quaternion_to_yaw(q: Quaternion) -> float:
-    """Yaw [rad] in (-pi, pi] of a quaternion (normalized first; roll and pitch are ignored).
+    """
+    Yaw [rad] in (-pi, pi] of a quaternion (normalized first; roll and pitch are ignored).
 
     Raises
     ------
     ValueError
         Non-finite components or a zero quaternion.
+
     """
     comps = _finite_vector([q.x, q.y, q.z, q.w], 'orientation')
     norm = float(np.linalg.norm(comps))
@@ -205,7 +216,8 @@ def quaternion_to_yaw(q: Quaternion) -> float:
 
 def to_odometry(x, stamp_ns: int, u=None, frame_id: str = 'odom',
                 child_frame_id: str = 'base_link') -> Odometry:
-    """Pack a unicycle state (and input) into ``nav_msgs/Odometry`` (REP 105).
+    """
+    Pack a unicycle state (and input) into ``nav_msgs/Odometry`` (REP 105).
 
     Parameters
     ----------
@@ -217,6 +229,7 @@ def to_odometry(x, stamp_ns: int, u=None, frame_id: str = 'odom',
         ``(v, omega)`` applied, written to the twist (in ``child_frame_id``); zero if omitted.
     frame_id, child_frame_id : str
         Odometry frame and body frame.
+
     """
     pose = _finite_vector(np.asarray(x, dtype=float).reshape(-1), 'unicycle state', 3)
     msg = Odometry()
@@ -234,13 +247,15 @@ def to_odometry(x, stamp_ns: int, u=None, frame_id: str = 'odom',
 
 
 def from_odometry(msg: Odometry) -> np.ndarray:
-    """Read the unicycle state ``(x, y, yaw)`` from ``nav_msgs/Odometry``.
+    """
+    Read the unicycle state ``(x, y, yaw)`` from ``nav_msgs/Odometry``.
 
     The yaw is in (-pi, pi]; a controller that needs a continuous heading unwraps it.
 
     Returns
     -------
     (3,) ndarray
+
     """
     p = msg.pose.pose.position
     xy = _finite_vector([p.x, p.y], 'odom position')
@@ -266,7 +281,8 @@ def input_to_twist_stamped(u, stamp_ns: int, frame_id: str = 'base_link') -> Twi
 
 
 def twist_to_input(msg) -> np.ndarray:
-    """Read ``(v, omega)`` from ``geometry_msgs/Twist`` or ``TwistStamped``.
+    """
+    Read ``(v, omega)`` from ``geometry_msgs/Twist`` or ``TwistStamped``.
 
     Components a unicycle cannot follow (linear.y/z, angular.x/y) are ignored, as
     diff_drive_controller does.
@@ -279,17 +295,20 @@ def twist_to_input(msg) -> np.ndarray:
     ------
     ValueError
         Non-finite linear.x or angular.z.
+
     """
     twist = msg.twist if isinstance(msg, TwistStamped) else msg
     return _finite_vector([twist.linear.x, twist.angular.z], 'cmd_vel (linear.x, angular.z)', 2)
 
 
 def pose_to_goal(msg: PoseStamped) -> np.ndarray:
-    """Read a unicycle goal ``(x, y, yaw)`` from ``geometry_msgs/PoseStamped`` (RViz 2D Goal Pose).
+    """
+    Read a unicycle goal ``(x, y, yaw)`` from ``geometry_msgs/PoseStamped`` (RViz 2D Goal Pose).
 
     Returns
     -------
     (3,) ndarray
+
     """
     p = msg.pose.position
     xy = _finite_vector([p.x, p.y], 'goal_pose position')
@@ -297,7 +316,8 @@ def pose_to_goal(msg: PoseStamped) -> np.ndarray:
 
 
 def trajectory_to_path(states, stamp_ns: int, ts: float, frame_id: str = 'odom') -> Path:
-    """Pack a predicted unicycle trajectory into ``nav_msgs/Path``.
+    """
+    Pack a predicted unicycle trajectory into ``nav_msgs/Path``.
 
     Parameters
     ----------
@@ -309,6 +329,7 @@ def trajectory_to_path(states, stamp_ns: int, ts: float, frame_id: str = 'odom')
         Sampling period [s].
     frame_id : str
         Frame of the path and of every pose.
+
     """
     arr = np.asarray(states, dtype=float)
     if arr.ndim != 2 or arr.shape[1] != 3:

@@ -1,7 +1,8 @@
-"""One table of every parameter of the `sim` and `controller` nodes.
+"""
+One table of every parameter of the `sim` and `controller` nodes.
 
 Each parameter is a :class:`Param` (name, type, default, range, description). The same table
-declares the parameters on a node with typed :class:`rcl_interfaces.msg.ParameterDescriptor`\\ s,
+declares the parameters on a node with typed ``rcl_interfaces/ParameterDescriptor`` messages,
 validates ``ros2 param set`` in an on-set-parameters callback, and renders the README's Markdown
 tables (:func:`markdown_table`).
 
@@ -52,7 +53,8 @@ Hook = Callable[[Dict[str, Any]], Optional[str]]
 
 @dataclass(frozen=True)
 class Param:
-    """One node parameter: its type, default, range and meaning.
+    """
+    One node parameter: its type, default, range and meaning.
 
     Parameters
     ----------
@@ -77,6 +79,7 @@ class Param:
         An array may also be empty (its "off" or "model default" value).
     read_only : bool
         Fixed at start-up (``ros2 param set`` is refused by rclpy).
+
     """
 
     name: str
@@ -103,7 +106,7 @@ class Param:
 
     @property
     def ros_type(self) -> Parameter.Type:
-        """The rclpy parameter type."""
+        """Return the rclpy parameter type."""
         return _TYPES[self.type]
 
     def rule(self) -> str:
@@ -146,7 +149,8 @@ class Param:
         return desc
 
     def check(self, value: Any, dims: Optional[Mapping[str, int]] = None) -> Optional[str]:
-        """Return the broken rule as text, or ``None`` if ``value`` is allowed.
+        """
+        Return the broken rule as text, or ``None`` if ``value`` is allowed.
 
         Parameters
         ----------
@@ -154,6 +158,7 @@ class Param:
             Candidate value (already of the parameter's type, see :func:`coerce`).
         dims : mapping, optional
             ``{'n': state_dim, 'm': input_dim}``; without it length rules are not checked.
+
         """
         if self.type == 'bool':
             return None if isinstance(value, bool) else 'must be a bool'
@@ -207,7 +212,8 @@ def _num(x: float) -> str:
 
 
 def coerce(spec: Param, param: Parameter) -> Parameter:
-    """Convert the lenient forms of a value to the declared type (see the module docstring).
+    """
+    Convert the lenient forms of a value to the declared type (see the module docstring).
 
     Parameters
     ----------
@@ -221,6 +227,7 @@ def coerce(spec: Param, param: Parameter) -> Parameter:
     rclpy.parameter.Parameter
         ``param`` itself, or a new parameter of the declared type. Anything else is returned
         unchanged so that rclpy's type check refuses it with its reason.
+
     """
     kind = param.type_
     if spec.type == 'double' and kind == Parameter.Type.INTEGER:
@@ -244,7 +251,8 @@ def _plain(spec: Param, value: Any) -> Any:
 
 
 class ParamTable:
-    """The parameters of one node, and the glue to declare, validate and document them.
+    """
+    The parameters of one node, and the glue to declare, validate and document them.
 
     Parameters
     ----------
@@ -252,6 +260,7 @@ class ParamTable:
         Name of the node the table belongs to (used in the Markdown heading only).
     params : sequence of Param
         The entries, in documentation order.
+
     """
 
     def __init__(self, node_name: str, params: Sequence[Param]):
@@ -274,7 +283,8 @@ class ParamTable:
         return {p.name: _plain(p, p.default) for p in self.params}
 
     def declare(self, node) -> Dict[str, Any]:
-        """Declare every parameter on ``node`` and return the start-up values.
+        """
+        Declare every parameter on ``node`` and return the start-up values.
 
         Overrides from ``--params-file`` / ``-p`` are first brought to the declared type with
         :func:`coerce`. Type and range are enforced by rclpy through the descriptors (a bad
@@ -290,6 +300,7 @@ class ParamTable:
         -------
         dict
             Parameter name -> plain Python value.
+
         """
         # rclpy has no public API to adjust overrides before declaring; the lenient YAML forms
         # (integers for doubles, ``[]``) would otherwise fail the static type check.
@@ -324,7 +335,8 @@ class ParamTable:
     def check_values(self, values: Mapping[str, Any],
                      dims: Optional[Mapping[str, int]] = None,
                      hook: Optional[Hook] = None) -> Optional[str]:
-        """Check a full set of values; return the first refusal reason or ``None``.
+        """
+        Check a full set of values; return the first refusal reason or ``None``.
 
         The reason reads ``'<name>: <rule> (got <value>)'``; the hook's text is returned as is.
         """
@@ -341,7 +353,8 @@ class ParamTable:
     def validate(self, parameters: Iterable[Parameter], current: Mapping[str, Any],
                  dims: Optional[Mapping[str, int]] = None,
                  hook: Optional[Hook] = None) -> SetParametersResult:
-        """Validate a proposed change, for ``add_on_set_parameters_callback``.
+        """
+        Validate a proposed change, for ``add_on_set_parameters_callback``.
 
         Parameters
         ----------
@@ -360,6 +373,7 @@ class ParamTable:
         rcl_interfaces.msg.SetParametersResult
             ``successful=False`` with ``reason='<name>: <rule> (got <value>)'`` on refusal.
             Parameters not in this table (e.g. ``use_sim_time``) are left to rclpy.
+
         """
         merged = dict(current)
         for param in parameters:
@@ -391,7 +405,8 @@ class ParamTable:
     def install(self, node, get_current: Callable[[], Mapping[str, Any]],
                 dims: Optional[Mapping[str, int]] = None,
                 hook: Optional[Hook] = None) -> None:
-        """Register the pre-set (coercion) and on-set (validation) callbacks on ``node``.
+        """
+        Register the pre-set (coercion) and on-set (validation) callbacks on ``node``.
 
         Parameters
         ----------
@@ -401,6 +416,7 @@ class ParamTable:
             Returns the current values (name -> plain Python).
         dims, hook
             As in :meth:`validate`.
+
         """
         node.add_pre_set_parameters_callback(self.pre_set_callback)
         node.add_on_set_parameters_callback(
