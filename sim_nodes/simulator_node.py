@@ -109,6 +109,11 @@ class Simulator(Node):
         reason = SIM_PARAMS.check_values(values, self._dims, self._check_combination)
         if reason is not None:
             raise ConfigurationError(reason)
+        if (values['publish_clock'] and not values['lockstep']
+                and self.get_parameter('use_sim_time').value):
+            raise ConfigurationError(
+                'use_sim_time: a real-time sim cannot follow the /clock it publishes itself '
+                '(publish_clock true); use lockstep, or publish_clock false (got true)')
         self._values = values
         self._ts_ns = int(round(values['ts'] * _NS))
         self._lockstep = values['lockstep']

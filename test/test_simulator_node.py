@@ -265,6 +265,7 @@ def test_namespace_moves_every_topic_and_service(probe):
     ({'model': 'no_such_model'}, "model: cannot load 'no_such_model'"),
     ({'model': 'grimm', 'integrator': 'rk4'}, "integrator: 'rk4' needs a continuous-time"),
     ({'model': 'unicycle', 'ts': -0.1}, 'ts'),
+    ({'publish_clock': True, 'use_sim_time': True}, 'use_sim_time: a real-time sim cannot'),
 ])
 def test_a_bad_start_up_configuration_exits_with_the_reason(ros_env, params, reason):
     with NodeProcess('sim', params=params) as sim:
