@@ -1,0 +1,467 @@
+"""
+Figures of recorded runs, read from MCAP logs only (no ROS graph, no rclpy).
+
+Run::
+
+    ros2 run gradnmpc_ros plot runs/unicycle.mcap runs/unicycle_umax.mcap -o figs --format svg
+
+Each figure is built by a function that returns the :class:`matplotlib.figure.Figure`, so that
+tests and ``paper.py`` can check what was drawn; :func:`plot_runs` writes them all. Several logs
+overlay, labelled by file stem; a log written by ``replay --what-if`` holds two runs, the
+original and the what-if controller (topics under ``whatif/``), and both are drawn.
+
+Figures: ``errors`` (predicted error ``e_{k,M}`` vs actual state error on a log scale, the
+paper's Figs. 2 and 4-6), ``inputs`` (each input over time with its bounds ``u_max`` when the
+run was constrained, Fig. 3), ``states`` (each state, labelled by the JointState names),
+``path`` (x-y path, unicycle only) and ``step`` (step size and sigma_min(D_k)).
+"""
+
+import argparse
+from dataclasses import dataclass, field
+import math
+from pathlib import Path
+import sys
+from typing import Any, Dict, List, Optional, Sequence, Tuple
+
+from gradnmpc_ros.logs.mcap_io import LogError, LogReader, LogTruncatedError
+from matplotlib.figure import Figure
+import numpy as np
+
+
+FORMATS = ('png', 'svg', 'pdf')
+METRICS = ('predicted_error', 'predicted_error_before', 'state_error', 'step_size', 'sigma_min',
+           'compute_time', 'open_loop')
+WHATIF = 'whatif'
+
+Series = Tuple[np.ndarray, np.ndarray]
+
+
+class PlotError(ValueError):
+    """A log holds nothing that can be plotted, or the output cannot be written."""
+
+
+@dataclass
+class Run:
+    """
+    The plottable content of one run of a log.
+
+    Times are seconds since the run's first message. ``states`` is (K, n) with ``state_names``
+    (n,); ``inputs`` is (L, m); ``metrics`` maps a controller metric name (``predicted_error``,
+    ``state_error``, ...) to ``(t, values)``; ``u_max`` is (m,) or None when unconstrained.
+    """
+
+    path: Path
+    name: str
+    state_t: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    states: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+    state_names: Tuple[str, ...] = ()
+    input_t: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    inputs: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+    metrics: Dict[str, Series] = field(default_factory=dict)
+    odom_xy: Optional[Series] = None
+    goal: Optional[np.ndarray] = None
+    u_max: Optional[np.ndarray] = None
+    parameters: Dict[str, Dict[str, Any]] = field(default_factory=dict)
+    truncated: bool = False
+
+    @property
+    def empty(self) -> bool:
+        """Return whether the run has neither states, inputs nor metrics."""
+        return not (len(self.state_t) or len(self.input_t) or self.metrics)
+
+    def state_error(self) -> Optional[Series]:
+        """
+        Return the actual state error ``||x_k - x_d||`` per tick.
+
+        The recorded ``controller/state_error`` if present, else computed from ``state`` and the
+        goal (recorded goal topic or parameter, else the origin).
+        """
+        if 'state_error' in self.metrics:
+            return self.metrics['state_error']
+        if not len(self.state_t):
+            return None
+        goal = np.zeros(self.states.shape[1]) if self.goal is None or \
+            len(self.goal) != self.states.shape[1] else self.goal
+        return self.state_t, np.linalg.norm(self.states - goal, axis=1)
+
+
+def _role(topic: str, whatif: bool) -> Optional[str]:
+    """Return what a topic is for a run (``state``, ``cmd``, a metric, ...), or None."""
+    parts = [p for p in topic.split('/') if p]
+    if (WHATIF in parts) != whatif:
+        return None
+    if len(parts) >= 2 and parts[-2] in ('controller', 'whatif_controller') and \
+            parts[-1] in METRICS:
+        return parts[-1]
+    if parts and parts[-1] in ('state', 'cmd', 'odom', 'goal') and \
+            (len(parts) < 2 or parts[-2] != 'controller'):
+        return parts[-1]
+    return None
+
+
+def _as_rows(values: List[Sequence[float]]) -> np.ndarray:
+    width = max((len(v) for v in values), default=0)
+    out = np.full((len(values), width), np.nan)
+    for i, v in enumerate(values):
+        out[i, :len(v)] = v
+    return out
+
+
+def _u_max(parameters: Dict[str, Dict[str, Any]], whatif: bool) -> Optional[np.ndarray]:
+    for node, params in parameters.items():
+        parts = [p for p in node.split('/') if p]
+        if not parts or not parts[-1].endswith('controller') or (WHATIF in parts) != whatif:
+            continue
+        value = params.get('u_max')
+        if isinstance(value, (int, float)) and not isinstance(value, bool):
+            value = [value]
+        if isinstance(value, list) and value and all(
+                isinstance(v, (int, float)) and math.isfinite(v) and v > 0 for v in value):
+            return np.asarray(value, dtype=float)
+    return None
+
+
+def _param_goal(parameters: Dict[str, Dict[str, Any]], whatif: bool) -> Optional[np.ndarray]:
+    for node, params in parameters.items():
+        parts = [p for p in node.split('/') if p]
+        if parts and parts[-1].endswith('controller') and (WHATIF in parts) == whatif:
+            goal = params.get('goal')
+            if isinstance(goal, list) and goal:
+                return np.asarray(goal, dtype=float)
+            try:
+                from gradnmpc_ros import get_model
+                return np.asarray(get_model(params['model']).default_goal, dtype=float)
+            except Exception:  # noqa: BLE001 - no core or an unknown model: fall back to 0
+                return None
+    return None
+
+
+def load_runs(path, allow_truncated: bool = False) -> List[Run]:
+    """
+    Read the runs of a log: the recorded run, plus the what-if run if the log has one.
+
+    Raises
+    ------
+    LogError
+        If the file is missing, empty, not MCAP, corrupt or (unless allowed) truncated.
+    PlotError
+        If the log holds no state, input or controller metric.
+
+    """
+    log = LogReader(path, allow_truncated=allow_truncated)
+    parameters = log.parameters()
+    collected: Dict[bool, Dict[str, List[Tuple[int, Any]]]] = {False: {}, True: {}}
+    for message in log.messages():
+        for whatif in (False, True):
+            role = _role(message.topic, whatif)
+            if role is not None:
+                collected[whatif].setdefault(role, []).append((message.log_time_ns, message.msg))
+    starts = [t for parts in collected.values() for items in parts.values() for t, _ in items]
+    if not starts:
+        raise PlotError(f'{path}: nothing to plot (no state, cmd or controller metric topic '
+                        f'among {sorted(log.channels) or "no topics"})')
+    t0 = min(starts)
+    stem = Path(path).stem
+    runs = []
+    for whatif in (False, True):
+        found = collected[whatif]
+        if not found:
+            continue
+        run = Run(Path(path), f'{stem} (what-if)' if whatif else stem,
+                  parameters=parameters, truncated=log.truncated)
+        seconds = {role: np.array([(t - t0) * 1e-9 for t, _ in items])
+                   for role, items in found.items()}
+        if 'state' in found:
+            run.state_t = seconds['state']
+            run.states = _as_rows([list(m.position) for _, m in found['state']])
+            run.state_names = tuple(found['state'][-1][1].name)
+        if 'cmd' in found:
+            run.input_t = seconds['cmd']
+            run.inputs = _as_rows([list(m.data) for _, m in found['cmd']])
+        if 'odom' in found:
+            run.odom_xy = (np.array([m.pose.pose.position.x for _, m in found['odom']]),
+                           np.array([m.pose.pose.position.y for _, m in found['odom']]))
+        for name in METRICS:
+            if name in found:
+                run.metrics[name] = (seconds[name],
+                                     np.array([float(m.data) for _, m in found[name]]))
+        if 'goal' in found and len(found['goal'][-1][1].data):
+            run.goal = np.asarray(list(found['goal'][-1][1].data), dtype=float)
+        else:
+            run.goal = _param_goal(parameters, whatif)
+        run.u_max = _u_max(parameters, whatif)
+        runs.append(run)
+    return runs
+
+
+def _positive(values: np.ndarray) -> np.ndarray:
+    """Return the values with non-positive entries hidden (for a log axis)."""
+    values = np.asarray(values, dtype=float)
+    return np.where(values > 0, values, np.nan)
+
+
+def _figure(rows: int, height: float = 2.2) -> Tuple[Figure, List[Any]]:
+    fig = Figure(figsize=(7.0, max(3.0, height * rows)), layout='constrained')
+    axes = fig.subplots(rows, 1, sharex=True, squeeze=False)[:, 0]
+    return fig, list(axes)
+
+
+def error_figure(runs: Sequence[Run]) -> Figure:
+    """Draw predicted ``||e_{k,M}||`` vs actual state error per run, log scale (Figs. 2, 4-6)."""
+    fig, (ax,) = _figure(1, 4.0)
+    for run in runs:
+        if 'predicted_error' in run.metrics:
+            t, v = run.metrics['predicted_error']
+            ax.plot(t, _positive(v), label=f'{run.name}: predicted')
+        actual = run.state_error()
+        if actual is not None:
+            ax.plot(actual[0], _positive(actual[1]), linestyle='--',
+                    label=f'{run.name}: actual')
+    ax.set_yscale('log')
+    ax.set_xlabel('time [s]')
+    ax.set_ylabel('error norm')
+    ax.set_title('Predicted vs actual state error')
+    ax.grid(True, which='both', alpha=0.3)
+    if ax.lines:
+        ax.legend(fontsize='small')
+    return fig
+
+
+def input_figure(runs: Sequence[Run]) -> Figure:
+    """Draw each input over time, with ``+-u_max`` when a run was constrained (Fig. 3)."""
+    m = max([r.inputs.shape[1] for r in runs if len(r.input_t)] + [1])
+    fig, axes = _figure(m)
+    for j, ax in enumerate(axes):
+        for run in runs:
+            if len(run.input_t) and j < run.inputs.shape[1]:
+                line, = ax.plot(run.input_t, run.inputs[:, j], label=run.name)
+                if run.u_max is not None and j < len(run.u_max):
+                    for sign in (1.0, -1.0):
+                        ax.axhline(sign * run.u_max[j], color=line.get_color(), linestyle=':',
+                                   label=f'{run.name}: u_max' if sign > 0 else None)
+        ax.set_ylabel(f'u{j + 1}')
+        ax.grid(True, alpha=0.3)
+        if ax.lines:
+            ax.legend(fontsize='small')
+    axes[0].set_title('Inputs')
+    axes[-1].set_xlabel('time [s]')
+    return fig
+
+
+def state_figure(runs: Sequence[Run]) -> Figure:
+    """Draw each state component over time, labelled by the JointState names."""
+    n = max([r.states.shape[1] for r in runs if len(r.state_t)] + [1])
+    names = next((r.state_names for r in runs if len(r.state_names) == n), ())
+    fig, axes = _figure(n)
+    for i, ax in enumerate(axes):
+        for run in runs:
+            if len(run.state_t) and i < run.states.shape[1]:
+                ax.plot(run.state_t, run.states[:, i], label=run.name)
+        ax.set_ylabel(names[i] if i < len(names) else f'x{i + 1}')
+        ax.grid(True, alpha=0.3)
+        if ax.lines:
+            ax.legend(fontsize='small')
+    axes[0].set_title('States')
+    axes[-1].set_xlabel('time [s]')
+    return fig
+
+
+def _xy(run: Run) -> Optional[Series]:
+    names = list(run.state_names)
+    if len(run.state_t) and 'x' in names and 'y' in names:
+        return run.states[:, names.index('x')], run.states[:, names.index('y')]
+    return run.odom_xy
+
+
+def path_figure(runs: Sequence[Run]) -> Optional[Figure]:
+    """Return the x-y path of each unicycle run (from state x, y or odom), or None if none."""
+    paths = [(run, _xy(run)) for run in runs]
+    paths = [(run, xy) for run, xy in paths if xy is not None and len(xy[0])]
+    if not paths:
+        return None
+    fig, (ax,) = _figure(1, 5.0)
+    for run, (x, y) in paths:
+        line, = ax.plot(x, y, label=run.name)
+        ax.plot(x[:1], y[:1], marker='o', color=line.get_color(), linestyle='none')
+    ax.set_xlabel('x [m]')
+    ax.set_ylabel('y [m]')
+    ax.set_aspect('equal', adjustable='datalim')
+    ax.set_title('Path (o: start)')
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize='small')
+    return fig
+
+
+def step_figure(runs: Sequence[Run]) -> Figure:
+    """Draw the accepted step size h and sigma_min(D_k) per tick, log scale."""
+    fig, axes = _figure(2)
+    for ax, name, label in zip(axes, ('step_size', 'sigma_min'),
+                               ('step size h', 'sigma_min(D_k)')):
+        for run in runs:
+            if name in run.metrics:
+                t, v = run.metrics[name]
+                ax.plot(t, _positive(v), label=run.name)
+        ax.set_yscale('log')
+        ax.set_ylabel(label)
+        ax.grid(True, which='both', alpha=0.3)
+        if ax.lines:
+            ax.legend(fontsize='small')
+    axes[0].set_title('Step size and smallest singular value of D_k')
+    axes[-1].set_xlabel('time [s]')
+    return fig
+
+
+def make_figures(runs: Sequence[Run]) -> Dict[str, Figure]:
+    """Return every figure for the runs, by name (``path`` only for runs with x, y)."""
+    figures = {'errors': error_figure(runs), 'inputs': input_figure(runs),
+               'states': state_figure(runs), 'step': step_figure(runs)}
+    path = path_figure(runs)
+    if path is not None:
+        figures['path'] = path
+    return figures
+
+
+def plot_runs(paths: Sequence, out_dir, fmt: str = 'png',
+              allow_truncated: bool = False) -> List[Path]:
+    """
+    Write the figures of one or more logs (overlaid) into ``out_dir``; return the files.
+
+    Parameters
+    ----------
+    paths : sequence of path-like
+        MCAP logs; each contributes its run(s), labelled by file stem.
+    out_dir : path-like
+        Created if missing; files are ``<figure>.<fmt>``.
+    fmt : {'png', 'svg', 'pdf'}
+        Output format.
+    allow_truncated : bool
+        Use the complete chunks of logs without footer instead of failing.
+
+    Raises
+    ------
+    LogError, PlotError
+
+    """
+    if fmt not in FORMATS:
+        raise PlotError(f'format {fmt!r} is not one of {FORMATS}')
+    if not paths:
+        raise PlotError('no log given')
+    runs = [run for path in paths for run in load_runs(path, allow_truncated)]
+    out = Path(out_dir)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise PlotError(f'{out}: cannot create the output directory: {exc.strerror}') from None
+    written = []
+    for name, fig in make_figures(runs).items():
+        target = out / f'{name}.{fmt}'
+        try:
+            fig.savefig(target, format=fmt, dpi=120)
+        except OSError as exc:
+            raise PlotError(f'{target}: cannot write: {exc.strerror}') from None
+        written.append(target)
+    return written
+
+
+def convergence_tick(errors: Sequence[float], tolerance: float) -> Optional[int]:
+    """
+    Return the first tick from which every error stays below ``tolerance``, or None.
+
+    Parameters
+    ----------
+    errors : (K,) array_like
+        State error per tick.
+    tolerance : float
+        Threshold (strict: an error equal to it does not count as converged).
+
+    """
+    values = np.asarray(errors, dtype=float)
+    above = np.nonzero(~(values < tolerance))[0]
+    if not len(values):
+        return None
+    if not len(above):
+        return 0
+    return None if above[-1] == len(values) - 1 else int(above[-1] + 1)
+
+
+@dataclass
+class Convergence:
+    """One row of the convergence table of a run."""
+
+    name: str
+    ticks: int
+    tolerance: float
+    converged_tick: Optional[int]
+    converged_time: Optional[float]
+    initial_error: float
+    max_error: float
+    final_error: float
+
+
+def convergence_table(path, tolerance: float = 1e-3,
+                      allow_truncated: bool = False) -> List[Convergence]:
+    """Return, per run of a log, the tick at which the state error stays below ``tolerance``."""
+    rows = []
+    for run in load_runs(path, allow_truncated):
+        series = run.state_error()
+        if series is None or not len(series[1]):
+            continue
+        t, errors = series
+        tick = convergence_tick(errors, tolerance)
+        rows.append(Convergence(run.name, len(errors), tolerance, tick,
+                                None if tick is None else float(t[tick] - t[0]),
+                                float(errors[0]), float(np.nanmax(errors)), float(errors[-1])))
+    return rows
+
+
+def format_convergence(rows: Sequence[Convergence]) -> str:
+    """Return the rows as a Markdown table."""
+    lines = ['| run | ticks | tolerance | converged at tick | time [s] | initial | max | final |',
+             '| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |']
+    for r in rows:
+        tick = '-' if r.converged_tick is None else str(r.converged_tick)
+        when = '-' if r.converged_time is None else f'{r.converged_time:.2f}'
+        lines.append(f'| {r.name} | {r.ticks} | {r.tolerance:g} | {tick} | {when} | '
+                     f'{r.initial_error:.3g} | {r.max_error:.3g} | {r.final_error:.3g} |')
+    return '\n'.join(lines)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """Return the command line of ``plot``."""
+    parser = argparse.ArgumentParser(
+        prog='plot', description='Draw the figures of gradnmpc_ros runs from MCAP logs '
+        '(errors, inputs, states, path, step). Several logs overlay. No ROS graph needed.')
+    parser.add_argument('logs', nargs='+', metavar='FILE.mcap', help='recorded runs')
+    parser.add_argument('-o', '--output', required=True, metavar='DIR',
+                        help='directory for the figures (created if missing)')
+    parser.add_argument('--format', choices=FORMATS, default='png', help='default: png')
+    parser.add_argument('--allow-truncated', action='store_true',
+                        help='plot the complete chunks of a log whose writer was killed')
+    parser.add_argument('--convergence', type=float, metavar='TOL',
+                        help='also print the convergence table for this tolerance')
+    return parser
+
+
+def main(args: Optional[List[str]] = None) -> int:
+    """Run ``plot``; exit code 0, or 2 with one error line for a bad log or output."""
+    options = build_parser().parse_args(sys.argv[1:] if args is None else args)
+    try:
+        written = plot_runs(options.logs, options.output, options.format,
+                            options.allow_truncated)
+        if options.convergence is not None:
+            rows = [row for path in options.logs
+                    for row in convergence_table(path, options.convergence,
+                                                 options.allow_truncated)]
+            print(format_convergence(rows))
+    except (LogError, PlotError) as exc:
+        hint = ' (--allow-truncated plots its complete chunks)' \
+            if isinstance(exc, LogTruncatedError) else ''
+        print(f'plot: error: {exc}{hint}', file=sys.stderr)
+        return 2
+    for path in written:
+        print(path)
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,289 @@
+"""Tests of gradnmpc_ros.logs.plot: what each figure draws, overlays, the table, the CLI."""
+
+import os
+from pathlib import Path
+import re
+import subprocess
+import sys
+
+from gradnmpc_ros.logs import plot
+from gradnmpc_ros.logs.mcap_io import LogWriter, MAGIC
+from mcap.reader import make_reader
+import numpy as np
+import pytest
+from rosbags.typesys import get_typestore, Stores
+
+
+STORE = get_typestore(Stores.ROS2_JAZZY)
+T = STORE.types
+REPO = Path(__file__).resolve().parents[1]
+TICK = 10_000_000
+START = 1_700_000_000_000_000_000
+
+
+@pytest.fixture(autouse=True)
+def _ament_prefix(monkeypatch):
+    """Point the ament index at the venv, where the interface packages are installed."""
+    prefixes = os.environ.get('AMENT_PREFIX_PATH', '').split(os.pathsep)
+    if sys.prefix not in prefixes:
+        monkeypatch.setenv('AMENT_PREFIX_PATH', os.pathsep.join([sys.prefix] + prefixes))
+
+
+def _cdr(msg, name):
+    return bytes(STORE.serialize_cdr(msg, name))
+
+
+def _state(x):
+    header = T['std_msgs/msg/Header'](stamp=T['builtin_interfaces/msg/Time'](sec=0, nanosec=0),
+                                      frame_id='')
+    return _cdr(T['sensor_msgs/msg/JointState'](
+        header=header, name=['x', 'y', 'theta'], position=np.asarray(x, dtype=float),
+        velocity=np.zeros(0), effort=np.zeros(0)), 'sensor_msgs/msg/JointState')
+
+
+def _array(values):
+    layout = T['std_msgs/msg/MultiArrayLayout'](dim=[], data_offset=0)
+    return _cdr(T['std_msgs/msg/Float64MultiArray'](layout=layout,
+                                                    data=np.asarray(values, dtype=float)),
+                'std_msgs/msg/Float64MultiArray')
+
+
+def _float(value):
+    return _cdr(T['std_msgs/msg/Float64'](data=float(value)), 'std_msgs/msg/Float64')
+
+
+def run_data(ticks=50, scale=1.0):
+    """Return synthetic per-tick arrays of a unicycle run (states, inputs, metrics)."""
+    k = np.arange(ticks)
+    states = scale * np.stack([5.0 * 0.9 ** k, np.cos(k / 5.0) * 0.9 ** k, 0.95 ** k], axis=1)
+    inputs = np.stack([0.3 * np.sin(k / 3.0), -0.2 * np.cos(k / 4.0)], axis=1)
+    return {'states': states, 'inputs': inputs, 'predicted_error': 0.8 ** k + 1e-9,
+            'state_error': np.linalg.norm(states, axis=1), 'step_size': 0.5 ** (k % 4),
+            'sigma_min': 1.0 + 0.01 * k}
+
+
+def write_run(path, data, u_max=(0.3, 0.3), with_state_error=True, prefix=''):
+    """Write a log with one message per tick on each topic of the run, 10 ms apart."""
+    metrics = ['predicted_error', 'step_size', 'sigma_min'] + \
+        (['state_error'] if with_state_error else [])
+    with LogWriter(path, chunk_size=4096) as writer:
+        writer.add_parameters(f'{prefix}/controller', {'u_max': list(u_max), 'horizon': 10,
+                                                       'model': 'unicycle'}, START)
+        writer.add_channel(f'{prefix}/state', 'sensor_msgs/msg/JointState')
+        writer.add_channel(f'{prefix}/cmd', 'std_msgs/msg/Float64MultiArray')
+        for name in metrics:
+            writer.add_channel(f'{prefix}/controller/{name}', 'std_msgs/msg/Float64')
+        for k in range(len(data['states'])):
+            stamp = START + k * TICK
+            writer.write(f'{prefix}/state', stamp, _state(data['states'][k]))
+            writer.write(f'{prefix}/cmd', stamp + 1, _array(data['inputs'][k]))
+            for name in metrics:
+                writer.write(f'{prefix}/controller/{name}', stamp + 2, _float(data[name][k]))
+    return path
+
+
+@pytest.fixture
+def two_runs(tmp_path):
+    """Return a constrained and an unconstrained log and their data."""
+    first, second = run_data(), run_data(ticks=40, scale=2.0)
+    a = write_run(tmp_path / 'constrained.mcap', first)
+    b = write_run(tmp_path / 'free.mcap', second, u_max=(), with_state_error=False)
+    return (a, first), (b, second)
+
+
+def _line(ax, label):
+    (line,) = [x for x in ax.lines if x.get_label() == label]
+    return line
+
+
+def test_load_run_reads_what_was_recorded(two_runs):
+    (path, data), _ = two_runs
+    (run,) = plot.load_runs(path)
+    assert run.name == 'constrained' and run.state_names == ('x', 'y', 'theta')
+    np.testing.assert_array_equal(run.states, data['states'])
+    np.testing.assert_array_equal(run.inputs, data['inputs'])
+    np.testing.assert_allclose(run.state_t, np.arange(50) * 0.01)
+    np.testing.assert_array_equal(run.metrics['predicted_error'][1], data['predicted_error'])
+    np.testing.assert_array_equal(run.u_max, [0.3, 0.3])
+
+
+def test_error_figure_overlays_predicted_and_actual_on_a_log_scale(two_runs):
+    (a, first), (b, second) = two_runs
+    runs = plot.load_runs(a) + plot.load_runs(b)
+    fig = plot.error_figure(runs)
+    (ax,) = fig.axes
+    assert ax.get_yscale() == 'log'
+    assert sorted(x.get_label() for x in ax.lines) == [
+        'constrained: actual', 'constrained: predicted', 'free: actual', 'free: predicted']
+    np.testing.assert_array_equal(_line(ax, 'constrained: predicted').get_ydata(),
+                                  first['predicted_error'])
+    np.testing.assert_array_equal(_line(ax, 'constrained: actual').get_ydata(),
+                                  first['state_error'])
+    # The free run has no state_error topic: it is computed from state and the goal (origin).
+    np.testing.assert_allclose(_line(ax, 'free: actual').get_ydata(), second['state_error'])
+
+
+def test_input_figure_has_one_axes_per_input_and_the_bounds_when_constrained(two_runs):
+    (a, first), (b, _second) = two_runs
+    fig = plot.input_figure(plot.load_runs(a) + plot.load_runs(b))
+    assert len(fig.axes) == 2
+    for j, ax in enumerate(fig.axes):
+        assert ax.get_ylabel() == f'u{j + 1}'
+        np.testing.assert_array_equal(_line(ax, 'constrained').get_ydata(), first['inputs'][:, j])
+        bounds = [x for x in ax.lines if x.get_linestyle() == ':']
+        assert sorted(float(x.get_ydata()[0]) for x in bounds) == [-0.3, 0.3]
+        assert len(ax.lines) == 4
+
+
+def test_state_figure_labels_axes_with_the_joint_names(two_runs):
+    (a, first), _ = two_runs
+    fig = plot.state_figure(plot.load_runs(a))
+    assert [ax.get_ylabel() for ax in fig.axes] == ['x', 'y', 'theta']
+    for i, ax in enumerate(fig.axes):
+        np.testing.assert_array_equal(ax.lines[0].get_ydata(), first['states'][:, i])
+
+
+def test_path_figure_draws_x_against_y_and_is_skipped_without_a_path(two_runs, tmp_path):
+    (a, first), _ = two_runs
+    fig = plot.path_figure(plot.load_runs(a))
+    line = _line(fig.axes[0], 'constrained')
+    np.testing.assert_array_equal(line.get_xdata(), first['states'][:, 0])
+    np.testing.assert_array_equal(line.get_ydata(), first['states'][:, 1])
+    with LogWriter(tmp_path / 'metrics.mcap') as writer:
+        writer.add_channel('/controller/predicted_error', 'std_msgs/msg/Float64')
+        writer.write('/controller/predicted_error', START, _float(1.0))
+    assert plot.path_figure(plot.load_runs(tmp_path / 'metrics.mcap')) is None
+
+
+def test_step_figure_shows_step_size_and_sigma_min_on_log_axes(two_runs):
+    (a, first), _ = two_runs
+    fig = plot.step_figure(plot.load_runs(a))
+    assert [ax.get_yscale() for ax in fig.axes] == ['log', 'log']
+    np.testing.assert_array_equal(fig.axes[0].lines[0].get_ydata(), first['step_size'])
+    np.testing.assert_array_equal(fig.axes[1].lines[0].get_ydata(), first['sigma_min'])
+
+
+def test_whatif_log_holds_two_runs(tmp_path):
+    path = tmp_path / 'whatif.mcap'
+    data = run_data(ticks=10)
+    write_run(path, data)
+    other = write_run(tmp_path / 'w.mcap', run_data(ticks=10, scale=3.0), prefix='/whatif')
+    # Merge the two into one file as replay --what-if does (original and whatif/ topics).
+    merged = tmp_path / 'merged.mcap'
+    from gradnmpc_ros.logs.mcap_io import LogReader
+    with LogWriter(merged) as writer:
+        for source in (path, other):
+            log = LogReader(source)
+            for node, params in log.parameters().items():
+                writer.add_parameters(node, params, START)
+            for topic, info in log.channels.items():
+                writer.add_channel(topic, info.type_name)
+            for raw in log.raw_messages():
+                writer.write(raw.topic, raw.log_time_ns, raw.data)
+    runs = plot.load_runs(merged)
+    assert [r.name for r in runs] == ['merged', 'merged (what-if)']
+    np.testing.assert_array_equal(runs[1].states, 3.0 * data['states'])
+
+
+def test_plot_runs_writes_every_figure_in_the_format(two_runs, tmp_path):
+    (a, _), (b, _) = two_runs
+    written = plot.plot_runs([a, b], tmp_path / 'figs', fmt='svg')
+    assert sorted(p.name for p in written) == ['errors.svg', 'inputs.svg', 'path.svg',
+                                               'states.svg', 'step.svg']
+    assert all(p.read_text().lstrip().startswith('<?xml') for p in written)
+
+
+def test_convergence_tick_is_where_the_error_stays_below_the_tolerance():
+    assert plot.convergence_tick([5, 0.5, 2, 0.4, 0.3], 1.0) == 3
+    assert plot.convergence_tick([0.1, 0.2], 1.0) == 0
+    assert plot.convergence_tick([0.1, 2.0], 1.0) is None
+    assert plot.convergence_tick([], 1.0) is None
+
+
+def test_convergence_table_of_a_log(two_runs):
+    (a, first), _ = two_runs
+    (row,) = plot.convergence_table(a, tolerance=1.5)
+    expected = plot.convergence_tick(first['state_error'], 1.5)
+    assert row.converged_tick == expected and row.ticks == 50
+    assert row.converged_time == pytest.approx(expected * 0.01)
+    assert '| constrained | 50 |' in plot.format_convergence([row])
+
+
+def _cli(*args):
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(REPO), os.environ.get(
+        'PYTHONPATH', '')]), MPLBACKEND='')
+    env.pop('MPLBACKEND')
+    return subprocess.run([sys.executable, '-m', 'gradnmpc_ros.logs.plot', *map(str, args)],
+                          capture_output=True, text=True, timeout=120, env=env)
+
+
+def test_cli_writes_png_and_prints_the_files(two_runs, tmp_path):
+    (a, _), _ = two_runs
+    done = _cli(a, '-o', tmp_path / 'out', '--convergence', '1.0')
+    assert done.returncode == 0, done.stderr
+    assert (tmp_path / 'out' / 'errors.png').read_bytes()[:4] == b'\x89PNG'
+    assert '| constrained |' in done.stdout
+
+
+def _truncated(tmp_path):
+    path = write_run(tmp_path / 'full.mcap', run_data())
+    data = path.read_bytes()
+    (tmp_path / 'cut.mcap').write_bytes(data[:len(data) // 2])
+    return tmp_path / 'cut.mcap'
+
+
+def _corrupt(tmp_path):
+    path = write_run(tmp_path / 'full.mcap', run_data())
+    data = bytearray(path.read_bytes())
+    with open(path, 'rb') as handle:
+        chunk = make_reader(handle).get_summary().chunk_indexes[1]
+    data[chunk.chunk_start_offset + chunk.chunk_length // 2] ^= 0xFF
+    (tmp_path / 'corrupt.mcap').write_bytes(bytes(data))
+    return tmp_path / 'corrupt.mcap'
+
+
+def _file(tmp_path, data):
+    path = tmp_path / 'given.mcap'
+    path.write_bytes(data)
+    return path
+
+
+def _no_topics(tmp_path):
+    with LogWriter(tmp_path / 'nothing.mcap') as writer:
+        writer.add_channel('/chatter', 'std_msgs/msg/String')
+    return tmp_path / 'nothing.mcap'
+
+
+BAD = [
+    ('missing', lambda p: p / 'missing.mcap', 'no such file'),
+    ('empty', lambda p: _file(p, b''), 'empty'),
+    ('not mcap', lambda p: _file(p, b'hello'), 'not an MCAP'),
+    ('magic only', lambda p: _file(p, MAGIC), 'header'),
+    ('truncated', _truncated, 'no MCAP footer.*--allow-truncated'),
+    ('corrupt', _corrupt, 'corrupt|CRC|summary'),
+    ('nothing to plot', _no_topics, 'nothing to plot'),
+]
+
+
+@pytest.mark.parametrize('case, make, message', BAD, ids=[b[0] for b in BAD])
+def test_cli_bad_input_is_one_line_and_exit_2(tmp_path, case, make, message):
+    path = make(tmp_path)
+    done = _cli(path, '-o', tmp_path / 'out')
+    assert done.returncode == 2
+    lines = done.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith('plot: error: ')
+    assert str(path) in lines[0]
+    assert re.search(message, lines[0]), lines[0]
+
+
+def test_cli_plots_the_complete_chunks_of_a_truncated_log_when_allowed(tmp_path):
+    path = _truncated(tmp_path)
+    done = _cli(path, '-o', tmp_path / 'out', '--allow-truncated')
+    assert done.returncode == 0, done.stderr
+    (run,) = plot.load_runs(path, allow_truncated=True)
+    assert run.truncated and 0 < len(run.state_t) < 50
+
+
+def test_cli_help_exits_zero():
+    done = _cli('--help')
+    assert done.returncode == 0 and '--format' in done.stdout
