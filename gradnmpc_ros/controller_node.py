@@ -5,7 +5,9 @@
 #       -p tick_on_state:=true
 """The controller node: one pass of Algorithm 1 (Wen & Jung) per tick, over ROS 2 topics."""
 
+import collections
 import math
+import signal
 import sys
 import time
 
@@ -20,6 +22,7 @@ import rclpy
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool, Float64, Float64MultiArray
 from std_srvs.srv import SetBool, Trigger
@@ -149,6 +152,7 @@ METRICS = ('predicted_error', 'predicted_error_before', 'state_error', 'step_siz
            'compute_time')
 ODOM_FRAME = 'odom'
 BASE_FRAME = 'base_link'
+RECENT_TICKS = 10000  # ticks kept for the compute-time percentile on /diagnostics
 HOLD_LOG_PERIOD = 5.0  # [s, wall] between repeated warnings for the same reason
 
 
@@ -186,6 +190,8 @@ class _TickStats:
         self.open_loop = 0
         self.held = 0
         self.last = None
+        self.max_input = 0.0
+        self.recent_times = collections.deque(maxlen=RECENT_TICKS)
         self.new_window()
 
     def new_window(self):
@@ -194,10 +200,12 @@ class _TickStats:
         self.window_sigma = math.inf
         self.window_overruns = 0
 
-    def add(self, diag, tick_time, period):
-        """Count one refining tick (core diagnostics, wall time of the whole tick [s])."""
+    def add(self, diag, tick_time, period, u):
+        """Count one tick: core diagnostics, wall time of the whole tick [s], the command."""
         self.ticks += 1
         self.last = diag
+        self.max_input = max(self.max_input, float(np.max(np.abs(u))) if len(u) else 0.0)
+        self.recent_times.append(float(diag.compute_time))
         self.halvings += int(diag.halvings)
         self.open_loop += int(bool(diag.open_loop))
         self.window_times.append(float(diag.compute_time))
@@ -454,7 +462,7 @@ class ControllerNode(Node):
             self.get_logger().info(f'acting again after: {self._hold_reason}')
             self._hold_reason = None
         self._publish_outputs()
-        self._stats.add(self._ctrl.last, time.perf_counter() - started, self._ts)
+        self._stats.add(self._ctrl.last, time.perf_counter() - started, self._ts, u)
 
     def _hold(self, reason):
         """Publish u_d and say why (at once when the reason changes, then throttled)."""
@@ -522,6 +530,7 @@ class ControllerNode(Node):
             warnings.append('controlling' if last is None else
                             f'controlling: predicted error {last.predicted_error:.3g}')
         times = stats.window_times
+        recent = list(stats.recent_times)
         age = self._watchdog.age(self._now())
         values = {
             'model': self._model.name,
@@ -531,6 +540,11 @@ class ControllerNode(Node):
             'sigma_min': None if last is None else last.sigma_min,
             'mean compute time [ms]': 1e3 * float(np.mean(times)) if times else None,
             'max compute time [ms]': 1e3 * float(np.max(times)) if times else None,
+            f'mean compute time, last {RECENT_TICKS} ticks [ms]':
+                1e3 * float(np.mean(recent)) if recent else None,
+            f'p99 compute time, last {RECENT_TICKS} ticks [ms]':
+                1e3 * float(np.percentile(recent, 99)) if recent else None,
+            'max |u|': stats.max_input,
             'ticks': stats.ticks,
             'overruns': stats.overruns,
             'halvings': stats.halvings,
@@ -557,7 +571,11 @@ class ControllerNode(Node):
 
 def main(args=None):
     """Run the controller node until Ctrl-C or an external shutdown."""
-    rclpy.init(args=args)
+    # Ctrl-C (and SIGTERM) raise KeyboardInterrupt here instead of invalidating the context
+    # under a running tick; installed explicitly because a parent may have ignored SIGINT.
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+    signal.signal(signal.SIGTERM, signal.default_int_handler)
     node = None
     try:
         node = ControllerNode()

@@ -22,6 +22,7 @@ import signal
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 
 from gradnmpc_ros import get_model
@@ -199,16 +200,24 @@ class Watch:
         self.ts = float(ts)
         self.tolerance = float(tolerance)
         self.settle_time = float(settle_time)
+        self.restart()
+        self.last_state_wall = None
+        self.diagnostics = {}
+        self.diagnostics_count = 0
+
+    def restart(self):
+        """Start the run afresh: the next state is tick 0."""
+        self.t0 = None
         self.time = None
         self.error = math.nan
         self.states = 0
         self.below_since = None
-        self.max_input = 0.0
-        self.compute_times = []
-        self.last_state_wall = None
 
     def on_state(self, stamp_s, x):
-        """Record a state at simulated time ``stamp_s`` [s]."""
+        """Record a state stamped ``stamp_s`` [s]; times count from the run's first state."""
+        if self.t0 is None:
+            self.t0 = stamp_s
+        stamp_s -= self.t0
         self.states += 1
         self.last_state_wall = time.monotonic()
         self.time = stamp_s
@@ -219,10 +228,17 @@ class Watch:
         else:
             self.below_since = None
 
-    def on_input(self, u):
-        """Record a command."""
-        if len(u):
-            self.max_input = max(self.max_input, float(np.max(np.abs(u))))
+    def on_diagnostics(self, values):
+        """Record the controller's latest /diagnostics key-values."""
+        self.diagnostics = values
+        self.diagnostics_count += 1
+
+    def stat(self, prefix):
+        """Return the controller's diagnostics value whose key starts with ``prefix``."""
+        for key, value in self.diagnostics.items():
+            if key.startswith(prefix):
+                return value
+        return '-'
 
     @property
     def converged(self):
@@ -231,32 +247,66 @@ class Watch:
                 and self.time - self.below_since >= self.settle_time - 1e-9)
 
 
-def _watcher(watch, interface, stamped):
-    """Make the rclpy node that feeds ``watch`` (imported lazily: no rclpy at import)."""
-    from geometry_msgs.msg import Twist, TwistStamped
+def _watcher(watch, controller_name='/controller'):
+    """Make the rclpy node that feeds ``watch`` (imported lazily: no rclpy at import).
+
+    It subscribes to ``state`` (every message: the convergence test) and to ``/diagnostics``
+    (about 1 Hz: the controller's own compute-time and input statistics), and to nothing at
+    the tick rate besides, so that it keeps up with a lockstep run on a small machine.
+    """
+    from diagnostic_msgs.msg import DiagnosticArray
     from rclpy.node import Node
     from rclpy.qos import QoSProfile
     from sensor_msgs.msg import JointState
-    from std_msgs.msg import Float64, Float64MultiArray
 
     from gradnmpc_ros.ros import conversions
 
     node = Node('experiment', start_parameter_services=False)
-    qos = QoSProfile(depth=1000)
 
     def on_state(msg):
         watch.on_state(conversions.stamp_to_ns(msg.header.stamp) * 1e-9, msg.position)
 
-    node.create_subscription(JointState, 'state', on_state, qos)
-    if interface == 'diff_drive':
-        node.create_subscription(TwistStamped if stamped else Twist, 'cmd_vel',
-                                 lambda m: watch.on_input(conversions.twist_to_input(m)), qos)
-    else:
-        node.create_subscription(Float64MultiArray, 'cmd',
-                                 lambda m: watch.on_input(list(m.data)), qos)
-    node.create_subscription(Float64, '/controller/compute_time',
-                             lambda m: watch.compute_times.append(m.data), qos)
+    def on_diagnostics(msg):
+        for status in msg.status:
+            if status.name.startswith(controller_name + ':'):
+                watch.on_diagnostics({kv.key: kv.value for kv in status.values})
+
+    node.create_subscription(JointState, 'state', on_state, QoSProfile(depth=1000))
+    node.create_subscription(DiagnosticArray, '/diagnostics', on_diagnostics, 10)
     return node
+
+
+def _wait_quietly(predicate, timeout):
+    """Poll ``predicate`` until true or ``timeout`` [s]; return its last value."""
+    deadline = time.monotonic() + timeout
+    while not predicate() and time.monotonic() < deadline:
+        time.sleep(0.02)
+    return predicate()
+
+
+def _call_trigger(node, service, timeout):
+    """Call a std_srvs/Trigger service from the main thread (the executor spins elsewhere)."""
+    from std_srvs.srv import Trigger
+    client = node.create_client(Trigger, service)
+    try:
+        if not client.wait_for_service(timeout_sec=timeout):
+            raise RuntimeError(f'service {service} did not appear')
+        future = client.call_async(Trigger.Request())
+        if not _wait_quietly(future.done, timeout):
+            raise RuntimeError(f'service {service} did not answer')
+        if not future.result().success:
+            raise RuntimeError(f'{service} failed: {future.result().message}')
+    finally:
+        node.destroy_client(client)
+
+
+def _spin(executor):
+    """Spin the watcher in its own thread until the executor shuts down."""
+    from rclpy.executors import ExternalShutdownException
+    try:
+        executor.spin()
+    except ExternalShutdownException:
+        pass
 
 
 def default_output(config_path, output=None, now=None):
@@ -272,7 +322,6 @@ def default_output(config_path, output=None, now=None):
 def summary(config, mode, watch, converged, log_path, reason):
     """Format the one-screen summary."""
     ctrl = config.controller
-    times = np.asarray(watch.compute_times, dtype=float) * 1e3
     conv_time = watch.below_since if converged else None
     lines = [
         f'experiment {config.path.name}: {"CONVERGED" if converged else "NOT CONVERGED"}'
@@ -287,9 +336,10 @@ def summary(config, mode, watch, converged, log_path, reason):
                                  f't = {conv_time:.2f} s'),
         f'  final error      {watch.error:.3g} at t = {(watch.time or 0.0):.2f} s '
         f'({watch.states} states seen)',
-        f'  max |u|          {watch.max_input:.4g}',
-        '  tick compute     ' + (f'mean {times.mean():.3f} ms, p99 {np.percentile(times, 99):.3f}'
-                                 f' ms over {times.size} ticks' if times.size else '-'),
+        f'  max |u|          {watch.stat("max |u|")}',
+        f'  tick compute     mean {watch.stat("mean compute time, last")} ms, '
+        f'p99 {watch.stat("p99 compute time, last")} ms over {watch.stat("ticks")} ticks '
+        f'({watch.stat("overruns")} overran ts, {watch.stat("halvings")} halvings)',
         f'  log              {log_path or "not recorded"}',
     ]
     return '\n'.join(lines)
@@ -309,9 +359,11 @@ def run(config, mode, record_path, work_dir, out=sys.stdout):
             + (('record',) if record_path else ())}
     watch = Watch(config.goal, config.controller['ts'], exp['tolerance'], exp['settle_time'])
     rclpy.init(args=[])
-    node = _watcher(watch, config.controller['interface'], config.controller['stamped_cmd_vel'])
+    node = _watcher(watch)
     executor = SingleThreadedExecutor()
     executor.add_node(node)
+    spinner = threading.Thread(target=_spin, args=(executor,), daemon=True)
+    spinner.start()
     children = {}
     reason = 'time limit'
     converged = False
@@ -325,25 +377,47 @@ def run(config, mode, record_path, work_dir, out=sys.stdout):
                                            f'{child.tail()}')
                 if time.monotonic() > deadline:
                     raise RuntimeError(f'timed out waiting for {what}')
-                executor.spin_once(timeout_sec=0.05)
+                time.sleep(0.02)
 
-        cmd_topic = 'cmd_vel' if config.controller['interface'] == 'diff_drive' else 'cmd'
-        children['controller'] = Child('controller', [exes['controller']] + ctrl_args, work_dir)
-        wait(lambda: node.count_publishers(cmd_topic) > 0, exp['startup_timeout'],
-             'the controller')
+        def start(name, argv):
+            children[name] = Child(name, argv, work_dir)
+
         if record_path:
             record_path.parent.mkdir(parents=True, exist_ok=True)
-            children['recorder'] = Child('recorder', [exes['record'], '--output', record_path,
-                                                      '--ros-args', '-r', '__node:=recorder'],
-                                         work_dir)
+            start('recorder', [exes['record'], '--output', record_path,
+                               '--ros-args', '-r', '__node:=recorder'])
             wait(lambda: 'recorder' in node.get_node_names(), exp['startup_timeout'],
                  'the recorder')
-        children['sim'] = Child('sim', [exes['sim']] + sim_args, work_dir)
-        wait(lambda: watch.states > 0, exp['startup_timeout'], 'the first state')
+        if lockstep:
+            # The simulator re-publishes state 0 until the first command: once the watcher
+            # (and the recorder) have it, the controller starts the run, so nothing is missed
+            # and the run is the core's closed_loop.
+            start('sim', [exes['sim']] + sim_args)
+            wait(lambda: watch.states > 0, exp['startup_timeout'], 'the first state')
+            _wait_quietly(lambda: node.count_subscribers('state') >= 1 + bool(record_path),
+                          exp['startup_timeout'])
+            watch.restart()
+            start('controller', [exes['controller']] + ctrl_args)
+        else:
+            # Real time steps from the start: bring both up, wait until the controller
+            # commands, then reset the plant to x0 and the controller's plan together.
+            start('controller', [exes['controller']] + ctrl_args)
+            wait(lambda: node.count_subscribers('state') >= 2 + bool(record_path),
+                 exp['startup_timeout'], 'the controller')
+            start('sim', [exes['sim']] + sim_args)
+            wait(lambda: watch.stat('ticks') not in ('-', '0'), exp['startup_timeout'],
+                 'the controller to command')
+            watch.restart()
+            for service in ('sim/reset', 'controller/reset'):
+                _call_trigger(node, service, exp['startup_timeout'])
+        wait(lambda: watch.states > 0, exp['startup_timeout'], 'the first state of the run')
         while True:
-            executor.spin_once(timeout_sec=0.05)
+            time.sleep(0.02)
             if watch.converged:
                 converged, reason = True, ''
+                # one more /diagnostics report (about 1 s) for the controller's statistics
+                count = watch.diagnostics_count
+                wait(lambda: watch.diagnostics_count > count, 5.0, 'the final diagnostics')
                 break
             if watch.time is not None and watch.time >= exp['max_time']:
                 reason = f'time limit {exp["max_time"]:g} s reached'
@@ -364,6 +438,7 @@ def run(config, mode, record_path, work_dir, out=sys.stdout):
             if name in children:
                 children[name].stop()
         executor.shutdown()
+        spinner.join(5.0)
         node.destroy_node()
         rclpy.try_shutdown()
     print(summary(config, mode, watch, converged, record_path, reason), file=out)
