@@ -27,6 +27,8 @@
 
   <!-- Third-party Python libraries by rosdep key -->
   <exec_depend>python3-numpy</exec_depend>
+  <!-- optional: the compiled fast path of the core; without it the numpy path runs -->
+  <exec_depend>python3-numba</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <!-- MCAP logs (gradnmpc_ros/logs) use the PyPI packages mcap, mcap-ros2-support and rosbags.

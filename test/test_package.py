@@ -28,6 +28,7 @@ TOOLS = ('experiment', 'plot', 'paper')  # argparse tools: `--help` must work wi
 # Top-level modules whose rosdep key differs from the module name (ROS packages: same name).
 ROSDEP_KEYS = {
     'numpy': 'python3-numpy',
+    'numba': 'python3-numba',
     'matplotlib': 'python3-matplotlib',
     'yaml': 'python3-yaml',
     'mcap': 'python3-mcap',

@@ -16,22 +16,23 @@ With an input bound the sequence lives in the unbounded variable v of the transf
 plant sees s(v) (see :mod:`gradnmpc_ros.core.saturation`).
 """
 
-from dataclasses import dataclass
 import math
 import time
+from typing import NamedTuple
 
 import numpy as np
 
+from . import kernels
 from .saturation import Saturation
 
-__all__ = ['GradientNMPC', 'REFINEMENTS', 'TickDiagnostics', 'sensitivity_matrix']
+__all__ = ['BACKENDS', 'GradientNMPC', 'REFINEMENTS', 'TickDiagnostics', 'sensitivity_matrix']
 
 REFINEMENTS = ('newton', 'steepest_descent', 'levenberg_marquardt')
 INITIAL_SEQUENCES = ('zeros', 'random')
+BACKENDS = ('auto', 'numpy', 'numba')
 
 
-@dataclass(frozen=True)
-class TickDiagnostics:
+class TickDiagnostics(NamedTuple):
     """
     What one pass of Algorithm 1 did.
 
@@ -71,10 +72,12 @@ class TickDiagnostics:
 
 def sensitivity_matrix(jac_a, jac_b):
     """
-    D_k of eq. (14) from the Jacobians along the predicted trajectory, eq. (13).
+    Build D_k of eq. (14) from the Jacobians along the predicted trajectory, eq. (13).
 
-    D_k = [A_{M-1} ... A_1 B_0 | ... | A_{M-1} B_{M-2} | B_{M-1}], built backwards with one
-    matrix product per step: P = I, then for i = M-1 .. 0, block i = P B_i and P = P A_i.
+    D_k = [A_{M-1} ... A_1 B_0 | ... | A_{M-1} B_{M-2} | B_{M-1}]: block i is S_i B_i with the
+    suffix product S_i = A_{M-1} ... A_{i+1} (S_{M-1} = I). The suffix products come from a
+    doubling scan, ceil(log2 M) batched matrix products instead of M sequential ones, so the cost
+    stays linear in M with a small constant.
 
     Parameters
     ----------
@@ -89,14 +92,14 @@ def sensitivity_matrix(jac_a, jac_b):
 
     """
     horizon, n, m = jac_b.shape
-    stacked = np.concatenate([jac_a, jac_b], axis=-1)
-    blocks = np.empty((horizon, n, m))
-    product = np.eye(n)
-    for i in range(horizon - 1, -1, -1):
-        both = product @ stacked[i]
-        blocks[i] = both[:, n:]
-        product = both[:, :n]
-    return blocks.transpose(1, 0, 2).reshape(n, horizon * m)
+    suffix = np.empty_like(jac_a)
+    suffix[:-1] = jac_a[1:]
+    suffix[-1] = np.eye(n)
+    span = 1
+    while span < horizon - 1:
+        suffix[:-1 - span] = suffix[span:-1] @ suffix[:-1 - span]
+        span *= 2
+    return (suffix @ jac_b).transpose(1, 0, 2).reshape(n, horizon * m)
 
 
 def _solve_min_norm(jac, error, gram, rcond):
@@ -153,13 +156,18 @@ class GradientNMPC:
     rcond : float
         Relative eigenvalue of D D^T below which (12) is solved by the SVD rather than through
         D D^T (whose condition number is the square of D's).
+    backend : {'auto', 'numpy', 'numba'}
+        Where rollouts, Jacobians and D_k are computed: the numpy reference, or the compiled
+        kernels of :mod:`~gradnmpc_ros.core.kernels` (built-in models only; same results to
+        rounding). 'auto' takes numba when it is installed and the model is built in.
 
     """
 
     def __init__(self, model, horizon, u_max=None, goal=None, h0=1.0, h_min=1e-6,
                  refinement='newton', initial_sequence='zeros', seed=0, error_tolerance=0.0,
-                 initial_scale=0.1, lm_damping=1e-3, rcond=1e-10):
+                 initial_scale=0.1, lm_damping=1e-3, rcond=1e-10, backend='auto'):
         self.model = model
+        self._use_backend(backend)
         self._sat = None
         self._sequence = None
         self._horizon = None
@@ -213,6 +221,8 @@ class GradientNMPC:
             planned = self._inputs(self._sequence)
             self._sequence = planned if new is None else new.inverse(planned)
         self._sat = new
+        u_d = self.model.equilibrium_input
+        self._hold = u_d if new is None else new.inverse(u_d)
 
     @property
     def goal(self):
@@ -303,6 +313,24 @@ class GradientNMPC:
         """Return the physical inputs of the current sequence, shape (M, m); None before a tick."""
         return None if self._sequence is None else self._inputs(self._sequence)
 
+    @property
+    def backend(self):
+        """Return 'numpy' or 'numba', the path that computes rollouts, Jacobians and D_k."""
+        return self._backend
+
+    def _use_backend(self, backend):
+        if backend not in BACKENDS:
+            raise ValueError(f"backend must be one of {', '.join(BACKENDS)} (got {backend!r})")
+        fast = None if backend == 'numpy' else kernels.kernels_for(self.model)
+        if backend == 'numba' and fast is None:
+            raise ValueError(f"backend 'numba' needs numba installed and a built-in model "
+                             f"(got '{self.model.name}', numba "
+                             f"{'installed' if kernels.available() else 'missing'})")
+        self._backend = 'numpy' if fast is None else 'numba'
+        self._rollout = self.model.rollout if fast is None else fast.rollout
+        self._jacobians = self.model.jacobians if fast is None else fast.jacobians
+        self._sensitivity = sensitivity_matrix if fast is None else fast.sensitivity
+
     def reset(self):
         """Forget the sequence (it is chosen afresh at the next step) and restart the seed."""
         self._sequence = None
@@ -333,7 +361,7 @@ class GradientNMPC:
         if self._sequence is None:
             self._sequence = self._initial(x)
         sequence = self._sequence
-        states = model.rollout(x, self._inputs(sequence))
+        states = self._rollout(x, self._inputs(sequence))
         error = states[-1] - self._goal
         error_norm = _norm(error)
         step_size, halvings, sigma_min = 0.0, 0, math.nan
@@ -350,7 +378,7 @@ class GradientNMPC:
             else:
                 halvings = self._candidate_count()
         u_now = self._inputs(refined[0])
-        self._sequence = np.vstack([refined[1:], self._hold_input()[None, :]])
+        self._sequence = np.concatenate([refined[1:], self._hold_input()[None, :]])
         self.predicted_states = states
         self.last = TickDiagnostics(
             predicted_error_before=error_norm, predicted_error=refined_norm,
@@ -364,8 +392,7 @@ class GradientNMPC:
 
     def _hold_input(self):
         """u~_k of the shift (9) in the planning variable: u_d (alpha_k = 1 for driftless)."""
-        u_d = self.model.equilibrium_input
-        return u_d.copy() if self._sat is None else self._sat.inverse(u_d)
+        return self._hold
 
     def _initial(self, x):
         """u_{0,M}: u_d everywhere, or u_d + a n_j (remark after Theorem 1)."""
@@ -380,11 +407,10 @@ class GradientNMPC:
 
     def _direction(self, states, sequence, error):
         """Delta u for h = 1 by the chosen refinement, and sigma_min(D_k)."""
-        model = self.model
-        jac_a, jac_b = model.jacobians(states[:-1], self._inputs(sequence))
+        jac_a, jac_b = self._jacobians(states[:-1], self._inputs(sequence))
         if self._sat is not None:
             jac_b = jac_b * self._sat.derivative(sequence)[:, None, :]
-        jac = sensitivity_matrix(jac_a, jac_b)
+        jac = self._sensitivity(jac_a, jac_b)
         gram = jac @ jac.T
         if self._refinement == 'newton':
             step, sigma_min = _solve_min_norm(jac, error, gram, self.rcond)
@@ -425,7 +451,7 @@ class GradientNMPC:
             return None
         candidates = sequence + steps[1:, None, None] * direction
         if self.model.batched:
-            rolled = self.model.rollout(x, self._inputs(candidates))
+            rolled = self._rollout(x, self._inputs(candidates))
             with np.errstate(invalid='ignore', over='ignore'):
                 norms = np.linalg.norm(rolled[:, -1, :] - self._goal, axis=-1)
             better = np.flatnonzero(norms < error_norm)
@@ -440,7 +466,7 @@ class GradientNMPC:
         return None
 
     def _try(self, x, candidate, error_norm):
-        states = self.model.rollout(x, self._inputs(candidate))
+        states = self._rollout(x, self._inputs(candidate))
         with np.errstate(invalid='ignore', over='ignore'):
             norm = _norm(states[-1] - self._goal)
         if norm < error_norm:

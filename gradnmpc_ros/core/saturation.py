@@ -41,10 +41,14 @@ class Saturation:
         self._bounded = np.isfinite(arr)
         self._scale = np.where(self._bounded, np.pi / (2.0 * np.where(self._bounded, arr, 1.0)),
                                0.0)
+        self._all_bounded = bool(np.all(self._bounded))
+        self._inverse_scale = 2.0 * arr / np.pi
 
     def __call__(self, v):
         """Map v to u = s(v), shape of ``v`` (..., m)."""
         v = np.asarray(v, dtype=float)
+        if self._all_bounded:
+            return np.arctan(self._scale * v) * self._inverse_scale
         with np.errstate(invalid='ignore'):
             bounded = np.arctan(self._scale * v) / np.where(self._bounded, self._scale, 1.0)
         return np.where(self._bounded, bounded, v)

@@ -15,15 +15,16 @@ from .models import Model, register_model
 __all__ = ['DoubleChain', 'Example', 'Grimm', 'PAPER_EXAMPLES', 'Satellite', 'Unicycle']
 
 
-def _prepend(first, increments):
+def _start(x0, inputs, n):
     """
-    Cumulative sums that start at ``first``: the exact Euler recursion s_{j+1} = s_j + d_j.
+    Allocate the states (..., M + 1, n) of a rollout with x0 in the first row.
 
-    ``first`` has shape (...), ``increments`` shape (..., M); returns (..., M + 1), summed in the
-    same order as a step-by-step loop so a vectorized rollout equals the loop bit for bit.
+    The closed-form rollouts then fill rows 1.. with the Euler increments ts g(x_j) u_j and sum
+    them cumulatively, in the same order as a step-by-step loop, so they equal it bit for bit.
     """
-    first = np.broadcast_to(first, increments.shape[:-1])[..., None]
-    return np.cumsum(np.concatenate([first, increments], axis=-1), axis=-1)
+    out = np.empty(inputs.shape[:-2] + (inputs.shape[-2] + 1, n))
+    out[..., 0, :] = x0
+    return out
 
 
 class Unicycle(Model):
@@ -48,27 +49,37 @@ class Unicycle(Model):
 
     def continuous_jacobians(self, x, u):
         """d(g(x)u)/dx and g(x) of eq. (29)."""
+        jac_a, jac_b = self.jacobians(x, u)
+        jac_a -= np.eye(3)
+        return jac_a / self.ts, jac_b / self.ts
+
+    def jacobians(self, x, u):
+        """Return A = I + ts d(g(x)u)/dx and B = ts g(x) of eq. (29) discretized by (2)."""
         x, u = np.asarray(x, dtype=float), np.asarray(u, dtype=float)
         batch = np.broadcast_shapes(x.shape[:-1], u.shape[:-1])
-        cos, sin, v = np.cos(x[..., 2]), np.sin(x[..., 2]), u[..., 0]
-        jx = np.zeros(batch + (3, 3))
-        jx[..., 0, 2] = -sin * v
-        jx[..., 1, 2] = cos * v
-        ju = np.zeros(batch + (3, 2))
-        ju[..., 0, 0] = cos
-        ju[..., 1, 0] = sin
-        ju[..., 2, 1] = 1.0
-        return jx, ju
+        ts_cos, ts_sin = self.ts * np.cos(x[..., 2]), self.ts * np.sin(x[..., 2])
+        jac_a = np.zeros(batch + (3, 3))
+        jac_a[..., 0, 0] = jac_a[..., 1, 1] = jac_a[..., 2, 2] = 1.0
+        jac_a[..., 0, 2] = -ts_sin * u[..., 0]
+        jac_a[..., 1, 2] = ts_cos * u[..., 0]
+        jac_b = np.zeros(batch + (3, 2))
+        jac_b[..., 0, 0] = ts_cos
+        jac_b[..., 1, 0] = ts_sin
+        jac_b[..., 2, 1] = self.ts
+        return jac_a, jac_b
 
     def rollout(self, x0, inputs):
         """Euler rollout in closed form: theta is a cumulative sum, then x and y are too."""
         inputs = np.asarray(inputs, dtype=float)
-        x0 = np.asarray(x0, dtype=float)
+        out = _start(x0, inputs, 3)
         ts, v = self.ts, inputs[..., 0]
-        theta = _prepend(x0[..., 2], ts * inputs[..., 1])
-        heading = theta[..., :-1]
-        return np.stack([_prepend(x0[..., 0], ts * (np.cos(heading) * v)),
-                         _prepend(x0[..., 1], ts * (np.sin(heading) * v)), theta], axis=-1)
+        out[..., 1:, 2] = ts * inputs[..., 1]
+        np.cumsum(out[..., 2], axis=-1, out=out[..., 2])
+        heading = out[..., :-1, 2]
+        out[..., 1:, 0] = ts * (np.cos(heading) * v)
+        out[..., 1:, 1] = ts * (np.sin(heading) * v)
+        np.cumsum(out[..., :2], axis=-2, out=out[..., :2])
+        return out
 
 
 class DoubleChain(Model):
@@ -107,14 +118,17 @@ class DoubleChain(Model):
     def rollout(self, x0, inputs):
         """Euler rollout in closed form: x1, x2, x4 are cumulative sums, then x3 and x5 are too."""
         inputs = np.asarray(inputs, dtype=float)
-        x0 = np.asarray(x0, dtype=float)
+        out = _start(x0, inputs, 5)
         ts, u1 = self.ts, inputs[..., 0]
-        x1 = _prepend(x0[..., 0], ts * u1)
-        x2 = _prepend(x0[..., 1], ts * inputs[..., 1])
-        x4 = _prepend(x0[..., 3], ts * inputs[..., 2])
-        x3 = _prepend(x0[..., 2], ts * (x2[..., :-1] * u1))
-        x5 = _prepend(x0[..., 4], ts * (x4[..., :-1] * u1))
-        return np.stack([x1, x2, x3, x4, x5], axis=-1)
+        out[..., 1:, 0] = ts * u1
+        out[..., 1:, 1] = ts * inputs[..., 1]
+        out[..., 1:, 3] = ts * inputs[..., 2]
+        np.cumsum(out[..., :2], axis=-2, out=out[..., :2])
+        np.cumsum(out[..., 3], axis=-1, out=out[..., 3])
+        out[..., 1:, 2] = ts * (out[..., :-1, 1] * u1)
+        out[..., 1:, 4] = ts * (out[..., :-1, 3] * u1)
+        np.cumsum(out[..., 2::2], axis=-2, out=out[..., 2::2])
+        return out
 
 
 class Satellite(Model):

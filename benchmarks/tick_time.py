@@ -1,0 +1,63 @@
+"""
+Print the tick time of Algorithm 1 for each paper example and for the unicycle over M.
+
+Run: ``python benchmarks/tick_time.py [--ticks N] [--repeat R]``. Each row runs the closed loop
+from the paper's initial state; the times are those GradientNMPC measures per tick
+(``TickDiagnostics.compute_time``). "converging" is the ticks until the state error is below 1e-3;
+"all" adds the ticks after it, where the paper's rule runs its futile 20-step search unless
+``error_tolerance`` is set (the last column sets it to 1e-9). The backend column says whether
+the compiled kernels (numba) or the numpy reference ran; ``--backend numpy`` forces the latter.
+"""
+
+import argparse
+
+from gradnmpc_ros import closed_loop, get_model, GradientNMPC, PAPER_EXAMPLES
+import numpy as np
+
+
+def measure(name, horizon, u_max=None, ticks=300, repeat=3, error_tolerance=0.0,
+            backend='auto'):
+    """Return median and p99 tick time [µs], of the converging ticks, then of all ticks."""
+    example = PAPER_EXAMPLES[name]
+    model = get_model(name)
+    times, converging = [], []
+    warm_up = GradientNMPC(model, horizon, u_max=u_max, backend=backend,
+                           initial_sequence=example.initial_sequence)
+    closed_loop(model, warm_up, example.x0, 3)  # numba compiles (or loads its cache) here
+    for _ in range(repeat):
+        ctrl = GradientNMPC(model, horizon, u_max=u_max, error_tolerance=error_tolerance,
+                            initial_sequence=example.initial_sequence, backend=backend)
+        traj = closed_loop(model, ctrl, example.x0, ticks)
+        times.append(traj.compute_time)
+        converging.append(traj.compute_time[:traj.converged_tick() or ticks])
+    every, early = np.concatenate(times) * 1e6, np.concatenate(converging) * 1e6
+    stats = (np.median(early), np.percentile(early, 99), np.median(every),
+             np.percentile(every, 99))
+    return warm_up.backend, stats
+
+
+def main(argv=None):
+    """Print the table."""
+    parser = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
+    parser.add_argument('--ticks', type=int, default=300, help='ticks per run (default 300)')
+    parser.add_argument('--repeat', type=int, default=3, help='runs per row (default 3)')
+    parser.add_argument('--backend', choices=('auto', 'numpy', 'numba'), default='auto',
+                        help='where rollouts, Jacobians and D_k run (default auto)')
+    args = parser.parse_args(argv)
+    rows = [(name, ex.horizon, None) for name, ex in PAPER_EXAMPLES.items()]
+    rows += [(name, ex.horizon, ex.u_max) for name, ex in PAPER_EXAMPLES.items() if ex.u_max]
+    rows += [('unicycle', horizon, None) for horizon in (20, 50, 100, 200, 500)]
+    print('| example | M | u_max | backend | converging median µs | converging p99 µs '
+          '| all median µs | all p99 µs | all median µs, error_tolerance=1e-9 |')
+    print('| --- | ---: | --- | --- | ---: | ---: | ---: | ---: | ---: |')
+    for name, horizon, u_max in rows:
+        backend, stats = measure(name, horizon, u_max, args.ticks, args.repeat,
+                                 backend=args.backend)
+        tolerant = measure(name, horizon, u_max, args.ticks, args.repeat, 1e-9, args.backend)[1]
+        bound = 'none' if u_max is None else ', '.join(f'{u:g}' for u in u_max)
+        print(f'| {name} | {horizon} | {bound} | {backend} | '
+              + ' | '.join(f'{v:.0f}' for v in stats) + f' | {tolerant[2]:.0f} |', flush=True)
+
+
+if __name__ == '__main__':
+    main()

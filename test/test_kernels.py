@@ -1,0 +1,58 @@
+"""The compiled fast path agrees with the numpy reference."""
+
+from gradnmpc_ros import closed_loop, get_model, GradientNMPC, PAPER_EXAMPLES, sensitivity_matrix
+from gradnmpc_ros.core import kernels
+import numpy as np
+import pytest
+
+pytest.importorskip('numba')
+NAMES = sorted(PAPER_EXAMPLES)
+
+
+@pytest.mark.parametrize('name', NAMES)
+def test_kernels_equal_the_numpy_rollout_jacobians_and_sensitivity(name):
+    model = get_model(name)
+    fast = kernels.kernels_for(model)
+    rng = np.random.default_rng(8)
+    x0 = np.asarray(PAPER_EXAMPLES[name].x0, dtype=float)
+    inputs = rng.normal(0.0, 1.0, (5, 12, model.input_dim))
+    np.testing.assert_allclose(fast.rollout(x0, inputs), model.rollout(x0, inputs),
+                               rtol=1e-13, atol=1e-14)
+    states = model.rollout(x0, inputs[0])
+    np.testing.assert_allclose(fast.rollout(x0, inputs[0]), states, rtol=1e-13, atol=1e-14)
+    for mine, reference in zip(fast.jacobians(states[:-1], inputs[0]),
+                               model.jacobians(states[:-1], inputs[0])):
+        np.testing.assert_allclose(mine, reference, rtol=1e-13, atol=1e-15)
+    jac_a, jac_b = model.jacobians(states[:-1], inputs[0])
+    np.testing.assert_allclose(fast.sensitivity(jac_a, jac_b), sensitivity_matrix(jac_a, jac_b),
+                               rtol=1e-12, atol=1e-15)
+
+
+@pytest.mark.parametrize('name', NAMES)
+def test_both_backends_give_the_same_closed_loop(name):
+    example = PAPER_EXAMPLES[name]
+    model = get_model(name)
+    runs = {}
+    for backend in ('numpy', 'numba'):
+        ctrl = GradientNMPC(model, example.horizon, initial_sequence=example.initial_sequence,
+                            backend=backend)
+        assert ctrl.backend == backend
+        runs[backend] = closed_loop(model, ctrl, example.x0, 100)
+    scale = np.abs(example.x0).max()
+    np.testing.assert_allclose(runs['numba'].states, runs['numpy'].states, rtol=1e-9,
+                               atol=1e-10 * scale)
+    above_rounding = runs['numpy'].predicted_error_before > 1e-9
+    np.testing.assert_array_equal(runs['numba'].halvings[above_rounding],
+                                  runs['numpy'].halvings[above_rounding])
+
+
+def test_user_models_and_explicit_numpy_take_the_reference_path():
+    class Shifted(type(get_model('unicycle'))):
+        name = 'shifted'
+
+    assert GradientNMPC(Shifted(), 5).backend == 'numpy'
+    assert GradientNMPC(get_model('unicycle'), 5, backend='numpy').backend == 'numpy'
+    with pytest.raises(ValueError, match="backend 'numba' needs"):
+        GradientNMPC(Shifted(), 5, backend='numba')
+    with pytest.raises(ValueError, match='backend must be one of'):
+        GradientNMPC(get_model('unicycle'), 5, backend='cuda')
