@@ -1,0 +1,500 @@
+"""
+The replay node: publish the messages of an MCAP log again, with the recorded timing.
+
+Run::
+
+    ros2 run gradnmpc_ros replay runs/demo.mcap --rate 2 --topics /state /cmd --clock
+    ros2 run gradnmpc_ros replay runs/demo.mcap --remap /state:=/old/state --loop
+    ros2 run gradnmpc_ros replay runs/demo.mcap --what-if -o runs/h5.mcap --set horizon:=5
+
+Payloads are published as recorded (serialized bytes, never re-encoded) by publishers of the
+recorded type and QoS, spaced as recorded divided by ``--rate``; ``--clock`` also publishes
+``/clock`` with each message's log time (the recorded ``/clock`` is then left out).
+
+What-if mode starts the ``controller`` executable in namespace ``/whatif`` with the recorded
+controller parameters (and the ``--set`` overrides), replays only the state stream (``state``,
+``odom``, ``goal``, ``goal_pose``) into it, and writes a new log holding every original message
+plus the new controller's topics under ``/whatif/`` (``/whatif/cmd``, ``/whatif/controller/...``)
+on the original time line, so ``plot`` overlays the two.
+
+A missing, empty, non-MCAP, corrupt or truncated log ends with one error line and exit code 2
+(``--allow-truncated`` replays the complete chunks of a log whose writer was killed).
+"""
+
+import argparse
+from dataclasses import dataclass
+import os
+from pathlib import Path
+import signal
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from typing import Any, Dict, List, Optional, Sequence
+
+from gradnmpc_ros.logs import mcap_io
+from gradnmpc_ros.logs.mcap_io import LogError, LogReader, LogTruncatedError, LogWriteError
+from gradnmpc_ros.logs.recorder_node import (
+    install_stop_handlers, LogSink, message_class, offered_profile, subscription_qos)
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
+from rosgraph_msgs.msg import Clock
+import yaml
+
+WHATIF_NAMESPACE = '/whatif'
+WHATIF_INPUTS = ('state', 'odom', 'goal', 'goal_pose')
+_SKIPPED_PARAMETERS = ('qos_overrides.', 'start_type_description_service', 'use_sim_time')
+
+
+class ReplayError(ValueError):
+    """The replay cannot start: nothing to publish, a bad remap, a missing controller."""
+
+
+def parse_remaps(items: Sequence[str]) -> Dict[str, str]:
+    """Return ``{from: to}`` for ``from:=to`` items; ReplayError naming a malformed one."""
+    remaps = {}
+    for item in items or ():
+        source, sep, target = item.partition(':=')
+        if not sep or not source or not target:
+            raise ReplayError(f'remap {item!r} is not of the form from:=to')
+        remaps[source] = target
+    return remaps
+
+
+def replay_qos(profiles: Sequence[mcap_io.QosProfile]) -> QoSProfile:
+    """
+    Return the QoS to publish with: the recorded offer when all publishers agreed.
+
+    Reliability, durability and depth follow the recorded profile (depth 10 when DDS did not
+    report one); otherwise the default reliable, volatile, depth 10.
+    """
+    kinds = {(p.reliability, p.durability) for p in profiles}
+    qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10)
+    if len(kinds) == 1:
+        reliability, durability = kinds.pop()
+        if reliability == 'best_effort':
+            qos.reliability = ReliabilityPolicy.BEST_EFFORT
+        if durability == 'transient_local':
+            qos.durability = DurabilityPolicy.TRANSIENT_LOCAL
+        depth = max(p.depth for p in profiles)
+        if profiles[0].history == 'keep_last' and depth > 0:
+            qos.depth = depth
+    return qos
+
+
+def _matches(topic: str, wanted: Sequence[str]) -> bool:
+    return any(topic == w or topic == '/' + w.lstrip('/') for w in wanted)
+
+
+@dataclass
+class _Track:
+    topic: str
+    type_name: str
+    publisher: Any
+
+
+class Replayer(Node):
+    """
+    Node ``replay``: publish a log's messages with their recorded spacing.
+
+    Parameters
+    ----------
+    log : LogReader
+        The opened log.
+    topics : sequence of str, optional
+        Recorded topics to publish (default: all).
+    remap : dict, optional
+        Recorded topic -> topic to publish on.
+    clock : bool
+        Publish ``/clock`` from the log time (the recorded ``/clock`` is then not replayed).
+    **kwargs
+        Passed to :class:`rclpy.node.Node`.
+
+    Raises
+    ------
+    ReplayError
+        If no selected topic can be published.
+
+    """
+
+    def __init__(self, log: LogReader, topics: Optional[Sequence[str]] = None,
+                 remap: Optional[Dict[str, str]] = None, clock: bool = False, **kwargs):
+        super().__init__('replay', **kwargs)
+        remap = dict(remap or {})
+        self.log = log
+        self.tracks: Dict[str, _Track] = {}
+        for topic, info in sorted(log.channels.items()):
+            if topics and not _matches(topic, topics):
+                continue
+            if clock and topic == '/clock':
+                continue
+            try:
+                cls = message_class(info.type_name)
+            except ValueError as exc:
+                self.get_logger().warning(f'not replaying {topic}: {exc}')
+                continue
+            target = remap.get(topic, topic)
+            self.tracks[topic] = _Track(target, info.type_name, self.create_publisher(
+                cls, target, replay_qos(info.qos)))
+        if not self.tracks:
+            chosen = ', '.join(topics) if topics else 'all topics'
+            raise ReplayError(f'{log.path}: nothing to replay ({chosen}; the log has '
+                              f'{", ".join(sorted(log.channels)) or "no topics"})')
+        self.clock_publisher = self.create_publisher(Clock, '/clock', 10) if clock else None
+        self.messages = sorted(log.raw_messages(), key=lambda m: m.log_time_ns)
+        self.published = 0
+
+    def matched(self) -> bool:
+        """Return whether every publisher has at least one subscriber."""
+        publishers = [t.publisher for t in self.tracks.values()]
+        if self.clock_publisher is not None:
+            publishers.append(self.clock_publisher)
+        return all(p.get_subscription_count() > 0 for p in publishers)
+
+    def wait_for_subscribers(self, timeout: float, stop: threading.Event) -> bool:
+        """Wait until every publisher has a subscriber (at most ``timeout`` s)."""
+        return _wait(stop, timeout, self.matched)
+
+    def play(self, stop: threading.Event, rate: float = 1.0, start_offset: float = 0.0,
+             loop: bool = False, on_message=None, on_start=None) -> int:
+        """
+        Publish the messages in log-time order until done (or ``stop`` is set).
+
+        Parameters
+        ----------
+        stop : threading.Event
+            Set it to end the replay early.
+        rate : float
+            Speed factor (> 0): 2 plays twice as fast.
+        start_offset : float
+            Seconds of the log to skip from its first message.
+        loop : bool
+            Start over at the end until stopped.
+        on_message : callable, optional
+            Called with each :class:`RawMessage` at its time (published or not).
+        on_start : callable, optional
+            Called with ``(first_log_time_ns, wall_monotonic_ns)`` when a pass starts.
+
+        Returns
+        -------
+        int
+            Number of messages published.
+
+        """
+        if not rate > 0:
+            raise ReplayError(f'rate {rate!r} must be > 0')
+        if not start_offset >= 0:
+            raise ReplayError(f'start offset {start_offset!r} must be >= 0 s')
+        if not self.messages:
+            return 0
+        first = self.messages[0].log_time_ns + int(start_offset * 1e9)
+        selected = [m for m in self.messages if m.log_time_ns >= first]
+        while selected and not stop.is_set():
+            wall0 = time.monotonic_ns()
+            if on_start is not None:
+                on_start(first, wall0)
+            for message in selected:
+                due = wall0 + (message.log_time_ns - first) / rate
+                delay = (due - time.monotonic_ns()) * 1e-9
+                if delay > 0 and stop.wait(delay):
+                    return self.published
+                if stop.is_set():
+                    return self.published
+                self._publish(message)
+                if on_message is not None:
+                    on_message(message)
+            if not loop:
+                break
+        return self.published
+
+    def _publish(self, message: mcap_io.RawMessage) -> None:
+        if self.clock_publisher is not None:
+            sec, nanosec = divmod(message.log_time_ns, 1_000_000_000)
+            stamp = Clock()
+            stamp.clock.sec, stamp.clock.nanosec = sec, nanosec
+            self.clock_publisher.publish(stamp)
+        track = self.tracks.get(message.topic)
+        if track is not None:
+            track.publisher.publish(message.data)
+            self.published += 1
+
+
+class WhatIfRecorder:
+    """
+    Record the what-if controller's topics and the original messages into a new log.
+
+    Topics under ``/whatif/`` are subscribed (raw) as they appear; their log time is mapped onto
+    the original time line: ``first + (now - wall0) * rate``.
+    """
+
+    def __init__(self, node: Node, log: LogReader, output: Path, rate: float,
+                 controller_parameters: Dict[str, Any]):
+        self.node = node
+        self.rate = rate
+        self._t0 = None
+        writer = mcap_io.LogWriter(output, library='gradnmpc_ros replay --what-if')
+        self.sink = LogSink(writer, node.get_logger())
+        for name, params in log.parameters().items():
+            self.sink.parameters(name, params, log.start_ns or 0)
+        self.sink.parameters(f'{WHATIF_NAMESPACE}/controller', controller_parameters,
+                             log.start_ns or 0)
+        for topic, info in log.channels.items():
+            self.sink.channel(topic, info.type_name, info.qos)
+        self.recorded: Dict[str, Any] = {}
+        self._timer = node.create_timer(0.1, self._discover)
+
+    def on_start(self, first_ns: int, wall0_ns: int) -> None:
+        """Anchor the time mapping when the replay pass starts."""
+        self._t0 = (first_ns, wall0_ns)
+
+    def now(self) -> int:
+        """Return the current time on the original log's time line [ns]."""
+        if self._t0 is None:
+            return time.time_ns()
+        first, wall0 = self._t0
+        return first + int((time.monotonic_ns() - wall0) * self.rate)
+
+    def original(self, message: mcap_io.RawMessage) -> None:
+        """Copy one original message (called at its replay time)."""
+        self.sink.message(message.topic, message.log_time_ns, message.data,
+                          message.publish_time_ns)
+
+    def _discover(self) -> None:
+        for topic, types in self.node.get_topic_names_and_types():
+            if not topic.startswith(WHATIF_NAMESPACE + '/') or topic in self.recorded:
+                continue
+            if topic.endswith(('/parameter_events', '/rosout')) or len(types) != 1:
+                continue
+            infos = self.node.get_publishers_info_by_topic(topic)
+            if not infos:
+                continue
+            try:
+                cls = message_class(types[0])
+            except ValueError:
+                self.recorded[topic] = None
+                continue
+            offered = [i.qos_profile for i in infos]
+            self.sink.channel(topic, types[0], [offered_profile(q) for q in offered])
+
+            def on_message(data: bytes, topic=topic) -> None:
+                self.sink.message(topic, self.now(), data)
+
+            self.recorded[topic] = self.node.create_subscription(
+                cls, topic, on_message, subscription_qos(offered), raw=True)
+
+    def close(self) -> bool:
+        """Finalize the new log; return True if nothing was lost."""
+        return self.sink.close()
+
+
+def controller_command(extra_ros_args: Sequence[str]) -> List[str]:
+    """Return the command that starts the ``controller`` executable (as ``ros2 run`` finds it)."""
+    marker = Path('share', 'ament_index', 'resource_index', 'packages', 'gradnmpc_ros')
+    for prefix in mcap_io.ament_prefixes():
+        exe = prefix / 'lib' / 'gradnmpc_ros' / 'controller'
+        if (prefix / marker).exists() and exe.is_file():
+            return [str(exe), '--ros-args', *extra_ros_args]
+    return [sys.executable, '-m', 'gradnmpc_ros.controller_node', '--ros-args', *extra_ros_args]
+
+
+def whatif_parameters(log: LogReader, overrides: Sequence[str]) -> Dict[str, Any]:
+    """
+    Return the recorded controller parameters with ``name:=value`` overrides (YAML values).
+
+    Raises
+    ------
+    ReplayError
+        For a malformed override.
+
+    """
+    params: Dict[str, Any] = {}
+    for node, values in log.parameters().items():
+        parts = [p for p in node.split('/') if p]
+        if parts and parts[-1] == 'controller' and 'whatif' not in parts:
+            params = {k: v for k, v in values.items()
+                      if not k.startswith(_SKIPPED_PARAMETERS) and v is not None}
+    for item in overrides or ():
+        name, sep, text = item.partition(':=')
+        if not sep or not name:
+            raise ReplayError(f'--set {item!r} is not of the form name:=value')
+        try:
+            params[name] = yaml.safe_load(text)
+        except yaml.YAMLError as exc:
+            raise ReplayError(f'--set {item!r}: value is not YAML ({exc})') from None
+    return params
+
+
+def run_whatif(log: LogReader, output: Path, options: argparse.Namespace,
+               stop: threading.Event) -> int:
+    """Run the what-if experiment; return the exit code."""
+    params = whatif_parameters(log, options.set)
+    inputs = [t for t in log.channels if t.rstrip('/').split('/')[-1] in WHATIF_INPUTS and
+              'whatif' not in t.split('/')]
+    if not inputs:
+        raise ReplayError(f'{log.path}: no state stream to replay ({", ".join(WHATIF_INPUTS)})')
+    node = Replayer(log, topics=inputs, clock=False)
+    recorder = WhatIfRecorder(node, log, output, options.rate, params)
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    spinner = threading.Thread(target=executor.spin, daemon=True)
+    spinner.start()
+    handle, params_file = tempfile.mkstemp(prefix='whatif_', suffix='.yaml')
+    with os.fdopen(handle, 'w') as stream:
+        yaml.safe_dump({'/**/controller': {'ros__parameters': params}}, stream)
+    remaps = []
+    for topic in inputs:
+        remaps += ['-r', f'{topic.rstrip("/").split("/")[-1]}:={topic}']
+    command = controller_command(['-r', f'__ns:={WHATIF_NAMESPACE}', '-r', '__node:=controller',
+                                  '--params-file', params_file, *remaps,
+                                  *options.controller_arg])
+    node.get_logger().info(f'what-if controller: {" ".join(command)}')
+    child = subprocess.Popen(command, start_new_session=True)
+    code = 0
+    try:
+        ready = _wait(stop, 30.0, lambda: child.poll() is not None or (
+            node.matched() and any(
+                t.endswith(('/cmd', '/cmd_vel')) for t, s in recorder.recorded.items() if s)))
+        if child.poll() is not None:
+            raise ReplayError(f'the what-if controller exited with {child.returncode} before '
+                              f'the replay started')
+        if not ready:
+            node.get_logger().warning('the what-if controller is not matched yet; replaying '
+                                      'anyway')
+        node.play(stop, options.rate, options.start_offset, False, recorder.original,
+                  recorder.on_start)
+        stop.wait(0.5)
+    finally:
+        if child.poll() is None:
+            os.killpg(child.pid, signal.SIGINT)
+            try:
+                child.wait(10)
+            except subprocess.TimeoutExpired:
+                os.killpg(child.pid, signal.SIGKILL)
+                child.wait()
+        executor.shutdown(timeout_sec=1.0)
+        if not recorder.close():
+            code = 1
+        os.unlink(params_file)
+        node.destroy_node()
+    recorded = sorted(t for t, s in recorder.recorded.items() if s)
+    print(f'replay: what-if log {output} ({node.published} state messages replayed, '
+          f'recorded {", ".join(recorded) or "no what-if topic"})')
+    return code
+
+
+def _wait(stop: threading.Event, timeout: float, predicate) -> bool:
+    deadline = time.monotonic() + timeout
+    while not stop.is_set() and time.monotonic() < deadline:
+        if predicate():
+            return True
+        stop.wait(0.05)
+    return False
+
+
+def split_ros_args(argv: Sequence[str]) -> tuple:
+    """
+    Split a command line into (our arguments, ROS arguments).
+
+    ROS arguments are the ``--ros-args ... [--]`` sections; everything else is ours, including
+    ``from:=to`` items that rcl would otherwise take for legacy remap rules.
+    """
+    ours, ros, inside = [], [], False
+    for item in argv:
+        if item == '--ros-args':
+            inside = True
+            ros.append(item)
+        elif inside and item == '--':
+            inside = False
+            ros.append(item)
+        elif inside:
+            ros.append(item)
+        else:
+            ours.append(item)
+    return ours, ros
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """Return the command line of ``replay``."""
+    parser = argparse.ArgumentParser(
+        prog='replay', description='Publish the messages of a gradnmpc_ros MCAP log again, '
+        'with the recorded timing (or feed its states to a what-if controller).')
+    parser.add_argument('log', metavar='FILE.mcap', help='recorded run')
+    parser.add_argument('--rate', type=float, default=1.0, help='speed factor (default 1)')
+    parser.add_argument('--start-offset', type=float, default=0.0, metavar='S',
+                        help='skip the first S seconds of the log')
+    parser.add_argument('--loop', action='store_true', help='start over at the end')
+    parser.add_argument('--topics', nargs='+', metavar='TOPIC', help='recorded topics to '
+                        'publish (default: all)')
+    parser.add_argument('--remap', nargs='+', default=[], metavar='FROM:=TO',
+                        help='publish a recorded topic under another name')
+    parser.add_argument('--clock', action='store_true',
+                        help='publish /clock from the log time (use_sim_time for listeners)')
+    parser.add_argument('--wait-for-subscribers', type=float, default=0.0, metavar='S',
+                        help='wait up to S seconds until every topic has a subscriber')
+    parser.add_argument('--allow-truncated', action='store_true',
+                        help='replay the complete chunks of a log whose writer was killed')
+    whatif = parser.add_argument_group('what-if mode')
+    whatif.add_argument('--what-if', action='store_true',
+                        help='feed the recorded states to a new controller (in /whatif) and '
+                        'record its commands next to the originals')
+    whatif.add_argument('-o', '--output', metavar='NEW.mcap',
+                        help='log to write in what-if mode (must not exist)')
+    whatif.add_argument('--set', nargs='+', default=[], metavar='NAME:=VALUE',
+                        help='controller parameters that differ from the recorded ones')
+    whatif.add_argument('--controller-arg', nargs='+', default=[], metavar='ARG',
+                        help='extra ROS arguments for the what-if controller')
+    return parser
+
+
+def main(args: Optional[List[str]] = None) -> int:
+    """Run ``replay``; 0 when done, 2 with one error line for a bad log or bad options."""
+    argv = list(sys.argv if args is None else args)
+    parser = build_parser()
+    ours, ros_args = split_ros_args(argv[1:])
+    options = parser.parse_args(ours)
+    if not options.rate > 0:
+        parser.error(f'--rate must be > 0, got {options.rate}')
+    if not options.start_offset >= 0:
+        parser.error(f'--start-offset must be >= 0, got {options.start_offset}')
+    if options.what_if and not options.output:
+        parser.error('--what-if needs --output NEW.mcap')
+    try:
+        remaps = parse_remaps(options.remap)
+        log = LogReader(options.log, allow_truncated=options.allow_truncated)
+        if options.what_if and Path(options.output).exists():
+            raise LogWriteError(options.output, 'exists already')
+    except (LogError, ReplayError, LogWriteError) as exc:
+        hint = ' (--allow-truncated replays its complete chunks)' \
+            if isinstance(exc, LogTruncatedError) else ''
+        print(f'replay: error: {exc}{hint}', file=sys.stderr)
+        return 2
+    if log.truncated:
+        print(f'replay: warning: {log.path}: {log.problem}', file=sys.stderr)
+    stop = threading.Event()
+    install_stop_handlers(stop)
+    rclpy.init(args=argv[:1] + ros_args, signal_handler_options=SignalHandlerOptions.NO)
+    try:
+        if options.what_if:
+            return run_whatif(log, Path(options.output), options, stop)
+        node = Replayer(log, options.topics, remaps, options.clock)
+        try:
+            if options.wait_for_subscribers > 0:
+                node.wait_for_subscribers(options.wait_for_subscribers, stop)
+            count = node.play(stop, options.rate, options.start_offset, options.loop)
+            print(f'replay: published {count} messages from {log.path}')
+        finally:
+            node.destroy_node()
+        return 0
+    except (ReplayError, LogError, LogWriteError) as exc:
+        print(f'replay: error: {exc}', file=sys.stderr)
+        return 2
+    finally:
+        rclpy.try_shutdown()
+
+
+if __name__ == '__main__':
+    sys.exit(main())

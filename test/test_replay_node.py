@@ -1,0 +1,247 @@
+"""Tests of the replay node (``replay``): messages, timing, remap, /clock, bad logs, what-if."""
+
+import itertools
+import os
+from pathlib import Path
+import re
+import sys
+import time
+
+from gradnmpc_ros.logs import replay_node
+from gradnmpc_ros.logs.mcap_io import LogReader, LogWriter, MAGIC, QosProfile
+from mcap.reader import make_reader
+import numpy as np
+import pytest
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rosbags.typesys import get_typestore, Stores
+from ros_harness import NodeProcess
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64
+
+STORE = get_typestore(Stores.ROS2_JAZZY)
+T = STORE.types
+REPO = Path(__file__).resolve().parents[1]
+START = 1_700_000_000_000_000_000
+SPACING = 20_000_000
+_namespaces = itertools.count()
+
+
+@pytest.fixture(autouse=True)
+def _ament_prefix(monkeypatch):
+    """Point the ament index at the venv, where the interface packages are installed."""
+    prefixes = os.environ.get('AMENT_PREFIX_PATH', '').split(os.pathsep)
+    if sys.prefix not in prefixes:
+        monkeypatch.setenv('AMENT_PREFIX_PATH', os.pathsep.join([sys.prefix] + prefixes))
+
+
+@pytest.fixture
+def ns():
+    """Return a namespace of this test's own."""
+    return f'/rep{next(_namespaces)}'
+
+
+def _state(i, names=('x', 'y', 'theta')):
+    header = T['std_msgs/msg/Header'](stamp=T['builtin_interfaces/msg/Time'](sec=i, nanosec=0),
+                                      frame_id='')
+    msg = T['sensor_msgs/msg/JointState'](
+        header=header, name=list(names),
+        position=np.array([5.0 - 0.01 * i, 1.0, 0.1][:len(names)]),
+        velocity=np.zeros(0), effort=np.zeros(0))
+    return bytes(STORE.serialize_cdr(msg, 'sensor_msgs/msg/JointState'))
+
+
+def _float(value):
+    return bytes(STORE.serialize_cdr(T['std_msgs/msg/Float64'](data=float(value)),
+                                     'std_msgs/msg/Float64'))
+
+
+def make_log(path, ns, count=50, spacing=SPACING, jitter=False):
+    """Write ``count`` states and errors on ``ns`` topics, ``spacing`` ns apart (+-5 ms)."""
+    rng = np.random.default_rng(0)
+    times = START + np.cumsum([0] + [spacing + (int(rng.integers(-5, 6)) * 1_000_000
+                                                if jitter else 0) for _ in range(count - 1)])
+    with LogWriter(path) as writer:
+        writer.add_parameters('/controller', {'model': 'unicycle', 'horizon': 10,
+                                              'u_max': [0.3, 0.3], 'ts': 0.01}, START)
+        writer.add_channel(f'{ns}/state', 'sensor_msgs/msg/JointState', [QosProfile()])
+        writer.add_channel(f'{ns}/controller/predicted_error', 'std_msgs/msg/Float64',
+                           [QosProfile(reliability='best_effort', depth=1)])
+        writer.add_channel('/clock', 'rosgraph_msgs/msg/Clock', [QosProfile()])
+        for i, stamp in enumerate(times.tolist()):
+            writer.write(f'{ns}/state', stamp, _state(i))
+            writer.write(f'{ns}/controller/predicted_error', stamp + 1000, _float(0.9 ** i))
+    return [int(t) for t in times]
+
+
+def _timed(probe, topic, msg_type, qos=10):
+    """Subscribe and return a list of (monotonic time, message)."""
+    got = []
+    probe.node.create_subscription(msg_type, topic, lambda m: got.append((time.monotonic(), m)),
+                                   qos)
+    return got
+
+
+def test_remap_parsing_and_qos_follow_the_recording():
+    assert replay_node.parse_remaps(['/a:=/b', 'c:=d']) == {'/a': '/b', 'c': 'd'}
+    with pytest.raises(replay_node.ReplayError, match='from:=to'):
+        replay_node.parse_remaps(['/a=/b'])
+    qos = replay_node.replay_qos([QosProfile(reliability='best_effort', depth=1,
+                                             durability='transient_local')])
+    assert (qos.reliability.name, qos.durability.name, qos.depth) == \
+        ('BEST_EFFORT', 'TRANSIENT_LOCAL', 1)
+    unknown = replay_node.replay_qos([QosProfile(history='unknown', depth=0)])
+    assert (unknown.reliability.name, unknown.depth) == ('RELIABLE', 10)
+
+
+@pytest.mark.parametrize('rate', [1.0, 2.0])
+def test_replay_reproduces_the_messages_and_their_spacing(probe, tmp_path, ns, rate):
+    path = tmp_path / 'run.mcap'
+    times = make_log(path, ns, jitter=True)
+    states = _timed(probe, f'{ns}/state', JointState)
+    # Recorded as offered best effort: a reliable subscriber would not match the replay.
+    errors = _timed(probe, f'{ns}/controller/predicted_error', Float64,
+                    QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT))
+    with NodeProcess('replay', args=[path, '--rate', rate, '--wait-for-subscribers', 20,
+                                     '--topics', f'{ns}/state',
+                                     f'{ns}/controller/predicted_error']) as rep:
+        assert rep.wait(60) == 0
+        probe.wait_for(lambda: len(states) == 50 and len(errors) >= 45, 10,
+                       '50 replayed states')
+    assert [list(m.position) for _t, m in states] == \
+        [[5.0 - 0.01 * i, 1.0, 0.1] for i in range(50)]
+    assert [m.header.stamp.sec for _t, m in states] == list(range(50))
+    assert [m.data for _t, m in errors] == [0.9 ** i for i in range(50)][:len(errors)]
+    got = np.diff([t for t, _m in states])
+    want = np.diff(times) * 1e-9 / rate
+    # Spacing within a tolerance (2 cores shared with other tests: generous bounds).
+    assert np.median(np.abs(got - want)) < 0.005, (got, want)
+    assert abs(got.sum() - want.sum()) < 0.1 * want.sum() + 0.02
+
+
+def test_replay_remaps_and_publishes_the_log_time_on_clock(probe, tmp_path, ns):
+    path = tmp_path / 'run.mcap'
+    times = make_log(path, ns, count=20)
+    moved = probe.collect(f'{ns}/old/state', JointState)
+    clock = probe.collect('/clock', Clock)
+    with NodeProcess('replay', args=[path, '--topics', f'{ns}/state', '/clock', '--clock',
+                                     '--remap', f'{ns}/state:={ns}/old/state',
+                                     '--wait-for-subscribers', 20, '--rate', 4]) as rep:
+        assert rep.wait(60) == 0
+        probe.wait_for(lambda: len(moved) == 20 and len(clock) == 40, 10, 'remapped states')
+    stamps = [c.clock.sec * 1_000_000_000 + c.clock.nanosec for c in clock]
+    # /clock follows the log time of every message (the recorded /clock is not replayed).
+    assert stamps == sorted(times + [t + 1000 for t in times])
+
+
+def test_start_offset_skips_the_beginning(probe, tmp_path, ns):
+    path = tmp_path / 'run.mcap'
+    make_log(path, ns, count=50)
+    states = probe.collect(f'{ns}/state', JointState)
+    with NodeProcess('replay', args=[path, '--topics', f'{ns}/state', '--start-offset', 0.5,
+                                     '--wait-for-subscribers', 20, '--rate', 4]) as rep:
+        assert rep.wait(30) == 0
+        probe.wait_for(lambda: len(states) == 25, 10, 'the last 25 states')
+    assert [m.header.stamp.sec for m in states] == list(range(25, 50))
+
+
+def _file(tmp_path, data):
+    path = tmp_path / 'given.mcap'
+    path.write_bytes(data)
+    return path
+
+
+def _cut(tmp_path):
+    source = tmp_path / 'full.mcap'
+    with LogWriter(source, chunk_size=1024) as writer:
+        writer.add_channel('/state', 'sensor_msgs/msg/JointState')
+        for i in range(100):
+            writer.write('/state', START + i * SPACING, _state(i))
+    data = source.read_bytes()
+    return _file(tmp_path, data[:len(data) // 2])
+
+
+def _corrupt(tmp_path):
+    source = tmp_path / 'full.mcap'
+    with LogWriter(source, chunk_size=1024) as writer:
+        writer.add_channel('/state', 'sensor_msgs/msg/JointState')
+        for i in range(100):
+            writer.write('/state', START + i * SPACING, _state(i))
+    data = bytearray(source.read_bytes())
+    with open(source, 'rb') as handle:
+        chunk = make_reader(handle).get_summary().chunk_indexes[2]
+    data[chunk.chunk_start_offset + chunk.chunk_length // 2] ^= 0x55
+    return _file(tmp_path, bytes(data))
+
+
+BAD = [
+    ('missing', lambda p: p / 'missing.mcap', 'no such file'),
+    ('empty', lambda p: _file(p, b''), 'empty'),
+    ('not mcap', lambda p: _file(p, b'#!/bin/sh\necho hi\n'), 'not an MCAP'),
+    ('magic only', lambda p: _file(p, MAGIC), 'header'),
+    ('truncated', _cut, 'no MCAP footer.*--allow-truncated'),
+    ('corrupt', _corrupt, 'corrupt record'),
+]
+
+
+@pytest.mark.parametrize('case, make, message', BAD, ids=[b[0] for b in BAD])
+def test_bad_log_is_one_error_line_and_exit_2(ros_env, tmp_path, case, make, message):
+    path = make(tmp_path)
+    with NodeProcess('replay', args=[path]) as rep:
+        assert rep.wait(30) == 2
+    lines = [line for line in rep.output().splitlines() if line.strip()]
+    assert len(lines) == 1 and lines[0].startswith('replay: error: '), lines
+    assert str(path) in lines[0] and re.search(message, lines[0]), lines[0]
+
+
+def test_truncated_log_replays_its_complete_chunks_when_allowed(probe, tmp_path):
+    path = _cut(tmp_path)
+    expected = LogReader(path, allow_truncated=True).message_count
+    assert 0 < expected < 100
+    states = probe.collect('/state', JointState)
+    with NodeProcess('replay', args=[path, '--allow-truncated', '--rate', 4,
+                                     '--wait-for-subscribers', 20]) as rep:
+        assert rep.wait(30) == 0
+        probe.wait_for(lambda: len(states) == expected, 10, 'the readable states')
+    assert 'warning' in rep.output() and 'truncated' in rep.output()
+
+
+def test_help_and_bad_options_exit_cleanly(ros_env, tmp_path):
+    with NodeProcess('replay', args=['--help']) as rep:
+        assert rep.wait(30) == 0
+    assert '--what-if' in rep.output() and '--rate' in rep.output()
+    with NodeProcess('replay', args=[tmp_path / 'x.mcap', '--rate', 0]) as rep:
+        assert rep.wait(30) == 2
+    assert '--rate must be > 0' in rep.output() and 'Traceback' not in rep.output()
+
+
+@pytest.mark.skipif(not (REPO / 'gradnmpc_ros' / 'controller_node.py').is_file(),
+                    reason='the controller node has not landed yet')
+def test_whatif_records_a_new_controller_next_to_the_original(ros_env, tmp_path):
+    path = tmp_path / 'run.mcap'
+    with LogWriter(path) as writer:
+        writer.add_parameters('/controller', {'model': 'unicycle', 'ts': 0.01, 'horizon': 10,
+                                              'u_max': [0.3, 0.3]}, START)
+        writer.add_channel('/state', 'sensor_msgs/msg/JointState', [QosProfile()])
+        writer.add_channel('/cmd', 'std_msgs/msg/Float64MultiArray', [QosProfile()])
+        cmd = bytes(STORE.serialize_cdr(T['std_msgs/msg/Float64MultiArray'](
+            layout=T['std_msgs/msg/MultiArrayLayout'](dim=[], data_offset=0),
+            data=np.array([0.1, 0.2])), 'std_msgs/msg/Float64MultiArray'))
+        for i in range(150):
+            writer.write('/state', START + i * 10_000_000, _state(i))
+            writer.write('/cmd', START + i * 10_000_000 + 1000, cmd)
+    out = tmp_path / 'whatif.mcap'
+    with NodeProcess('replay', args=[path, '--what-if', '-o', out, '--set', 'horizon:=5',
+                                     'u_max:=[0.1, 0.1]']) as rep:
+        assert rep.wait(90) == 0
+    log = LogReader(out)
+    assert log.channels['/state'].message_count == 150
+    assert log.channels['/cmd'].message_count == 150
+    whatif = log.channels['/whatif/cmd']
+    assert whatif.type_name == 'std_msgs/msg/Float64MultiArray' and whatif.message_count > 10
+    commands = list(log.messages(['/whatif/cmd']))
+    assert all(abs(u) <= 0.1 + 1e-12 for m in commands for u in m.msg.data)
+    times = [m.log_time_ns for m in commands]
+    assert START <= times[0] and times[-1] <= START + 3 * 10 ** 9
+    params = log.parameters()['/whatif/controller']
+    assert params['horizon'] == 5 and params['u_max'] == [0.1, 0.1]
