@@ -13,8 +13,8 @@ from mcap.reader import make_reader
 import numpy as np
 import pytest
 from rclpy.qos import QoSProfile, ReliabilityPolicy
-from rosbags.typesys import get_typestore, Stores
 from ros_harness import NodeProcess
+from rosbags.typesys import get_typestore, Stores
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
