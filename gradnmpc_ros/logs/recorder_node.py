@@ -263,14 +263,26 @@ class Recorder(Node):
                 self.declare_parameter(name, Parameter.Type.STRING_ARRAY, descriptor)
             else:
                 self.declare_parameter(name, default, descriptor)
+        topics = list(self._param('topics') or []) or list(DEFAULT_TOPICS)
+        self.wanted = set()
+        for topic in topics:
+            try:
+                self.wanted.add(self.resolve_topic_name(topic))
+            except Exception as exc:  # noqa: BLE001 - rclpy raises its own name errors
+                raise ValueError(f'topic {topic!r} is not a valid topic name ({exc})') from None
         self.path = resolve_output(self._param('output') or '')
         chunk_size = int(self._param('chunk_size'))
         compression = str(self._param('compression'))
         writer = LogWriter(self.path, chunk_size=chunk_size, compression=compression,
                            library='gradnmpc_ros recorder')
         self.sink = LogSink(writer, self.get_logger())
-        topics = list(self._param('topics') or []) or list(DEFAULT_TOPICS)
-        self.wanted = {self.resolve_topic_name(t) for t in topics}
+        try:
+            self._setup()
+        except BaseException:
+            self.sink.close()
+            raise
+
+    def _setup(self) -> None:
         self._recording: Dict[str, Any] = {}
         self._param_nodes = [self._node_name(n) for n in self._param('parameter_nodes') or [] if n]
         self._param_cache: Dict[str, Dict[str, Any]] = {}
