@@ -1,0 +1,424 @@
+"""Tests of the controller node: its safety rules, and closed loops with the simulator over DDS."""
+
+import math
+import threading
+import time
+
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import PoseStamped, Twist, TwistStamped
+from gradnmpc_ros import closed_loop, get_model, GradientNMPC
+from gradnmpc_ros.controller_node import StateWatchdog, unwrap_angle
+import numpy as np
+import pytest
+from ros_harness import NodeProcess, package_prefix
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+from std_srvs.srv import SetBool, Trigger
+
+UNICYCLE = get_model('unicycle')
+LABELS = list(UNICYCLE.state_labels)
+STATES_QOS = 1000
+
+
+def config(name):
+    """Return the installed params file of a shipped config."""
+    path = package_prefix() / 'share' / 'gradnmpc_ros' / 'config' / f'{name}.yaml'
+    assert path.is_file(), f'{path} is not installed (run scripts/bootstrap)'
+    return path
+
+
+def stamp_s(msg):
+    """Header stamp of a message in seconds."""
+    return msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
+
+
+def error_of(msg, goal):
+    """|x - goal| of a JointState."""
+    return float(np.linalg.norm(np.asarray(msg.position) - np.asarray(goal)))
+
+
+def overrides(values):
+    """``-p name:=value`` arguments (placed after ``--params-file``: the later one wins)."""
+    def text(value):
+        if isinstance(value, bool):
+            return 'true' if value else 'false'
+        if isinstance(value, (list, tuple)):
+            return '[' + ', '.join(text(v) for v in value) + ']'
+        return str(value)
+    args = []
+    for name, value in values.items():
+        args += ['-p', f'{name}:={text(value)}']
+    return args
+
+
+def start_lockstep(probe, stem, sim_params=None, ctrl_params=None, namespace=None, states=None):
+    """Start sim (lockstep) then controller (tick_on_state) from a config; return both."""
+    prefix = '' if namespace is None else namespace.rstrip('/') + '/'
+    states = probe.collect(prefix + 'state', JointState, STATES_QOS) if states is None else states
+    sim = NodeProcess('sim', namespace=namespace, ros_args=['--params-file', config(stem)]
+                      + overrides({'lockstep': True, **(sim_params or {})})).start()
+    probe.wait_for(lambda: len(states) > 0, 30, 'state 0 of the simulator', alive=[sim])
+    ctrl = NodeProcess('controller', namespace=namespace,
+                       ros_args=['--params-file', config(stem)]
+                       + overrides({'tick_on_state': True, **(ctrl_params or {})})).start()
+    return sim, ctrl, states
+
+
+def stop(*procs):
+    """Stop processes and print their output (pytest shows it for a failing test)."""
+    for proc in procs:
+        proc.__exit__(None, None, None)
+
+
+# -- the safety rules, with injected timestamps ------------------------------------------------
+
+def make_watchdog(timeout=0.5):
+    """A watchdog on the unicycle's state check."""
+    return StateWatchdog(UNICYCLE.check_state, timeout)
+
+
+def test_no_state_yet_holds_with_the_reason():
+    state, reason = make_watchdog().decide(now=10.0)
+    assert state is None and 'no state' in reason
+
+
+def test_a_fresh_good_state_is_acted_on():
+    dog = make_watchdog()
+    assert dog.offer([0.0, 5.0, 0.0], now=1.0) is None
+    state, reason = dog.decide(now=1.2)
+    assert reason == '' and np.array_equal(state, [0.0, 5.0, 0.0])
+
+
+def test_a_state_older_than_the_timeout_holds_until_a_new_one_arrives():
+    dog = make_watchdog(timeout=0.5)
+    dog.offer([0.0, 5.0, 0.0], now=1.0)
+    assert dog.decide(now=1.5)[0] is not None
+    state, reason = dog.decide(now=1.51)
+    assert state is None and 'stale' in reason and '0.51' in reason
+    dog.offer([0.0, 4.0, 0.0], now=2.0)
+    assert np.array_equal(dog.decide(now=2.1)[0], [0.0, 4.0, 0.0])
+
+
+def test_timeout_zero_disables_the_staleness_rule():
+    dog = make_watchdog(timeout=0.0)
+    dog.offer([0.0, 5.0, 0.0], now=1.0)
+    assert dog.decide(now=1e6)[0] is not None
+
+
+@pytest.mark.parametrize('bad, words', [
+    ([math.nan, 5.0, 0.0], 'finite'),
+    ([0.0, math.inf, 0.0], 'finite'),
+    ([0.0, 5.0], '3'),
+    ([0.0, 5.0, 0.0, 1.0], '3'),
+])
+def test_a_malformed_state_holds_until_a_good_one_arrives(bad, words):
+    dog = make_watchdog()
+    dog.offer([0.0, 5.0, 0.0], now=1.0)
+    problem = dog.offer(bad, now=1.1)
+    assert problem is not None and words in problem
+    state, reason = dog.decide(now=1.1)
+    assert state is None and reason == problem
+    dog.offer([1.0, 1.0, 0.0], now=1.2)
+    assert np.array_equal(dog.decide(now=1.2)[0], [1.0, 1.0, 0.0])
+
+
+def test_a_state_outside_the_model_domain_is_malformed():
+    satellite = get_model('satellite')
+
+    def check(x):
+        x = satellite.check_state(x)
+        if not satellite.in_domain(x):
+            raise ValueError('outside the domain')
+        return x
+
+    dog = StateWatchdog(check)
+    assert 'domain' in dog.offer([1.0, 1.0, 1.0], now=0.0)
+    assert dog.decide(now=0.0)[0] is None
+
+
+def test_disabled_holds_whatever_the_state():
+    dog = make_watchdog()
+    dog.offer([0.0, 5.0, 0.0], now=1.0)
+    dog.enabled = False
+    state, reason = dog.decide(now=1.0)
+    assert state is None and 'disabled' in reason
+    dog.enabled = True
+    assert dog.decide(now=1.0)[0] is not None
+
+
+def test_a_negative_or_nan_timeout_is_refused():
+    for value in (-1.0, math.nan):
+        with pytest.raises(ValueError, match='timeout'):
+            make_watchdog(timeout=value)
+
+
+def test_odometry_yaw_is_unwrapped_across_pi():
+    assert unwrap_angle(-3.1, None) == -3.1
+    assert unwrap_angle(-3.1, 3.1) == pytest.approx(2 * math.pi - 3.1)
+    assert unwrap_angle(3.1, -3.1 + 2 * math.pi * 3) == pytest.approx(3.1 + 2 * math.pi * 2)
+
+
+# -- closed loops with the simulator ------------------------------------------------------------
+
+CONVERGENCE = [
+    # config, model, tolerance on |x - x_d|, simulated seconds allowed to get there
+    ('unicycle', 'unicycle', 1e-6, 3.0),
+    ('double_chain', 'double_chain', 1e-6, 3.0),
+    ('satellite', 'satellite', 1e-6, 3.0),
+    ('satellite_constrained', 'satellite', 1e-6, 3.0),
+    ('grimm', 'grimm', 1e-6, 3.0),
+    ('grimm_disturbed', 'grimm', 0.1, 3.0),
+]
+
+
+@pytest.mark.parametrize('stem, model, tolerance, limit', CONVERGENCE)
+def test_every_paper_example_closes_the_loop_and_converges_in_lockstep(
+        probe, stem, model, tolerance, limit):
+    goal = get_model(model).default_goal
+    settle = 0.5
+    sim, ctrl, states = start_lockstep(probe, stem)
+    try:
+        def settled():
+            last = stamp_s(states[-1])
+            recent = [m for m in states[-200:] if stamp_s(m) >= last - settle]
+            return last >= settle and all(error_of(m, goal) < tolerance for m in recent)
+
+        probe.wait_for(settled, 60, f'{stem}: |x - x_d| < {tolerance} for {settle} s',
+                       alive=[sim, ctrl])
+    finally:
+        stop(ctrl, sim)
+    errors = [(stamp_s(m), error_of(m, goal)) for m in states]
+    above = [t for t, e in errors if e >= tolerance]
+    entered = max(above) if above else 0.0
+    assert entered <= limit, f'{stem}: last above tolerance at t = {entered} s'
+
+
+def test_lockstep_reproduces_the_core_closed_loop_to_1e_9(probe):
+    ticks = 300
+    sim, ctrl, states = start_lockstep(probe, 'unicycle', ctrl_params={'seed': 7},
+                                       sim_params={'lockstep_timeout': 30.0})
+    try:
+        probe.wait_for(lambda: states and stamp_s(states[-1]) >= ticks * 0.01 - 1e-9, 60,
+                       f'{ticks} lockstep steps', alive=[sim, ctrl])
+    finally:
+        stop(ctrl, sim)
+    model = get_model('unicycle', ts=0.01)
+    ctrl_core = GradientNMPC(model, 10, initial_sequence='random', seed=7)
+    reference = closed_loop(model, ctrl_core, (0.0, 5.0, 0.0), ticks)
+    seen = {}
+    for msg in states:
+        k = int(round(stamp_s(msg) / 0.01))
+        if k <= ticks:
+            seen.setdefault(k, np.asarray(msg.position))
+    assert ticks in seen and len(seen) > ticks // 2, f'saw {len(seen)} of {ticks + 1} states'
+    worst = max(float(np.max(np.abs(x - reference.states[k]))) for k, x in seen.items())
+    assert worst <= 1e-9, f'lockstep differs from closed_loop by {worst}'
+
+
+@pytest.mark.parametrize('stamped', [True, False])
+def test_the_diff_drive_interface_drives_the_unicycle_home(probe, stamped):
+    params = {'interface': 'diff_drive', 'stamped_cmd_vel': stamped}
+    twists = probe.collect('cmd_vel', TwistStamped if stamped else Twist)
+    commands = probe.collect('cmd', Float64MultiArray)
+    sim, ctrl, states = start_lockstep(probe, 'unicycle', ctrl_params=params,
+                                       sim_params={'stamped_cmd_vel': stamped})
+
+    def home():
+        # odom reports the yaw modulo 2 pi, and the unconstrained unicycle turns by more than
+        # pi per tick at first, so it parks at a heading that is 0 modulo 2 pi
+        x, y, theta = states[-1].position
+        return math.hypot(x, y) + abs(math.remainder(theta, 2 * math.pi)) < 1e-6
+
+    try:
+        probe.wait_for(home, 60, 'the unicycle parked through odom/cmd_vel', alive=[sim, ctrl])
+        probe.wait_for(lambda: len(twists) >= 10, 10, 'cmd_vel messages', alive=[sim, ctrl])
+    finally:
+        stop(ctrl, sim)
+    assert not commands, 'diff_drive must publish cmd_vel only'
+
+
+def test_two_robots_in_namespaces_run_side_by_side_without_crosstalk(probe):
+    goal2 = [1.0, -1.0, 0.0]
+    diagnostics = probe.collect('/diagnostics', DiagnosticArray)
+    s1, c1, states1 = start_lockstep(probe, 'unicycle', namespace='/robot1')
+    s2, c2, states2 = start_lockstep(probe, 'unicycle', namespace='/robot2',
+                                     ctrl_params={'goal': goal2})
+    procs = [s1, c1, s2, c2]
+    try:
+        probe.wait_for(lambda: error_of(states1[-1], [0, 0, 0]) < 1e-6
+                       and error_of(states2[-1], goal2) < 1e-6, 60,
+                       'both robots at their own goals', alive=procs)
+        for ns in ('/robot1', '/robot2'):
+            probe.wait_for(lambda: (probe.node.count_publishers(ns + '/state'),
+                                    probe.node.count_publishers(ns + '/cmd')) == (1, 1), 10,
+                           f'one sim and one controller publishing in {ns}')
+        probe.wait_for(lambda: {s.name.split(':')[0] for a in diagnostics for s in a.status}
+                       >= {'/robot1/controller', '/robot2/controller'}, 10,
+                       'diagnostics of both controllers')
+    finally:
+        stop(*procs)
+
+
+# -- the controller alone: parameters, goals, safety over DDS ---------------------------------
+
+class StatePublisher:
+    """Publish a JointState (or any message) at about 50 Hz from a thread until stopped."""
+
+    def __init__(self, probe, topic='state'):
+        self.pub = probe.publisher(topic, JointState)
+        self.msg = None
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    def publish(self, position, names=LABELS):
+        """Publish this state from now on (None: publish nothing)."""
+        if position is None:
+            self.msg = None
+            return
+        msg = JointState(name=list(names), position=[float(v) for v in position])
+        self.msg = msg
+
+    def _run(self):
+        while not self._stop.is_set():
+            msg = self.msg
+            if msg is not None:
+                self.pub.publish(msg)
+            time.sleep(0.02)
+
+    def close(self):
+        """Stop publishing."""
+        self._stop.set()
+        self._thread.join(2)
+
+
+def commands_after(commands, probe, seconds=0.4):
+    """Wait ``seconds`` for the change to take effect, then return the next ~0.3 s of commands."""
+    time.sleep(seconds)
+    start = len(commands)
+    probe.wait_for(lambda: len(commands) >= start + 10, 10, 'ten more commands')
+    time.sleep(0.1)
+    return [np.asarray(m.data) for m in list(commands)[start:]]
+
+
+CONTROLLER_ALONE = {'model': 'unicycle', 'ts': 0.02, 'horizon': 10, 'state_timeout': 0.3,
+                    'initial_sequence': 'random', 'u_max': [0.3, 0.3]}
+
+
+def test_stale_nan_and_wrong_sized_states_give_zero_commands_then_recovery(probe):
+    commands = probe.collect('cmd', Float64MultiArray)
+    feed = StatePublisher(probe)
+    with NodeProcess('controller', params=CONTROLLER_ALONE) as ctrl:
+        probe.wait_for_subscription(feed.pub)
+        probe.wait_for(lambda: len(commands) >= 5, 15, 'commands', alive=[ctrl])
+
+        def all_zero(cmds):
+            return all(np.array_equal(u, [0.0, 0.0]) for u in cmds)
+
+        def moving(cmds):
+            return max(np.max(np.abs(u)) for u in cmds) > 1e-3
+
+        assert all_zero(commands_after(commands, probe, 0.0)), 'no state yet must give u_d'
+        phases = [
+            ('good', [0.0, 5.0, 0.0], moving),
+            ('nan', [math.nan, 5.0, 0.0], all_zero),
+            ('good again', [0.0, 5.0, 0.0], moving),
+            ('wrong size', [0.0, 5.0], all_zero),
+            ('good again', [0.0, 5.0, 0.0], moving),
+            ('stale', None, all_zero),
+            ('good again', [0.0, 5.0, 0.0], moving),
+        ]
+        for name, state, rule in phases:
+            if name == 'wrong size':
+                feed.publish(state, names=LABELS[:2])
+            else:
+                feed.publish(state)
+            cmds = commands_after(commands, probe)
+            assert rule(cmds), f'{name}: commands {cmds[:3]}...'
+            ctrl.assert_alive(name)
+        feed.close()
+        text = ctrl.output()
+    for words in ('no state received yet', 'non-finite', 'expected 3 positions', 'stale',
+                  'acting again'):
+        assert words in text, f'the controller did not say {words!r}'
+
+
+def test_enable_and_reset_services(probe):
+    commands = probe.collect('cmd', Float64MultiArray)
+    feed = StatePublisher(probe)
+    feed.publish([0.0, 5.0, 0.0])
+    with NodeProcess('controller', params=CONTROLLER_ALONE) as ctrl:
+        probe.wait_for(lambda: len(commands) >= 5, 15, 'commands', alive=[ctrl])
+        reply = probe.call(SetBool, '/controller/enable', SetBool.Request(data=False))
+        assert reply.success
+        assert all(np.array_equal(u, [0.0, 0.0]) for u in commands_after(commands, probe))
+        probe.call(SetBool, '/controller/enable', SetBool.Request(data=True))
+        assert max(np.max(np.abs(u)) for u in commands_after(commands, probe)) > 1e-3
+        reply = probe.call(Trigger, '/controller/reset', Trigger.Request())
+        assert reply.success and 'plan' in reply.message
+        assert commands_after(commands, probe)
+    feed.close()
+
+
+def test_parameters_set_through_the_service_change_behaviour_and_bad_ones_are_refused(probe):
+    commands = probe.collect('cmd', Float64MultiArray)
+    predicted = probe.collect('/controller/predicted_states', Float64MultiArray)
+    feed = StatePublisher(probe)
+    feed.publish([0.0, 5.0, 0.0])
+    with NodeProcess('controller', params=CONTROLLER_ALONE) as ctrl:
+        probe.wait_for(lambda: len(commands) >= 5, 15, 'commands', alive=[ctrl])
+        before = commands_after(commands, probe, 0.0)
+        assert max(np.max(np.abs(u)) for u in before) > 0.1
+        assert all(np.max(np.abs(u)) <= 0.3 + 1e-12 for u in before)
+
+        result, = probe.set_parameters('/controller', {'u_max': [0.1, 0.1]})
+        assert result.successful, result.reason
+        after = commands_after(commands, probe)
+        assert all(np.max(np.abs(u)) <= 0.1 + 1e-12 for u in after), 'u_max not applied'
+
+        result, = probe.set_parameters('/controller', {'horizon': 20})
+        assert result.successful, result.reason
+        time.sleep(0.4)
+        probe.wait_for(lambda: predicted and predicted[-1].layout.dim[0].size == 21, 10,
+                       'a predicted trajectory of 21 states')
+
+        refusals = [({'horizon': 0}, 'horizon'), ({'u_max': [0.3]}, 'u_max'),
+                    ({'u_max': [0.3, -1.0]}, 'u_max'), ({'goal': [0.0, 0.0]}, 'goal'),
+                    ({'h0': 0.0}, 'h0'), ({'refinement': 'bfgs'}, 'refinement'),
+                    ({'model': 'grimm'}, 'model'), ({'state_timeout': -1.0}, 'state_timeout')]
+        for values, name in refusals:
+            result, = probe.set_parameters('/controller', values)
+            assert not result.successful, f'{values} was accepted'
+            assert name in result.reason, f'{values}: reason {result.reason!r}'
+        now = probe.get_parameters('/controller', ['horizon', 'u_max', 'model', 'goal'])
+        assert now == {'horizon': 20, 'u_max': [0.1, 0.1], 'model': 'unicycle', 'goal': []}
+        ctrl.assert_alive('the refusals')
+    feed.close()
+
+
+def test_goal_topics_set_the_goal_and_bad_goals_are_refused(probe):
+    goal_pub = probe.publisher('goal', Float64MultiArray)
+    pose_pub = probe.publisher('goal_pose', PoseStamped)
+    with NodeProcess('controller', params=CONTROLLER_ALONE) as ctrl:
+        probe.wait_for_subscription(goal_pub)
+        probe.wait_for_subscription(pose_pub)
+
+        def goal():
+            return probe.get_parameters('/controller', ['goal'])['goal']
+
+        goal_pub.publish(Float64MultiArray(data=[1.0, 2.0, 0.5]))
+        probe.wait_for(lambda: goal() == [1.0, 2.0, 0.5], 10, 'the goal from the goal topic')
+        for bad in ([1.0], [1.0, math.nan, 0.0]):
+            goal_pub.publish(Float64MultiArray(data=bad))
+        pose = PoseStamped()
+        pose.header.frame_id = 'map'
+        pose.pose.position.x = 9.0
+        pose_pub.publish(pose)
+        pose.header.frame_id = 'odom'
+        pose.pose.position.x, pose.pose.position.y = -1.0, 3.0
+        pose.pose.orientation.z, pose.pose.orientation.w = math.sin(0.25), math.cos(0.25)
+        pose_pub.publish(pose)
+        probe.wait_for(lambda: np.allclose(goal(), [-1.0, 3.0, 0.5]), 10, 'the goal_pose goal')
+        probe.wait_for(lambda: 'map' in ctrl.output() and 'non-finite' in ctrl.output(), 10,
+                       'warnings for the refused goals')
+        assert 'expected 3 values' in ctrl.output()
