@@ -1,0 +1,151 @@
+"""
+Reproduce Section III of Wen & Jung: every example over ROS, recorded, plotted, tabulated.
+
+Run::
+
+    ros2 run gradnmpc_ros paper --output docs        # or: scripts/paper
+
+For each example (unicycle, double chain, satellite: unconstrained and constrained; Grimm's
+example: nominal and with state noise) it runs ``experiment <config> --lockstep`` (simulator,
+controller and recorder as separate processes over DDS), keeps the MCAP logs under ``--runs``,
+draws each pair overlaid with :func:`gradnmpc_ros.logs.plot.plot_runs` into
+``<output>/figures/<example>/`` and writes ``<output>/convergence.md``: for each run the tick at
+which the state error stays below the tolerance, measured from the log, next to the same number
+from the offline core (:func:`gradnmpc_ros.closed_loop`), which lockstep reproduces.
+"""
+
+import argparse
+import pathlib
+import subprocess
+import sys
+import time
+
+from gradnmpc_ros import closed_loop, get_model, GradientNMPC
+from gradnmpc_ros.experiment import Config, ConfigError, executable
+from gradnmpc_ros.logs.mcap_io import LogError
+from gradnmpc_ros.logs.plot import convergence_table, plot_runs, PlotError
+import numpy as np
+
+# (figure folder, paper figures, [(config stem, label)])
+EXAMPLES = (
+    ('unicycle', 'Figs. 2-3', ('unicycle', 'unicycle_constrained')),
+    ('double_chain', 'Fig. 4', ('double_chain', 'double_chain_constrained')),
+    ('satellite', 'Fig. 5', ('satellite', 'satellite_constrained')),
+    ('grimm', 'Fig. 6', ('grimm', 'grimm_disturbed')),
+)
+
+
+def config_dir():
+    """Return the installed config folder (share/gradnmpc_ros/config), else the source one."""
+    try:
+        from ament_index_python.packages import get_package_share_directory
+        installed = pathlib.Path(get_package_share_directory('gradnmpc_ros'), 'config')
+        if installed.is_dir():
+            return installed
+    except (ImportError, LookupError, ValueError):
+        pass
+    return pathlib.Path(__file__).resolve().parents[1] / 'config'
+
+
+def offline_tick(config, tolerance, ticks):
+    """Return the core's convergence tick for a config (None if it does not converge)."""
+    sim, ctrl = config.sim, config.controller
+    model = get_model(ctrl['model'], ts=ctrl['ts'])
+    controller = GradientNMPC(
+        model, ctrl['horizon'], u_max=ctrl['u_max'] or None, goal=ctrl.get('goal') or None,
+        h0=ctrl['h0'], h_min=ctrl['h_min'], refinement=ctrl['refinement'],
+        initial_sequence=ctrl['initial_sequence'], seed=ctrl['seed'],
+        error_tolerance=ctrl.get('error_tolerance', 0.0))
+    traj = closed_loop(model, controller, sim['x0'], ticks,
+                       process_noise=sim['process_noise'], seed=sim['seed'])
+    return traj.converged_tick(tolerance), float(np.abs(traj.inputs).max())
+
+
+def run_example(stem, configs, runs, tolerance, log):
+    """Run one config in lockstep with the recorder; return (mcap path, exit code, seconds)."""
+    target = runs / f'{stem}.mcap'
+    if target.exists():
+        target.unlink()
+    started = time.monotonic()
+    argv = [str(executable('experiment')), str(configs / f'{stem}.yaml'), '--lockstep',
+            '--tolerance', f'{tolerance:g}', '--output', str(target)]
+    result = subprocess.run(argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    log.write(result.stdout)
+    return target, result.returncode, time.monotonic() - started
+
+
+def reproduce(output, runs, tolerance=1e-3, only=None, out=sys.stdout):
+    """Run, plot and tabulate the examples; return the number of failed runs."""
+    configs = config_dir()
+    output, runs = pathlib.Path(output), pathlib.Path(runs)
+    runs.mkdir(parents=True, exist_ok=True)
+    rows, failures = [], 0
+    with open(runs / 'experiments.log', 'w') as log:
+        for folder, figures, stems in EXAMPLES:
+            if only and folder not in only:
+                continue
+            logs = []
+            for stem in stems:
+                config = Config(configs / f'{stem}.yaml')
+                path, code, seconds = run_example(stem, configs, runs, tolerance, log)
+                disturbed = config.sim['process_noise'] > 0.0
+                if code not in (0, 1) or (code == 1 and not disturbed):
+                    failures += 1
+                print(f'{stem}: experiment exit {code} in {seconds:.0f} s -> {path}', file=out,
+                      flush=True)
+                logs.append(path)
+                ticks = int(round(config.experiment['max_time'] / config.controller['ts']))
+                core_tick, core_u = offline_tick(config, tolerance, ticks)
+                for row in convergence_table(path, tolerance):
+                    rows.append((folder, figures, stem, config, row, core_tick, core_u))
+            written = plot_runs(logs, output / 'figures' / folder)
+            print(f'  figures: {", ".join(p.name for p in written)}', file=out)
+    table = format_table(rows, tolerance)
+    (output / 'convergence.md').write_text(table + '\n')
+    print(table, file=out)
+    return failures
+
+
+def format_table(rows, tolerance):
+    """Return the convergence table as Markdown."""
+    lines = [
+        f'Convergence of the paper\'s examples (|x - x_d| < {tolerance:g} from then on), '
+        'measured by `paper` over ROS in lockstep and by the offline core.',
+        '',
+        '| example | paper | run | M | u_max | noise | ROS: tick | ROS: time [s] '
+        '| core: tick | max abs u | final error |',
+        '| --- | --- | --- | ---: | --- | ---: | ---: | ---: | ---: | ---: | ---: |',
+    ]
+    for folder, figures, stem, config, row, core_tick, core_u in rows:
+        ctrl, sim = config.controller, config.sim
+        bound = ', '.join(f'{u:g}' for u in ctrl['u_max']) or 'none'
+        tick = '-' if row.converged_tick is None else str(row.converged_tick)
+        when = '-' if row.converged_time is None else f'{row.converged_time:.2f}'
+        lines.append(
+            f'| {folder} | {figures} | {stem} | {ctrl["horizon"]} | {bound} | '
+            f'{sim["process_noise"]:g} | {tick} | {when} | '
+            f'{"-" if core_tick is None else core_tick} | {core_u:.3g} | '
+            f'{row.final_error:.2g} |')
+    return '\n'.join(lines)
+
+
+def main(argv=None):
+    """Parse the command line and reproduce the examples; exit 0, 1 (a run failed) or 2."""
+    parser = argparse.ArgumentParser(prog='paper', description=__doc__.strip().splitlines()[0])
+    parser.add_argument('--output', default='docs', help='figures and table (default docs)')
+    parser.add_argument('--runs', default='runs/paper', help='MCAP logs (default runs/paper)')
+    parser.add_argument('--tolerance', type=float, default=1e-3,
+                        help='state error that counts as converged (default 1e-3)')
+    parser.add_argument('--only', nargs='+', choices=[e[0] for e in EXAMPLES],
+                        help='run only these examples')
+    args = parser.parse_args(argv)
+    try:
+        failures = reproduce(args.output, args.runs, args.tolerance, args.only)
+    except (ConfigError, FileNotFoundError, LogError, PlotError, OSError) as error:
+        print(f'paper: error: {error}', file=sys.stderr)
+        return 2
+    return 1 if failures else 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
