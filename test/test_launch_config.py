@@ -1,0 +1,131 @@
+"""Static checks of launch/*.launch.py and config/*.yaml (the launch package is not installable).
+
+Launch files: they parse, define generate_launch_description, start executables that setup.py
+installs and default to config files that exist. Configs: rcl parses each as a params file, the
+nodes' shared parameter table declares every key with a value in range (also for a namespaced
+node, through ``/**/``), and the settings are the paper's.
+"""
+
+import ast
+import pathlib
+
+from gradnmpc_ros import get_model, PAPER_EXAMPLES
+from gradnmpc_ros.experiment import Config, EXPERIMENT_DEFAULTS
+from gradnmpc_ros.ros.params import CONTROLLER_PARAMS, SIM_PARAMS
+import pytest
+import yaml
+
+REPO = pathlib.Path(__file__).resolve().parents[1]
+LAUNCH_FILES = sorted((REPO / 'launch').glob('*.launch.py'))
+CONFIGS = sorted((REPO / 'config').glob('*.yaml'))
+TABLES = {'sim': SIM_PARAMS, 'controller': CONTROLLER_PARAMS}
+
+
+def entry_points():
+    """Executable names from setup.py's ENTRY_POINTS dict (read, not executed)."""
+    tree = ast.parse((REPO / 'setup.py').read_text())
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Assign) and any(
+                isinstance(t, ast.Name) and t.id == 'ENTRY_POINTS' for t in node.targets):
+            return set(ast.literal_eval(node.value))
+    raise AssertionError('setup.py has no ENTRY_POINTS')
+
+
+def keyword_strings(tree, call, keyword):
+    """String values of ``keyword=`` in every call of ``call`` in the tree."""
+    found = []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Call) and getattr(node.func, 'id', None) == call:
+            for kw in node.keywords:
+                if kw.arg == keyword and isinstance(kw.value, ast.Constant):
+                    found.append(kw.value.value)
+    return found
+
+
+def test_there_is_a_launch_file_and_a_config_per_paper_example():
+    names = {p.name[:-len('.launch.py')] for p in LAUNCH_FILES}
+    assert names == set(PAPER_EXAMPLES)
+    stems = {p.stem for p in CONFIGS}
+    assert set(PAPER_EXAMPLES) <= stems
+    assert {'unicycle_constrained', 'double_chain_constrained', 'satellite_constrained',
+            'grimm_disturbed'} <= stems
+
+
+@pytest.mark.parametrize('path', LAUNCH_FILES, ids=lambda p: p.name)
+def test_launch_file_starts_installed_executables_with_an_existing_config(path):
+    tree = ast.parse(path.read_text(), filename=str(path))
+    functions = {n.name for n in tree.body if isinstance(n, ast.FunctionDef)}
+    assert 'generate_launch_description' in functions
+    executables = keyword_strings(tree, 'Node', 'executable')
+    assert {'sim', 'controller'} <= set(executables)
+    assert set(executables) <= entry_points(), f'{executables} not all in setup.py'
+    assert set(keyword_strings(tree, 'Node', 'package')) == {'gradnmpc_ros'}
+    example = [n.value.value for n in tree.body if isinstance(n, ast.Assign)
+               and getattr(n.targets[0], 'id', None) == 'EXAMPLE']
+    assert example == [path.name[:-len('.launch.py')]]
+    assert (REPO / 'config' / f'{example[0]}.yaml').is_file()
+
+
+@pytest.mark.parametrize('path', CONFIGS, ids=lambda p: p.name)
+def test_config_keys_are_declared_parameters_with_values_in_range(path):
+    data = yaml.safe_load(path.read_text())
+    assert set(data) == {'/**/sim', '/**/controller', 'experiment'}
+    assert set(data['experiment']['ros__parameters']) <= set(EXPERIMENT_DEFAULTS)
+    model = get_model(data['/**/controller']['ros__parameters']['model'])
+    dims = {'n': model.state_dim, 'm': model.input_dim}
+    for node, table in TABLES.items():
+        params = data[f'/**/{node}']['ros__parameters']
+        unknown = set(params) - set(table.by_name)
+        assert not unknown, f'{node}: undeclared parameters {unknown}'
+        values = table.defaults()
+        values.update(Config(path).sim if node == 'sim' else Config(path).controller)
+        assert table.check_values(values, dims) is None
+
+
+@pytest.mark.parametrize('path', CONFIGS, ids=lambda p: p.name)
+@pytest.mark.parametrize('namespace', ['', '/robot1'])
+def test_rcl_parses_the_config_and_the_table_declares_it(ros_env, path, namespace):
+    import rclpy
+    from rclpy.node import Node
+    context = rclpy.Context()
+    rclpy.init(context=context, args=['--ros-args', '--params-file', str(path)])
+    try:
+        for node_name, table in TABLES.items():
+            node = Node(node_name, namespace=namespace or None, context=context)
+            try:
+                values = table.declare(node)
+                raw = yaml.safe_load(path.read_text())[f'/**/{node_name}']['ros__parameters']
+                for key, value in raw.items():
+                    expected = [float(v) for v in value] if isinstance(value, list) else value
+                    assert values[key] == expected, f'{node_name}.{key}'
+            finally:
+                node.destroy_node()
+    finally:
+        rclpy.shutdown(context=context)
+
+
+def _paper(stem):
+    """The PAPER_EXAMPLES entry a config stem belongs to."""
+    return PAPER_EXAMPLES[stem.replace('_constrained', '').replace('_disturbed', '')]
+
+
+@pytest.mark.parametrize('path', CONFIGS, ids=lambda p: p.name)
+def test_configs_carry_the_paper_settings(path):
+    config = Config(path)
+    example = _paper(path.stem)
+    sim, ctrl = config.sim, config.controller
+    assert sim['model'] == ctrl['model'] == example.model
+    assert sim['x0'] == list(example.x0)
+    assert sim['ts'] == ctrl['ts'] == 0.01
+    assert sim['integrator'] == 'euler'
+    assert ctrl['initial_sequence'] == example.initial_sequence
+    assert not sim['lockstep'] and not ctrl['tick_on_state'], 'configs ship in real time'
+    if path.stem.endswith('_constrained'):
+        assert ctrl['u_max'] == list(example.u_max)
+    else:
+        assert ctrl['u_max'] == []
+    if path.stem == 'unicycle_constrained':
+        assert ctrl['horizon'] == 100, 'M = 10 takes thousands of seconds to park'
+    else:
+        assert ctrl['horizon'] == example.horizon
+    assert sim['process_noise'] == (example.process_noise if 'disturbed' in path.stem else 0.0)
