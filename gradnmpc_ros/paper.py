@@ -109,8 +109,8 @@ def reproduce(output, runs, tolerance=1e-3, only=None, out=sys.stdout):
 def format_table(rows, tolerance):
     """Return the convergence table as Markdown."""
     lines = [
-        f'Convergence of the paper\'s examples (|x - x_d| < {tolerance:g} from then on), '
-        'measured by `paper` over ROS in lockstep and by the offline core.',
+        f"Convergence of the paper's examples (|x - x_d| < {tolerance:g} from then on), "
+        'measured by `paper` over ROS in lockstep and by the offline core; time = tick x ts.',
         '',
         '| example | paper | run | M | u_max | noise | ROS: tick | ROS: time [s] '
         '| core: tick | max abs u | final error |',
@@ -120,7 +120,7 @@ def format_table(rows, tolerance):
         ctrl, sim = config.controller, config.sim
         bound = ', '.join(f'{u:g}' for u in ctrl['u_max']) or 'none'
         tick = '-' if row.converged_tick is None else str(row.converged_tick)
-        when = '-' if row.converged_time is None else f'{row.converged_time:.2f}'
+        when = '-' if row.converged_tick is None else f'{row.converged_tick * ctrl["ts"]:.2f}'
         lines.append(
             f'| {folder} | {figures} | {stem} | {ctrl["horizon"]} | {bound} | '
             f'{sim["process_noise"]:g} | {tick} | {when} | '
