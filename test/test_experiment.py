@@ -1,0 +1,108 @@
+"""Tests of the experiment runner: config checks, output naming, and end-to-end runs over DDS."""
+
+import datetime
+import os
+import pathlib
+import subprocess
+
+from gradnmpc_ros.experiment import Config, ConfigError, default_output, main, Watch
+import pytest
+import ros_harness
+
+REPO = pathlib.Path(__file__).resolve().parents[1]
+GOOD = (REPO / 'config' / 'unicycle.yaml').read_text()
+
+
+def write(tmp_path, text, name='case.yaml'):
+    """Write a config file and return its path."""
+    path = tmp_path / name
+    path.write_text(text)
+    return path
+
+
+BAD_CONFIGS = [
+    ('missing', None, 'no such file'),
+    ('not yaml', 'a: [b', 'not valid YAML'),
+    ('not a mapping', '- 1\n', 'mapping'),
+    ('no controller', GOOD.split('/**/controller:')[0], 'no /\\*\\*/controller section'),
+    ('unknown parameter', GOOD.replace('    horizon: 10', '    horizon: 10\n    horizn: 3'),
+     "unknown parameter 'horizn'"),
+    ('out of range', GOOD.replace('    horizon: 10', '    horizon: 0'), 'horizon'),
+    ('wrong length', GOOD.replace('    x0: [0.0, 5.0, 0.0]', '    x0: [0.0, 5.0]'), 'x0'),
+    ('models differ', GOOD.replace('/**/controller:\n  ros__parameters:\n    model: unicycle',
+                                   '/**/controller:\n  ros__parameters:\n    model: grimm'),
+     'differ'),
+    ('unknown experiment key', GOOD.replace('    tolerance: 0.01', '    tolerence: 0.01'),
+     'unknown experiment keys'),
+    ('bad experiment value', GOOD.replace('    tolerance: 0.01', '    tolerance: -1'),
+     'tolerance must be a number > 0'),
+]
+
+
+@pytest.mark.parametrize('case, text, match', BAD_CONFIGS, ids=[c[0] for c in BAD_CONFIGS])
+def test_a_bad_config_is_refused_with_its_reason(tmp_path, case, text, match):
+    path = tmp_path / 'missing.yaml' if text is None else write(tmp_path, text)
+    with pytest.raises(ConfigError, match=match):
+        Config(path)
+
+
+def test_a_bad_config_exits_2_with_one_line(tmp_path, capsys):
+    path = write(tmp_path, GOOD.replace('    horizon: 10', '    horizon: -3'))
+    assert main([str(path), '--no-record']) == 2
+    err = capsys.readouterr().err
+    assert err.startswith('experiment: ') and 'horizon' in err and err.count('\n') == 1
+
+
+def test_a_bad_option_value_exits_2(tmp_path, capsys):
+    assert main([str(REPO / 'config' / 'unicycle.yaml'), '--tolerance', '0']) == 2
+    assert '--tolerance must be a number > 0' in capsys.readouterr().err
+
+
+def test_every_shipped_config_is_accepted():
+    for path in sorted((REPO / 'config').glob('*.yaml')):
+        config = Config(path)
+        assert config.experiment['max_time'] > 0 and config.goal.shape == (
+            config.model.state_dim,)
+
+
+def test_the_recording_goes_to_runs_or_the_output_option():
+    when = datetime.datetime(2026, 1, 2, 3, 4, 5)
+    assert default_output('config/unicycle.yaml', None, when) == pathlib.Path(
+        'runs/unicycle-20260102-030405.mcap')
+    assert default_output('c/x.yaml', 'out', when) == pathlib.Path('out/x-20260102-030405.mcap')
+    assert default_output('c/x.yaml', 'out/y.mcap', when) == pathlib.Path('out/y.mcap')
+
+
+def test_convergence_needs_the_error_below_tolerance_for_the_settle_time():
+    watch = Watch([0.0, 0.0], 0.01, tolerance=0.1, settle_time=0.04)
+    for k, error in enumerate([1.0, 0.05, 0.2, 0.05, 0.05, 0.05, 0.05, 0.05]):
+        watch.on_state(100.0 + 0.01 * k, [error, 0.0])
+        assert watch.converged == (k == 7), k
+    assert watch.below_since == pytest.approx(0.03)
+
+
+def run_experiment(args, timeout=240):
+    """Run the installed experiment executable in the isolated environment."""
+    env = dict(os.environ)
+    env.update(ros_harness.isolated_environ())
+    return subprocess.run([str(ros_harness.executable('experiment'))] + args, env=env,
+                          capture_output=True, text=True, timeout=timeout, check=False)
+
+
+def test_experiment_end_to_end_converges_records_and_prints_its_summary(ros_env, tmp_path):
+    config = ros_harness.package_prefix() / 'share' / 'gradnmpc_ros' / 'config' / 'unicycle.yaml'
+    output = tmp_path / 'run.mcap'
+    done = run_experiment([str(config), '--lockstep', '--output', str(output)])
+    assert done.returncode == 0, done.stdout + done.stderr
+    text = done.stdout
+    for words in ('CONVERGED', 'unicycle', 'lockstep', 'horizon M        10', 'unconstrained',
+                  'convergence      tick', 'final error', 'max |u|', 'p99', str(output)):
+        assert words in text, f'{words!r} not in the summary:\n{text}'
+    assert output.is_file() and output.stat().st_size > 0
+
+
+def test_experiment_exits_1_when_the_time_limit_comes_first(ros_env):
+    config = ros_harness.package_prefix() / 'share' / 'gradnmpc_ros' / 'config' / 'unicycle.yaml'
+    done = run_experiment([str(config), '--lockstep', '--no-record', '--duration', '0.05'])
+    assert done.returncode == 1, done.stdout + done.stderr
+    assert 'NOT CONVERGED (time limit 0.05 s reached)' in done.stdout
