@@ -143,12 +143,18 @@ def test_signal_finalizes_the_file(probe, tmp_path, ns, sig):
     with NodeProcess('record', args=['-o', str(path), '--topics', 'state'],
                      namespace=ns) as rec:
         probe.wait_for_subscription(state, timeout=20)
-        for i in range(10):
-            state.publish(_state(i))
-        probe.wait_for(lambda: _count(path) >= 10, 15, 'ten states in the log', alive=[rec])
+        sent = itertools.count()
+
+        def publish_and_count():
+            state.publish(_state(next(sent)))
+            return _count(path) >= 10
+        probe.wait_for(publish_and_count, 20, 'ten states in the log', alive=[rec])
         assert rec.stop(sig) == 0
     log = LogReader(path)
-    assert not log.truncated and log.channels[f'{ns}/state'].message_count == 10
+    assert not log.truncated and log.channels[f'{ns}/state'].message_count >= 10
+    with open(path, 'rb') as handle:
+        summary = make_reader(handle).get_summary()
+    assert summary.statistics.message_count == log.message_count
 
 
 def test_sigkill_leaves_the_completed_chunks_readable(probe, tmp_path, ns):
@@ -171,7 +177,11 @@ def test_sigkill_leaves_the_completed_chunks_readable(probe, tmp_path, ns):
     assert log.truncated
     positions = [m.msg.position for m in log.messages()]
     assert len(positions) >= 30
-    assert positions == [[float(i), 2.0 * i, -0.5 * i] for i in range(len(positions))]
+    # The recorder subscribes before any publisher exists, so DDS may drop the very first
+    # sample while the match completes on its side; after that nothing is lost.
+    first = int(positions[0][0])
+    assert positions == [[float(i), 2.0 * i, -0.5 * i]
+                         for i in range(first, first + len(positions))]
 
 
 @pytest.mark.parametrize('where', ['file.txt/run.mcap', 'existing.mcap'])

@@ -45,9 +45,10 @@ class Run:
     """
     The plottable content of one run of a log.
 
-    Times are seconds since the run's first message. ``states`` is (K, n) with ``state_names``
-    (n,); ``inputs`` is (L, m); ``metrics`` maps a controller metric name (``predicted_error``,
-    ``state_error``, ...) to ``(t, values)``; ``u_max`` is (m,) or None when unconstrained.
+    Times are seconds since the log's first state message (else its first message). ``states``
+    is (K, n) with ``state_names`` (n,); ``inputs`` is (L, m); ``metrics`` maps a controller
+    metric name (``predicted_error``, ``state_error``, ...) to ``(t, values)``; ``u_max`` is
+    (m,) or None when unconstrained.
     """
 
     path: Path
@@ -160,7 +161,10 @@ def load_runs(path, allow_truncated: bool = False) -> List[Run]:
     if not starts:
         raise PlotError(f'{path}: nothing to plot (no state, cmd or controller metric topic '
                         f'among {sorted(log.channels) or "no topics"})')
-    t0 = min(starts)
+    # Time 0 is the first state of the run (the plant's start), else the first message.
+    states = [items[0][0] for parts in collected.values() for role, items in parts.items()
+              if role == 'state']
+    t0 = min(states) if states else min(starts)
     stem = Path(path).stem
     runs = []
     for whatif in (False, True):

@@ -46,6 +46,26 @@ DEFAULT_TOPICS = (
     'controller/open_loop', 'controller/predicted_path', 'controller/predicted_states',
     '/diagnostics', '/parameter_events', '/clock',
 )
+#: Types the contract fixes; these topics are subscribed at start (before a publisher exists) so
+#: that the first messages of a run are not lost to discovery. ``cmd_vel`` is left out (Twist or
+#: TwistStamped).
+KNOWN_TYPES = {
+    'state': 'sensor_msgs/msg/JointState', 'cmd': 'std_msgs/msg/Float64MultiArray',
+    'odom': 'nav_msgs/msg/Odometry', 'goal': 'std_msgs/msg/Float64MultiArray',
+    'goal_pose': 'geometry_msgs/msg/PoseStamped',
+    'controller/predicted_error': 'std_msgs/msg/Float64',
+    'controller/predicted_error_before': 'std_msgs/msg/Float64',
+    'controller/state_error': 'std_msgs/msg/Float64',
+    'controller/step_size': 'std_msgs/msg/Float64',
+    'controller/sigma_min': 'std_msgs/msg/Float64',
+    'controller/compute_time': 'std_msgs/msg/Float64',
+    'controller/open_loop': 'std_msgs/msg/Bool',
+    'controller/predicted_path': 'nav_msgs/msg/Path',
+    'controller/predicted_states': 'std_msgs/msg/Float64MultiArray',
+    '/diagnostics': 'diagnostic_msgs/msg/DiagnosticArray',
+    '/parameter_events': 'rcl_interfaces/msg/ParameterEvent',
+    '/clock': 'rosgraph_msgs/msg/Clock',
+}
 DEFAULT_PARAMETER_NODES = ('sim', 'controller')
 DISCOVERY_PERIOD = 0.25
 QUEUE_DEPTH = 1000
@@ -296,6 +316,11 @@ class Recorder(Node):
             self.create_subscription(ParameterEvent, '/parameter_events', self._on_event,
                                      QoSProfile(depth=1000))
         self.get_logger().info(f'recording to {self.path}')
+        self._types: Dict[str, str] = {}
+        for name, type_name in KNOWN_TYPES.items():
+            topic = self.resolve_topic_name(name)
+            if topic in self.wanted:
+                self._subscribe(topic, type_name, None)
         self._discover()
         self.create_timer(DISCOVERY_PERIOD, self._discover)
 
@@ -323,16 +348,30 @@ class Recorder(Node):
 
     def _discover(self) -> None:
         for topic, types in self.get_topic_names_and_types():
-            if topic not in self.wanted or topic in self._recording:
+            if topic not in self.wanted:
+                continue
+            known = self._types.get(topic)
+            if topic in self._recording and known is None:
                 continue
             infos = self.get_publishers_info_by_topic(topic)
             if not infos:
                 continue
+            if known is not None and known in types:
+                # Subscribed at start: keep it unless a publisher is best effort (no match).
+                del self._types[topic]
+                if all(i.qos_profile.reliability == ReliabilityPolicy.RELIABLE for i in infos):
+                    continue
+                self._drop(topic)
+                known = None
             if len(set(types)) != 1:
+                self._drop(topic)
                 self._recording[topic] = None
                 self.get_logger().error(f'not recording {topic}: publishers disagree on the '
                                         f'type ({", ".join(types)})')
                 continue
+            if known is not None:
+                self.get_logger().warning(f'{topic} is {types[0]}, not {known}: resubscribing')
+                self._drop(topic)
             self._subscribe(topic, types[0], [i.qos_profile for i in infos])
         for target in self._param_nodes:
             if target not in self._param_cache and target not in self._param_pending:
@@ -340,7 +379,19 @@ class Recorder(Node):
                 if list_client.service_is_ready():
                     self._fetch(target)
 
+    def _drop(self, topic: str) -> None:
+        subscription = self._recording.pop(topic, None)
+        self._types.pop(topic, None)
+        if subscription is not None:
+            self.destroy_subscription(subscription)
+
     def _subscribe(self, topic: str, type_name: str, offered) -> None:
+        """
+        Subscribe (raw) to a topic; ``offered`` None means no publisher is known yet.
+
+        Without offers the subscription is reliable and volatile (the contract's publishers) and
+        the channel is registered, with the publishers' offered QoS, at the first message.
+        """
         try:
             cls = message_class(type_name)
             mcap_io.message_definition(type_name)
@@ -348,15 +399,32 @@ class Recorder(Node):
             self._recording[topic] = None
             self.get_logger().error(f'not recording {topic}: {exc}')
             return
-        self.sink.channel(topic, type_name, [offered_profile(q) for q in offered])
         sink = self.sink
+        registered = [False]
+
+        def register() -> None:
+            found = offered
+            if found is None:
+                found = [i.qos_profile for i in self.get_publishers_info_by_topic(topic)
+                         if i.topic_type == type_name]
+            sink.channel(topic, type_name, [offered_profile(q) for q in found])
+            registered[0] = True
+            self.get_logger().info(f'recording {topic} [{type_name}]')
+
+        if offered is not None:
+            register()
 
         def on_message(data: bytes, info: Dict[str, Any]) -> None:
+            if not registered[0]:
+                register()
             sink.message(topic, time.time_ns(), data, info.get('source_timestamp') or None)
 
-        self._recording[topic] = self.create_subscription(
-            cls, topic, on_message, subscription_qos(offered), raw=True)
-        self.get_logger().info(f'recording {topic} [{type_name}]')
+        qos = subscription_qos(offered) if offered is not None else QoSProfile(
+            depth=100, reliability=ReliabilityPolicy.RELIABLE,
+            durability=DurabilityPolicy.VOLATILE)
+        self._recording[topic] = self.create_subscription(cls, topic, on_message, qos, raw=True)
+        if offered is None:
+            self._types[topic] = type_name
 
     def _fetch(self, target: str) -> None:
         list_client, get_client = self._param_clients[target]
