@@ -226,6 +226,11 @@ class ControllerNode(Node):
     ``h_min``, ``error_tolerance`` and ``refinement`` apply at the next tick, ``model``, ``ts``,
     ``interface``, ``stamped_cmd_vel`` and ``tick_on_state`` are read-only (restart the node),
     ``initial_sequence`` and ``seed`` apply at the next ``~/reset``.
+
+    With ``tick_on_state`` (the simulator in lockstep) a tick runs when a state arrives, so
+    each state is answered exactly once with the command computed from it; a state is not
+    answered while the command topic has no subscriber, nor when it repeats the state
+    answered last (the simulator re-publishes state 0 until its first command arrives).
     """
 
     def __init__(self, **kwargs):
@@ -255,7 +260,6 @@ class ControllerNode(Node):
         self._is_unicycle = self._model.name == 'unicycle'
         self._last_yaw = None
         self._answered_key = None
-        self._answered_command = None
 
         if self._interface == 'vector':
             self._cmd_pub = self.create_publisher(Float64MultiArray, 'cmd', 10)
@@ -347,7 +351,7 @@ class ControllerNode(Node):
 
     def _on_state(self, msg):
         """Take a sensor_msgs/JointState (position = x, names = the model's state labels)."""
-        if self._tick_on_state and self._repeat(msg.header.stamp, msg.position):
+        if self._tick_on_state and self._skip(msg.header.stamp, msg.position):
             return
         try:
             x = conversions.from_joint_state(msg, self._model.state_labels)
@@ -358,16 +362,20 @@ class ControllerNode(Node):
         if self._tick_on_state:
             self._tick()
 
-    def _repeat(self, stamp, values):
-        """tick_on_state: answer a re-sent state again with the same command, without a step.
+    def _skip(self, stamp, values):
+        """tick_on_state: whether not to answer this state (rules in the class docstring).
 
-        A state with the stamp and the values of the one answered last (the simulator
-        re-publishes state 0 until its first command arrives) is the same sample, not a new
-        tick: stepping again would advance the plan twice for one plant step.
+        A state is not answered while nobody subscribes to the command (the answer would be
+        lost and the plan advanced for nothing; the lockstep simulator re-publishes state 0
+        until its first command arrives), nor when it repeats the state answered last (same
+        stamp and values): its command is already on its way, and stepping again would
+        advance the plan twice for one plant step.
         """
+        if self._cmd_pub.get_subscription_count() == 0:
+            self._hold_log('waiting for a subscriber on the command topic before answering')
+            return True
         key = (conversions.stamp_to_ns(stamp), tuple(values))
-        if key == self._answered_key and self._answered_command is not None:
-            self._publish_command(self._answered_command)
+        if key == self._answered_key:
             return True
         self._answered_key = key
         return False
@@ -377,7 +385,7 @@ class ControllerNode(Node):
         pose = msg.pose.pose
         raw = (pose.position.x, pose.position.y, pose.orientation.x, pose.orientation.y,
                pose.orientation.z, pose.orientation.w)
-        if self._tick_on_state and self._repeat(msg.header.stamp, raw):
+        if self._tick_on_state and self._skip(msg.header.stamp, raw):
             return
         try:
             x = conversions.from_odometry(msg)
@@ -468,15 +476,18 @@ class ControllerNode(Node):
         """Publish u_d and say why (at once when the reason changes, then throttled)."""
         self._publish_command(self._u_d)
         self._stats.held += 1
+        self._hold_log(f'publishing u_d: {reason}')
+
+    def _hold_log(self, reason):
+        """Warn about ``reason`` at once when it changes, then every HOLD_LOG_PERIOD s."""
         wall = time.monotonic()
         if reason != self._hold_reason or wall - self._hold_logged >= HOLD_LOG_PERIOD:
-            self.get_logger().warning(f'publishing u_d: {reason}')
+            self.get_logger().warning(reason)
             self._hold_logged = wall
         self._hold_reason = reason
 
     def _publish_command(self, u):
         """Publish u on ``cmd`` (vector) or as a twist on ``cmd_vel`` (diff_drive)."""
-        self._answered_command = u
         if self._interface == 'vector':
             self._cmd_pub.publish(conversions.to_float64_array(u))
         elif self._cmd_pub.msg_type is Twist:
