@@ -1,4 +1,5 @@
-"""Lockstep loop rate of sim + controller: simulated steps per wall second, one row per config.
+"""
+Lockstep loop rate of sim + controller: simulated steps per wall second, one row per config.
 
     benchmarks/loop_rate.py                       # every config/*.yaml, 1000 steps each
     benchmarks/loop_rate.py config/unicycle.yaml --steps 3000

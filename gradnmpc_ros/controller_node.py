@@ -41,7 +41,8 @@ WATCHDOG_RULES = (
 
 
 class StateWatchdog:
-    """Decide in one place whether the controller may act on the latest state.
+    """
+    Decide in one place whether the controller may act on the latest state.
 
     The rules, checked in this order (see ``WATCHDOG_RULES``):
 
@@ -86,7 +87,8 @@ class StateWatchdog:
         self._timeout = value
 
     def offer(self, x, now):
-        """Take a state sample received at time ``now`` [s].
+        """
+        Take a state sample received at time ``now`` [s].
 
         Parameters
         ----------
@@ -118,7 +120,8 @@ class StateWatchdog:
         return float(now) - self._received
 
     def decide(self, now):
-        """Apply the rules at time ``now`` [s].
+        """
+        Apply the rules at time ``now`` [s].
 
         Returns
         -------
@@ -157,7 +160,8 @@ HOLD_LOG_PERIOD = 5.0  # [s, wall] between repeated warnings for the same reason
 
 
 def unwrap_angle(angle, previous):
-    """Return ``angle`` shifted by a multiple of 2 pi to lie within pi of ``previous`` [rad].
+    """
+    Return ``angle`` shifted by a multiple of 2 pi to lie within pi of ``previous`` [rad].
 
     Odometry reports the yaw in (-pi, pi]; the unicycle model's theta is continuous, so a
     robot that turned past pi must not see a 2 pi jump in its state (and its error).
@@ -217,7 +221,8 @@ class _TickStats:
 
 
 class ControllerNode(Node):
-    """Gradient-based NMPC of Wen & Jung as a ROS 2 node.
+    """
+    Gradient-based NMPC of Wen & Jung as a ROS 2 node.
 
     Each tick takes the latest state, asks :class:`StateWatchdog` whether it may act on it,
     runs one pass of Algorithm 1 (:meth:`GradientNMPC.step`, eqs. (7)-(12) and the shift (9))
@@ -363,7 +368,8 @@ class ControllerNode(Node):
             self._tick()
 
     def _skip(self, stamp, values):
-        """tick_on_state: whether not to answer this state (rules in the class docstring).
+        """
+        tick_on_state: whether not to answer this state (rules in the class docstring).
 
         A state is not answered while nobody subscribes to the command (the answer would be
         lost and the plan advanced for nothing; the lockstep simulator re-publishes state 0
@@ -513,7 +519,8 @@ class ControllerNode(Node):
     # -- diagnostics ---------------------------------------------------------------------------
 
     def health(self):
-        """Aggregate status: (level, message, key-values) for /diagnostics.
+        """
+        Aggregate status: (level, message, key-values) for /diagnostics.
 
         ERROR while the watchdog holds for a state reason (missing, stale, malformed); WARN when
         disabled, when sigma_min(D_k) fell below ``sigma_min_warn`` or a tick overran ts in the

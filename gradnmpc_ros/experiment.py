@@ -1,4 +1,5 @@
-"""Run one example end to end: simulator, controller and recorder, then a one-screen summary.
+"""
+Run one example end to end: simulator, controller and recorder, then a one-screen summary.
 
     experiment config/unicycle.yaml                 # real time, recorded to runs/
     experiment config/unicycle.yaml --lockstep --no-record --tolerance 1e-3
@@ -40,7 +41,8 @@ class ConfigError(ValueError):
 
 
 class Config:
-    """The parts of a params file an experiment needs.
+    """
+    The parts of a params file an experiment needs.
 
     Parameters
     ----------
@@ -51,6 +53,7 @@ class Config:
     ------
     ConfigError
         Missing file, not YAML, a missing section, or a value the shared table refuses.
+
     """
 
     def __init__(self, path):
@@ -184,7 +187,7 @@ class Child:
             pass
 
     def tail(self, lines=5):
-        """The last lines of the process output."""
+        """Return the last lines of the process output."""
         try:
             text = self.log_path.read_text(errors='replace').splitlines()
         except OSError:
@@ -242,13 +245,14 @@ class Watch:
 
     @property
     def converged(self):
-        """The error has stayed below the tolerance for ``settle_time``."""
+        """Whether the error has stayed below the tolerance for ``settle_time``."""
         return (self.below_since is not None
                 and self.time - self.below_since >= self.settle_time - 1e-9)
 
 
 def _watcher(watch, controller_name='/controller'):
-    """Make the rclpy node that feeds ``watch`` (imported lazily: no rclpy at import).
+    """
+    Make the rclpy node that feeds ``watch`` (imported lazily: no rclpy at import).
 
     It subscribes to ``state`` (every message: the convergence test) and to ``/diagnostics``
     (about 1 Hz: the controller's own compute-time and input statistics), and to nothing at

@@ -1,4 +1,5 @@
-"""Launch the simulator, the controller and optionally the recorder: the double_chain example.
+"""
+Launch the simulator, the controller and optionally the recorder: the double_chain example.
 
     ros2 launch gradnmpc_ros double_chain.launch.py [config:=double_chain_constrained.yaml]
         [record:=true] [output:=runs/double_chain.mcap] [namespace:=robot1]

@@ -1,4 +1,5 @@
-"""Launch the simulator, the controller and optionally the recorder: the grimm example.
+"""
+Launch the simulator, the controller and optionally the recorder: the grimm example.
 
     ros2 launch gradnmpc_ros grimm.launch.py [config:=grimm_disturbed.yaml]
         [record:=true] [output:=runs/grimm.mcap] [namespace:=robot1]

@@ -1,4 +1,5 @@
-"""Launch the simulator, the controller and optionally the recorder: the satellite example.
+"""
+Launch the simulator, the controller and optionally the recorder: the satellite example.
 
     ros2 launch gradnmpc_ros satellite.launch.py [config:=satellite_constrained.yaml]
         [record:=true] [output:=runs/satellite.mcap] [namespace:=robot1]

@@ -1,4 +1,5 @@
-"""Launch the simulator, the controller and optionally the recorder: the unicycle example.
+"""
+Launch the simulator, the controller and optionally the recorder: the unicycle example.
 
     ros2 launch gradnmpc_ros unicycle.launch.py [config:=unicycle_constrained.yaml]
         [record:=true] [output:=runs/unicycle.mcap] [namespace:=robot1]

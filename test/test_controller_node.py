@@ -73,7 +73,7 @@ def stop(*procs):
 # -- the safety rules, with injected timestamps ------------------------------------------------
 
 def make_watchdog(timeout=0.5):
-    """A watchdog on the unicycle's state check."""
+    """Return a watchdog on the unicycle's state check."""
     return StateWatchdog(UNICYCLE.check_state, timeout)
 
 

@@ -1,4 +1,5 @@
-"""Static checks of launch/*.launch.py and config/*.yaml (the launch package is not installable).
+"""
+Static checks of launch/*.launch.py and config/*.yaml (the launch package is not installable).
 
 Launch files: they parse, define generate_launch_description, start executables that setup.py
 installs and default to config files that exist. Configs: rcl parses each as a params file, the
@@ -22,7 +23,7 @@ TABLES = {'sim': SIM_PARAMS, 'controller': CONTROLLER_PARAMS}
 
 
 def entry_points():
-    """Executable names from setup.py's ENTRY_POINTS dict (read, not executed)."""
+    """Return the executable names of setup.py's ENTRY_POINTS (read, not executed)."""
     tree = ast.parse((REPO / 'setup.py').read_text())
     for node in ast.walk(tree):
         if isinstance(node, ast.Assign) and any(
@@ -32,7 +33,7 @@ def entry_points():
 
 
 def keyword_strings(tree, call, keyword):
-    """String values of ``keyword=`` in every call of ``call`` in the tree."""
+    """Return the string values of ``keyword=`` in every call of ``call`` in the tree."""
     found = []
     for node in ast.walk(tree):
         if isinstance(node, ast.Call) and getattr(node.func, 'id', None) == call:
@@ -105,7 +106,7 @@ def test_rcl_parses_the_config_and_the_table_declares_it(ros_env, path, namespac
 
 
 def _paper(stem):
-    """The PAPER_EXAMPLES entry a config stem belongs to."""
+    """Return the PAPER_EXAMPLES entry a config stem belongs to."""
     return PAPER_EXAMPLES[stem.replace('_constrained', '').replace('_disturbed', '')]
 
 
