@@ -422,3 +422,34 @@ def test_goal_topics_set_the_goal_and_bad_goals_are_refused(probe):
         probe.wait_for(lambda: 'map' in ctrl.output() and 'non-finite' in ctrl.output(), 10,
                        'warnings for the refused goals')
         assert 'expected 3 values' in ctrl.output()
+
+
+def test_diagnostics_report_error_without_state_and_the_statistics_once_controlling(probe):
+    diagnostics = probe.collect('/diagnostics', DiagnosticArray)
+    feed = StatePublisher(probe)
+
+    def statuses():
+        return [s for a in list(diagnostics) for s in a.status
+                if s.name.startswith('/controller:')]
+
+    with NodeProcess('controller', params=CONTROLLER_ALONE) as ctrl:
+        probe.wait_for(lambda: statuses(), 15, 'a /diagnostics status', alive=[ctrl])
+        first = statuses()[-1]
+        assert first.level == first.ERROR and 'no state received yet' in first.message
+        feed.publish([0.0, 5.0, 0.0])
+        # OK 'controlling', or WARN for an overrun or a small sigma_min: no longer ERROR
+
+        def controlling():
+            last = statuses()[-1]
+            values = {kv.key: kv.value for kv in last.values}
+            return last.level != first.ERROR and values['predicted error'] != 'n/a'
+
+        probe.wait_for(controlling, 15, 'a status without error', alive=[ctrl])
+        message = statuses()[-1].message
+        assert 'controlling' in message or 'overran' in message or 'sigma_min' in message
+        values = {kv.key: kv.value for kv in statuses()[-1].values}
+        for key in ('predicted error', 'sigma_min', 'mean compute time [ms]',
+                    'max compute time [ms]', 'overruns', 'halvings', 'max |u|'):
+            assert values.get(key, 'n/a') != 'n/a', f'{key} missing in {values}'
+        assert float(values['max |u|']) <= 0.3 + 1e-9
+    feed.close()
