@@ -1,6 +1,8 @@
 # Double chain (30), Fig. 4: x0 = (-5, 5, 10, -20, 8), M = 10, unconstrained, zero u_{0,M}.
 #   ros2 launch gradnmpc_ros double_chain.launch.py config:=double_chain.yaml
 #   ros2 run gradnmpc_ros experiment config/double_chain.yaml [--lockstep]
+# Measured with `experiment` (2-core machine), to the tolerance below: real time 0.16 s;
+#   lockstep 0.13 s.
 /**/sim:
   ros__parameters:
     model: double_chain

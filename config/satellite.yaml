@@ -1,6 +1,8 @@
 # Under-actuated satellite (31), Fig. 5: x0 = (0.1, 0.1, 0.707), M = 10, unconstrained.
 #   ros2 launch gradnmpc_ros satellite.launch.py config:=satellite.yaml
 #   ros2 run gradnmpc_ros experiment config/satellite.yaml [--lockstep]
+# Measured with `experiment` (2-core machine), to the tolerance below: real time 0.17 s;
+#   lockstep 0.14 s.
 /**/sim:
   ros__parameters:
     model: satellite

@@ -1,6 +1,8 @@
 # Under-actuated satellite (31), Fig. 5: u_max = [20, 20], M = 10.
 #   ros2 launch gradnmpc_ros satellite.launch.py config:=satellite_constrained.yaml
 #   ros2 run gradnmpc_ros experiment config/satellite_constrained.yaml [--lockstep]
+# Measured with `experiment` (2-core machine), to the tolerance below: real time 0.26 s;
+#   lockstep 0.26 s.
 /**/sim:
   ros__parameters:
     model: satellite
