@@ -1,7 +1,8 @@
 # Unicycle (29), Fig. 2: parallel parking from (0, 5, 0), M = 10, unconstrained, random u_{0,M}.
 #   ros2 launch gradnmpc_ros unicycle.launch.py config:=unicycle.yaml
 #   ros2 run gradnmpc_ros experiment config/unicycle.yaml [--lockstep]
-# Measured with `experiment` (2-core machine), to the tolerance below: real time 0.24-0.83 s (the one-tick command delay of real time slows the first manoeuvre);
+# Measured with `experiment` (2-core machine), to the tolerance below: real time 0.24-0.83 s
+#   (the command reaches the simulator up to a tick late, which slows the first manoeuvre);
 #   lockstep 0.12 s (tick 12).
 /**/sim:
   ros__parameters:

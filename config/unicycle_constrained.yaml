@@ -1,4 +1,5 @@
-# Unicycle (29), Fig. 3: u_max = [0.3, 0.3]; M = 100 instead of the paper's 10 (M = 10 takes thousands of simulated seconds to park).
+# Unicycle (29), Fig. 3: u_max = [0.3, 0.3]; M = 100 instead of the paper's 10
+#   (M = 10 takes thousands of simulated seconds to park).
 #   ros2 launch gradnmpc_ros unicycle.launch.py config:=unicycle_constrained.yaml
 #   ros2 run gradnmpc_ros experiment config/unicycle_constrained.yaml [--lockstep]
 # Measured with `experiment` (2-core machine), to the tolerance below: real time 40.7 s;
