@@ -3,10 +3,11 @@
 import itertools
 import signal
 
-from geometry_msgs.msg import PoseStamped
+from geometry_msgs.msg import TwistStamped
 from gradnmpc_ros.logs import recorder_node
 from gradnmpc_ros.logs.mcap_io import LogReader, LogTruncatedError
 from mcap.reader import make_reader
+import numpy as np
 import pytest
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
@@ -75,6 +76,30 @@ def test_default_output_is_a_fresh_timestamped_file(tmp_path):
     assert recorder_node.resolve_output(str(tmp_path)).parent == tmp_path
 
 
+def _warm_up(probe, path, rec, pubs):
+    """
+    Publish marker messages until the recorder stored one per topic.
+
+    A publisher sees its subscription matched before the subscriber has matched the publisher;
+    samples sent in between are lost to a volatile reader. The markers bridge that gap.
+    """
+    def stored():
+        for pub, msg in pubs:
+            pub.publish(msg)
+        try:
+            log = LogReader(path, allow_truncated=True)
+        except LogTruncatedError:
+            return False
+        return all(pub.topic_name in log.channels for pub, _msg in pubs)
+    probe.wait_for(stored, 20, 'the warm-up messages in the log', alive=[rec])
+
+
+def _is_marker(msg):
+    return getattr(msg, 'name', None) == ['warmup'] or getattr(msg, 'data', None) is not None \
+        and list(np.atleast_1d(msg.data)) == [-1.0] or \
+        getattr(getattr(msg, 'header', None), 'frame_id', None) == 'warmup'
+
+
 def test_recorder_writes_the_run_topics_and_parameters(probe, tmp_path, ns):
     path = tmp_path / 'run.mcap'
     controller = Node('controller', namespace=ns)
@@ -87,15 +112,22 @@ def test_recorder_writes_the_run_topics_and_parameters(probe, tmp_path, ns):
     with NodeProcess('record', args=['--output', str(path)], namespace=ns) as rec:
         for pub in (state, cmd, error):
             probe.wait_for_subscription(pub, timeout=20)
-        # A topic that appears after the start is found too.
-        goal = probe.publisher(f'{ns}/goal_pose', PoseStamped)
-        probe.wait_for_subscription(goal, timeout=20)
+        # cmd_vel has no fixed type: it is found by polling the graph once it is published.
+        cmd_vel = probe.publisher(f'{ns}/cmd_vel', TwistStamped)
+        probe.wait_for_subscription(cmd_vel, timeout=20)
+        marker = TwistStamped()
+        marker.header.frame_id = 'warmup'
+        _warm_up(probe, path, rec, [(state, JointState(name=['warmup'])),
+                                    (cmd, Float64MultiArray(data=[-1.0])),
+                                    (error, Float64(data=-1.0)), (cmd_vel, marker)])
         for i in range(40):
             state.publish(_state(i))
             cmd.publish(Float64MultiArray(data=[0.1 * i, -0.1 * i]))
             error.publish(Float64(data=0.5 ** i))
-        goal.publish(PoseStamped())
-        probe.wait_for(lambda: _count(path) >= 121, 15, '121 messages in the log', alive=[rec])
+        cmd_vel.publish(TwistStamped())
+        base = _count(path)
+        probe.wait_for(lambda: _count(path) >= base + 121, 15, '121 more messages in the log',
+                       alive=[rec])
         probe.set_parameters(f'{ns}/controller', {'horizon': 20})
         probe.wait_for(lambda: len(LogReader(path, allow_truncated=True).parameter_history())
                        >= 2, 15, 'the changed parameters in the log', alive=[rec])
@@ -106,17 +138,19 @@ def test_recorder_writes_the_run_topics_and_parameters(probe, tmp_path, ns):
     with AnyReader([path]) as reader:
         conns = {c.topic: c for c in reader.connections}
         assert {f'{ns}/state', f'{ns}/cmd', f'{ns}/controller/predicted_error',
-                f'{ns}/goal_pose', '/parameter_events'} <= set(conns)
+                f'{ns}/cmd_vel', '/parameter_events'} <= set(conns)
         assert conns[f'{ns}/state'].msgtype == 'sensor_msgs/msg/JointState'
         assert conns[f'{ns}/cmd'].msgtype == 'std_msgs/msg/Float64MultiArray'
-        assert conns[f'{ns}/goal_pose'].msgcount == 1
+        assert conns[f'{ns}/cmd_vel'].msgtype == 'geometry_msgs/msg/TwistStamped'
         (offered,) = conns[f'{ns}/state'].ext.offered_qos_profiles
         assert offered.reliability.name == 'RELIABLE'
         values = {topic: [] for topic in conns}
         stamps = {topic: [] for topic in conns}
         for connection, stamp, raw in reader.messages():
-            values[connection.topic].append(reader.deserialize(raw, connection.msgtype))
+            msg = reader.deserialize(raw, connection.msgtype)
             stamps[connection.topic].append(stamp)
+            if not _is_marker(msg):
+                values[connection.topic].append(msg)
     assert [m.position.tolist() for m in values[f'{ns}/state']] == \
         [[float(i), 2.0 * i, -0.5 * i] for i in range(40)]
     assert [m.name for m in values[f'{ns}/state']] == [['x', 'y', 'theta']] * 40
@@ -124,6 +158,7 @@ def test_recorder_writes_the_run_topics_and_parameters(probe, tmp_path, ns):
         [[0.1 * i, -0.1 * i] for i in range(40)]
     assert [m.data for m in values[f'{ns}/controller/predicted_error']] == \
         [0.5 ** i for i in range(40)]
+    assert len(values[f'{ns}/cmd_vel']) == 1
     for topic in stamps:
         assert stamps[topic] == sorted(stamps[topic]), topic
     log = LogReader(path)

@@ -156,8 +156,16 @@ class Replayer(Node):
         return all(p.get_subscription_count() > 0 for p in publishers)
 
     def wait_for_subscribers(self, timeout: float, stop: threading.Event) -> bool:
-        """Wait until every publisher has a subscriber (at most ``timeout`` s)."""
-        return _wait(stop, timeout, self.matched)
+        """
+        Wait until every publisher has a subscriber (at most ``timeout`` s), then 0.3 s more.
+
+        The publisher side of a DDS match completes first; a volatile subscriber drops what it
+        receives before its side completes, hence the grace period.
+        """
+        if _wait(stop, timeout, self.matched):
+            stop.wait(0.3)
+            return True
+        return False
 
     def play(self, stop: threading.Event, rate: float = 1.0, start_offset: float = 0.0,
              loop: bool = False, on_message=None, on_start=None) -> int:
