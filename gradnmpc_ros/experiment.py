@@ -393,15 +393,19 @@ def run(config, mode, record_path, work_dir, out=sys.stdout):
             wait(lambda: 'recorder' in node.get_node_names(), exp['startup_timeout'],
                  'the recorder')
         if lockstep:
-            # The simulator re-publishes state 0 until the first command: once the watcher
-            # (and the recorder) have it, the controller starts the run, so nothing is missed
-            # and the run is the core's closed_loop.
-            start('sim', [exes['sim']] + sim_args)
-            wait(lambda: watch.states > 0, exp['startup_timeout'], 'the first state')
-            _wait_quietly(lambda: node.count_subscribers('state') >= 1 + bool(record_path),
-                          exp['startup_timeout'])
-            watch.restart()
+            # The controller (and the recorder) come up first; the simulator publishes state 0
+            # only once the controller, the watcher and the recorder all subscribe `state`
+            # (lockstep_readers), so no step is missed and the run is the core's closed_loop.
             start('controller', [exes['controller']] + ctrl_args)
+            wait(lambda: node.count_subscribers('state') >= 2 + bool(record_path),
+                 exp['startup_timeout'], 'the controller')
+            if record_path:
+                wait(lambda: node.count_subscribers('controller/state_error') >= 1
+                     and node.count_publishers('controller/state_error') >= 1,
+                     exp['startup_timeout'], 'the recorder to follow the controller')
+            readers = 2 + bool(record_path)
+            start('sim', [exes['sim']] + sim_args + ['-p', f'lockstep_readers:={readers}'])
+            watch.restart()
         else:
             # Real time steps from the start: bring both up, wait until the controller
             # commands, then reset the plant to x0 and the controller's plan together.

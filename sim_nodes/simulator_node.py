@@ -31,10 +31,12 @@ Modes:
   x_{k+1} = Plant.step(u_k) is published at once; so with one command per state the run is the
   core's ``closed_loop`` exactly. If no command comes within ``lockstep_timeout`` wall seconds
   the step is taken with the held input (warning); an answer arriving after that counts for the
-  next state. Until the first command ever arrives, state 0 is offered again whenever a new
-  reader of ``state`` or writer of ``cmd`` appears and every ``REPUBLISH_PERIOD`` wall seconds,
-  so that a late controller gets it (the controller answers a re-sent stamp with the same
-  command, so a lost first answer is repeated).
+  next state. State 0 is first published once ``state`` has ``lockstep_readers`` matched
+  subscribers (the controller, and a recorder or monitor that must not miss the first steps);
+  until the first command arrives it is offered again whenever a new reader of ``state`` or
+  writer of ``cmd`` appears and every ``REPUBLISH_PERIOD`` wall seconds, so that a late
+  controller gets it (the controller answers a repeated state only once). A command that comes
+  before state 0 was offered is held, not stepped on.
 
 Parameters ``model``, ``ts``, ``integrator``, ``substeps``, ``lockstep``, ``publish_clock`` and
 ``stamped_cmd_vel`` are read-only (they fix the plant and the topic types); the others apply
@@ -131,6 +133,7 @@ class Simulator(Node):
         self._u_received_ns = None       # when it arrived [ns, see _now_ns]
         self._stale = False              # the held command timed out (warned once)
         self._started = False            # lockstep: a first command has arrived
+        self._offered = False            # lockstep: state 0 has been published
         self._published_wall = 0.0       # lockstep: wall time of the last state publication
         self._last_warn = {}
 
@@ -156,7 +159,8 @@ class Simulator(Node):
             self.create_timer(0.05, self._lockstep_watch, clock=self._wall)
         else:
             self.create_timer(values['ts'], self._tick)
-        self._publish()
+        if not self._lockstep:
+            self._publish()
         mode = 'lockstep' if self._lockstep else f'real time at {1.0 / values["ts"]:g} Hz'
         self.get_logger().info(
             f'{model.name} ({values["integrator"]}), {mode}, x0 = '
@@ -234,9 +238,10 @@ class Simulator(Node):
         if self._stale:
             self._stale = False
             self.get_logger().info('commands are back')
-        if self._lockstep:
+        if self._lockstep and self._offered:
             # State k was published when the previous command arrived (or at the start), so
-            # this command is u_k: one step per command.
+            # this command is u_k: one step per command. Before state 0 was offered to enough
+            # readers no command can answer it: it is only held.
             self._started = True
             self._step_and_publish(u)
 
@@ -306,8 +311,15 @@ class Simulator(Node):
                      sum(sub.get_publisher_count() for sub in self._cmd_subs))
             joined = any(now > before for now, before in zip(peers, self._peers))
             self._peers = peers
-            if peers[0] > 0 and (joined or waited >= REPUBLISH_PERIOD):
+            readers = self._values['lockstep_readers']
+            if peers[0] >= readers and (
+                    joined or waited >= REPUBLISH_PERIOD or not self._offered):
+                self._offered = True
                 self._publish()
+            elif not self._offered and joined:
+                self.get_logger().info(
+                    f'lockstep: waiting for {readers} subscribers of state before publishing '
+                    f'state 0 (have {peers[0]})')
             return
         timeout = self._values['lockstep_timeout']
         if timeout > 0.0 and waited >= timeout:

@@ -188,6 +188,28 @@ def test_lockstep_steps_exactly_once_per_command_and_publishes_clock(probe):
     assert clock_ns[:10] == [k * TS_NS for k in range(10)]
 
 
+def test_lockstep_waits_for_its_readers_and_ignores_commands_before_state_0(probe):
+    model = get_model('unicycle', ts=TS)
+    states = probe.collect('state', JointState)
+    cmd = probe.publisher('cmd', Float64MultiArray)
+    params = {'model': 'unicycle', 'x0': [0.0, 5.0, 0.0], 'lockstep': True,
+              'lockstep_timeout': 0.0, 'lockstep_readers': 2}
+    with NodeProcess('sim', params=params) as sim:
+        probe.wait_for(lambda: 'waiting for 2 subscribers of state before publishing state 0 '
+                       '(have 1)' in sim.output(), 20, 'the wait for readers', alive=[sim])
+        probe.wait_for_subscription(cmd)
+        cmd.publish(command([1.0, 1.0]))  # answers nothing: state 0 was not offered yet
+        assert not states
+        second = probe.collect('state', JointState)
+        probe.wait_for(lambda: len(second) >= 1, 20, 'state 0 for two readers', alive=[sim])
+        assert {cv.stamp_to_ns(m.header.stamp) for m in states + second} == {0}
+        u = np.array([0.5, -0.2])
+        cmd.publish(command(u))
+        probe.wait_for(lambda: any(cv.stamp_to_ns(m.header.stamp) == TS_NS for m in second),
+                       10, 'state 1', alive=[sim])
+    np.testing.assert_array_equal(by_stamp(second)[TS_NS], model.f(np.array([0.0, 5.0, 0.0]), u))
+
+
 @pytest.mark.parametrize('stamped', [True, False], ids=['TwistStamped', 'Twist'])
 def test_unicycle_follows_cmd_vel_and_publishes_odom(probe, stamped):
     odom = probe.collect('odom', Odometry)

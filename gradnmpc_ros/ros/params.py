@@ -481,6 +481,10 @@ SIM_PARAMS = ParamTable('sim', (
           'step only when the command answering the last published state arrived (or '
           '`lockstep_timeout` passed); publishes /clock from 0; deterministic and as fast as '
           'the CPU allows', read_only=True),
+    Param('lockstep_readers', 'integer', 1,
+          'lockstep: matched subscribers `state` must have before state 0 is published and the '
+          'run starts (e.g. 3 for the controller, a recorder and a monitor), so that none of '
+          'them misses the first steps', min=1, max=1000),
     Param('lockstep_timeout', 'double', 5.0,
           'wall-clock seconds to wait for the command in lockstep before stepping with the held '
           'input (with a warning); 0 = wait forever', min=0.0),
