@@ -7,7 +7,6 @@
 
 import collections
 import math
-import signal
 import sys
 import time
 
@@ -16,13 +15,11 @@ from geometry_msgs.msg import PoseStamped, Twist, TwistStamped
 from gradnmpc_ros import get_model, GradientNMPC
 from gradnmpc_ros.ros import conversions
 from gradnmpc_ros.ros.params import CONTROLLER_PARAMS
+from gradnmpc_ros.ros.spin import run_node
 from nav_msgs.msg import Odometry, Path
 import numpy as np
-import rclpy
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool, Float64, Float64MultiArray
 from std_srvs.srv import SetBool, Trigger
@@ -588,26 +585,8 @@ class ControllerNode(Node):
 
 
 def main(args=None):
-    """Run the controller node until Ctrl-C or an external shutdown."""
-    # Ctrl-C (and SIGTERM) raise KeyboardInterrupt here instead of invalidating the context
-    # under a running tick; installed explicitly because a parent may have ignored SIGINT.
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    signal.signal(signal.SIGINT, signal.default_int_handler)
-    signal.signal(signal.SIGTERM, signal.default_int_handler)
-    node = None
-    try:
-        node = ControllerNode()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except ValueError as error:
-        print(f'controller: {error}', file=sys.stderr)
-        return 2
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    """Run the controller node until Ctrl-C, SIGTERM or an external shutdown."""
+    return run_node(ControllerNode, args, 'controller', ValueError)
 
 
 if __name__ == '__main__':

@@ -44,7 +44,6 @@ live: ``process_noise``, ``cmd_timeout``, ``lockstep_timeout`` and the frames at
 ``x0`` and ``seed`` at the next reset.
 """
 
-import sys
 import time
 
 from geometry_msgs.msg import Twist
@@ -54,13 +53,12 @@ from gradnmpc_ros import PAPER_EXAMPLES
 from gradnmpc_ros import Plant
 from gradnmpc_ros.ros import conversions
 from gradnmpc_ros.ros.params import SIM_PARAMS
+from gradnmpc_ros.ros.spin import run_node
 from nav_msgs.msg import Odometry
 import numpy as np
-import rclpy
 from rclpy.clock import Clock
 from rclpy.clock import ClockType
 from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
@@ -360,18 +358,4 @@ class Simulator(Node):
 
 def main(args=None):
     """Run the `sim` node until interrupted; exit 2 on a bad configuration."""
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = Simulator()
-        rclpy.spin(node)
-    except ConfigurationError as error:
-        print(f'sim: bad configuration: {error}', file=sys.stderr)
-        return 2
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return run_node(Simulator, args, 'sim', ConfigurationError)
