@@ -252,6 +252,7 @@ class ControllerNode(Node):
         self._u_d = np.asarray(self._model.equilibrium_input, dtype=float)
         self._watchdog = StateWatchdog(self._checked_state, values['state_timeout'])
         self._tick_on_state = bool(values['tick_on_state'])
+        self._lockstep_readers = int(values['lockstep_readers'])
         self._sigma_warn = float(values['sigma_min_warn'])
         self._publish_predicted = bool(values['publish_predicted'])
         self._pending = {}
@@ -372,16 +373,28 @@ class ControllerNode(Node):
         lost and the plan advanced for nothing; the lockstep simulator re-publishes state 0
         until its first command arrives), nor when it repeats the state answered last (same
         stamp and values): its command is already on its way, and stepping again would
-        advance the plan twice for one plant step.
+        advance the plan twice for one plant step. The first state is also left unanswered
+        until every per-tick output has ``lockstep_readers`` subscribers (a recorder that
+        matched late would miss the first ticks).
         """
         if self._cmd_pub.get_subscription_count() == 0:
             self._hold_log('waiting for a subscriber on the command topic before answering')
+            return True
+        if self._answered_key is None and not self._outputs_followed():
+            self._hold_log(f'waiting for {self._lockstep_readers} subscriber(s) on '
+                           'every output topic before the first answer (lockstep_readers)')
             return True
         key = (conversions.stamp_to_ns(stamp), tuple(values))
         if key == self._answered_key:
             return True
         self._answered_key = key
         return False
+
+    def _outputs_followed(self):
+        """Whether the command and every per-tick output have ``lockstep_readers`` readers."""
+        readers = self._lockstep_readers
+        outputs = [self._cmd_pub, self._open_loop_pub, *self._metric_pubs.values()]
+        return all(pub.get_subscription_count() >= readers for pub in outputs)
 
     def _on_odom(self, msg):
         """Take a nav_msgs/Odometry: x, y and the yaw of the orientation (unwrapped)."""

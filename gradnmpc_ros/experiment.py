@@ -394,15 +394,13 @@ def run(config, mode, record_path, work_dir, out=sys.stdout):
                  'the recorder')
         if lockstep:
             # The controller (and the recorder) come up first; the simulator publishes state 0
-            # only once the controller, the watcher and the recorder all subscribe `state`
-            # (lockstep_readers), so no step is missed and the run is the core's closed_loop.
-            start('controller', [exes['controller']] + ctrl_args)
+            # only once the controller, the watcher and the recorder all subscribe `state`, and
+            # the controller answers it only once the recorder follows its outputs (both
+            # lockstep_readers), so no step is missed and the run is the core's closed_loop.
+            start('controller', [exes['controller']] + ctrl_args
+                  + ['-p', f'lockstep_readers:={int(bool(record_path))}'])
             wait(lambda: node.count_subscribers('state') >= 2 + bool(record_path),
                  exp['startup_timeout'], 'the controller')
-            if record_path:
-                wait(lambda: node.count_subscribers('controller/state_error') >= 1
-                     and node.count_publishers('controller/state_error') >= 1,
-                     exp['startup_timeout'], 'the recorder to follow the controller')
             readers = 2 + bool(record_path)
             start('sim', [exes['sim']] + sim_args + ['-p', f'lockstep_readers:={readers}'])
             watch.restart()

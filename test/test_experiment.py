@@ -1,11 +1,15 @@
 """Tests of the experiment runner: config checks, output naming, and end-to-end runs over DDS."""
 
+import collections
 import datetime
 import os
 import pathlib
 import subprocess
 
+from gradnmpc_ros import closed_loop, get_model, GradientNMPC
 from gradnmpc_ros.experiment import Config, ConfigError, default_output, main, Watch
+from gradnmpc_ros.logs.mcap_io import LogReader
+from gradnmpc_ros.logs.plot import convergence_table
 import pytest
 import ros_harness
 
@@ -99,6 +103,17 @@ def test_experiment_end_to_end_converges_records_and_prints_its_summary(ros_env,
                   'convergence      tick', 'final error', 'max |u|', 'p99', str(output)):
         assert words in text, f'{words!r} not in the summary:\n{text}'
     assert output.is_file() and output.stat().st_size > 0
+    # The recorder missed no step: every per-tick topic holds one message per state, and the
+    # logged run is the core's closed loop from the first tick on.
+    counts = collections.Counter(topic for topic, *_ in LogReader(output).messages())
+    ticks = counts['/state']
+    assert ticks > 13
+    for topic in ('/cmd', '/controller/state_error', '/controller/predicted_error'):
+        assert counts[topic] in (ticks - 1, ticks), (topic, counts)
+    model = get_model('unicycle')
+    reference = closed_loop(model, GradientNMPC(model, 10, initial_sequence='random', seed=0),
+                            (0.0, 5.0, 0.0), 50)
+    assert convergence_table(output, 1e-3)[0].converged_tick == reference.converged_tick(1e-3)
 
 
 def test_experiment_exits_1_when_the_time_limit_comes_first(ros_env):

@@ -59,7 +59,9 @@ def test_sim_publishes_the_initial_state_with_the_labels_and_simulated_stamps(pr
     stamps = [cv.stamp_to_ns(m.header.stamp) for m in states]
     assert all(s % TS_NS == 0 for s in stamps)
     assert stamps == sorted(stamps) and len(set(stamps)) == len(stamps)
-    assert {cv.stamp_to_ns(c.clock) for c in clocks} <= set(stamps)
+    # /clock k goes out just before state k: every clock up to the last state has its state.
+    assert {cv.stamp_to_ns(c.clock) for c in clocks if cv.stamp_to_ns(c.clock) <= stamps[-1]} \
+        <= set(stamps)
 
 
 def test_a_command_advances_the_state_by_ts_g_x_u_and_malformed_ones_are_dropped(probe):
@@ -177,6 +179,8 @@ def test_lockstep_steps_exactly_once_per_command_and_publishes_clock(probe):
         assert probe.set_parameters('/sim', {'lockstep_timeout': 0.2})[0].successful
         probe.wait_for(lambda: 'lockstep: no command for step 8' in sim.output(), 10,
                        'the lockstep timeout warning', alive=[sim])
+        probe.wait_for(lambda: 9 * TS_NS in by_stamp(list(states)), 10,
+                       'the state stepped after the timeout', alive=[sim])
     table = by_stamp(states)
     x = np.array([0.0, 5.0, 0.0])
     for k, u in enumerate(inputs):

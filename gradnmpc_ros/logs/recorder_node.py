@@ -88,6 +88,12 @@ _NODE_PARAMETERS = (
 )
 
 
+# Messages a subscription may hold while the recorder is busy: a lockstep run produces about a
+# dozen messages per step at over 1000 steps per second, and a keep-last reader that falls
+# behind by more than its depth loses the oldest ones.
+RECORD_DEPTH = 10000
+
+
 def default_output(directory: Path = Path('runs')) -> Path:
     """Return a fresh ``<directory>/run-YYYYmmdd-HHMMSS.mcap`` path (``-N`` added if taken)."""
     stamp = datetime.datetime.now().strftime('%Y%m%d-%H%M%S')
@@ -143,13 +149,13 @@ def subscription_qos(offered: Sequence[Any]) -> QoSProfile:
     Return a QoS that matches every offered publisher profile and loses as little as possible.
 
     Reliable if every publisher is reliable, transient local if every publisher is (then the
-    latched history arrives), keep-last with a depth of at least 100.
+    latched history arrives), keep-last with a depth of at least RECORD_DEPTH.
     """
     reliable = bool(offered) and all(
         q.reliability == ReliabilityPolicy.RELIABLE for q in offered)
     latched = bool(offered) and all(
         q.durability == DurabilityPolicy.TRANSIENT_LOCAL for q in offered)
-    depth = max([100] + [int(q.depth) for q in offered])
+    depth = max([RECORD_DEPTH] + [int(q.depth) for q in offered])
     return QoSProfile(
         history=HistoryPolicy.KEEP_LAST, depth=depth,
         reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
@@ -420,7 +426,7 @@ class Recorder(Node):
             sink.message(topic, time.time_ns(), data, info.get('source_timestamp') or None)
 
         qos = subscription_qos(offered) if offered is not None else QoSProfile(
-            depth=100, reliability=ReliabilityPolicy.RELIABLE,
+            depth=RECORD_DEPTH, reliability=ReliabilityPolicy.RELIABLE,
             durability=DurabilityPolicy.VOLATILE)
         self._recording[topic] = self.create_subscription(cls, topic, on_message, qos, raw=True)
         if offered is None:

@@ -538,6 +538,10 @@ CONTROLLER_PARAMS = ParamTable('controller', (
           'tick when a state message arrives instead of on the timer: every state is answered '
           'exactly once with the command computed from it (use with the simulator in '
           'lockstep); false = tick on a timer of period ts on the node clock', read_only=True),
+    Param('lockstep_readers', 'integer', 0,
+          'tick_on_state: subscribers that the command and every per-tick output topic must have '
+          'matched before the first state is answered (e.g. 1 for a recorder, so that it misses '
+          'no tick); 0 = answer at once', min=0, max=1000, read_only=True),
     Param('sigma_min_warn', 'double', 1e-6,
           '/diagnostics warns when sigma_min(D_k) falls below this (near-singular gradient '
           'matrix, Wen & Jung Sec. II.B); 0 disables the warning', min=0.0),
