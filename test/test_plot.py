@@ -33,9 +33,9 @@ def _cdr(msg, name):
     return bytes(STORE.serialize_cdr(msg, name))
 
 
-def _state(x):
-    header = T['std_msgs/msg/Header'](stamp=T['builtin_interfaces/msg/Time'](sec=0, nanosec=0),
-                                      frame_id='')
+def _state(x, stamp_ns=0):
+    stamp = T['builtin_interfaces/msg/Time'](sec=stamp_ns // 10**9, nanosec=stamp_ns % 10**9)
+    header = T['std_msgs/msg/Header'](stamp=stamp, frame_id='')
     return _cdr(T['sensor_msgs/msg/JointState'](
         header=header, name=['x', 'y', 'theta'], position=np.asarray(x, dtype=float),
         velocity=np.zeros(0), effort=np.zeros(0)), 'sensor_msgs/msg/JointState')
@@ -62,8 +62,13 @@ def run_data(ticks=50, scale=1.0):
             'sigma_min': 1.0 + 0.01 * k}
 
 
-def write_run(path, data, u_max=(0.3, 0.3), with_state_error=True, prefix=''):
-    """Write a log with one message per tick on each topic of the run, 10 ms apart."""
+def write_run(path, data, u_max=(0.3, 0.3), with_state_error=True, prefix='', lockstep=False):
+    """
+    Write a log with one message per tick on each topic of the run, 10 ms apart.
+
+    ``lockstep``: the states are stamped k * 10 ms but logged 1 ms apart, as a lockstep run
+    that goes ten times faster than real time.
+    """
     metrics = ['predicted_error', 'step_size', 'sigma_min'] + \
         (['state_error'] if with_state_error else [])
     with LogWriter(path, chunk_size=4096) as writer:
@@ -74,8 +79,9 @@ def write_run(path, data, u_max=(0.3, 0.3), with_state_error=True, prefix=''):
         for name in metrics:
             writer.add_channel(f'{prefix}/controller/{name}', 'std_msgs/msg/Float64')
         for k in range(len(data['states'])):
-            stamp = START + k * TICK
-            writer.write(f'{prefix}/state', stamp, _state(data['states'][k]))
+            stamp = START + k * (TICK // 10 if lockstep else TICK)
+            writer.write(f'{prefix}/state', stamp,
+                         _state(data['states'][k], k * TICK if lockstep else 0))
             writer.write(f'{prefix}/cmd', stamp + 1, _array(data['inputs'][k]))
             for name in metrics:
                 writer.write(f'{prefix}/controller/{name}', stamp + 2, _float(data[name][k]))
@@ -105,6 +111,14 @@ def test_load_run_reads_what_was_recorded(two_runs):
     np.testing.assert_allclose(run.state_t, np.arange(50) * 0.01)
     np.testing.assert_array_equal(run.metrics['predicted_error'][1], data['predicted_error'])
     np.testing.assert_array_equal(run.u_max, [0.3, 0.3])
+
+
+def test_a_lockstep_log_is_drawn_on_the_simulated_time_line(tmp_path):
+    data = run_data()
+    (run,) = plot.load_runs(write_run(tmp_path / 'fast.mcap', data, lockstep=True))
+    np.testing.assert_allclose(run.state_t, np.arange(50) * 0.01)
+    np.testing.assert_allclose(run.input_t, run.state_t)
+    np.testing.assert_allclose(run.metrics['predicted_error'][0], run.state_t)
 
 
 def test_error_figure_overlays_predicted_and_actual_on_a_log_scale(two_runs):

@@ -165,6 +165,7 @@ def load_runs(path, allow_truncated: bool = False) -> List[Run]:
     states = [items[0][0] for parts in collected.values() for role, items in parts.items()
               if role == 'state']
     t0 = min(states) if states else min(starts)
+    clock = _simulated_clock(collected[False].get('state', []))
     stem = Path(path).stem
     runs = []
     for whatif in (False, True):
@@ -173,7 +174,7 @@ def load_runs(path, allow_truncated: bool = False) -> List[Run]:
             continue
         run = Run(Path(path), f'{stem} (what-if)' if whatif else stem,
                   parameters=parameters, truncated=log.truncated)
-        seconds = {role: np.array([(t - t0) * 1e-9 for t, _ in items])
+        seconds = {role: clock(np.array([t for t, _ in items]), t0)
                    for role, items in found.items()}
         if 'state' in found:
             run.state_t = seconds['state']
@@ -196,6 +197,28 @@ def load_runs(path, allow_truncated: bool = False) -> List[Run]:
         run.u_max = _u_max(parameters, whatif)
         runs.append(run)
     return runs
+
+
+def _simulated_clock(states: List[Tuple[int, Any]]):
+    """
+    Return a map from log times [ns] to seconds of the run, on the simulator's time line.
+
+    A lockstep run goes faster than real time, so the log (receive) time is not the plant's
+    time: every message is dated by the stamp of the last state received before it (a command
+    or metric of tick k follows state k), and time 0 is the first state's stamp. Without
+    stamped states (or with stamps that go back) the log time since ``t0`` is used.
+    """
+    log_ns = np.array([t for t, _ in states], dtype=np.int64)
+    stamps = np.array([m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec
+                       for _, m in states], dtype=np.int64)
+    simulated = len(stamps) > 1 and np.all(np.diff(stamps) >= 0) and stamps[-1] > stamps[0]
+
+    def clock(times_ns: np.ndarray, t0: int) -> np.ndarray:
+        if not simulated:
+            return (times_ns - t0) * 1e-9
+        index = np.clip(np.searchsorted(log_ns, times_ns, side='right') - 1, 0, None)
+        return (stamps[index] - stamps[0]) * 1e-9
+    return clock
 
 
 def _positive(values: np.ndarray) -> np.ndarray:
