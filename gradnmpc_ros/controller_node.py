@@ -13,7 +13,7 @@ import time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped, Twist, TwistStamped
 from gradnmpc_ros import get_model, GradientNMPC
-from gradnmpc_ros.ros import conversions
+from gradnmpc_ros.ros import conversions, OUTPUT_DEPTH
 from gradnmpc_ros.ros.params import CONTROLLER_PARAMS
 from gradnmpc_ros.ros.spin import run_node
 from nav_msgs.msg import Odometry, Path
@@ -265,17 +265,18 @@ class ControllerNode(Node):
         self._answered_key = None
 
         if self._interface == 'vector':
-            self._cmd_pub = self.create_publisher(Float64MultiArray, 'cmd', 10)
+            self._cmd_pub = self.create_publisher(Float64MultiArray, 'cmd', OUTPUT_DEPTH)
             self.create_subscription(JointState, 'state', self._on_state, 10)
         else:
             cmd_type = TwistStamped if values['stamped_cmd_vel'] else Twist
-            self._cmd_pub = self.create_publisher(cmd_type, 'cmd_vel', 10)
+            self._cmd_pub = self.create_publisher(cmd_type, 'cmd_vel', OUTPUT_DEPTH)
             self.create_subscription(Odometry, 'odom', self._on_odom, 10)
-        self._metric_pubs = {name: self.create_publisher(Float64, '~/' + name, 10)
+        self._metric_pubs = {name: self.create_publisher(Float64, '~/' + name, OUTPUT_DEPTH)
                              for name in METRICS}
-        self._open_loop_pub = self.create_publisher(Bool, '~/open_loop', 10)
-        self._states_pub = self.create_publisher(Float64MultiArray, '~/predicted_states', 10)
-        self._path_pub = (self.create_publisher(Path, '~/predicted_path', 10)
+        self._open_loop_pub = self.create_publisher(Bool, '~/open_loop', OUTPUT_DEPTH)
+        self._states_pub = self.create_publisher(Float64MultiArray, '~/predicted_states',
+                                                 OUTPUT_DEPTH)
+        self._path_pub = (self.create_publisher(Path, '~/predicted_path', OUTPUT_DEPTH)
                           if self._is_unicycle else None)
         self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self.create_subscription(Float64MultiArray, 'goal', self._on_goal, 10)
