@@ -18,6 +18,7 @@ import yaml
 
 REPO = pathlib.Path(__file__).resolve().parents[1]
 LAUNCH_FILES = sorted((REPO / 'launch').glob('*.launch.py'))
+SHARED = REPO / 'gradnmpc_ros' / 'launch_description.py'
 CONFIGS = sorted((REPO / 'config').glob('*.yaml'))
 TABLES = {'sim': SIM_PARAMS, 'controller': CONTROLLER_PARAMS}
 
@@ -52,15 +53,28 @@ def test_there_is_a_launch_file_and_a_config_per_paper_example():
             'grimm_disturbed'} <= stems
 
 
-@pytest.mark.parametrize('path', LAUNCH_FILES, ids=lambda p: p.name)
-def test_launch_file_starts_installed_executables_with_an_existing_config(path):
-    tree = ast.parse(path.read_text(), filename=str(path))
+def test_the_shared_launch_description_starts_installed_executables():
+    tree = ast.parse(SHARED.read_text(), filename=str(SHARED))
     functions = {n.name for n in tree.body if isinstance(n, ast.FunctionDef)}
-    assert 'generate_launch_description' in functions
+    assert 'example_launch_description' in functions
     executables = keyword_strings(tree, 'Node', 'executable')
-    assert {'sim', 'controller'} <= set(executables)
+    assert {'sim', 'controller', 'record'} <= set(executables)
     assert set(executables) <= entry_points(), f'{executables} not all in setup.py'
     assert set(keyword_strings(tree, 'Node', 'package')) == {'gradnmpc_ros'}
+    arguments = [n.args[0].value for n in ast.walk(tree) if isinstance(n, ast.Call)
+                 and getattr(n.func, 'id', None) == 'DeclareLaunchArgument']
+    assert set(arguments) == {'config', 'namespace', 'record', 'output'}
+
+
+@pytest.mark.parametrize('path', LAUNCH_FILES, ids=lambda p: p.name)
+def test_launch_file_describes_its_example_with_an_existing_config(path):
+    tree = ast.parse(path.read_text(), filename=str(path))
+    functions = {n.name: n for n in tree.body if isinstance(n, ast.FunctionDef)}
+    assert 'generate_launch_description' in functions
+    calls = [n for n in ast.walk(functions['generate_launch_description'])
+             if isinstance(n, ast.Call) and getattr(n.func, 'id', None) ==
+             'example_launch_description']
+    assert len(calls) == 1 and getattr(calls[0].args[0], 'id', None) == 'EXAMPLE'
     example = [n.value.value for n in tree.body if isinstance(n, ast.Assign)
                and getattr(n.targets[0], 'id', None) == 'EXAMPLE']
     assert example == [path.name[:-len('.launch.py')]]

@@ -1,0 +1,56 @@
+"""
+The launch description shared by the example launch files in launch/ (sim, controller, record).
+
+Imported only by those files, at launch time: it needs the ``launch`` and ``launch_ros``
+packages of a ROS 2 install, which nothing else in gradnmpc_ros imports.
+"""
+
+import os
+
+from ament_index_python.packages import get_package_share_directory
+from launch import LaunchDescription
+from launch.actions import DeclareLaunchArgument, OpaqueFunction
+from launch.conditions import IfCondition
+from launch.substitutions import LaunchConfiguration
+from launch_ros.actions import Node
+
+
+def _nodes(context):
+    """Build the nodes once the launch arguments are known."""
+    config = LaunchConfiguration('config').perform(context)
+    if os.sep not in config:
+        config = os.path.join(get_package_share_directory('gradnmpc_ros'), 'config', config)
+    namespace = LaunchConfiguration('namespace')
+    return [
+        Node(package='gradnmpc_ros', executable='sim', name='sim', namespace=namespace,
+             parameters=[config], output='screen'),
+        Node(package='gradnmpc_ros', executable='controller', name='controller',
+             namespace=namespace, parameters=[config], output='screen'),
+        Node(package='gradnmpc_ros', executable='record', name='recorder', namespace=namespace,
+             parameters=[{'output': LaunchConfiguration('output')}], output='screen',
+             condition=IfCondition(LaunchConfiguration('record'))),
+    ]
+
+
+def example_launch_description(example):
+    """
+    Return the launch description of one example: sim, controller and an optional recorder.
+
+    Parameters
+    ----------
+    example : str
+        Name of the example; its config ``<example>.yaml`` is the default of ``config``.
+
+    """
+    return LaunchDescription([
+        DeclareLaunchArgument(
+            'config', default_value=example + '.yaml',
+            description='params file: a name in share/gradnmpc_ros/config, or a path'),
+        DeclareLaunchArgument('namespace', default_value='',
+                              description='namespace of the nodes and their topics'),
+        DeclareLaunchArgument('record', default_value='false',
+                              description='also run the MCAP recorder'),
+        DeclareLaunchArgument('output', default_value='runs/' + example + '.mcap',
+                              description='recording path (with record:=true)'),
+        OpaqueFunction(function=_nodes),
+    ])
