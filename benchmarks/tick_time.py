@@ -5,11 +5,14 @@ Run: ``python benchmarks/tick_time.py [--ticks N] [--repeat R]``. Each row runs 
 from the paper's initial state; the times are those GradientNMPC measures per tick
 (``TickDiagnostics.compute_time``). "converging" is the ticks until the state error is below 1e-3;
 "all" adds the ticks after it, where the paper's rule runs its futile 20-step search unless
-``error_tolerance`` is set (the last column sets it to 1e-9). The backend column says whether
+``error_tolerance`` is set (the last column sets it to 1e-9). "steady" repeats one tick of the
+converging phase (the fourth, from the same state and plan) and takes the best mean of five
+rounds: the number least disturbed by other load on the machine. The backend column says whether
 the compiled kernels (numba) or the numpy reference ran; ``--backend numpy`` forces the latter.
 """
 
 import argparse
+import timeit
 
 from gradnmpc_ros import closed_loop, get_model, GradientNMPC, PAPER_EXAMPLES
 import numpy as np
@@ -36,6 +39,21 @@ def measure(name, horizon, u_max=None, ticks=300, repeat=3, error_tolerance=0.0,
     return warm_up.backend, stats
 
 
+def steady_tick(name, horizon, u_max=None, backend='auto', rounds=5, number=500):
+    """Return the best mean time [µs] of one converging tick repeated from the same plan."""
+    example = PAPER_EXAMPLES[name]
+    model = get_model(name)
+    ctrl = GradientNMPC(model, horizon, u_max=u_max, backend=backend,
+                        initial_sequence=example.initial_sequence)
+    x = closed_loop(model, ctrl, example.x0, 3).states[-1]
+    plan = ctrl._sequence.copy()
+
+    def tick():
+        ctrl._sequence = plan.copy()
+        ctrl.step(x)
+    return min(timeit.repeat(tick, number=number, repeat=rounds)) / number * 1e6
+
+
 def main(argv=None):
     """Print the table."""
     parser = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
@@ -47,15 +65,16 @@ def main(argv=None):
     rows = [(name, ex.horizon, None) for name, ex in PAPER_EXAMPLES.items()]
     rows += [(name, ex.horizon, ex.u_max) for name, ex in PAPER_EXAMPLES.items() if ex.u_max]
     rows += [('unicycle', horizon, None) for horizon in (20, 50, 100, 200, 500)]
-    print('| example | M | u_max | backend | converging median µs | converging p99 µs '
-          '| all median µs | all p99 µs | all median µs, error_tolerance=1e-9 |')
-    print('| --- | ---: | --- | --- | ---: | ---: | ---: | ---: | ---: |')
+    print('| example | M | u_max | backend | steady µs | converging median µs '
+          '| converging p99 µs | all median µs | all p99 µs | all median µs, tolerance 1e-9 |')
+    print('| --- | ---: | --- | --- | ---: | ---: | ---: | ---: | ---: | ---: |')
     for name, horizon, u_max in rows:
         backend, stats = measure(name, horizon, u_max, args.ticks, args.repeat,
                                  backend=args.backend)
         tolerant = measure(name, horizon, u_max, args.ticks, args.repeat, 1e-9, args.backend)[1]
         bound = 'none' if u_max is None else ', '.join(f'{u:g}' for u in u_max)
-        print(f'| {name} | {horizon} | {bound} | {backend} | '
+        steady = steady_tick(name, horizon, u_max, args.backend)
+        print(f'| {name} | {horizon} | {bound} | {backend} | {steady:.0f} | '
               + ' | '.join(f'{v:.0f}' for v in stats) + f' | {tolerant[2]:.0f} |', flush=True)
 
 

@@ -9,7 +9,7 @@ For each example (unicycle, double chain, satellite: unconstrained and constrain
 example: nominal and with state noise) it runs ``experiment <config> --lockstep`` (simulator,
 controller and recorder as separate processes over DDS), keeps the MCAP logs under ``--runs``,
 draws each pair overlaid with :func:`gradnmpc_ros.logs.plot.plot_runs` into
-``<output>/figures/<example>/`` and writes ``<output>/convergence.md``: for each run the tick at
+``<output>/figures/<example>/`` (and each run alone into ``.../<example>/<run>/``) and writes ``<output>/convergence.md``: for each run the tick at
 which the state error stays below the tolerance, measured from the log, next to the same number
 from the offline core (:func:`gradnmpc_ros.closed_loop`), which lockstep reproduces.
 """
@@ -74,32 +74,37 @@ def run_example(stem, configs, runs, tolerance, log):
     return target, result.returncode, time.monotonic() - started
 
 
-def reproduce(output, runs, tolerance=1e-3, only=None, out=sys.stdout):
-    """Run, plot and tabulate the examples; return the number of failed runs."""
+def reproduce(output, runs, tolerance=1e-3, only=None, out=sys.stdout, rerun=True):
+    """Run (unless ``rerun`` is false: reuse the logs), plot and tabulate; return the failures."""
     configs = config_dir()
     output, runs = pathlib.Path(output), pathlib.Path(runs)
     runs.mkdir(parents=True, exist_ok=True)
     rows, failures = [], 0
-    with open(runs / 'experiments.log', 'w') as log:
+    with open(runs / 'experiments.log', 'a') as log:
         for folder, figures, stems in EXAMPLES:
             if only and folder not in only:
                 continue
             logs = []
             for stem in stems:
                 config = Config(configs / f'{stem}.yaml')
-                path, code, seconds = run_example(stem, configs, runs, tolerance, log)
-                disturbed = config.sim['process_noise'] > 0.0
-                if code not in (0, 1) or (code == 1 and not disturbed):
-                    failures += 1
-                print(f'{stem}: experiment exit {code} in {seconds:.0f} s -> {path}', file=out,
-                      flush=True)
+                if rerun:
+                    path, code, seconds = run_example(stem, configs, runs, tolerance, log)
+                    disturbed = config.sim['process_noise'] > 0.0
+                    if code not in (0, 1) or (code == 1 and not disturbed):
+                        failures += 1
+                    print(f'{stem}: experiment exit {code} in {seconds:.0f} s -> {path}',
+                          file=out, flush=True)
+                else:
+                    path = runs / f'{stem}.mcap'
                 logs.append(path)
                 ticks = int(round(config.experiment['max_time'] / config.controller['ts']))
                 core_tick, core_u = offline_tick(config, tolerance, ticks)
                 for row in convergence_table(path, tolerance):
                     rows.append((folder, figures, stem, config, row, core_tick, core_u))
             written = plot_runs(logs, output / 'figures' / folder)
-            print(f'  figures: {", ".join(p.name for p in written)}', file=out)
+            for log_path in logs:  # each run alone too: overlaid, the bounded inputs vanish
+                plot_runs([log_path], output / 'figures' / folder / log_path.stem)
+            print(f'  figures: {", ".join(p.name for p in written)}, and per run', file=out)
     table = format_table(rows, tolerance)
     (output / 'convergence.md').write_text(table + '\n')
     print(table, file=out)
@@ -138,9 +143,12 @@ def main(argv=None):
                         help='state error that counts as converged (default 1e-3)')
     parser.add_argument('--only', nargs='+', choices=[e[0] for e in EXAMPLES],
                         help='run only these examples')
+    parser.add_argument('--no-run', action='store_true',
+                        help='do not run the experiments: plot and tabulate the logs in --runs')
     args = parser.parse_args(argv)
     try:
-        failures = reproduce(args.output, args.runs, args.tolerance, args.only)
+        failures = reproduce(args.output, args.runs, args.tolerance, args.only,
+                             rerun=not args.no_run)
     except (ConfigError, FileNotFoundError, LogError, PlotError, OSError) as error:
         print(f'paper: error: {error}', file=sys.stderr)
         return 2

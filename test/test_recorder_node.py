@@ -171,9 +171,8 @@ def test_recorder_writes_the_run_topics_and_parameters(probe, tmp_path, ns):
     assert {c.compression for c in summary.chunk_indexes} == {'zstd'}
 
 
-@pytest.mark.parametrize('sig', [signal.SIGINT, signal.SIGTERM], ids=['SIGINT', 'SIGTERM'])
-def test_signal_finalizes_the_file(probe, tmp_path, ns, sig):
-    path = tmp_path / 'run.mcap'
+def record_then_signal(probe, path, ns, count, sig):
+    """Record `state` until ``count`` states are in the file, send ``sig``, return the code."""
     state = probe.publisher(f'{ns}/state', JointState)
     with NodeProcess('record', args=['-o', str(path), '--topics', 'state'],
                      namespace=ns) as rec:
@@ -182,9 +181,15 @@ def test_signal_finalizes_the_file(probe, tmp_path, ns, sig):
 
         def publish_and_count():
             state.publish(_state(next(sent)))
-            return _count(path) >= 10
-        probe.wait_for(publish_and_count, 20, 'ten states in the log', alive=[rec])
-        assert rec.stop(sig) == 0
+            return _count(path) >= count
+        probe.wait_for(publish_and_count, 20, f'{count} states in the log', alive=[rec])
+        return rec.stop(sig)
+
+
+@pytest.mark.parametrize('sig', [signal.SIGINT, signal.SIGTERM], ids=['SIGINT', 'SIGTERM'])
+def test_signal_finalizes_the_file(probe, tmp_path, ns, sig):
+    path = tmp_path / 'run.mcap'
+    assert record_then_signal(probe, path, ns, 10, sig) == 0
     log = LogReader(path)
     assert not log.truncated and log.channels[f'{ns}/state'].message_count >= 10
     with open(path, 'rb') as handle:
@@ -194,18 +199,7 @@ def test_signal_finalizes_the_file(probe, tmp_path, ns, sig):
 
 def test_sigkill_leaves_the_completed_chunks_readable(probe, tmp_path, ns):
     path = tmp_path / 'run.mcap'
-    state = probe.publisher(f'{ns}/state', JointState)
-    with NodeProcess('record', args=['-o', str(path), '--topics', 'state'],
-                     namespace=ns) as rec:
-        probe.wait_for_subscription(state, timeout=20)
-        sent = itertools.count()
-
-        def publish_and_count():
-            state.publish(_state(next(sent)))
-            return _count(path) >= 30
-        probe.wait_for(publish_and_count, 20, 'thirty states in the log', alive=[rec])
-        rec.stop(signal.SIGKILL)
-        assert rec.returncode == -signal.SIGKILL
+    assert record_then_signal(probe, path, ns, 30, signal.SIGKILL) == -signal.SIGKILL
     with pytest.raises(LogTruncatedError, match='no MCAP footer'):
         LogReader(path)
     log = LogReader(path, allow_truncated=True)
