@@ -3,15 +3,16 @@ Reproduce Section III of Wen & Jung: every example over ROS, recorded, plotted, 
 
 Run::
 
-    ros2 run gradnmpc_ros paper --output docs        # or: scripts/paper
+    ros2 run gradnmpc_ros paper --output docs        # --no-run re-plots the kept logs
 
 For each example (unicycle, double chain, satellite: unconstrained and constrained; Grimm's
 example: nominal and with state noise) it runs ``experiment <config> --lockstep`` (simulator,
 controller and recorder as separate processes over DDS), keeps the MCAP logs under ``--runs``,
 draws each pair overlaid with :func:`gradnmpc_ros.logs.plot.plot_runs` into
-``<output>/figures/<example>/`` (and each run alone into ``.../<example>/<run>/``) and writes ``<output>/convergence.md``: for each run the tick at
-which the state error stays below the tolerance, measured from the log, next to the same number
-from the offline core (:func:`gradnmpc_ros.closed_loop`), which lockstep reproduces.
+``<output>/figures/<example>/`` (each run alone into ``.../<example>/<run>/``) and writes
+``<output>/convergence.md``: for each run the tick at which the state error stays below the
+tolerance, measured from the log, next to the same number from the offline core
+(:func:`gradnmpc_ros.closed_loop`), which lockstep reproduces.
 """
 
 import argparse
