@@ -252,7 +252,8 @@ class ControllerNode(Node):
         self._u_d = np.asarray(self._model.equilibrium_input, dtype=float)
         self._watchdog = StateWatchdog(self._checked_state, values['state_timeout'])
         self._tick_on_state = bool(values['tick_on_state'])
-        self._lockstep_readers = int(values['lockstep_readers'])
+        self._wait_for_readers = int(values['wait_for_readers'])
+        self._acting = False              # the outputs had their readers once: act from now
         self._sigma_warn = float(values['sigma_min_warn'])
         self._publish_predicted = bool(values['publish_predicted'])
         self._pending = {}
@@ -375,15 +376,15 @@ class ControllerNode(Node):
         until its first command arrives), nor when it repeats the state answered last (same
         stamp and values): its command is already on its way, and stepping again would
         advance the plan twice for one plant step. The first state is also left unanswered
-        until every per-tick output has ``lockstep_readers`` subscribers (a recorder that
+        until every per-tick output has ``wait_for_readers`` subscribers (a recorder that
         matched late would miss the first ticks).
         """
         if self._cmd_pub.get_subscription_count() == 0:
             self._hold_log('waiting for a subscriber on the command topic before answering')
             return True
         if self._answered_key is None and not self._outputs_followed():
-            self._hold_log(f'waiting for {self._lockstep_readers} subscriber(s) on '
-                           'every output topic before the first answer (lockstep_readers)')
+            self._hold_log(f'waiting for {self._wait_for_readers} subscriber(s) on '
+                           'every output topic before the first answer (wait_for_readers)')
             return True
         key = (conversions.stamp_to_ns(stamp), tuple(values))
         if key == self._answered_key:
@@ -392,8 +393,8 @@ class ControllerNode(Node):
         return False
 
     def _outputs_followed(self):
-        """Whether the command and every per-tick output have ``lockstep_readers`` readers."""
-        readers = self._lockstep_readers
+        """Whether the command and every per-tick output have ``wait_for_readers`` readers."""
+        readers = self._wait_for_readers
         outputs = [self._cmd_pub, self._open_loop_pub, *self._metric_pubs.values()]
         return all(pub.get_subscription_count() >= readers for pub in outputs)
 
@@ -473,6 +474,12 @@ class ControllerNode(Node):
         """One tick: the watchdog's verdict, then Algorithm 1 or u_d."""
         started = time.perf_counter()
         self._apply_pending()
+        if not self._acting:
+            if not self._outputs_followed():
+                self._hold(f'waiting for {self._wait_for_readers} subscriber(s) on every output '
+                           'topic before acting (wait_for_readers)')
+                return
+            self._acting = True
         state, reason = self._watchdog.decide(self._now())
         if state is None:
             self._hold(reason)

@@ -392,25 +392,22 @@ def run(config, mode, record_path, work_dir, out=sys.stdout):
                                '--ros-args', '-r', '__node:=recorder'])
             wait(lambda: 'recorder' in node.get_node_names(), exp['startup_timeout'],
                  'the recorder')
+        # The controller (and the recorder) come up first; the simulator starts (lockstep:
+        # publishes state 0; real time: steps) only once the controller, the watcher and the
+        # recorder all follow `state`, and the controller acts only once the recorder follows
+        # its outputs (both wait_for_readers), so the log misses no step of the run.
+        readers = 2 + bool(record_path)
+        start('controller', [exes['controller']] + ctrl_args
+              + ['-p', f'wait_for_readers:={int(bool(record_path))}'])
+        wait(lambda: node.count_subscribers('state') >= readers, exp['startup_timeout'],
+             'the controller')
+        start('sim', [exes['sim']] + sim_args + ['-p', f'wait_for_readers:={readers}'])
         if lockstep:
-            # The controller (and the recorder) come up first; the simulator publishes state 0
-            # only once the controller, the watcher and the recorder all subscribe `state`, and
-            # the controller answers it only once the recorder follows its outputs (both
-            # lockstep_readers), so no step is missed and the run is the core's closed_loop.
-            start('controller', [exes['controller']] + ctrl_args
-                  + ['-p', f'lockstep_readers:={int(bool(record_path))}'])
-            wait(lambda: node.count_subscribers('state') >= 2 + bool(record_path),
-                 exp['startup_timeout'], 'the controller')
-            readers = 2 + bool(record_path)
-            start('sim', [exes['sim']] + sim_args + ['-p', f'lockstep_readers:={readers}'])
+            # Lockstep is the core's closed_loop from state 0 on.
             watch.restart()
         else:
-            # Real time steps from the start: bring both up, wait until the controller
-            # commands, then reset the plant to x0 and the controller's plan together.
-            start('controller', [exes['controller']] + ctrl_args)
-            wait(lambda: node.count_subscribers('state') >= 2 + bool(record_path),
-                 exp['startup_timeout'], 'the controller')
-            start('sim', [exes['sim']] + sim_args)
+            # Real time steps from the start: once the controller commands, reset the plant
+            # to x0 and the controller's plan together.
             wait(lambda: watch.stat('ticks') not in ('-', '0'), exp['startup_timeout'],
                  'the controller to command')
             watch.restart()

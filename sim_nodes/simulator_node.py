@@ -31,8 +31,9 @@ Modes:
   x_{k+1} = Plant.step(u_k) is published at once; so with one command per state the run is the
   core's ``closed_loop`` exactly. If no command comes within ``lockstep_timeout`` wall seconds
   the step is taken with the held input (warning); an answer arriving after that counts for the
-  next state. State 0 is first published once ``state`` has ``lockstep_readers`` matched
-  subscribers (the controller, and a recorder or monitor that must not miss the first steps);
+  next state. State 0 is first published once ``state`` has ``wait_for_readers`` (at least 1)
+  matched subscribers (the controller, and a recorder or monitor that must not miss the first
+  steps; in real time the timer likewise waits for them before the first step);
   until the first command arrives it is offered again whenever a new reader of ``state`` or
   writer of ``cmd`` appears and every ``REPUBLISH_PERIOD`` wall seconds, so that a late
   controller gets it (the controller answers a repeated state only once). A command that comes
@@ -131,7 +132,7 @@ class Simulator(Node):
         self._u_received_ns = None       # when it arrived [ns, see _now_ns]
         self._stale = False              # the held command timed out (warned once)
         self._started = False            # lockstep: a first command has arrived
-        self._offered = False            # lockstep: state 0 has been published
+        self._offered = False            # state 0 has been published (the run has begun)
         self._published_wall = 0.0       # lockstep: wall time of the last state publication
         self._last_warn = {}
 
@@ -146,7 +147,7 @@ class Simulator(Node):
             twist = TwistStamped if values['stamped_cmd_vel'] else Twist
             self._cmd_subs.append(
                 self.create_subscription(twist, 'cmd_vel', self._on_cmd_vel, 10))
-        self._peers = (0, 0)             # lockstep: state readers, cmd writers last seen
+        self._peers = (-1, 0)            # state readers, cmd writers last seen (start-up)
         self.create_service(Trigger, '~/reset', self._on_reset)
         self.create_subscription(Float64MultiArray, '~/set_state', self._on_set_state, 10)
 
@@ -158,8 +159,6 @@ class Simulator(Node):
             self.create_timer(0.05, self._lockstep_watch, clock=self._wall)
         else:
             self.create_timer(values['ts'], self._tick)
-        if not self._lockstep:
-            self._publish()
         mode = 'lockstep' if self._lockstep else f'real time at {1.0 / values["ts"]:g} Hz'
         self.get_logger().info(
             f'{model.name} ({values["integrator"]}), {mode}, x0 = '
@@ -296,6 +295,18 @@ class Simulator(Node):
 
     def _tick(self):
         """Real-time timer: step with the current input, publish the new state."""
+        if not self._offered:
+            readers = self._state_pub.get_subscription_count()
+            if readers < self._values['wait_for_readers']:
+                if readers != self._peers[0]:
+                    self.get_logger().info(
+                        f'waiting for {self._values["wait_for_readers"]} subscribers of state '
+                        f'before the simulation starts (have {readers})')
+                self._peers = (readers, 0)
+                return
+            self._offered = True
+            self._publish()
+            return
         self._step(self._input())
         self._publish()
 
@@ -310,7 +321,7 @@ class Simulator(Node):
                      sum(sub.get_publisher_count() for sub in self._cmd_subs))
             joined = any(now > before for now, before in zip(peers, self._peers))
             self._peers = peers
-            readers = self._values['lockstep_readers']
+            readers = max(1, self._values['wait_for_readers'])
             if peers[0] >= readers and (
                     joined or waited >= REPUBLISH_PERIOD or not self._offered):
                 self._offered = True

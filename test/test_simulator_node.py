@@ -197,7 +197,7 @@ def test_lockstep_waits_for_its_readers_and_ignores_commands_before_state_0(prob
     states = probe.collect('state', JointState)
     cmd = probe.publisher('cmd', Float64MultiArray)
     params = {'model': 'unicycle', 'x0': [0.0, 5.0, 0.0], 'lockstep': True,
-              'lockstep_timeout': 0.0, 'lockstep_readers': 2}
+              'lockstep_timeout': 0.0, 'wait_for_readers': 2}
     with NodeProcess('sim', params=params) as sim:
         probe.wait_for(lambda: 'waiting for 2 subscribers of state before publishing state 0 '
                        '(have 1)' in sim.output(), 20, 'the wait for readers', alive=[sim])
@@ -212,6 +212,20 @@ def test_lockstep_waits_for_its_readers_and_ignores_commands_before_state_0(prob
         probe.wait_for(lambda: any(cv.stamp_to_ns(m.header.stamp) == TS_NS for m in second),
                        10, 'state 1', alive=[sim])
     np.testing.assert_array_equal(by_stamp(second)[TS_NS], model.f(np.array([0.0, 5.0, 0.0]), u))
+
+
+def test_real_time_waits_for_its_readers_before_the_first_step(probe):
+    states = probe.collect('state', JointState)
+    params = {'model': 'double_chain', 'x0': [1.0, 2.0, 3.0, 4.0, 5.0], 'publish_clock': True,
+              'wait_for_readers': 2}
+    with NodeProcess('sim', params=params) as sim:
+        probe.wait_for(lambda: 'waiting for 2 subscribers of state before the simulation starts '
+                       '(have 1)' in sim.output(), 20, 'the wait for readers', alive=[sim])
+        assert not states
+        second = probe.collect('state', JointState)
+        probe.wait_for(lambda: len(second) >= 5, 20, 'states for two readers', alive=[sim])
+    # Both readers got the run from its first state on.
+    assert cv.stamp_to_ns(states[0].header.stamp) == cv.stamp_to_ns(second[0].header.stamp) == 0
 
 
 @pytest.mark.parametrize('stamped', [True, False], ids=['TwistStamped', 'Twist'])

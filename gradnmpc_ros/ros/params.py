@@ -481,10 +481,11 @@ SIM_PARAMS = ParamTable('sim', (
           'step only when the command answering the last published state arrived (or '
           '`lockstep_timeout` passed); publishes /clock from 0; deterministic and as fast as '
           'the CPU allows', read_only=True),
-    Param('lockstep_readers', 'integer', 1,
-          'lockstep: matched subscribers `state` must have before state 0 is published and the '
-          'run starts (e.g. 3 for the controller, a recorder and a monitor), so that none of '
-          'them misses the first steps', min=1, max=1000),
+    Param('wait_for_readers', 'integer', 0,
+          'matched subscribers `state` must have before the simulation starts: lockstep '
+          'publishes state 0 only then (and needs at least 1), real time steps only then (e.g. '
+          '3 for the controller, a recorder and a monitor, so that none misses the first '
+          'steps); 0 = start at once', min=0, max=1000, read_only=True),
     Param('lockstep_timeout', 'double', 5.0,
           'wall-clock seconds to wait for the command in lockstep before stepping with the held '
           'input (with a warning); 0 = wait forever', min=0.0),
@@ -538,10 +539,11 @@ CONTROLLER_PARAMS = ParamTable('controller', (
           'tick when a state message arrives instead of on the timer: every state is answered '
           'exactly once with the command computed from it (use with the simulator in '
           'lockstep); false = tick on a timer of period ts on the node clock', read_only=True),
-    Param('lockstep_readers', 'integer', 0,
-          'tick_on_state: subscribers that the command and every per-tick output topic must have '
-          'matched before the first state is answered (e.g. 1 for a recorder, so that it misses '
-          'no tick); 0 = answer at once', min=0, max=1000, read_only=True),
+    Param('wait_for_readers', 'integer', 0,
+          'subscribers that the command and every per-tick output topic must have matched '
+          'before the first tick acts (e.g. 1 for a recorder, so that it misses no tick; until '
+          'then a timer tick publishes u_d and a tick_on_state one does not answer); 0 = act at '
+          'once', min=0, max=1000, read_only=True),
     Param('sigma_min_warn', 'double', 1e-6,
           '/diagnostics warns when sigma_min(D_k) falls below this (near-singular gradient '
           'matrix, Wen & Jung Sec. II.B); 0 disables the warning', min=0.0),
