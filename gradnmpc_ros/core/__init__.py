@@ -5,10 +5,11 @@ from .models import get_model, Model, model_names, ModelError, register_model, U
 from .nmpc import GradientNMPC, REFINEMENTS, sensitivity_matrix, TickDiagnostics
 from .saturation import Saturation
 from .systems import DoubleChain, Example, Grimm, PAPER_EXAMPLES, Satellite, Unicycle
+from .watchdog import StateWatchdog
 
 __all__ = [
     'closed_loop', 'DoubleChain', 'Example', 'get_model', 'GradientNMPC', 'Grimm', 'INTEGRATORS',
     'Model', 'model_names', 'ModelError', 'PAPER_EXAMPLES', 'Plant', 'REFINEMENTS',
-    'register_model', 'Satellite', 'Saturation', 'sensitivity_matrix', 'TickDiagnostics',
-    'Trajectory', 'Unicycle', 'UserModel',
+    'register_model', 'Satellite', 'Saturation', 'sensitivity_matrix', 'StateWatchdog',
+    'TickDiagnostics', 'Trajectory', 'Unicycle', 'UserModel',
 ]
