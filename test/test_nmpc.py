@@ -229,3 +229,23 @@ def test_a_refused_setting_changes_nothing():
         ctrl.horizon = -3
     np.testing.assert_array_equal(ctrl.u_max, [1.0, 1.0])
     assert ctrl.horizon == 10
+
+
+def test_without_numba_the_numpy_reference_runs(monkeypatch):
+    from gradnmpc_ros.core import kernels
+    monkeypatch.setattr(kernels, 'available', lambda: False)
+    ctrl = GradientNMPC(get_model('unicycle'), 10, initial_sequence='random')
+    assert ctrl.backend == 'numpy'
+    ctrl.step([0.0, 5.0, 0.0])
+    assert ctrl.last.predicted_error < ctrl.last.predicted_error_before
+    with pytest.raises(ValueError, match='numba missing'):
+        GradientNMPC(get_model('unicycle'), 10, backend='numba')
+
+
+def test_importing_the_package_does_not_import_numba_or_rclpy():
+    import subprocess
+    import sys
+    code = 'import sys, gradnmpc_ros; print(sorted({"numba", "rclpy"} & set(sys.modules)))'
+    done = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
+                          check=True)
+    assert done.stdout.strip() == '[]'

@@ -9,24 +9,21 @@ controller uses the numpy path. Compiled code is cached on disk (``cache=True``)
 first run on a machine pays the compilation, about a second per model.
 """
 
+import importlib.util
 import math
 
 import numpy as np
 
 __all__ = ['available', 'kernels_for']
 
-try:
-    import numba
-except ImportError:  # pragma: no cover - exercised on machines without numba
-    numba = None
-
 
 def available():
-    """Whether numba can be imported here."""
-    return numba is not None
+    """Whether numba is installed (it is imported only when a controller first needs it)."""
+    return importlib.util.find_spec('numba') is not None
 
 
 def _build():
+    import numba
     njit = numba.njit(cache=True, nogil=True)
 
     @njit
@@ -211,7 +208,7 @@ class Kernels:
 
 def kernels_for(model):
     """Compiled kernels for a built-in model (exactly its class), or None."""
-    if numba is None:
+    if not available():
         return None
     from .systems import DoubleChain, Grimm, Satellite, Unicycle
     if type(model) not in (Unicycle, DoubleChain, Satellite, Grimm):
