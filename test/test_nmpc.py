@@ -249,3 +249,13 @@ def test_importing_the_package_does_not_import_numba_or_rclpy():
     done = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
                           check=True)
     assert done.stdout.strip() == '[]'
+
+
+def test_diagnostics_are_plain_python_numbers():
+    ctrl = GradientNMPC(get_model('unicycle'), 10, initial_sequence='random')
+    ctrl.step([0.0, 5.0, 0.0])
+    kinds = {name: type(value) for name, value in ctrl.last._asdict().items()}
+    assert kinds == {'predicted_error_before': float, 'predicted_error': float,
+                     'state_error': float, 'step_size': float, 'halvings': int,
+                     'sigma_min': float, 'open_loop': bool, 'skipped': bool,
+                     'compute_time': float}

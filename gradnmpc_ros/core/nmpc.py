@@ -381,9 +381,10 @@ class GradientNMPC:
         self._sequence = np.concatenate([refined[1:], self._hold_input()[None, :]])
         self.predicted_states = states
         self.last = TickDiagnostics(
-            predicted_error_before=error_norm, predicted_error=refined_norm,
-            state_error=_norm(x - self._goal), step_size=step_size, halvings=halvings,
-            sigma_min=sigma_min, open_loop=not skipped and step_size == 0.0, skipped=skipped,
+            predicted_error_before=error_norm, predicted_error=float(refined_norm),
+            state_error=_norm(x - self._goal), step_size=float(step_size),
+            halvings=int(halvings), sigma_min=float(sigma_min),
+            open_loop=bool(not skipped and step_size == 0.0), skipped=skipped,
             compute_time=time.perf_counter() - start)
         return u_now
 
