@@ -199,10 +199,14 @@ def test_truncated_log_replays_its_complete_chunks_when_allowed(probe, tmp_path)
     expected = LogReader(path, allow_truncated=True).message_count
     assert 0 < expected < 100
     states = probe.collect('/state', JointState)
-    with NodeProcess('replay', args=[path, '--allow-truncated', '--rate', 4,
+    # Looping, so that a first pass whose start the subscriber's side of the DDS match missed
+    # is completed by the next one: every readable state arrives, and no other.
+    with NodeProcess('replay', args=[path, '--allow-truncated', '--rate', 4, '--loop',
                                      '--wait-for-subscribers', 20]) as rep:
-        assert rep.wait(30) == 0
-        probe.wait_for(lambda: len(states) == expected, 10, 'the readable states')
+        probe.wait_for(lambda: len({m.header.stamp.sec for m in list(states)}) >= expected,
+                       30, 'the readable states', alive=[rep])
+        assert rep.stop() == 0
+    assert {m.header.stamp.sec for m in states} == set(range(expected))
     assert 'warning' in rep.output() and 'truncated' in rep.output()
 
 
