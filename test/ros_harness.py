@@ -439,7 +439,7 @@ class Probe:
         except ExternalShutdownException:
             pass
 
-    def collect(self, topic, msg_type, qos=10):
+    def collect(self, topic, msg_type, qos=1000):
         """
         Subscribe to ``topic`` and return the list that received messages are appended to.
 

@@ -91,7 +91,9 @@ def test_remap_parsing_and_qos_follow_the_recording():
     assert (qos.reliability.name, qos.durability.name, qos.depth) == \
         ('BEST_EFFORT', 'TRANSIENT_LOCAL', 1)
     unknown = replay_node.replay_qos([QosProfile(history='unknown', depth=0)])
-    assert (unknown.reliability.name, unknown.depth) == ('RELIABLE', 10)
+    assert (unknown.reliability.name, unknown.depth) == ('RELIABLE', replay_node.REPLAY_DEPTH)
+    volatile = replay_node.replay_qos([QosProfile(depth=10)])
+    assert (volatile.durability.name, volatile.depth) == ('VOLATILE', replay_node.REPLAY_DEPTH)
 
 
 @pytest.mark.parametrize('rate', [1.0, 2.0])
@@ -101,7 +103,7 @@ def test_replay_reproduces_the_messages_and_their_spacing(probe, tmp_path, ns, r
     states = _timed(probe, f'{ns}/state', JointState)
     # Recorded as offered best effort: a reliable subscriber would not match the replay.
     errors = _timed(probe, f'{ns}/controller/predicted_error', Float64,
-                    QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT))
+                    QoSProfile(depth=1000, reliability=ReliabilityPolicy.BEST_EFFORT))
     with NodeProcess('replay', args=[path, '--rate', rate, '--wait-for-subscribers', 20,
                                      '--topics', f'{ns}/state',
                                      f'{ns}/controller/predicted_error']) as rep:

@@ -65,15 +65,21 @@ def parse_remaps(items: Sequence[str]) -> Dict[str, str]:
     return remaps
 
 
+REPLAY_DEPTH = 1000
+
+
 def replay_qos(profiles: Sequence[mcap_io.QosProfile]) -> QoSProfile:
     """
     Return the QoS to publish with: the recorded offer when all publishers agreed.
 
-    Reliability, durability and depth follow the recorded profile (depth 10 when DDS did not
-    report one); otherwise the default reliable, volatile, depth 10.
+    Reliability and durability follow the recorded profile; otherwise the default reliable,
+    volatile. A transient-local topic keeps its recorded depth (what a late subscriber gets);
+    a volatile one keeps at least REPLAY_DEPTH samples, since a reliable writer drops what a
+    busy subscriber has not acknowledged yet once its history is full (history depth is the
+    writer's own setting and does not change which subscribers match).
     """
     kinds = {(p.reliability, p.durability) for p in profiles}
-    qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10)
+    qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=REPLAY_DEPTH)
     if len(kinds) == 1:
         reliability, durability = kinds.pop()
         if reliability == 'best_effort':
@@ -82,7 +88,8 @@ def replay_qos(profiles: Sequence[mcap_io.QosProfile]) -> QoSProfile:
             qos.durability = DurabilityPolicy.TRANSIENT_LOCAL
         depth = max(p.depth for p in profiles)
         if profiles[0].history == 'keep_last' and depth > 0:
-            qos.depth = depth
+            latched = qos.durability == DurabilityPolicy.TRANSIENT_LOCAL
+            qos.depth = depth if latched else max(depth, REPLAY_DEPTH)
     return qos
 
 
