@@ -66,6 +66,7 @@ def parse_remaps(items: Sequence[str]) -> Dict[str, str]:
 
 
 REPLAY_DEPTH = 1000
+MATCH_GRACE = 1.0  # [s] after the publishers matched, for the subscribers' side of the match
 
 
 def replay_qos(profiles: Sequence[mcap_io.QosProfile]) -> QoSProfile:
@@ -164,13 +165,14 @@ class Replayer(Node):
 
     def wait_for_subscribers(self, timeout: float, stop: threading.Event) -> bool:
         """
-        Wait until every publisher has a subscriber (at most ``timeout`` s), then 0.3 s more.
+        Wait until every publisher has a subscriber (at most ``timeout`` s), then MATCH_GRACE s.
 
         The publisher side of a DDS match completes first; a volatile subscriber drops what it
-        receives before its side completes, hence the grace period.
+        receives before its side completes, hence the grace period (0.3 s was too short on a
+        loaded 2-core machine).
         """
         if _wait(stop, timeout, self.matched):
-            stop.wait(0.3)
+            stop.wait(MATCH_GRACE)
             return True
         return False
 
