@@ -261,7 +261,7 @@ class ControllerNode(Node):
         if self._cmd_pub.get_subscription_count() == 0:
             self._hold_log('waiting for a subscriber on the command topic before answering')
             return True
-        if self._answered_key is None and not self._outputs_followed():
+        if not self._acting and not self._outputs_followed():
             self._hold_log(f'waiting for {self._wait_for_readers} subscriber(s) on '
                            'every output topic before the first answer (wait_for_readers)')
             return True

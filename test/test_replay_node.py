@@ -153,22 +153,23 @@ def _file(tmp_path, data):
     return path
 
 
-def _cut(tmp_path):
+def _full_log(tmp_path):
+    """Write 100 states in small chunks; return the path."""
     source = tmp_path / 'full.mcap'
     with LogWriter(source, chunk_size=1024) as writer:
         writer.add_channel('/state', 'sensor_msgs/msg/JointState')
         for i in range(100):
             writer.write('/state', START + i * SPACING, _state(i))
-    data = source.read_bytes()
+    return source
+
+
+def _cut(tmp_path):
+    data = _full_log(tmp_path).read_bytes()
     return _file(tmp_path, data[:len(data) // 2])
 
 
 def _corrupt(tmp_path):
-    source = tmp_path / 'full.mcap'
-    with LogWriter(source, chunk_size=1024) as writer:
-        writer.add_channel('/state', 'sensor_msgs/msg/JointState')
-        for i in range(100):
-            writer.write('/state', START + i * SPACING, _state(i))
+    source = _full_log(tmp_path)
     data = bytearray(source.read_bytes())
     with open(source, 'rb') as handle:
         chunk = make_reader(handle).get_summary().chunk_indexes[2]

@@ -203,7 +203,7 @@ class GradientNMPC:
             if value < self._horizon:
                 self._sequence = self._sequence[:value].copy()
             else:
-                tail = np.tile(self._hold_input(), (value - self._horizon, 1))
+                tail = np.tile(self._hold, (value - self._horizon, 1))
                 self._sequence = np.vstack([self._sequence, tail])
         self._horizon = value
 
@@ -221,6 +221,7 @@ class GradientNMPC:
             planned = self._inputs(self._sequence)
             self._sequence = planned if new is None else new.inverse(planned)
         self._sat = new
+        # u~_k of the shift (9) in the planning variable: u_d (alpha_k = 1 for driftless).
         u_d = self.model.equilibrium_input
         self._hold = u_d if new is None else new.inverse(u_d)
 
@@ -378,7 +379,7 @@ class GradientNMPC:
             else:
                 halvings = self._candidate_count()
         u_now = self._inputs(refined[0])
-        self._sequence = np.concatenate([refined[1:], self._hold_input()[None, :]])
+        self._sequence = np.concatenate([refined[1:], self._hold[None, :]])
         self.predicted_states = states
         self.last = TickDiagnostics(
             predicted_error_before=error_norm, predicted_error=float(refined_norm),
@@ -390,10 +391,6 @@ class GradientNMPC:
 
     def _inputs(self, sequence):
         return sequence if self._sat is None else self._sat(sequence)
-
-    def _hold_input(self):
-        """u~_k of the shift (9) in the planning variable: u_d (alpha_k = 1 for driftless)."""
-        return self._hold
 
     def _initial(self, x):
         """u_{0,M}: u_d everywhere, or u_d + a n_j (remark after Theorem 1)."""
