@@ -198,11 +198,12 @@ class Child:
 class Watch:
     """What the watcher saw: state errors by simulated time, commands, compute times."""
 
-    def __init__(self, goal, ts, tolerance, settle_time):
+    def __init__(self, goal, ts, tolerance, settle_time, max_time=math.inf):
         self.goal = np.asarray(goal, dtype=float)
         self.ts = float(ts)
         self.tolerance = float(tolerance)
         self.settle_time = float(settle_time)
+        self.max_time = float(max_time)
         self.restart()
         self.last_state_wall = None
         self.diagnostics = {}
@@ -217,7 +218,14 @@ class Watch:
         self.below_since = None
 
     def on_state(self, stamp_s, x):
-        """Record a state stamped ``stamp_s`` [s]; times count from the run's first state."""
+        """
+        Record a state stamped ``stamp_s`` [s]; times count from the run's first state.
+
+        States after ``max_time`` are not taken: the verdict is the one at the limit, however
+        late the caller looks (a lockstep run outpaces a polling loop).
+        """
+        if self.time is not None and self.time >= self.max_time:
+            return
         if self.t0 is None:
             self.t0 = stamp_s
         stamp_s -= self.t0
@@ -361,7 +369,8 @@ def run(config, mode, record_path, work_dir, out=sys.stdout):
     ctrl_args = params + ['-p', f'tick_on_state:={str(lockstep).lower()}']
     exes = {name: executable(name) for name in ('sim', 'controller')
             + (('record',) if record_path else ())}
-    watch = Watch(config.goal, config.controller['ts'], exp['tolerance'], exp['settle_time'])
+    watch = Watch(config.goal, config.controller['ts'], exp['tolerance'], exp['settle_time'],
+                  exp['max_time'])
     rclpy.init(args=[])
     node = _watcher(watch)
     executor = SingleThreadedExecutor()
