@@ -8,6 +8,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped, Twist, TwistStamped
 from gradnmpc_ros import closed_loop, get_model, GradientNMPC
 from gradnmpc_ros.controller_node import unwrap_angle
+from gradnmpc_ros.experiment import Config
 import numpy as np
 import pytest
 from ros_harness import NodeProcess, package_prefix
@@ -111,26 +112,62 @@ def test_every_paper_example_closes_the_loop_and_converges_in_lockstep(
     assert entered <= limit, f'{stem}: last above tolerance at t = {entered} s'
 
 
-def test_lockstep_reproduces_the_core_closed_loop_to_1e_9(probe):
-    ticks = 300
-    sim, ctrl, states = start_lockstep(probe, 'unicycle', ctrl_params={'seed': 7},
+# config -> (controller overrides, ticks compared): every shipped config, far enough to cover the
+# informative start (the unconstrained examples converge by tick 20; all states count alike)
+LOCKSTEP_RUNS = {
+    'unicycle': ({'seed': 7}, 300), 'unicycle_constrained': ({}, 150),
+    'double_chain': ({}, 150), 'double_chain_constrained': ({}, 150),
+    'satellite': ({}, 150), 'satellite_constrained': ({}, 150),
+    'grimm': ({}, 150), 'grimm_disturbed': ({}, 150),
+}
+
+
+def core_closed_loop(stem, ctrl_params, ticks):
+    """Run the offline core on a config's settings: what a lockstep run must equal."""
+    cfg = Config(config(stem))
+    sim, ctrl = cfg.sim, {**cfg.controller, **ctrl_params}
+    model = get_model(ctrl['model'], ts=ctrl['ts'])
+    controller = GradientNMPC(
+        model, ctrl['horizon'], u_max=ctrl['u_max'] or None, goal=ctrl['goal'] or None,
+        h0=ctrl['h0'], h_min=ctrl['h_min'], refinement=ctrl['refinement'],
+        initial_sequence=ctrl['initial_sequence'], seed=ctrl['seed'],
+        error_tolerance=ctrl['error_tolerance'])
+    return closed_loop(model, controller, sim['x0'], ticks, process_noise=sim['process_noise'],
+                       seed=sim['seed'])
+
+
+def test_every_shipped_config_is_checked_in_lockstep():
+    shipped = {p.stem for p in config('unicycle').parent.glob('*.yaml')}
+    assert shipped == set(LOCKSTEP_RUNS)
+
+
+@pytest.mark.parametrize('stem', sorted(LOCKSTEP_RUNS))
+def test_lockstep_reproduces_the_core_closed_loop_to_1e_9(probe, stem):
+    ctrl_params, ticks = LOCKSTEP_RUNS[stem]
+    ts = 0.01
+    sim, ctrl, states = start_lockstep(probe, stem, ctrl_params=ctrl_params,
                                        sim_params={'lockstep_timeout': 30.0})
     try:
-        probe.wait_for(lambda: states and stamp_s(states[-1]) >= ticks * 0.01 - 1e-9, 60,
+        probe.wait_for(lambda: states and stamp_s(states[-1]) >= ticks * ts - 1e-9, 60,
                        f'{ticks} lockstep steps', alive=[sim, ctrl])
     finally:
         stop(ctrl, sim)
-    model = get_model('unicycle', ts=0.01)
-    ctrl_core = GradientNMPC(model, 10, initial_sequence='random', seed=7)
-    reference = closed_loop(model, ctrl_core, (0.0, 5.0, 0.0), ticks)
+    reference = core_closed_loop(stem, ctrl_params, ticks)
     seen = {}
     for msg in states:
-        k = int(round(stamp_s(msg) / 0.01))
+        k = int(round(stamp_s(msg) / ts))
         if k <= ticks:
             seen.setdefault(k, np.asarray(msg.position))
-    assert ticks in seen and len(seen) > ticks // 2, f'saw {len(seen)} of {ticks + 1} states'
-    worst = max(float(np.max(np.abs(x - reference.states[k]))) for k, x in seen.items())
-    assert worst <= 1e-9, f'lockstep differs from closed_loop by {worst}'
+    missing = sorted(set(range(ticks + 1)) - set(seen))
+    assert not missing, f'states {missing[:10]}... of 0..{ticks} never arrived'
+    for k in range(ticks + 1):
+        scale = max(1.0, float(np.max(np.abs(reference.states[k]))))
+        difference = float(np.max(np.abs(seen[k] - reference.states[k])))
+        assert difference <= 1e-9 * scale, (
+            f'{stem}: lockstep state {k} differs from closed_loop by {difference}: '
+            f'{seen[k].tolist()} vs {reference.states[k].tolist()}')
+    # the comparison covers the informative part: the state moved a lot within it
+    assert np.linalg.norm(reference.states[0] - reference.states[ticks]) > 0.1
 
 
 @pytest.mark.parametrize('stamped', [True, False])
