@@ -5,14 +5,26 @@ from gradnmpc_ros.core import kernels
 import numpy as np
 import pytest
 
-pytest.importorskip('numba')
 NAMES = sorted(PAPER_EXAMPLES)
 
 
+@pytest.fixture
+def fresh(monkeypatch):
+    """Build the kernels anew for the test (not the ones an earlier test compiled)."""
+    monkeypatch.setattr(kernels, '_KERNELS', {})
+
+
+def test_numba_is_installed_as_the_requirements_say():
+    # requirements.txt and scripts/bootstrap install numba: the fast path must be tested, not
+    # skipped (without numba the controller falls back to numpy, see test_nmpc)
+    assert kernels.available(), 'numba is missing: run scripts/bootstrap'
+
+
 @pytest.mark.parametrize('name', NAMES)
-def test_kernels_equal_the_numpy_rollout_jacobians_and_sensitivity(name):
+def test_kernels_equal_the_numpy_rollout_jacobians_and_sensitivity(name, fresh):
     model = get_model(name)
     fast = kernels.kernels_for(model)
+    assert fast is not None
     rng = np.random.default_rng(8)
     x0 = np.asarray(PAPER_EXAMPLES[name].x0, dtype=float)
     inputs = rng.normal(0.0, 1.0, (5, 12, model.input_dim))

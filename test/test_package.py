@@ -144,8 +144,7 @@ def test_ament_index_finds_the_package_like_ros2_run(ros_env):
 @pytest.mark.parametrize('folder,pattern', [('config', '*.yaml'), ('launch', '*.launch.py')])
 def test_config_and_launch_files_are_installed(folder, pattern):
     sources = sorted(p.name for p in (REPO / folder).glob(pattern))
-    if not sources:
-        pytest.skip('no %s/%s yet' % (folder, pattern))
+    assert sources, f'no {folder}/{pattern}'
     share = ros_harness.package_prefix() / 'share' / 'gradnmpc_ros' / folder
     installed = sorted(p.name for p in share.glob(pattern))
     assert installed == sources, 'rebuild with scripts/bootstrap'
@@ -168,8 +167,7 @@ def _run_python(code):
 @pytest.mark.parametrize('name', sorted(CONTRACT))
 def test_entry_point_targets_exist_and_import_without_side_effects(name):
     target = CONTRACT[name]
-    if not _module_file(target).is_file():
-        pytest.skip('%s not written yet' % _module_file(target).relative_to(REPO))
+    assert _module_file(target).is_file(), f'{target}: no such module'
     module, func = target.split(':')
     code = ('import importlib, rclpy\n'
             'm = importlib.import_module(%r)\n'
@@ -182,8 +180,6 @@ def test_entry_point_targets_exist_and_import_without_side_effects(name):
 
 @pytest.mark.parametrize('name', TOOLS)
 def test_installed_tool_answers_help(name):
-    if not _module_file(CONTRACT[name]).is_file():
-        pytest.skip('%s not written yet' % _module_file(CONTRACT[name]).relative_to(REPO))
     with ros_harness.NodeProcess(ros_harness.executable(name), args=['--help']) as proc:
         status = proc.wait(120)
     assert status == 0, proc.output()
@@ -191,8 +187,6 @@ def test_installed_tool_answers_help(name):
 
 
 def test_import_gradnmpc_ros_does_not_import_rclpy():
-    if not (REPO / 'gradnmpc_ros' / '__init__.py').is_file():
-        pytest.skip('gradnmpc_ros/__init__.py not written yet')
     core = sorted(p.stem for p in (REPO / 'gradnmpc_ros' / 'core').glob('*.py')
                   if p.stem != '__init__')
     code = ('import importlib, sys\nimport gradnmpc_ros\n'

@@ -109,10 +109,7 @@ def test_missing_executable_has_a_clear_error():
     env = {'AMENT_PREFIX_PATH': sys.prefix}
     with pytest.raises(NotBuiltError, match='scripts/bootstrap'):
         ros_harness.package_prefix(env)
-    try:
-        ros_harness.package_prefix()
-    except NotBuiltError:
-        pytest.skip('package not built')
+    ros_harness.package_prefix()   # scripts/test builds first: an unbuilt package is an error
     with pytest.raises(NotBuiltError, match="'no_such_exe'"):
         ros_harness.executable('no_such_exe')
 
