@@ -3,6 +3,8 @@
 import itertools
 import math
 
+from gradnmpc_ros import get_model, GradientNMPC
+from gradnmpc_ros.controller_node import ControllerNode
 from gradnmpc_ros.ros import params as P
 import pytest
 from rcl_interfaces.msg import ParameterType
@@ -190,23 +192,37 @@ def test_set_parameters_accepts_good_values_and_empty_arrays_of_any_type(make_no
     assert node.get_parameter('u_max').type_ == Parameter.Type.DOUBLE_ARRAY
 
 
-def test_the_hook_sees_the_merged_values_and_can_refuse(make_node):
+def test_the_hook_sees_the_merged_values(make_node):
     seen = []
-
-    def hook(values):
-        seen.append(values)
-        if values['h_min'] > values['h0']:
-            return f'h_min: must be <= h0 = {values["h0"]} (got {values["h_min"]})'
-        return None
-
-    node = _installed(make_node, hook=hook)
-    result = node.set_parameters([Parameter('h_min', value=5.0)])[0]
-    assert not result.successful
-    assert result.reason == 'h_min: must be <= h0 = 1.0 (got 5.0)'
-    assert seen[-1]['horizon'] == 10
+    node = _installed(make_node, hook=lambda values: seen.append(values))
+    assert node.set_parameters([Parameter('h_min', value=0.5)])[0].successful
+    assert seen[-1]['h_min'] == 0.5 and seen[-1]['horizon'] == 10
     ok = node.set_parameters_atomically(
         [Parameter('h0', value=10.0), Parameter('h_min', value=5.0)])
-    assert ok.successful
+    assert ok.successful and (seen[-1]['h0'], seen[-1]['h_min']) == (10.0, 5.0)
+
+
+@pytest.fixture
+def satellite_controller(ros_env):
+    """Yield a real controller node for the satellite (in this process, not spun)."""
+    node = ControllerNode(cli_args=['--ros-args', '-p', 'model:=satellite'],
+                          start_parameter_services=False)
+    yield node
+    node.destroy_node()
+
+
+def test_the_controller_refuses_a_goal_the_core_refuses_with_the_cores_reason(
+        satellite_controller):
+    outside = [0.8, 0.8, 0.0]                      # |x| > 1: not a vector quaternion
+    with pytest.raises(ValueError) as refused:
+        GradientNMPC(get_model('satellite'), 10, goal=outside)
+    result = satellite_controller.set_parameters([Parameter('goal', value=outside)])[0]
+    assert not result.successful
+    assert result.reason == str(refused.value) and 'outside the domain' in result.reason
+    assert list(satellite_controller.get_parameter('goal').value) == []
+    inside = [0.5, 0.5, 0.0]
+    assert satellite_controller.set_parameters([Parameter('goal', value=inside)])[0].successful
+    assert list(satellite_controller.get_parameter('goal').value) == inside
 
 
 def test_markdown_has_one_row_per_parameter_with_range_and_read_only():
