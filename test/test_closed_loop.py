@@ -1,8 +1,27 @@
 """The paper's claims in closed loop (Section III) and the Plant the simulator shares."""
 
-from gradnmpc_ros import closed_loop, get_model, GradientNMPC, PAPER_EXAMPLES, Plant
+import functools
+import pathlib
+import re
+
+from gradnmpc_ros import closed_loop, get_model, GradientNMPC, PAPER_EXAMPLES, Plant, Trajectory
 import numpy as np
 import pytest
+
+README = (pathlib.Path(__file__).resolve().parents[1] / 'README.md').read_text()
+
+
+def readme_convergence_rows():
+    """Return the README's convergence table as {run: {column: cell}} (what it claims)."""
+    table = re.search(r'<!-- convergence -->\n(.*?)<!-- end convergence -->', README, re.S)
+    lines = [line for line in table.group(1).splitlines() if line.startswith('|')]
+    header = [cell.strip() for cell in lines[0].strip('|').split('|')]
+    rows = [dict(zip(header, (cell.strip() for cell in line.strip('|').split('|'))))
+            for line in lines[2:]]
+    return {row['run']: row for row in rows}
+
+
+README_ROWS = readme_convergence_rows()
 
 
 def run(name, u_max=None, steps=300, horizon=None, x0=None, noise=0.0, seed=0, **kwargs):
@@ -12,6 +31,36 @@ def run(name, u_max=None, steps=300, horizon=None, x0=None, noise=0.0, seed=0, *
                         initial_sequence=example.initial_sequence, seed=seed, **kwargs)
     return closed_loop(model, ctrl, example.x0 if x0 is None else x0, steps,
                        process_noise=noise, seed=seed)
+
+
+@functools.lru_cache(maxsize=None)
+def run_readme_row(stem, steps):
+    """Run the core on a README row's model, M, u_max and noise (seed 0, as the configs)."""
+    row = README_ROWS[stem]
+    u_max = None if row['u_max'] == 'none' else tuple(float(u) for u in row['u_max'].split(','))
+    return run(row['example'], u_max=u_max, steps=steps, horizon=int(row['M']),
+               noise=float(row['noise']))
+
+
+# run -> ticks to simulate: well past the README's tick, as long as the config's max_time at most
+README_STEPS = {'unicycle': 300, 'double_chain': 300, 'satellite': 300,
+                'satellite_constrained': 300, 'grimm': 300, 'grimm_disturbed': 2000,
+                'unicycle_constrained': 6000, 'double_chain_constrained': 16000}
+
+
+def test_every_readme_convergence_row_is_tested():
+    assert set(README_ROWS) == set(README_STEPS)
+
+
+@pytest.mark.parametrize('stem', sorted(README_STEPS))
+def test_the_core_reproduces_each_row_of_the_readme_convergence_table(stem):
+    row = README_ROWS[stem]
+    traj = run_readme_row(stem, README_STEPS[stem])
+    tick = traj.converged_tick(1e-3)
+    assert ('-' if tick is None else str(tick)) == row['core: tick']
+    # lockstep over ROS reproduces the core, so the table's ROS tick is the core's
+    assert row['ROS: tick'] == row['core: tick']
+    assert f'{np.abs(traj.inputs).max():.3g}' == row['max abs u']
 
 
 def assert_predicted_error_never_increases(traj):
@@ -26,7 +75,8 @@ def test_unconstrained_examples_converge_in_well_under_a_second(name):
     traj = run(name, steps=200)
     assert_predicted_error_never_increases(traj)
     tick = traj.converged_tick(1e-3)
-    assert tick is not None and tick * get_model(name).ts < 0.5
+    # the README's figures (13, 13, 14, 19 ticks) with a modest margin
+    assert tick is not None and abs(tick - int(README_ROWS[name]['core: tick'])) <= 2
     assert traj.errors()[-1] < 1e-9
 
 
@@ -38,10 +88,10 @@ def test_constrained_satellite_converges_within_its_bound():
 
 
 def test_constrained_chain_converges_within_its_bound_in_about_two_and_a_half_minutes():
-    traj = run('double_chain', u_max=(1.0, 1.0, 1.0), steps=16000)
+    traj = run_readme_row('double_chain_constrained', README_STEPS['double_chain_constrained'])
     assert np.all(np.abs(traj.inputs) <= 1.0)
     assert_predicted_error_never_increases(traj)
-    assert 100.0 < traj.converged_tick(1e-3) * 0.01 < 160.0
+    assert 135.0 < traj.converged_tick(1e-3) * 0.01 < 140.0   # README: 137.55 s
 
 
 def test_constrained_unicycle_at_m_10_respects_the_bound_and_never_increases_the_error():
@@ -52,9 +102,9 @@ def test_constrained_unicycle_at_m_10_respects_the_bound_and_never_increases_the
 
 
 def test_constrained_unicycle_parks_with_a_long_horizon():
-    traj = run('unicycle', u_max=(0.3, 0.3), steps=6000, horizon=100)
+    traj = run_readme_row('unicycle_constrained', README_STEPS['unicycle_constrained'])
     assert np.all(np.abs(traj.inputs) <= 0.3)
-    assert traj.converged_tick(1e-3) is not None
+    assert 29.0 < traj.converged_tick(1e-3) * 0.01 < 29.6   # README: 29.3 s
 
 
 def test_grimm_with_state_noise_stays_bounded_near_the_noise_level():
@@ -142,3 +192,92 @@ def test_plant_refuses_bad_settings(kwargs, match):
 def test_rk4_is_refused_for_a_discrete_time_model():
     with pytest.raises(ValueError, match='discrete-time'):
         Plant(get_model('grimm'), (5.0, 10.0), integrator='rk4')
+
+
+def test_rk4_is_exact_on_the_polynomial_motion_of_the_double_chain():
+    # with u held, x2 and x4 are linear in t and x3, x5 quadratic: RK4 integrates them exactly
+    model = get_model('double_chain', ts=0.1)
+    x0, u = np.array([1.0, -2.0, 0.5, 3.0, -1.0]), np.array([0.7, -1.3, 2.1])
+    plant = Plant(model, x0, integrator='rk4', substeps=3)
+    for _ in range(5):
+        plant.step(u)
+    t = 0.5
+    exact = [x0[0] + u[0] * t, x0[1] + u[1] * t, x0[2] + u[0] * (x0[1] * t + u[1] * t * t / 2),
+             x0[3] + u[2] * t, x0[4] + u[0] * (x0[3] * t + u[2] * t * t / 2)]
+    np.testing.assert_allclose(plant.state, exact, rtol=1e-13)
+    euler = Plant(model, x0)
+    for _ in range(5):
+        euler.step(u)
+    assert np.linalg.norm(euler.state - exact) > 1e-3
+
+
+def test_plant_reset_to_a_new_initial_state_is_validated_and_kept():
+    plant = Plant(get_model('unicycle'), (0.0, 5.0, 0.0))
+    plant.step([1.0, 1.0])
+    np.testing.assert_array_equal(plant.reset([1.0, 2.0, 3.0]), [1.0, 2.0, 3.0])
+    plant.step([1.0, 1.0])
+    np.testing.assert_array_equal(plant.reset(), [1.0, 2.0, 3.0])
+    with pytest.raises(ValueError, match=r'x0 has shape \(2,\)'):
+        plant.reset([1.0, 2.0])
+
+
+def test_closed_loop_defaults_seed_0_and_one_substep():
+    model = get_model('unicycle')
+    make = lambda: GradientNMPC(model, 10, initial_sequence='random')  # noqa: E731
+    default = closed_loop(model, make(), (0.0, 5.0, 0.0), 20, process_noise=0.01)
+    seeded = closed_loop(model, make(), (0.0, 5.0, 0.0), 20, process_noise=0.01, seed=0)
+    np.testing.assert_array_equal(default.states, seeded.states)
+    rk4 = closed_loop(model, make(), (0.0, 5.0, 0.0), 20, integrator='rk4')
+    one = closed_loop(model, make(), (0.0, 5.0, 0.0), 20, integrator='rk4', substeps=1)
+    np.testing.assert_array_equal(rk4.states, one.states)
+
+
+@pytest.mark.parametrize('steps', [True, 2.5, -1, '3'])
+def test_closed_loop_refuses_a_bad_number_of_steps(steps):
+    model = get_model('grimm')
+    with pytest.raises((ValueError, TypeError), match='steps'):
+        closed_loop(model, GradientNMPC(model, 1), (5.0, 10.0), steps)
+
+
+def test_closed_loop_of_zero_steps_is_the_initial_state():
+    model = get_model('grimm')
+    traj = closed_loop(model, GradientNMPC(model, 1), (5.0, 10.0), 0)
+    np.testing.assert_array_equal(traj.states, [[5.0, 10.0]])
+    assert traj.inputs.shape == (0, 1) and traj.predicted_error.shape == (0,)
+
+
+def test_errors_are_measured_from_the_goal_and_skipped_ticks_are_booleans():
+    model = get_model('double_chain')
+    goal = np.array([1.0, 0.0, 0.0, 0.0, 0.0])
+    ctrl = GradientNMPC(model, 10, goal=goal, error_tolerance=1e-9)
+    traj = closed_loop(model, ctrl, np.zeros(5), 30)
+    np.testing.assert_allclose(traj.errors(), np.linalg.norm(traj.states - goal, axis=1))
+    assert traj.errors()[0] == 1.0 and traj.errors()[-1] < 1e-9
+    assert traj.skipped.dtype == bool and traj.skipped[-1] and not traj.skipped[0]
+    np.testing.assert_array_equal(traj.goal, goal)
+
+
+def trajectory_with_errors(errors):
+    """Return a Trajectory of a scalar state whose |x - x_d| are ``errors`` (goal 0)."""
+    steps = len(errors) - 1
+    empty = np.zeros(steps)
+    return Trajectory(times=np.arange(steps + 1) * 0.01, states=np.array(errors)[:, None],
+                      inputs=np.zeros((steps, 1)), goal=np.zeros(1), predicted_error=empty,
+                      predicted_error_before=empty, state_error=empty, step_size=empty,
+                      halvings=empty.astype(int), sigma_min=empty, open_loop=empty.astype(bool),
+                      skipped=empty.astype(bool), compute_time=empty)
+
+
+@pytest.mark.parametrize('errors, tolerance, tick', [
+    ([5.0, 2.0, 5e-4, 2e-3, 1e-4, 1e-5], 1e-3, 4),   # re-entering the ball counts from then
+    ([5.0, 2.0, 1e-3, 5e-4, 1e-4], 1e-3, 3),         # |x - x_d| = tolerance is still outside
+    ([5.0, 2.0, 5e-4, 2e-3, 1e-4, 1e-5], None, 4),   # the default tolerance is 1e-3
+    ([5e-4, 1e-4], 1e-3, 0),                         # inside from the start
+    ([5.0, 2.0, 1.5], 1e-3, None),                   # never converged
+    ([5.0, 2.0, 1.5], 3.0, 1),
+])
+def test_converged_tick_is_the_first_tick_from_which_the_error_stays_inside(errors, tolerance,
+                                                                            tick):
+    traj = trajectory_with_errors(errors)
+    found = traj.converged_tick() if tolerance is None else traj.converged_tick(tolerance)
+    assert found == tick

@@ -2,7 +2,8 @@
 
 import textwrap
 
-from gradnmpc_ros import get_model, model_names, ModelError
+from gradnmpc_ros import (closed_loop, get_model, GradientNMPC, model_names, ModelError, Plant,
+                          register_model)
 import numpy as np
 import pytest
 
@@ -51,6 +52,73 @@ def user_module(tmp_path, monkeypatch):
             model = Integrator()
             model.ts = ts
             return model
+
+        class Disc:
+            """A point on the unit disc, with its continuous form, labels and goal."""
+            state_dim = 2
+            input_dim = 2
+            input_labels = ('vx', 'vy')
+            equilibrium_input = (0.0, 0.0)
+            default_goal = (0.5, 0.0)
+            def continuous(self, x, u):
+                return np.asarray(u, dtype=float)
+            def f(self, x, u):
+                return x + 0.01 * np.asarray(u)
+            def in_domain(self, x):
+                return bool(x @ x <= 1.0)
+
+        class GivenJacobians:
+            """Jacobians the adapter must use as given (not finite differences of f)."""
+            state_dim = 1
+            input_dim = 1
+            def f(self, x, u):
+                return x + u
+            def jacobians(self, x, u):
+                return np.array([[2.0]]), np.array([[3.0]])
+
+        class BadJacobians:
+            state_dim = 2
+            input_dim = 1
+            def f(self, x, u):
+                return x
+            def jacobians(self, x, u):
+                return np.eye(3), np.zeros((2, 1))
+
+        class Factories:
+            @staticmethod
+            def integrator():
+                return Integrator()
+
+        class OnlyN:
+            n = 2
+            def f(self, x, u):
+                return x
+
+        class BadDims:
+            n = 'two'
+            m = 1
+            def f(self, x, u):
+                return x
+
+        class ZeroDims:
+            n = 0
+            m = 1
+            def f(self, x, u):
+                return x
+
+        class BadLabels:
+            n = 2
+            m = 1
+            state_labels = ('a', 'b', 'c')
+            def f(self, x, u):
+                return x
+
+        class BadGoal:
+            n = 2
+            m = 1
+            default_goal = (0.0, 0.0, 0.0)
+            def f(self, x, u):
+                return x
     '''))
     monkeypatch.syspath_prepend(str(tmp_path))
     return 'usermodels'
@@ -92,7 +160,13 @@ def test_user_model_without_jacobians_falls_back_to_finite_differences(user_modu
     ('NotFinite', "model 'usermodels:NotFinite': f returned non-finite"),
     ('missing', 'has no attribute missing'),
     ('np', 'module object is not callable'),
-    ('NoF', 'must give f'),
+    ('NoF', 'must give f.*got NoF'),
+    ('OnlyN', 'must give f'),
+    ('BadDims', r"dimensions must be integers \(got n='two', m=1\)"),
+    ('ZeroDims', r'dimensions must be positive \(got n=0, m=1\)'),
+    ('BadLabels', '3 state labels and 1 input labels for n=2, m=1'),
+    ('BadGoal', r'default_goal returned shape \(3,\), expected \(2,\)'),
+    ('BadJacobians', r'jacobians returned shape \(3, 3\), expected \(2, 2\)'),
 ])
 def test_bad_user_models_fail_with_an_error_naming_them(user_module, factory, match):
     with pytest.raises(ModelError, match=match):
@@ -111,3 +185,52 @@ def test_bad_import_strings(user_module, spec, match):
 
 def test_model_error_is_a_value_error():
     assert issubclass(ModelError, ValueError)
+
+
+def test_user_model_defaults(user_module):
+    model = get_model(f'{user_module}:Pendulumish')
+    assert model.ts == 0.01 and model.state_labels == ('x1', 'x2')
+    assert model.input_labels == ('u1',) and not model.has_continuous
+    np.testing.assert_array_equal(model.default_goal, [0.0, 0.0])
+    np.testing.assert_array_equal(model.equilibrium_input, [0.0])
+    assert model.in_domain([1e6, -1e6]) and not model.in_domain([np.nan, 0.0])
+    with pytest.raises(NotImplementedError, match='usermodels:Pendulumish'):
+        model.continuous([0.0, 0.0], [0.0])
+
+
+def test_user_model_with_continuous_form_labels_goal_and_domain(user_module):
+    model = get_model(f'{user_module}:Disc')
+    assert model.has_continuous and model.input_labels == ('vx', 'vy')
+    np.testing.assert_array_equal(model.continuous([0.1, 0.2], [1.0, -1.0]), [1.0, -1.0])
+    np.testing.assert_array_equal(model.default_goal, [0.5, 0.0])
+    assert model.in_domain([0.6, 0.8]) and not model.in_domain([0.8, 0.8])
+    with pytest.raises(ValueError, match='outside the domain'):
+        GradientNMPC(model, 5, goal=[0.9, 0.9])
+    plant = Plant(model, [0.0, 0.0], integrator='rk4', substeps=2)
+    np.testing.assert_allclose(plant.step([1.0, 2.0]), [0.01, 0.02], rtol=1e-12)
+    ctrl = GradientNMPC(model, 5)
+    traj = closed_loop(model, ctrl, [0.0, 0.0], 10)
+    np.testing.assert_allclose(traj.states[-1], [0.5, 0.0], atol=1e-9)
+
+
+def test_user_jacobians_are_used_as_given_and_broadcast(user_module):
+    model = get_model(f'{user_module}:GivenJacobians')
+    jac_a, jac_b = model.jacobians(np.zeros((4, 1)), np.zeros(1))
+    np.testing.assert_array_equal(jac_a, np.full((4, 1, 1), 2.0))
+    np.testing.assert_array_equal(jac_b, np.full((4, 1, 1), 3.0))
+    np.testing.assert_array_equal(model.f(np.arange(3.0)[:, None], [1.0]), [[1.0], [2.0], [3.0]])
+    np.testing.assert_array_equal(model.f([1.0], np.arange(3.0)[:, None]), [[1.0], [2.0], [3.0]])
+    assert model.f(np.zeros((0, 1)), np.zeros((0, 1))).shape == (0, 1)
+
+
+def test_a_factory_may_be_a_nested_attribute(user_module):
+    model = get_model(f'{user_module}:Factories.integrator')
+    assert (model.state_dim, model.input_dim) == (2, 2)
+
+
+def test_a_registered_factory_is_found_by_name(monkeypatch):
+    from gradnmpc_ros.core import models
+    monkeypatch.setattr(models, '_REGISTRY', dict(models._REGISTRY))
+    register_model('slow_unicycle', lambda ts=0.5: get_model('unicycle', ts=ts))
+    assert 'slow_unicycle' in model_names()
+    assert get_model('slow_unicycle').ts == 0.5

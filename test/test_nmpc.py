@@ -1,6 +1,7 @@
 """Algorithm 1: sensitivity matrix, update (12), Armijo rule, shift, settings and bad input."""
 
-from gradnmpc_ros import get_model, GradientNMPC, PAPER_EXAMPLES, sensitivity_matrix
+from gradnmpc_ros import (closed_loop, get_model, GradientNMPC, PAPER_EXAMPLES, Saturation,
+                          sensitivity_matrix, UserModel)
 from gradnmpc_ros.core.models import Model
 import numpy as np
 import pytest
@@ -136,6 +137,7 @@ def test_reset_restarts_the_seeded_sequence():
     first = ctrl.step([0.0, 5.0, 0.0])
     ctrl.step([0.1, 5.0, 0.0])
     ctrl.reset()
+    assert ctrl.last is None and ctrl.predicted_states is None and ctrl.plan is None
     np.testing.assert_array_equal(ctrl.step([0.0, 5.0, 0.0]), first)
 
 
@@ -259,3 +261,191 @@ def test_diagnostics_are_plain_python_numbers():
                      'state_error': float, 'step_size': float, 'halvings': int,
                      'sigma_min': float, 'open_loop': bool, 'skipped': bool,
                      'compute_time': float}
+
+
+# -- the refinements of step 1 against independent formulas -------------------------------------
+
+def linear_sensitivity(horizon):
+    """D = [A^{M-1} B | ... | A B | B] of the Linear model by matrix powers, not by eq. (13)."""
+    power = np.linalg.matrix_power
+    return np.hstack([power(Linear.A, horizon - 1 - i) @ Linear.B for i in range(horizon)])
+
+
+def refined_sequence(ctrl, u_now):
+    """v_{k,M} of the tick just run: u_k = its first block, the plan holds the rest (9)."""
+    return np.vstack([u_now, ctrl.plan[:-1]])
+
+
+def expected_linear_step(refinement, jac, error, lm_damping):
+    """Delta u of each refinement from its textbook formula (no code of nmpc.py)."""
+    if refinement == 'newton':
+        return -np.linalg.pinv(jac) @ error           # minimum-norm solution of (12)
+    gradient = jac.T @ error
+    if refinement == 'steepest_descent':
+        # exact line minimum of |e - s D g| over s: the Cauchy step
+        scale = (error @ (jac @ gradient)) / np.sum((jac @ gradient) ** 2)
+        return -scale * gradient
+    damping = lm_damping * np.linalg.svd(jac, compute_uv=False)[0] ** 2
+    # argmin |e + D du|^2 + mu |du|^2, solved in input space
+    return -np.linalg.solve(jac.T @ jac + damping * np.eye(jac.shape[1]), gradient)
+
+
+@pytest.mark.parametrize('refinement', ['newton', 'steepest_descent', 'levenberg_marquardt'])
+def test_each_refinement_takes_its_own_step_on_a_linear_system(refinement):
+    horizon, x0 = 6, np.array([1.0, -2.0, 0.5])
+    ctrl = GradientNMPC(Linear(), horizon, refinement=refinement, lm_damping=0.3)
+    jac = linear_sensitivity(horizon)
+    error = np.linalg.matrix_power(Linear.A, horizon) @ x0   # zero inputs, x_d = 0
+    step = expected_linear_step(refinement, jac, error, 0.3)
+    u_now = ctrl.step(x0)
+    assert ctrl.last.step_size == 1.0 and ctrl.last.halvings == 0
+    np.testing.assert_allclose(refined_sequence(ctrl, u_now).ravel(), step, rtol=1e-9,
+                               atol=1e-12)
+    assert ctrl.last.predicted_error_before == pytest.approx(np.linalg.norm(error), rel=1e-12)
+    assert ctrl.last.predicted_error == pytest.approx(np.linalg.norm(error + jac @ step),
+                                                      rel=1e-7, abs=1e-12)
+
+
+def fd_sensitivity(model, x, sequence, sat=None, h=1e-6):
+    """D = d phi_M / d v by central differences of the rollout (v = sequence, u = s(v))."""
+    inputs = (lambda v: v) if sat is None else sat
+    flat = sequence.ravel()
+    columns = []
+    for i in range(flat.size):
+        step = np.zeros_like(flat)
+        step[i] = h
+        plus = model.rollout(x, inputs((flat + step).reshape(sequence.shape)))[-1]
+        minus = model.rollout(x, inputs((flat - step).reshape(sequence.shape)))[-1]
+        columns.append((plus - minus) / (2 * h))
+    return np.stack(columns, axis=1)
+
+
+def second_tick(name, horizon, refinement='newton', u_max=None, **kwargs):
+    """
+    Run two ticks; return (model, x1, v0, v1, ctrl) with v0 the sequence tick 2 started from.
+
+    The first tick only makes a generic, non-zero sequence; everything is read through the
+    public plan (physical inputs, mapped back to the planning variable v when bounded).
+    """
+    model = get_model(name)
+    example = PAPER_EXAMPLES[name]
+    ctrl = GradientNMPC(model, horizon, u_max=u_max, refinement=refinement,
+                        initial_sequence='random', seed=4, **kwargs)
+    x0 = np.asarray(example.x0, dtype=float)
+    x1 = model.f(x0, ctrl.step(x0))
+    sat = None if u_max is None else Saturation(u_max, model.input_dim)
+    to_v = (lambda u: u) if sat is None else sat.inverse
+    v0 = to_v(ctrl.plan)
+    u1 = ctrl.step(x1)
+    v1 = to_v(refined_sequence(ctrl, u1))
+    return model, x1, v0, v1, ctrl, sat
+
+
+@pytest.mark.parametrize('refinement', ['newton', 'steepest_descent', 'levenberg_marquardt'])
+@pytest.mark.parametrize('u_max', [None, [20.0, 15.0]])
+def test_the_step_direction_matches_finite_differences_on_the_unicycle(refinement, u_max):
+    model, x1, v0, v1, ctrl, sat = second_tick('unicycle', 5, refinement, u_max,
+                                               lm_damping=0.05)
+    jac = fd_sensitivity(model, x1, v0, sat)
+    error = model.rollout(x1, v0 if sat is None else sat(v0))[-1]
+    expected = expected_linear_step(refinement, jac, error, 0.05)
+    h = ctrl.last.step_size
+    assert h >= 0.125
+    np.testing.assert_allclose((v1 - v0).ravel() / h, expected, rtol=1e-4,
+                               atol=1e-5 * np.abs(expected).max())
+
+
+@pytest.mark.parametrize('name, horizon', [('unicycle', 5), ('double_chain', 4),
+                                           ('satellite', 3), ('grimm', 4)])
+@pytest.mark.parametrize('refinement', ['newton', 'steepest_descent', 'levenberg_marquardt'])
+def test_sigma_min_is_the_smallest_singular_value_of_d(name, horizon, refinement):
+    model, x1, v0, _, ctrl, sat = second_tick(name, horizon, refinement)
+    assert model.state_dim <= model.input_dim * horizon
+    singular = np.linalg.svd(fd_sensitivity(model, x1, v0), compute_uv=False)
+    assert singular[-1] < 0.9 * singular[0]
+    assert ctrl.last.sigma_min == pytest.approx(singular[-1], rel=1e-5)
+
+
+def test_sigma_min_of_a_bounded_plan_includes_the_saturation_slope():
+    model, x1, v0, _, ctrl, sat = second_tick('satellite', 3, u_max=[0.5, 0.5])
+    singular = np.linalg.svd(fd_sensitivity(model, x1, v0, sat), compute_uv=False)
+    unbounded = np.linalg.svd(fd_sensitivity(model, x1, sat(v0)), compute_uv=False)
+    assert abs(singular[-1] - unbounded[-1]) > 1e-3 * unbounded[-1]
+    assert ctrl.last.sigma_min == pytest.approx(singular[-1], rel=1e-5)
+
+
+# -- the random initial sequence u_d + a n_j, a = initial_scale |x0 - x_d| ------------------------
+
+def initial_sequence(x0, goal=None, initial_scale=0.1, seed=7, horizon=10):
+    """u_{0,M} as applied: a huge error_tolerance skips the search, so v = u_{0,M}."""
+    ctrl = GradientNMPC(get_model('unicycle'), horizon, goal=goal, initial_sequence='random',
+                        seed=seed, initial_scale=initial_scale, error_tolerance=1e12)
+    u_now = ctrl.step(x0)
+    assert ctrl.last.skipped
+    return refined_sequence(ctrl, u_now)
+
+
+def test_random_initial_sequence_scales_with_the_distance_to_the_goal():
+    base = initial_sequence([0.0, 5.0, 0.0])
+    np.testing.assert_allclose(initial_sequence([0.0, 10.0, 0.0]), 2.0 * base, rtol=1e-12)
+    np.testing.assert_allclose(initial_sequence([3.0, 4.0, 0.0]), base, rtol=1e-12)
+    # the distance to x_d, not to the origin
+    np.testing.assert_allclose(initial_sequence([1.0, 7.0, 0.5], goal=[1.0, 2.0, 0.5]), base,
+                               rtol=1e-12)
+    np.testing.assert_allclose(initial_sequence([0.0, 5.0, 0.0], initial_scale=0.3),
+                               3.0 * base, rtol=1e-12)
+    assert not np.any(initial_sequence([0.0, 5.0, 0.0], initial_scale=0.0))
+
+
+def test_random_initial_sequence_fills_the_ball_of_radius_a():
+    a = 0.1 * 5.0
+    radii = np.linalg.norm(initial_sequence([0.0, 5.0, 0.0], horizon=200), axis=1) / a
+    assert radii.max() <= 1.0 and radii.max() > 0.95 and radii.min() < 0.05
+    assert 0.4 < radii.mean() < 0.6          # |n_j| uniform on [0, 1]
+
+
+# -- user models (the non-batched line search) --------------------------------------------------
+
+class PointwiseSatellite:
+    """The satellite as a user would write it: one state at a time, no batching."""
+
+    state_dim, input_dim = 3, 2
+
+    def __init__(self):
+        self._model = get_model('satellite')
+
+    def f(self, x, u):
+        return self._model.f(x, u)
+
+    def jacobians(self, x, u):
+        return self._model.jacobians(x, u)
+
+    def in_domain(self, x):
+        return self._model.in_domain(x)
+
+
+def test_a_user_model_halves_like_the_built_in_one():
+    user = UserModel(PointwiseSatellite(), 'pointwise_satellite')
+    assert not user.batched
+    results = []
+    for model in (get_model('satellite'), user):
+        ctrl = GradientNMPC(model, horizon=2, h0=64.0)
+        u = ctrl.step([0.1, 0.1, 0.707])
+        results.append((u, ctrl.plan, ctrl.last))
+    (u_builtin, plan_builtin, last_builtin), (u_user, plan_user, last_user) = results
+    assert last_user.halvings == last_builtin.halvings >= 2
+    assert last_user.step_size == last_builtin.step_size
+    np.testing.assert_allclose(u_user, u_builtin, rtol=1e-12)
+    np.testing.assert_allclose(plan_user, plan_builtin, rtol=1e-12, atol=1e-15)
+
+
+def test_a_user_model_closes_the_loop_like_the_built_in_one():
+    user = UserModel(PointwiseSatellite(), 'pointwise_satellite')
+    builtin = get_model('satellite')
+    x0 = PAPER_EXAMPLES['satellite'].x0
+    runs = [closed_loop(model, GradientNMPC(model, 10, h0=4.0, backend='numpy'), x0, 60)
+            for model in (builtin, user)]
+    assert runs[1].halvings.sum() > 0
+    np.testing.assert_allclose(runs[1].states, runs[0].states, rtol=1e-9, atol=1e-12)
+    np.testing.assert_array_equal(runs[1].halvings, runs[0].halvings)
+    assert runs[1].errors()[-1] < 1e-9

@@ -120,3 +120,62 @@ def test_check_state_says_what_is_wrong(bad, match):
 def test_sampling_period_must_be_positive(ts):
     with pytest.raises(ValueError, match='ts must be a positive'):
         get_model('unicycle', ts=ts)
+
+
+@pytest.mark.parametrize('name', NAMES)
+def test_one_state_broadcasts_against_many_inputs_and_back(name):
+    model = get_model(name)
+    states, inputs = random_points(model, np.random.default_rng(6), 5)
+    for jac_a, jac_b, k in [(*model.jacobians(states[0], inputs), None),
+                            (*model.jacobians(states, inputs[0]), 'x')]:
+        assert jac_a.shape == (5, model.state_dim, model.state_dim)
+        assert jac_b.shape == (5, model.state_dim, model.input_dim)
+        for j in range(5):
+            x, u = (states[0], inputs[j]) if k is None else (states[j], inputs[0])
+            single_a, single_b = model.jacobians(x, u)
+            np.testing.assert_array_equal(jac_a[j], single_a)
+            np.testing.assert_array_equal(jac_b[j], single_b)
+    np.testing.assert_array_equal(model.f(states[0], inputs)[3], model.f(states[0], inputs[3]))
+    np.testing.assert_array_equal(model.f(states, inputs[0])[3], model.f(states[3], inputs[0]))
+
+
+@pytest.mark.parametrize('name', ['unicycle', 'double_chain', 'satellite'])
+def test_continuous_form_batches_and_its_jacobians_match_differences(name):
+    model = get_model(name)
+    states, inputs = random_points(model, np.random.default_rng(7), 6)
+    batched = model.continuous(states, inputs)
+    assert batched.shape == (6, model.state_dim)
+    jx, ju = model.continuous_jacobians(states, inputs)
+    for k in range(6):
+        np.testing.assert_array_equal(batched[k], model.continuous(states[k], inputs[k]))
+        fd_x, fd_u = central_difference_jacobians(model.continuous, states[k], inputs[k])
+        np.testing.assert_allclose(jx[k], fd_x, rtol=1e-6, atol=1e-8)
+        np.testing.assert_allclose(ju[k], fd_u, rtol=1e-6, atol=1e-8)
+
+
+def test_satellite_domain_includes_its_boundary_where_the_jacobians_stay_finite():
+    model = get_model('satellite')
+    assert model.in_domain([1.0, 0.0, 0.0]) and model.in_domain([0.0, 0.6, 0.8])
+    assert not model.in_domain([0.0, 0.6, 0.81]) and not model.in_domain([np.nan, 0.0, 0.0])
+    jac_a, jac_b = model.jacobians([0.0, 0.6, 0.8], [0.5, -0.3])
+    assert np.all(np.isfinite(jac_a)) and np.all(np.isfinite(jac_b))
+
+
+def test_grimm_jacobians_near_and_at_the_origin():
+    model = get_model('grimm')
+    for x in ([0.3, -0.2], [0.03, 0.04], [0.0, 0.5]):
+        jac_a, jac_b = model.jacobians(x, [0.4])
+        fd_a, fd_b = central_difference_jacobians(model.f, x, [0.4])
+        np.testing.assert_allclose(jac_a, fd_a, rtol=1e-6, atol=1e-8)
+        np.testing.assert_allclose(jac_b, fd_b, rtol=1e-6, atol=1e-8)
+    jac_a, jac_b = model.jacobians([0.0, 0.0], [0.3])
+    # the square root's gradient row is taken as zero at the origin (the docstring's choice)
+    np.testing.assert_array_equal(jac_a, [[0.7, 0.0], [0.0, 0.0]])
+    np.testing.assert_array_equal(jac_b, [[0.0], [0.0]])
+    with pytest.raises(NotImplementedError, match='grimm'):
+        model.continuous_jacobians([1.0, 1.0], [0.0])
+
+
+def test_models_describe_themselves():
+    assert repr(get_model('double_chain', ts=0.05)) == \
+        "<DoubleChain 'double_chain' n=5 m=3 ts=0.05>"

@@ -16,8 +16,17 @@ def make_watchdog(timeout=0.5):
 
 
 def test_no_state_yet_holds_with_the_reason():
-    state, reason = make_watchdog().decide(now=10.0)
-    assert state is None and 'no state' in reason
+    dog = make_watchdog()
+    state, reason = dog.decide(now=10.0)
+    assert state is None and reason == 'no state received yet'
+    assert dog.age(now=10.0) is None
+
+
+def test_the_staleness_rule_is_off_unless_a_timeout_is_given():
+    dog = StateWatchdog(UNICYCLE.check_state)
+    assert dog.timeout == 0.0
+    dog.offer([0.0, 5.0, 0.0], now=1.0)
+    assert dog.decide(now=1e6)[0] is not None and dog.age(now=11.0) == 10.0
 
 
 def test_a_fresh_good_state_is_acted_on():
@@ -79,7 +88,7 @@ def test_disabled_holds_whatever_the_state():
     dog.offer([0.0, 5.0, 0.0], now=1.0)
     dog.enabled = False
     state, reason = dog.decide(now=1.0)
-    assert state is None and 'disabled' in reason
+    assert state is None and reason == 'disabled through ~/enable'
     dog.enabled = True
     assert dog.decide(now=1.0)[0] is not None
 
@@ -88,3 +97,13 @@ def test_a_negative_or_nan_timeout_is_refused():
     for value in (-1.0, math.nan):
         with pytest.raises(ValueError, match='timeout'):
             make_watchdog(timeout=value)
+
+
+def test_a_sample_that_could_not_be_read_holds_like_a_malformed_one():
+    dog = make_watchdog()
+    dog.offer([0.0, 5.0, 0.0], now=1.0)
+    problem = dog.reject("names ['a', 'b', 'c'] are not x, y, theta")
+    assert problem == "dropped a malformed state: names ['a', 'b', 'c'] are not x, y, theta"
+    assert dog.decide(now=1.0) == (None, problem)
+    dog.offer([0.0, 4.0, 0.0], now=1.1)
+    assert np.array_equal(dog.decide(now=1.1)[0], [0.0, 4.0, 0.0])
