@@ -6,6 +6,8 @@ import pytest
 
 
 def run(name, u_max=None, steps=300, horizon=None, x0=None, noise=0.0, seed=0, **kwargs):
+    """Run a paper example with the paper's Algorithm 1 as printed (no re-seeding)."""
+    kwargs.setdefault('reseed', 'off')
     example = PAPER_EXAMPLES[name]
     model = get_model(name)
     ctrl = GradientNMPC(model, horizon or example.horizon, u_max=u_max,

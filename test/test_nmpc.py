@@ -258,4 +258,4 @@ def test_diagnostics_are_plain_python_numbers():
     assert kinds == {'predicted_error_before': float, 'predicted_error': float,
                      'state_error': float, 'step_size': float, 'halvings': int,
                      'sigma_min': float, 'open_loop': bool, 'skipped': bool,
-                     'compute_time': float}
+                     'compute_time': float, 'reseeded': str, 'delay_steps': int}

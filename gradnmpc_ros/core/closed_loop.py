@@ -125,6 +125,11 @@ class Trajectory:
         ndarray, shape (steps,), float; see :class:`~gradnmpc_ros.core.nmpc.TickDiagnostics`.
     halvings : ndarray, shape (steps,), int
     open_loop, skipped : ndarray, shape (steps,), bool
+    reseeded : ndarray, shape (steps,), str
+        Why the plan was re-seeded at tick k ('' when it was not).
+    commands : ndarray, shape (steps, m)
+        The controller's output at tick k; equal to ``inputs`` without actuation delay, else
+        ``inputs[k + delay] == commands[k]`` (the plant applies u_d before the first arrives).
 
     """
 
@@ -141,6 +146,8 @@ class Trajectory:
     open_loop: np.ndarray
     skipped: np.ndarray
     compute_time: np.ndarray
+    reseeded: np.ndarray = None
+    commands: np.ndarray = None
 
     def errors(self):
         """|x_k - x_d| for every state, shape (steps + 1,)."""
@@ -160,13 +167,18 @@ _TICK_FIELDS = ('predicted_error', 'predicted_error_before', 'state_error', 'ste
 
 
 def closed_loop(model, controller, x0, steps, process_noise=0.0, seed=0, integrator='euler',
-                substeps=1):
+                substeps=1, delay=0, compensate=True):
     """
     Run the plant and the controller together for ``steps`` ticks.
 
     Tick k reads x_k, computes u_k = controller.step(x_k) and applies it:
     x_{k+1} = plant(x_k, u_k) (+ noise). Deterministic for a seed (the noise's; the controller's
     random initial sequence has its own seed).
+
+    With an actuation ``delay`` of d ticks the command of tick k acts at step k + d (u_d
+    before the first one arrives), as when a command reaches the plant late. With
+    ``compensate`` the controller is told the d commands still in flight
+    (``controller.step(x_k, pending)``), so it plans from the state its command will act on.
 
     Parameters
     ----------
@@ -184,6 +196,10 @@ def closed_loop(model, controller, x0, steps, process_noise=0.0, seed=0, integra
         Seed of the process noise.
     integrator, substeps :
         See :class:`Plant`.
+    delay : int
+        Actuation delay d in ticks (0: the command acts at once).
+    compensate : bool
+        Pass the commands in flight to the controller (ignored for d = 0).
 
     Returns
     -------
@@ -193,18 +209,26 @@ def closed_loop(model, controller, x0, steps, process_noise=0.0, seed=0, integra
     if isinstance(steps, bool) or int(steps) != steps or steps < 0:
         raise ValueError(f'steps must be an integer >= 0 (got {steps!r})')
     steps = int(steps)
+    if isinstance(delay, bool) or int(delay) != delay or delay < 0:
+        raise ValueError(f'delay must be an integer >= 0 (got {delay!r})')
+    delay = int(delay)
     plant = Plant(model, x0, integrator, substeps, process_noise, seed)
     states = np.empty((steps + 1, model.state_dim))
     inputs = np.empty((steps, model.input_dim))
-    ticks = {name: [] for name in _TICK_FIELDS}
+    commands = np.empty((steps, model.input_dim))
+    in_flight = [np.array(model.equilibrium_input, dtype=float)] * delay
+    ticks = {name: [] for name in _TICK_FIELDS + ('reseeded',)}
     states[0] = plant.state
     for k in range(steps):
-        inputs[k] = controller.step(states[k])
-        for name in _TICK_FIELDS:
+        pending = np.array(in_flight) if delay and compensate else None
+        commands[k] = controller.step(states[k], pending)
+        for name in ticks:
             ticks[name].append(getattr(controller.last, name))
+        in_flight.append(commands[k])
+        inputs[k] = in_flight.pop(0)
         states[k + 1] = plant.step(inputs[k])
-    kinds = {'halvings': int, 'open_loop': bool, 'skipped': bool}
+    kinds = {'halvings': int, 'open_loop': bool, 'skipped': bool, 'reseeded': str}
     arrays = {name: np.array(values, dtype=kinds.get(name, float)).reshape(steps)
               for name, values in ticks.items()}
     return Trajectory(times=np.arange(steps + 1) * model.ts, states=states, inputs=inputs,
-                      goal=controller.goal, **arrays)
+                      goal=controller.goal, commands=commands, **arrays)

@@ -12,10 +12,21 @@ Each tick, from the measured state x_k and the M-step-ahead input sequence u_{k,
 4. apply the first block u_k = Lambda v_{k,M} (8);
 5. shift, u_{k+1,M} = Gamma v_{k,M} + Phi u~_k (9), with u~_k = u_d.
 
+Two additions keep a robot's controller alive after its first parking (both documented in
+:class:`GradientNMPC`, both off with ``reseed='off'`` and no ``pending``, the paper-exact rule):
+
+* re-seeding: a plan that has decayed to u_d (the singular control the paper warns about) while
+  the state error is large is replaced by u_d + a n_j, the random sequence of the remark after
+  Theorem 1, and a tick whose search fails on such a plan is run again from the new one;
+* actuation delay: the inputs already sent that will act before this tick's input does
+  (``pending``) are applied to the measured state through the model first, so the plan starts
+  from the state it will really act on.
+
 With an input bound the sequence lives in the unbounded variable v of the transform (28) and the
 plant sees s(v) (see :mod:`gradnmpc_ros.core.saturation`).
 """
 
+import copy
 import math
 import time
 from typing import NamedTuple
@@ -25,11 +36,16 @@ import numpy as np
 from . import kernels
 from .saturation import Saturation
 
-__all__ = ['BACKENDS', 'GradientNMPC', 'REFINEMENTS', 'TickDiagnostics', 'sensitivity_matrix']
+__all__ = ['BACKENDS', 'GradientNMPC', 'MAGNITUDE_LIMIT', 'REFINEMENTS', 'RESEEDS',
+           'TickDiagnostics', 'sensitivity_matrix']
 
 REFINEMENTS = ('newton', 'steepest_descent', 'levenberg_marquardt')
 INITIAL_SEQUENCES = ('zeros', 'random')
 BACKENDS = ('auto', 'numpy', 'numba')
+RESEEDS = ('auto', 'off')
+# Largest |value| accepted for a goal component or an input bound: beyond it the squares in
+# D_k D_k^T and |e|^2 leave double precision (1e308), and no robot's units need more.
+MAGNITUDE_LIMIT = 1e12
 
 
 class TickDiagnostics(NamedTuple):
@@ -56,6 +72,12 @@ class TickDiagnostics(NamedTuple):
         True when |e_{k,M}| was at or below ``error_tolerance`` and the search was not run.
     compute_time : float
         Wall time of the tick in seconds.
+    reseeded : str
+        Why the plan was replaced by a fresh random sequence this tick ('' when it was not):
+        ``'spent plan'`` (the plan had decayed to u_d while the state error was above
+        ``reseed_threshold``) or ``'stall'`` (the search failed on such a plan).
+    delay_steps : int
+        d, the number of pending inputs applied to the measured state before planning.
 
     """
 
@@ -68,6 +90,8 @@ class TickDiagnostics(NamedTuple):
     open_loop: bool
     skipped: bool
     compute_time: float
+    reseeded: str = ''
+    delay_steps: int = 0
 
 
 def sensitivity_matrix(jac_a, jac_b):
@@ -160,22 +184,45 @@ class GradientNMPC:
         Where rollouts, Jacobians and D_k are computed: the numpy reference, or the compiled
         kernels of :mod:`~gradnmpc_ros.core.kernels` (built-in models only; same results to
         rounding). 'auto' takes numba when it is installed and the model is built in.
+    reseed : {'auto', 'off'}
+        'off' is the paper's Algorithm 1 as printed. 'auto' (the default) replaces a spent plan
+        by a fresh random one (remark after Theorem 1) before the tick when the state error
+        |x - x_d| exceeds ``reseed_threshold``: when the initial sequence is 'random' and every
+        planned input is within ``reseed_spent`` a of u_d (a = initial_scale |x - x_d|, the
+        fresh start's amplitude), and for any initial sequence when the search then fails on
+        such a plan (the tick is run again from the fresh plan). So a robot pushed, sent a new
+        goal or restarted after it parked starts again as from a fresh start; a plan that is
+        still moving the robot is never touched, so the paper's runs are unchanged.
+    reseed_threshold : float
+        |x - x_d| above which a spent plan is re-seeded.
+    reseed_spent : float
+        Max |u_j - u_d| of a spent plan, as a fraction of the fresh amplitude a.
+
+    The step sizes must satisfy h_min <= h0 (else the search would never run), and goals and
+    input bounds must stay within MAGNITUDE_LIMIT; :meth:`configure` changes several settings
+    at once, checked together.
 
     """
 
     def __init__(self, model, horizon, u_max=None, goal=None, h0=1.0, h_min=1e-6,
                  refinement='newton', initial_sequence='zeros', seed=0, error_tolerance=0.0,
-                 initial_scale=0.1, lm_damping=1e-3, rcond=1e-10, backend='auto'):
+                 initial_scale=0.1, lm_damping=1e-3, rcond=1e-10, backend='auto',
+                 reseed='auto', reseed_threshold=1e-3, reseed_spent=1e-3):
         self.model = model
+        self._expected = None
         self._use_backend(backend)
         self._sat = None
         self._sequence = None
         self._horizon = None
+        self._h0 = self._h_min = None
         self.horizon = horizon
         self.u_max = u_max
         self.goal = goal
         self.h0 = h0
         self.h_min = h_min
+        self.reseed = reseed
+        self.reseed_threshold = reseed_threshold
+        self.reseed_spent = reseed_spent
         self.refinement = refinement
         self.initial_sequence = initial_sequence
         self.error_tolerance = error_tolerance
@@ -186,6 +233,7 @@ class GradientNMPC:
         self._rng = np.random.default_rng(self.seed)
         self.last = None
         self.predicted_states = None
+        self._expected = None
 
     # -- settings, each validated; they take effect at the next step -------------------------
 
@@ -217,9 +265,15 @@ class GradientNMPC:
         if value is not None and np.size(value) == 0:
             value = None
         new = None if value is None else Saturation(value, self.model.input_dim)
+        if new is not None and np.any(new.u_max[np.isfinite(new.u_max)] > MAGNITUDE_LIMIT):
+            raise ValueError(f'u_max must be at most {MAGNITUDE_LIMIT:g} per channel (inf for '
+                             f'no bound; got {new.u_max.tolist()})')
         if self._sequence is not None:
             planned = self._inputs(self._sequence)
-            self._sequence = planned if new is None else new.inverse(planned)
+            converted = planned if new is None else new.inverse(planned)
+            if not np.all(np.isfinite(converted)):
+                raise ValueError(f'u_max {new.u_max.tolist()} cannot represent the current plan')
+            self._sequence = converted
         self._sat = new
         # u~_k of the shift (9) in the planning variable: u_d (alpha_k = 1 for driftless).
         u_d = self.model.equilibrium_input
@@ -235,6 +289,8 @@ class GradientNMPC:
         if value is None or np.size(value) == 0:
             value = self.model.default_goal
         goal = self.model.check_state(value, what='goal')
+        if np.any(np.abs(goal) > MAGNITUDE_LIMIT):
+            raise ValueError(f'goal {goal.tolist()} has a component beyond {MAGNITUDE_LIMIT:g}')
         if not self.model.in_domain(goal):
             raise ValueError(f'goal {goal.tolist()} is outside the domain of model '
                              f"{self.model.name}'")
@@ -247,16 +303,70 @@ class GradientNMPC:
 
     @h0.setter
     def h0(self, value):
-        self._h0 = _positive('h0', value)
+        value = _positive('h0', value)
+        _check_steps(value, self._h_min)
+        self._h0 = value
 
     @property
     def h_min(self):
-        """Smallest Armijo step size tried."""
+        """Smallest Armijo step size tried (at most h0)."""
         return self._h_min
 
     @h_min.setter
     def h_min(self, value):
-        self._h_min = _positive('h_min', value)
+        value = _positive('h_min', value)
+        _check_steps(self._h0, value)
+        self._h_min = value
+
+    @property
+    def reseed(self):
+        """'auto' (re-seed spent plans) or 'off' (the paper's rule as printed)."""
+        return self._reseed
+
+    @reseed.setter
+    def reseed(self, value):
+        if value not in RESEEDS:
+            raise ValueError(f"reseed must be one of {', '.join(RESEEDS)} (got {value!r})")
+        self._reseed = value
+
+    @property
+    def reseed_threshold(self):
+        """|x - x_d| above which a spent plan is re-seeded."""
+        return self._reseed_threshold
+
+    @reseed_threshold.setter
+    def reseed_threshold(self, value):
+        self._reseed_threshold = _non_negative('reseed_threshold', value)
+
+    @property
+    def reseed_spent(self):
+        """Max |u_j - u_d| of a spent plan, relative to the fresh amplitude."""
+        return self._reseed_spent
+
+    @reseed_spent.setter
+    def reseed_spent(self, value):
+        self._reseed_spent = _non_negative('reseed_spent', value)
+
+    def configure(self, **settings):
+        """
+        Change several settings at once, all or none: each is checked on a copy first.
+
+        Settings are the constructor's keyword arguments that have a property (``horizon``,
+        ``u_max``, ``goal``, ``h0``, ``h_min``, ``refinement``, ``error_tolerance``, ...).
+        Raises ValueError naming the first refused value; nothing changes then.
+        """
+        trial = copy.copy(self)
+        trial._sequence = None if self._sequence is None else self._sequence.copy()
+        steps = {name: settings.pop(name) for name in ('h0', 'h_min') if name in settings}
+        if steps:
+            h0, h_min = steps.get('h0', self._h0), steps.get('h_min', self._h_min)
+            trial._h0 = trial._h_min = None
+            trial.h0, trial.h_min = h0, h_min
+        for name, value in settings.items():
+            if not isinstance(getattr(type(self), name, None), property):
+                raise ValueError(f'unknown setting {name!r}')
+            setattr(trial, name, value)
+        self.__dict__.update(trial.__dict__)
 
     @property
     def refinement(self):
@@ -338,10 +448,11 @@ class GradientNMPC:
         self._rng = np.random.default_rng(self.seed)
         self.last = None
         self.predicted_states = None
+        self._expected = None
 
     # -- Algorithm 1 -----------------------------------------------------------------------
 
-    def step(self, x):
+    def step(self, x, pending=None):
         """
         Run one pass of Algorithm 1 from the measured state ``x`` and return u_k, eq. (8).
 
@@ -349,54 +460,115 @@ class GradientNMPC:
         ----------
         x : array_like, shape (n,)
             The measured state x_k.
+        pending : None or array_like, shape (d, m)
+            Inputs already sent that will act on the plant, in order, before the input returned
+            now does (actuation delay). The plan is made from x^ = phi_d(x_k, pending), the
+            state this tick's input will act on; None or d = 0 plans from x_k.
 
         Returns
         -------
         ndarray, shape (m,)
             The input to apply now (within u_max when bounded). Diagnostics in :attr:`last`.
+            Raises ValueError (and keeps the plan) when the state or the pending inputs are
+            invalid or the model predicts a non-finite state.
 
         """
         start = time.perf_counter()
         model = self.model
         x = model.check_state(x)
+        origin, delay = x, 0
+        if pending is not None and np.size(pending):
+            pending = np.asarray(pending, dtype=float).reshape(-1, model.input_dim)
+            if not np.all(np.isfinite(pending)):
+                raise ValueError('pending inputs must be finite')
+            delay = len(pending)
+            origin = np.asarray(self.model.rollout(x, pending)[-1], dtype=float)
+            if not np.all(np.isfinite(origin)):
+                raise ValueError(f"model '{model.name}' predicted a non-finite state from "
+                                 f'{x.tolist()} under the pending inputs')
+        reseeded = ''
         if self._sequence is None:
-            self._sequence = self._initial(x)
-        sequence = self._sequence
-        states = self._rollout(x, self._inputs(sequence))
+            sequence = self._initial(origin)
+        else:
+            sequence = self._sequence
+            if self._initial_sequence == 'random' and self._may_reseed(origin) \
+                    and self._moved(origin) and self._spent(sequence, origin):
+                sequence, reseeded = self._initial(origin, 'random'), 'spent plan'
+        result = self._refine(origin, sequence)
+        if result[0] and not reseeded and self._may_reseed(origin) \
+                and self._spent(sequence, origin):
+            sequence, reseeded = self._initial(origin, 'random'), 'stall'
+            result = self._refine(origin, sequence)
+        open_loop, refined, states, error_norm, refined_norm, step_size, halvings, sigma_min, \
+            skipped = result
+        u_now = self._inputs(refined[0])
+        self._sequence = np.concatenate([refined[1:], self._hold[None, :]])
+        self.predicted_states = states
+        self._expected = (states[1].copy(), self._goal)
+        self.last = TickDiagnostics(
+            predicted_error_before=error_norm, predicted_error=float(refined_norm),
+            state_error=_norm(x - self._goal), step_size=float(step_size),
+            halvings=int(halvings), sigma_min=float(sigma_min), open_loop=open_loop,
+            skipped=skipped, compute_time=time.perf_counter() - start, reseeded=reseeded,
+            delay_steps=delay)
+        return u_now
+
+    def _refine(self, origin, sequence):
+        """Run steps 1-2 of Algorithm 1 from ``origin``: the predicted error, D_k, the search."""
+        states = self._rollout(origin, self._inputs(sequence))
         error = states[-1] - self._goal
         error_norm = _norm(error)
+        if not np.isfinite(error_norm):
+            raise ValueError(f"model '{self.model.name}' predicted a non-finite state from "
+                             f'{origin.tolist()} under the current sequence')
         step_size, halvings, sigma_min = 0.0, 0, math.nan
         refined_norm, refined, skipped = error_norm, sequence, True
-        if not np.isfinite(error_norm):
-            raise ValueError(f"model '{model.name}' predicted a non-finite state from "
-                             f'{x.tolist()} under the current sequence')
         if self._error_tolerance == 0.0 or error_norm > self._error_tolerance:
             skipped = False
             direction, sigma_min = self._direction(states, sequence, error)
-            found = self._line_search(x, sequence, direction, error_norm)
+            found = None
+            if np.all(np.isfinite(direction)):
+                found = self._line_search(origin, sequence, direction, error_norm)
             if found is not None:
                 step_size, halvings, refined, refined_norm, states = found
             else:
                 halvings = self._candidate_count()
-        u_now = self._inputs(refined[0])
-        self._sequence = np.concatenate([refined[1:], self._hold[None, :]])
-        self.predicted_states = states
-        self.last = TickDiagnostics(
-            predicted_error_before=error_norm, predicted_error=float(refined_norm),
-            state_error=_norm(x - self._goal), step_size=float(step_size),
-            halvings=int(halvings), sigma_min=float(sigma_min),
-            open_loop=bool(not skipped and step_size == 0.0), skipped=skipped,
-            compute_time=time.perf_counter() - start)
-        return u_now
+        open_loop = bool(not skipped and step_size == 0.0)
+        return (open_loop, refined, states, error_norm, refined_norm, step_size, halvings,
+                sigma_min, skipped)
+
+    def _may_reseed(self, origin):
+        return self._reseed == 'auto' and _norm(origin - self._goal) > self._reseed_threshold
+
+    def _moved(self, origin):
+        """
+        Tell whether the problem changed since the last tick.
+
+        It did for a new goal, or a state away from the one the last tick predicted by more
+        than half its distance to the goal (a push, a restart, a robot moved while the
+        controller was disabled).
+        """
+        if self._expected is None:
+            return True
+        expected, goal = self._expected
+        if goal is not self._goal:
+            return True
+        return _norm(origin - expected) > 0.5 * _norm(origin - self._goal)
+
+    def _spent(self, sequence, origin):
+        """Whether every planned input is within reseed_spent a of u_d (a: fresh amplitude)."""
+        amplitude = self._initial_scale * _norm(origin - self._goal)
+        deviation = np.max(np.abs(self._inputs(sequence) - self.model.equilibrium_input))
+        return bool(deviation <= self._reseed_spent * amplitude)
 
     def _inputs(self, sequence):
         return sequence if self._sat is None else self._sat(sequence)
 
-    def _initial(self, x):
-        """u_{0,M}: u_d everywhere, or u_d + a n_j (remark after Theorem 1)."""
+    def _initial(self, x, kind=None):
+        """u_{0,M}: u_d everywhere, or u_d + a n_j (remark after Theorem 1); kind overrides."""
         horizon, m = self._horizon, self.model.input_dim
         inputs = np.tile(self.model.equilibrium_input, (horizon, 1))
-        if self._initial_sequence == 'random':
+        if (kind or self._initial_sequence) == 'random':
             directions = self._rng.standard_normal((horizon, m))
             directions /= np.maximum(np.linalg.norm(directions, axis=1, keepdims=True), 1e-300)
             radii = self._rng.uniform(0.0, 1.0, (horizon, 1))
@@ -474,6 +646,12 @@ class GradientNMPC:
 
 def _norm(vector):
     return float(np.sqrt(np.dot(vector, vector)))
+
+
+def _check_steps(h0, h_min):
+    if h0 is not None and h_min is not None and h_min > h0:
+        raise ValueError(f'h_min ({h_min:g}) must not exceed h0 ({h0:g}): the Armijo search '
+                         'would never try a step')
 
 
 def _positive(name, value):
