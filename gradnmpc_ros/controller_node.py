@@ -12,7 +12,7 @@ import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped, Twist, TwistStamped
-from gradnmpc_ros import get_model, GradientNMPC
+from gradnmpc_ros import CommandHistory, get_model, GradientNMPC
 from gradnmpc_ros.core.watchdog import StateWatchdog
 from gradnmpc_ros.ros import conversions, OUTPUT_DEPTH
 from gradnmpc_ros.ros.params import CONTROLLER_PARAMS
@@ -26,7 +26,8 @@ from std_msgs.msg import Bool, Float64, Float64MultiArray
 from std_srvs.srv import SetBool, Trigger
 
 # Applied through the core's setters at the next tick (the others are read-only or node-level).
-CORE_PARAMETERS = ('horizon', 'u_max', 'goal', 'h0', 'h_min', 'error_tolerance', 'refinement')
+CORE_PARAMETERS = ('horizon', 'u_max', 'goal', 'h0', 'h_min', 'error_tolerance', 'refinement',
+                   'reseed', 'reseed_threshold')
 METRICS = ('predicted_error', 'predicted_error_before', 'state_error', 'step_size', 'sigma_min',
            'compute_time')
 ODOM_FRAME = 'odom'
@@ -57,6 +58,8 @@ def _core_settings(values):
         'h_min': float(values['h_min']),
         'refinement': values['refinement'],
         'error_tolerance': float(values['error_tolerance']),
+        'reseed': values['reseed'],
+        'reseed_threshold': float(values['reseed_threshold']),
     }
 
 
@@ -143,6 +146,10 @@ class ControllerNode(Node):
         self._is_unicycle = self._model.name == 'unicycle'
         self._last_yaw = None
         self._answered_key = None
+        self._history = CommandHistory(self._u_d)
+        self._delay_compensation = bool(values['delay_compensation'])
+        self._actuation_delay = float(values['actuation_delay'])
+        self._state_time = None           # when the plant measured the latest state [s]
 
         if self._interface == 'vector':
             self._cmd_pub = self.create_publisher(Float64MultiArray, 'cmd', OUTPUT_DEPTH)
@@ -205,6 +212,10 @@ class ControllerNode(Node):
                 self._sigma_warn = float(param.value)
             elif param.name == 'publish_predicted':
                 self._publish_predicted = bool(param.value)
+            elif param.name == 'delay_compensation':
+                self._delay_compensation = bool(param.value)
+            elif param.name == 'actuation_delay':
+                self._actuation_delay = float(param.value)
 
     def _apply_pending(self):
         """Hand staged parameter changes and a requested reset to the core."""
@@ -215,8 +226,8 @@ class ControllerNode(Node):
         if not self._pending:
             return
         settings = _core_settings({**CONTROLLER_PARAMS.values(self), **self._pending})
+        self._ctrl.configure(**{name: settings[name] for name in self._pending})
         for name in list(self._pending):
-            setattr(self._ctrl, name, settings[name])
             self.get_logger().info(f'{name} is now {self._pending.pop(name)}')
 
     # -- inputs --------------------------------------------------------------------------------
@@ -242,7 +253,7 @@ class ControllerNode(Node):
         except ValueError as error:
             self._watchdog.reject(str(error))
         else:
-            self._watchdog.offer(x, self._now())
+            self._accept_state(x, msg.header.stamp)
         if self._tick_on_state:
             self._tick()
 
@@ -290,10 +301,38 @@ class ControllerNode(Node):
             self._watchdog.reject(str(error))
         else:
             x[2] = unwrap_angle(x[2], self._last_yaw)
-            if self._watchdog.offer(x, self._now()) is None:
+            if self._accept_state(x, msg.header.stamp):
                 self._last_yaw = float(x[2])
         if self._tick_on_state:
             self._tick()
+
+    def _accept_state(self, x, stamp):
+        """
+        Offer a state to the watchdog; keep when the plant measured it (for the delay).
+
+        The header stamp is taken when it is plausible on this node's clock (not ahead of now,
+        not older than a second); otherwise the receipt time stands in for it.
+        """
+        now = self._now()
+        if self._watchdog.offer(x, now) is not None:
+            return False
+        measured = conversions.stamp_to_ns(stamp) * 1e-9
+        self._state_time = measured if now - 1.0 <= measured <= now + 1e-3 else now
+        return True
+
+    def _pending_inputs(self):
+        """
+        List the commands already sent that the plant applies before this tick's.
+
+        The command goes out after this tick's computation: the recent mean tick time stands
+        in for it, plus ``actuation_delay``.
+        """
+        if self._tick_on_state or not self._delay_compensation or self._state_time is None:
+            return None
+        recent = self._stats.recent_times
+        compute = recent[-1] if recent else 0.0
+        return self._history.pending(self._state_time, self._now(), self._ts,
+                                     compute + self._actuation_delay)
 
     def _request_goal(self, goal, source):
         """Set the ``goal`` parameter (so it is validated once and visible to ros2 param)."""
@@ -364,7 +403,7 @@ class ControllerNode(Node):
             self._hold(reason)
             return
         try:
-            u = self._ctrl.step(state)
+            u = self._ctrl.step(state, self._pending_inputs())
         except (ValueError, ArithmeticError, np.linalg.LinAlgError) as error:
             self._hold(f'the controller step failed: {error}')
             return
@@ -391,6 +430,7 @@ class ControllerNode(Node):
 
     def _publish_command(self, u):
         """Publish u on ``cmd`` (vector) or as a twist on ``cmd_vel`` (diff_drive)."""
+        self._history.record(self._now(), u)
         if self._interface == 'vector':
             self._cmd_pub.publish(conversions.to_float64_array(u))
         elif self._cmd_pub.msg_type is Twist:

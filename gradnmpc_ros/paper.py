@@ -13,6 +13,10 @@ draws each pair overlaid with :func:`gradnmpc_ros.logs.plot.plot_runs` into
 ``<output>/convergence.md``: for each run the tick at which the state error stays below the
 tolerance, measured from the log, next to the same number from the offline core
 (:func:`gradnmpc_ros.closed_loop`), which lockstep reproduces.
+
+Every run uses the paper's Algorithm 1 as printed: the controller's ``reseed`` is set to
+``off`` (the shipped configs keep the default ``auto``, which re-seeds a spent plan; it changes
+only the constrained double chain's run here, 13755 -> 13144 ticks).
 """
 
 import argparse
@@ -26,6 +30,7 @@ from gradnmpc_ros.experiment import Config, ConfigError, executable
 from gradnmpc_ros.logs.mcap_io import LogError
 from gradnmpc_ros.logs.plot import convergence_table, plot_runs, PlotError
 import numpy as np
+import yaml
 
 # (figure folder, paper figures, [(config stem, label)])
 EXAMPLES = (
@@ -56,10 +61,21 @@ def offline_tick(config, tolerance, ticks):
         model, ctrl['horizon'], u_max=ctrl['u_max'] or None, goal=ctrl.get('goal') or None,
         h0=ctrl['h0'], h_min=ctrl['h_min'], refinement=ctrl['refinement'],
         initial_sequence=ctrl['initial_sequence'], seed=ctrl['seed'],
-        error_tolerance=ctrl.get('error_tolerance', 0.0))
+        error_tolerance=ctrl.get('error_tolerance', 0.0), reseed='off')
     traj = closed_loop(model, controller, sim['x0'], ticks,
                        process_noise=sim['process_noise'], seed=sim['seed'])
     return traj.converged_tick(tolerance), float(np.abs(traj.inputs).max())
+
+
+def paper_exact(config, runs):
+    """Write a copy of ``config`` into ``runs`` with the controller's ``reseed: off``."""
+    data = yaml.safe_load(config.read_text())
+    for key, section in data.items():
+        if key.endswith('controller'):
+            section.setdefault('ros__parameters', {})['reseed'] = 'off'
+    copy = runs / config.name
+    copy.write_text(yaml.safe_dump(data, sort_keys=False))
+    return copy
 
 
 def run_example(stem, configs, runs, tolerance, log):
@@ -68,7 +84,8 @@ def run_example(stem, configs, runs, tolerance, log):
     if target.exists():
         target.unlink()
     started = time.monotonic()
-    argv = [str(executable('experiment')), str(configs / f'{stem}.yaml'), '--lockstep',
+    argv = [str(executable('experiment')), str(paper_exact(configs / f'{stem}.yaml', runs)),
+            '--lockstep',
             '--tolerance', f'{tolerance:g}', '--output', str(target)]
     result = subprocess.run(argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     log.write(result.stdout)

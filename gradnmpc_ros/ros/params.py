@@ -521,6 +521,22 @@ CONTROLLER_PARAMS = ParamTable('controller', (
           choices=('newton', 'steepest_descent', 'levenberg_marquardt')),
     Param('error_tolerance', 'double', 0.0,
           'predicted error below which the tick skips the refinement; 0 = off', min=0.0),
+    Param('reseed', 'string', 'auto',
+          'auto: a plan that has decayed to u_d (the singular control) while the state is far '
+          'from the goal, after a push, a new goal or a restart, is replaced by a fresh random '
+          'sequence (remark after Theorem 1), and so is one on which the search fails; off: the '
+          "paper's Algorithm 1 as printed (a parked unicycle that is pushed never moves again)",
+          choices=('auto', 'off')),
+    Param('reseed_threshold', 'double', 1e-3,
+          'state error |x - x_d| above which a spent plan is re-seeded', min=0.0),
+    Param('delay_compensation', 'bool', True,
+          'timer ticks: apply the commands already sent that act before this one (from the '
+          "state's stamp, the time now and actuation_delay) to the state through the model, and "
+          'plan from where the command will act; false = plan from the measured state'),
+    Param('actuation_delay', 'double', 0.0,
+          'time from publishing a command to the plant using it [s], beyond this tick (transport, '
+          'motor driver); the next plant step after it is the first to use the command',
+          min=0.0, max=10.0),
     Param('initial_sequence', 'string', 'zeros',
           'initial input sequence u_{0,M}: zeros, or small random values (needed where zero '
           'input is singular, e.g. the unicycle); used at start and after `~/reset`',
