@@ -39,6 +39,12 @@
   <exec_depend>python3-mcap-ros2-support</exec_depend>
   <exec_depend>python3-rosbags</exec_depend>
 
+  <!-- optional, for sweeps (gradnmpc_ros/sweep): progress bar, Dask cluster runs and the IPOPT
+       baseline. python3-casadi has no rosdep key yet: skip it and pip install casadi. -->
+  <exec_depend>python3-tqdm</exec_depend>
+  <exec_depend>python3-distributed</exec_depend>
+  <exec_depend>python3-casadi</exec_depend>
+
   <test_depend>ament_flake8</test_depend>
   <test_depend>ament_pep257</test_depend>
   <test_depend>python3-pytest</test_depend>

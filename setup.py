@@ -17,6 +17,7 @@ ENTRY_POINTS = {
     'replay': 'gradnmpc_ros.logs.replay_node:main',
     'plot': 'gradnmpc_ros.logs.plot:main',
     'paper': 'gradnmpc_ros.paper:main',
+    'sweep': 'gradnmpc_ros.sweep.cli:main',
 }
 
 
@@ -36,6 +37,7 @@ setup(
         ('share/' + PACKAGE, ['package.xml']),
         ('share/' + PACKAGE + '/config', _share('config/*.yaml')),
         ('share/' + PACKAGE + '/launch', _share('launch/*.launch.py')),
+        ('share/' + PACKAGE + '/sweeps', _share('sweeps/*.yaml')),
     ],
     # Only numpy is a pip requirement: rclpy, the message packages, matplotlib, PyYAML and the
     # MCAP libraries come from ROS / rosdep (package.xml), or in a venv from scripts/bootstrap.

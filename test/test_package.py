@@ -22,8 +22,10 @@ CONTRACT = {
     'replay': 'gradnmpc_ros.logs.replay_node:main',
     'plot': 'gradnmpc_ros.logs.plot:main',
     'paper': 'gradnmpc_ros.paper:main',
+    'sweep': 'gradnmpc_ros.sweep.cli:main',
 }
-TOOLS = ('experiment', 'plot', 'paper')  # argparse tools: `--help` must work without a ROS graph
+# argparse tools: `--help` must work without a ROS graph
+TOOLS = ('experiment', 'plot', 'paper', 'sweep')
 
 # Top-level modules whose rosdep key differs from the module name (ROS packages: same name).
 ROSDEP_KEYS = {
@@ -34,6 +36,9 @@ ROSDEP_KEYS = {
     'mcap': 'python3-mcap',
     'mcap_ros2': 'python3-mcap-ros2-support',
     'rosbags': 'python3-rosbags',
+    'tqdm': 'python3-tqdm',
+    'distributed': 'python3-distributed',
+    'casadi': 'python3-casadi',
 }
 
 
@@ -141,7 +146,8 @@ def test_ament_index_finds_the_package_like_ros2_run(ros_env):
     assert pathlib.Path(share) == pathlib.Path(prefix) / 'share' / 'gradnmpc_ros'
 
 
-@pytest.mark.parametrize('folder,pattern', [('config', '*.yaml'), ('launch', '*.launch.py')])
+@pytest.mark.parametrize('folder,pattern', [('config', '*.yaml'), ('launch', '*.launch.py'),
+                                            ('sweeps', '*.yaml')])
 def test_config_and_launch_files_are_installed(folder, pattern):
     sources = sorted(p.name for p in (REPO / folder).glob(pattern))
     if not sources:

@@ -1,0 +1,109 @@
+"""
+``sweep``: run a sweep file's cases (locally or on a Dask cluster) and report them.
+
+Run::
+
+    ros2 run gradnmpc_ros sweep run unicycle_horizon_bound -o unicycle.csv   # installed sweeps/
+    ros2 run gradnmpc_ros sweep run my_sweep.yaml --jobs 2                   # or a file
+    ros2 run gradnmpc_ros sweep run my_sweep.yaml --scheduler tcp://host:8786
+    ros2 run gradnmpc_ros sweep report unicycle.csv -o docs/sweeps/unicycle
+
+Running again with the same ``--output`` resumes: the cases already in the CSV are not run again.
+Exit status: 0 every case has a row, 1 some cases were refused or failed, 2 a bad sweep file,
+CSV or option (one line naming it), 130 interrupted (the rows written so far are kept).
+"""
+
+import argparse
+import pathlib
+import sys
+
+from .spec import load_sweep, SweepError
+
+__all__ = ['main', 'sweep_dir']
+
+
+def sweep_dir():
+    """Return the installed sweeps folder (share/gradnmpc_ros/sweeps), else the source one."""
+    try:
+        from ament_index_python.packages import get_package_share_directory
+        installed = pathlib.Path(get_package_share_directory('gradnmpc_ros'), 'sweeps')
+        if installed.is_dir():
+            return installed
+    except (ImportError, LookupError, ValueError):
+        pass
+    return pathlib.Path(__file__).resolve().parents[2] / 'sweeps'
+
+
+def _resolve(name):
+    """Return the sweep file: a path, or the name of a shipped sweep (with or without .yaml)."""
+    path = pathlib.Path(name)
+    if path.exists() or path.parent != pathlib.Path('.'):
+        return path
+    shipped = sweep_dir() / (name if name.endswith('.yaml') else name + '.yaml')
+    return shipped if shipped.exists() else path
+
+
+def build_parser():
+    """Return the command line of ``sweep``."""
+    parser = argparse.ArgumentParser(
+        prog='sweep', description='Sweep horizon, saturation, start, noise and seeds over the '
+        "core's offline closed loop; one CSV row per case; figures and tables. No ROS graph.")
+    sub = parser.add_subparsers(dest='command', required=True)
+    run = sub.add_parser('run', help='run the cases of a sweep file (resumes an existing CSV)')
+    run.add_argument('sweep', help='sweep file (YAML), or the name of a shipped sweep')
+    run.add_argument('-o', '--output', metavar='CSV',
+                     help='results table (default: <sweep name>.csv here)')
+    run.add_argument('-j', '--jobs', type=int, help='local worker processes (default: cores)')
+    run.add_argument('--scheduler', metavar='ADDRESS',
+                     help='run on this Dask distributed scheduler (tcp://host:8786)')
+    run.add_argument('--fresh', action='store_true', help='replace an existing CSV')
+    run.add_argument('--progress', choices=('auto', 'bar', 'plain', 'none'), default='auto',
+                     help='progress display (auto: tqdm if installed, else plain lines)')
+    run.add_argument('--dry-run', action='store_true', help='check the file, print the cases')
+    report = sub.add_parser('report', help='tables and figures from sweep CSVs')
+    report.add_argument('csv', nargs='+', help='results tables (one model; rows are pooled)')
+    report.add_argument('-o', '--output', required=True, metavar='DIR',
+                        help='directory for summary.md and the figures')
+    report.add_argument('--format', choices=('png', 'svg', 'pdf'), default='png')
+    return parser
+
+
+def main(args=None):
+    """Run ``sweep``; see the module docstring for the exit status."""
+    options = build_parser().parse_args(sys.argv[1:] if args is None else args)
+    try:
+        if options.command == 'report':
+            from .figures import report
+            for path in report(options.csv, options.output, options.format):
+                print(path)
+            return 0
+        sweep = load_sweep(_resolve(options.sweep))
+        if options.dry_run:
+            print(f'sweep {sweep.name}: {len(sweep.cases)} cases of model {sweep.model}')
+            for name, values in sweep.axes.items():
+                print(f'  {name}: {len(values)} value(s): {_short(values)}')
+            return 0
+        from .runner import run_sweep
+        output = options.output or f'{sweep.name}.csv'
+        summary = run_sweep(sweep, output, options.jobs, options.scheduler, options.fresh,
+                            options.progress)
+    except SweepError as exc:
+        print(f'sweep: error: {exc}', file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print('sweep: interrupted; the rows written so far are kept (run again to resume)',
+              file=sys.stderr)
+        return 130
+    print(f'sweep {sweep.name}: {summary.ran} cases run in {summary.seconds:.1f} s, '
+          f'{summary.already_done} were done before; {summary.refused} refused, '
+          f'{summary.failed} failed; rows in {output}')
+    return 0 if summary.complete else 1
+
+
+def _short(values, limit=6):
+    text = ', '.join(map(str, values[:limit]))
+    return text + (', ...' if len(values) > limit else '')
+
+
+if __name__ == '__main__':
+    sys.exit(main())
