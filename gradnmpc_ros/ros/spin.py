@@ -2,17 +2,39 @@
 The shared ``main()`` body of the nodes: init, spin until Ctrl-C or SIGTERM, clean shutdown.
 
 rclpy's own SIGINT handler shuts the context down while a callback may still be running, which
-then fails inside the callback ("publisher's context is invalid"); here SIGINT and SIGTERM raise
-KeyboardInterrupt in the spinning thread instead, so the node stops between callbacks. The
-handlers are installed explicitly because a parent process may have left SIGINT ignored.
+then fails inside the callback ("publisher's context is invalid"). Raising KeyboardInterrupt
+from a Python handler is not safe either: it surfaces wherever the interpreter happens to be,
+and inside a finalizer (``Future.__del__``) Python prints "Exception ignored" and swallows it,
+so the node ticks on. Here SIGINT and SIGTERM only set a flag once the node spins; the spin
+loop waits at most ``SPIN_POLL`` seconds at a time, sees the flag and stops between callbacks.
+A signal during start-up (before spinning) or a second signal raises KeyboardInterrupt at once.
+The handlers are installed explicitly because a parent process may have left SIGINT ignored.
 """
 
 import signal
 import sys
 
 import rclpy
-from rclpy.executors import ExternalShutdownException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.signals import SignalHandlerOptions
+
+SPIN_POLL = 0.1  # [s, wall] longest wait in the executor before the stop flag is looked at
+
+
+class _StopFlag:
+    """What the signal handler sets, by phase: 'starting', 'spinning' or 'stopping'."""
+
+    def __init__(self):
+        self.requested = False
+        self.phase = 'starting'
+
+    def handler(self, signum, frame):
+        """Ask the spin loop to stop; while starting, or on a second signal, interrupt now."""
+        if self.phase == 'stopping':
+            return
+        if self.requested or self.phase == 'starting':
+            raise KeyboardInterrupt
+        self.requested = True
 
 
 def run_node(factory, args=None, name='node', config_errors=(ValueError,)):
@@ -32,18 +54,27 @@ def run_node(factory, args=None, name='node', config_errors=(ValueError,)):
 
     """
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    signal.signal(signal.SIGINT, signal.default_int_handler)
-    signal.signal(signal.SIGTERM, signal.default_int_handler)
+    stop = _StopFlag()
+    signal.signal(signal.SIGINT, stop.handler)
+    signal.signal(signal.SIGTERM, stop.handler)
     node = None
+    executor = None
     try:
         node = factory()
-        rclpy.spin(node)
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        stop.phase = 'spinning'
+        while not stop.requested and rclpy.ok():
+            executor.spin_once(timeout_sec=SPIN_POLL)
     except config_errors as error:
         print(f'{name}: bad configuration: {error}', file=sys.stderr)
         return 2
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
+        stop.phase = 'stopping'
+        if executor is not None:
+            executor.shutdown(timeout_sec=1.0)
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
