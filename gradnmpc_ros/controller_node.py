@@ -13,12 +13,14 @@ import time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped, Twist, TwistStamped
 from gradnmpc_ros import get_model, GradientNMPC
-from gradnmpc_ros.core.watchdog import StateWatchdog
+from gradnmpc_ros.core.models import describe_error
+from gradnmpc_ros.core.watchdog import ClockMonitor, DivergenceMonitor, StateWatchdog, Throttle
 from gradnmpc_ros.ros import conversions, OUTPUT_DEPTH
-from gradnmpc_ros.ros.params import CONTROLLER_PARAMS
+from gradnmpc_ros.ros.params import CONTROLLER_PARAMS, SENSIBLE_MAGNITUDE
 from gradnmpc_ros.ros.spin import run_node
 from nav_msgs.msg import Odometry, Path
 import numpy as np
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
@@ -33,6 +35,7 @@ ODOM_FRAME = 'odom'
 BASE_FRAME = 'base_link'
 RECENT_TICKS = 10000  # ticks kept for the compute-time percentile on /diagnostics
 HOLD_LOG_PERIOD = 5.0  # [s, wall] between repeated warnings for the same reason
+CLOCK_CHECK_PERIOD = 0.25  # [s, wall] how often the node clock is looked at (clock_timeout)
 
 
 def unwrap_angle(angle, previous):
@@ -69,6 +72,8 @@ class _TickStats:
         self.halvings = 0
         self.open_loop = 0
         self.held = 0
+        self.failed = 0
+        self.failure = None               # the last failed step's reason, while failing
         self.last = None
         self.max_input = 0.0
         self.recent_times = collections.deque(maxlen=RECENT_TICKS)
@@ -79,10 +84,18 @@ class _TickStats:
         self.window_times = []
         self.window_sigma = math.inf
         self.window_overruns = 0
+        self.window_failed = 0
+
+    def fail(self, reason):
+        """Count a tick whose step raised."""
+        self.failed += 1
+        self.window_failed += 1
+        self.failure = reason
 
     def add(self, diag, tick_time, period, u):
         """Count one tick: core diagnostics, wall time of the whole tick [s], the command."""
         self.ticks += 1
+        self.failure = None
         self.last = diag
         self.max_input = max(self.max_input, float(np.max(np.abs(u))) if len(u) else 0.0)
         self.recent_times.append(float(diag.compute_time))
@@ -117,7 +130,11 @@ class ControllerNode(Node):
     def __init__(self, **kwargs):
         super().__init__('controller', **kwargs)
         values = CONTROLLER_PARAMS.declare(self)
-        self._model = get_model(values['model'], ts=values['ts'])
+        try:
+            self._model = get_model(values['model'], ts=values['ts'])
+        except Exception as error:  # a user import string can fail in any way
+            raise ValueError(f"model: cannot load {values['model']!r}: "
+                             f'{describe_error(error)}') from None
         self._dims = {'n': self._model.state_dim, 'm': self._model.input_dim}
         problem = CONTROLLER_PARAMS.check_values(values, self._dims, self._check_combination)
         if problem is not None:
@@ -137,8 +154,13 @@ class ControllerNode(Node):
         self._publish_predicted = bool(values['publish_predicted'])
         self._pending = {}
         self._reset_requested = False
-        self._hold_reason = None
-        self._hold_logged = -math.inf
+        self._hold_reason = None          # (rule, text) of the hold in force, None when acting
+        self._throttle = Throttle(HOLD_LOG_PERIOD)
+        self._divergence = DivergenceMonitor(values['divergence_time'])
+        self._clock_watch = ClockMonitor(values['clock_timeout'])
+        self._clock_stopped = 0.0         # wall seconds the node clock has stood still
+        self._due = -math.inf             # sim time: a timer tick waiting for its state
+        self._state_time = -math.inf      # latest state: max(stamp, receipt) [s, node clock]
         self._stats = _TickStats()
         self._is_unicycle = self._model.name == 'unicycle'
         self._last_yaw = None
@@ -170,7 +192,9 @@ class ControllerNode(Node):
         self.add_post_set_parameters_callback(self._after_set_parameters)
 
         if not self._tick_on_state:
-            self.create_timer(self._ts, self._tick)
+            self.create_timer(self._ts, self._on_timer)
+            self.create_timer(CLOCK_CHECK_PERIOD, self._watch_clock,
+                              clock=Clock(clock_type=ClockType.STEADY_TIME))
         if values['diagnostics_period'] > 0.0:
             self.create_timer(values['diagnostics_period'], self._publish_diagnostics)
         mode = 'on every state' if self._tick_on_state else f'every {self._ts:g} s'
@@ -192,6 +216,8 @@ class ControllerNode(Node):
             self._build(values)
         except (ValueError, TypeError) as error:
             return str(error)
+        except Exception as error:  # the model's (maybe user) code failed
+            return f'model {self._model.name!r}: {describe_error(error)}'
         return None
 
     def _after_set_parameters(self, parameters):
@@ -203,6 +229,10 @@ class ControllerNode(Node):
                 self._watchdog.timeout = param.value
             elif param.name == 'sigma_min_warn':
                 self._sigma_warn = float(param.value)
+            elif param.name == 'divergence_time':
+                self._divergence.window = param.value
+            elif param.name == 'clock_timeout':
+                self._clock_watch.timeout = param.value
             elif param.name == 'publish_predicted':
                 self._publish_predicted = bool(param.value)
 
@@ -212,9 +242,12 @@ class ControllerNode(Node):
             self._ctrl = self._build(CONTROLLER_PARAMS.values(self))
             self._pending.clear()
             self._reset_requested = False
+            self._divergence.clear()
         if not self._pending:
             return
         settings = _core_settings({**CONTROLLER_PARAMS.values(self), **self._pending})
+        if 'goal' in self._pending:
+            self._divergence.clear()      # the state error jumps with the goal, by design
         for name in list(self._pending):
             setattr(self._ctrl, name, settings[name])
             self.get_logger().info(f'{name} is now {self._pending.pop(name)}')
@@ -228,6 +261,9 @@ class ControllerNode(Node):
     def _checked_state(self, x):
         """Return ``x`` as a valid state or raise ValueError naming the problem."""
         x = self._model.check_state(x)
+        if np.max(np.abs(x)) > SENSIBLE_MAGNITUDE:
+            raise ValueError(f'state {np.array2string(np.asarray(x), precision=4)} has a '
+                             f'component beyond +-{SENSIBLE_MAGNITUDE:g}')
         if not self._model.in_domain(x):
             raise ValueError(f'state {np.array2string(np.asarray(x), precision=4)} is outside '
                              f'the domain of model {self._model.name!r}')
@@ -243,8 +279,7 @@ class ControllerNode(Node):
             self._watchdog.reject(str(error))
         else:
             self._watchdog.offer(x, self._now())
-        if self._tick_on_state:
-            self._tick()
+        self._after_state(msg.header.stamp)
 
     def _skip(self, stamp, values):
         """
@@ -259,10 +294,11 @@ class ControllerNode(Node):
         matched late would miss the first ticks).
         """
         if self._cmd_pub.get_subscription_count() == 0:
-            self._hold_log('waiting for a subscriber on the command topic before answering')
+            self._hold_log('no_reader', 'waiting for a subscriber on the command topic before '
+                           'answering')
             return True
         if not self._acting and not self._outputs_followed():
-            self._hold_log(f'waiting for {self._wait_for_readers} subscriber(s) on '
+            self._hold_log('readers', f'waiting for {self._wait_for_readers} subscriber(s) on '
                            'every output topic before the first answer (wait_for_readers)')
             return True
         key = (conversions.stamp_to_ns(stamp), tuple(values))
@@ -292,7 +328,17 @@ class ControllerNode(Node):
             x[2] = unwrap_angle(x[2], self._last_yaw)
             if self._watchdog.offer(x, self._now()) is None:
                 self._last_yaw = float(x[2])
+        self._after_state(msg.header.stamp)
+
+    def _after_state(self, stamp):
+        """Tick now if this state is awaited: tick_on_state, or a sim-time tick waiting."""
         if self._tick_on_state:
+            self._tick()
+            return
+        self._state_time = max(conversions.stamp_to_ns(stamp) * 1e-9, self._now())
+        if (self._due is not None and self._state_time >= self._due
+                and self.get_parameter('use_sim_time').value):
+            self._due = None
             self._tick()
 
     def _request_goal(self, goal, source):
@@ -342,6 +388,7 @@ class ControllerNode(Node):
     def _on_enable(self, request, response):
         """Enable (true) or disable (false: publish u_d) the controller."""
         self._watchdog.enabled = bool(request.data)
+        self._divergence.clear()
         response.success = True
         response.message = 'enabled' if request.data else 'disabled: publishing u_d'
         self.get_logger().info(response.message)
@@ -349,45 +396,102 @@ class ControllerNode(Node):
 
     # -- the tick ------------------------------------------------------------------------------
 
+    def _on_timer(self):
+        """
+        Run a timer tick; on simulated time, wait for the state of its time.
+
+        With ``use_sim_time`` the tick due at time t runs on the first state stamped or
+        received at or after t (at once if that state is already in), so that against the
+        lockstep simulator, which publishes /clock k ts and then state k, each state is
+        answered once with the command computed from it, whichever of the two messages is
+        taken first; the first state is answered at once (the lockstep simulator waits for
+        it). A tick that found no state by the next timer tick runs anyway (the watchdog
+        then holds on a stale state).
+        """
+        if not self.get_parameter('use_sim_time').value:
+            self._tick()
+            return
+        now = self._now()
+        if self._due is not None and self._due > -math.inf:
+            self._due = None
+            self._tick()              # no state since the last tick: let the watchdog judge
+        elif self._state_time >= now:
+            self._due = None
+            self._tick()
+            return
+        self._due = now
+
+    def _watch_clock(self):
+        """Wall-clock timer: a node clock that stopped gives u_d, a log line and ERROR."""
+        wall = time.monotonic()
+        self._clock_stopped = self._clock_watch.stopped_for(
+            self.get_clock().now().nanoseconds, wall)
+        if not self._clock_stopped:
+            return
+        reason = (f'the node clock has stood at {self._now():.3f} s for '
+                  f'{self._clock_stopped:.1f} s of wall time (clock_timeout '
+                  f'{self._clock_watch.timeout:g} s; use_sim_time '
+                  f"{str(self.get_parameter('use_sim_time').value).lower()}: is /clock "
+                  'published?)')
+        if self._stats.ticks or self._stats.held:
+            self._hold('clock', reason)   # it ticked before: the clock was lost
+        else:
+            self._hold_log('clock', reason)
+        if self._diagnostics_due(wall):
+            self._publish_diagnostics()
+
+    def _diagnostics_due(self, wall):
+        """Whether the clock watch publishes /diagnostics now (the node-clock timer is dead)."""
+        period = float(self.get_parameter('diagnostics_period').value)
+        if period <= 0.0 or wall - getattr(self, '_diagnostics_wall', -math.inf) < period:
+            return False
+        self._diagnostics_wall = wall
+        return True
+
     def _tick(self):
         """One tick: the watchdog's verdict, then Algorithm 1 or u_d."""
         started = time.perf_counter()
         self._apply_pending()
         if not self._acting:
             if not self._outputs_followed():
-                self._hold(f'waiting for {self._wait_for_readers} subscriber(s) on every output '
-                           'topic before acting (wait_for_readers)')
+                self._hold('readers', f'waiting for {self._wait_for_readers} subscriber(s) on '
+                           'every output topic before acting (wait_for_readers)')
                 return
             self._acting = True
-        state, reason = self._watchdog.decide(self._now())
+        now = self._now()
+        state, reason = self._watchdog.decide(now)
         if state is None:
-            self._hold(reason)
+            self._hold(self._watchdog.held_by, reason)
             return
         try:
             u = self._ctrl.step(state)
-        except (ValueError, ArithmeticError, np.linalg.LinAlgError) as error:
-            self._hold(f'the controller step failed: {error}')
+        except Exception as error:  # the model may be user code: any failure holds u_d
+            reason = (f'the controller step failed (model {self._model.name!r}): '
+                      f'{describe_error(error)}; the plan is reset')
+            self._ctrl.reset()        # a plan that made the step fail must not be kept
+            self._stats.fail(reason)
+            self._hold('step_failed', reason)
             return
         self._publish_command(u)
         if self._hold_reason is not None:
-            self.get_logger().info(f'acting again after: {self._hold_reason}')
+            self.get_logger().info(f'acting again after: {self._hold_reason[1]}')
             self._hold_reason = None
         self._publish_outputs()
         self._stats.add(self._ctrl.last, time.perf_counter() - started, self._ts, u)
+        self._divergence.add(now, self._ctrl.last.state_error)
 
-    def _hold(self, reason):
-        """Publish u_d and say why (at once when the reason changes, then throttled)."""
+    def _hold(self, rule, reason):
+        """Publish u_d and say why (at once when the rule changes, then throttled)."""
         self._publish_command(self._u_d)
         self._stats.held += 1
-        self._hold_log(f'publishing u_d: {reason}')
+        self._hold_log(rule, f'publishing u_d: {reason}')
 
-    def _hold_log(self, reason):
-        """Warn about ``reason`` at once when it changes, then every HOLD_LOG_PERIOD s."""
-        wall = time.monotonic()
-        if reason != self._hold_reason or wall - self._hold_logged >= HOLD_LOG_PERIOD:
+    def _hold_log(self, rule, reason):
+        """Warn about ``reason`` at once when its ``rule`` changes, then each HOLD_LOG_PERIOD s."""
+        changed = self._hold_reason is None or self._hold_reason[0] != rule
+        if self._throttle.ready(rule, time.monotonic(), changed):
             self.get_logger().warning(reason)
-            self._hold_logged = wall
-        self._hold_reason = reason
+        self._hold_reason = (rule, reason)
 
     def _publish_command(self, u):
         """Publish u on ``cmd`` (vector) or as a twist on ``cmd_vel`` (diff_drive)."""
@@ -419,12 +523,16 @@ class ControllerNode(Node):
         """
         Aggregate status: (level, message, key-values) for /diagnostics.
 
-        ERROR while the watchdog holds for a state reason (missing, stale, malformed); WARN when
-        disabled, when sigma_min(D_k) fell below ``sigma_min_warn`` or a tick overran ts in the
-        last window; OK otherwise.
+        ERROR while the watchdog holds for a state reason (missing, stale, malformed), while
+        the steps fail (every tick of the last window failed; WARN if some did), while the node
+        clock stands still (``clock_timeout``) and when the state error grew ten-fold over
+        ``divergence_time``; WARN when disabled, when the state error grew two-fold over
+        ``divergence_time``, when sigma_min(D_k) fell below ``sigma_min_warn`` or a tick
+        overran ts in the last window; OK otherwise.
         """
         stats = self._stats
-        state, reason = self._watchdog.decide(self._now())
+        now = self._now()
+        state, reason = self._watchdog.decide(now)
         warnings = []
         level = DiagnosticStatus.OK
         if state is None and not self._watchdog.enabled:
@@ -433,6 +541,25 @@ class ControllerNode(Node):
         elif state is None:
             level = DiagnosticStatus.ERROR
             warnings.append(f'publishing u_d: {reason}')
+        if self._clock_stopped:
+            level = DiagnosticStatus.ERROR
+            warnings.append(f'node clock stopped for {self._clock_stopped:.1f} s (wall): '
+                            'publishing u_d')
+        if stats.window_failed or stats.failure:
+            every = stats.failure is not None and not stats.window_times
+            level = max(level, DiagnosticStatus.ERROR if every else DiagnosticStatus.WARN)
+            text = f'{stats.window_failed} step(s) failed' + (', none succeeded' if every else '')
+            warnings.append(text + (f'; last: {stats.failure}' if stats.failure else ''))
+        growth = self._divergence.growth(now) if state is not None else None
+        if growth is not None:
+            ratio, first, last = growth
+            error = ratio >= DivergenceMonitor.ERROR_GROWTH
+            level = max(level, DiagnosticStatus.ERROR if error else DiagnosticStatus.WARN)
+            text = (f'diverging: the state error grew from {first:.3g} to {last:.3g} over '
+                    f'{self._divergence.window:g} s (divergence_time)')
+            warnings.append(text)
+            if self._throttle.ready('diverging', time.monotonic()):
+                self.get_logger().warning(text)
         if self._sigma_warn > 0.0 and stats.window_sigma < self._sigma_warn:
             level = max(level, DiagnosticStatus.WARN)
             warnings.append(f'D_k near-singular: sigma_min {stats.window_sigma:.3g} < '
@@ -465,6 +592,7 @@ class ControllerNode(Node):
             'halvings': stats.halvings,
             'open-loop ticks': stats.open_loop,
             'held ticks (u_d)': stats.held,
+            'failed steps': stats.failed,
             'state age [s]': age,
             'enabled': self._watchdog.enabled,
         }

@@ -52,6 +52,8 @@ from geometry_msgs.msg import TwistStamped
 from gradnmpc_ros import get_model
 from gradnmpc_ros import PAPER_EXAMPLES
 from gradnmpc_ros import Plant
+from gradnmpc_ros.core.models import describe_error
+from gradnmpc_ros.core.watchdog import Throttle
 from gradnmpc_ros.ros import conversions, OUTPUT_DEPTH
 from gradnmpc_ros.ros.params import SIM_PARAMS
 from gradnmpc_ros.ros.spin import run_node
@@ -104,7 +106,8 @@ class Simulator(Node):
         try:
             self._model = get_model(values['model'], ts=values['ts'])
         except Exception as error:  # a user import string can fail in any way
-            raise ConfigurationError(f"model: cannot load {values['model']!r}: {error}") from None
+            raise ConfigurationError(f"model: cannot load {values['model']!r}: "
+                                     f'{describe_error(error)}') from None
         model = self._model
         self._dims = {'n': model.state_dim, 'm': model.input_dim}
         reason = SIM_PARAMS.check_values(values, self._dims, self._check_combination)
@@ -124,8 +127,8 @@ class Simulator(Node):
         try:
             self._plant = Plant(model, self._initial_state(values['x0']), values['integrator'],
                                 values['substeps'], values['process_noise'], values['seed'])
-        except ValueError as error:
-            raise ConfigurationError(str(error)) from None
+        except Exception as error:  # the model's (maybe user) code
+            raise ConfigurationError(describe_error(error)) from None
         self._k = 0                      # steps taken; simulated time is k * ts
         self._u_applied = self._u_d.copy()
         self._u_held = None              # latest valid command
@@ -134,7 +137,7 @@ class Simulator(Node):
         self._started = False            # lockstep: a first command has arrived
         self._offered = False            # state 0 has been published (the run has begun)
         self._published_wall = 0.0       # lockstep: wall time of the last state publication
-        self._last_warn = {}
+        self._throttle = Throttle(WARN_PERIOD)
 
         self._state_pub = self.create_publisher(JointState, 'state', OUTPUT_DEPTH)
         self._odom_pub = (self.create_publisher(Odometry, 'odom', OUTPUT_DEPTH)
@@ -185,7 +188,11 @@ class Simulator(Node):
                 x0 = self._model.check_state(values['x0'], what='x0')
             except ValueError as error:
                 return f'x0: {error}'
-            if not self._model.in_domain(x0):
+            try:
+                inside = self._model.in_domain(x0)
+            except Exception as error:  # user code
+                return f'x0: the domain check of {self._model.name} raised {describe_error(error)}'
+            if not inside:
                 return f'x0: outside the {self._model.name} domain (got {list(values["x0"])})'
         return None
 
@@ -210,9 +217,7 @@ class Simulator(Node):
 
     def _warn(self, key, text):
         """Log a warning at most once per WARN_PERIOD wall seconds for each key."""
-        now = time.monotonic()
-        if now - self._last_warn.get(key, -1e9) >= WARN_PERIOD:
-            self._last_warn[key] = now
+        if self._throttle.ready(key, time.monotonic()):
             self.get_logger().warning(text)
 
     def _input(self):
@@ -265,11 +270,24 @@ class Simulator(Node):
     # -- stepping ------------------------------------------------------------------------------
 
     def _step(self, u):
-        """Advance the plant one sampling period with input ``u``."""
+        """
+        Advance the plant one sampling period with input ``u``.
+
+        A step that gives a non-finite state, or whose model code raises, leaves the plant at
+        its last finite state (time still advances, so a lockstep controller is answered) and
+        says why, throttled by the reason.
+        """
         before = self._plant.state
-        x = self._plant.step(u)
         self._k += 1
         self._u_applied = np.asarray(u, dtype=float).copy()
+        try:
+            x = self._plant.step(u)
+        except Exception as error:  # the model may be user code: any failure holds
+            self._plant.set_state(before)
+            self._warn('step_failed', f'the step of model {self._model.name!r} from '
+                                      f'{before.tolist()} with u = {list(u)} raised '
+                                      f'{describe_error(error)}: holding the last finite state')
+            return
         if not np.all(np.isfinite(x)):
             self._plant.set_state(before)
             self._warn('diverged', f'the step from {before.tolist()} with u = {list(u)} gave a '
@@ -360,7 +378,7 @@ class Simulator(Node):
             if not self._model.in_domain(x):
                 raise ValueError(f'set_state: {x.tolist()} is outside the {self._model.name} '
                                  'domain')
-        except ValueError as error:
+        except Exception as error:  # ValueError, or the (user) model's domain check raised
             self.get_logger().warning(f'refused: {error}')
             return
         self._plant.set_state(x)

@@ -51,7 +51,29 @@ def user_module(tmp_path, monkeypatch):
             model = Integrator()
             model.ts = ts
             return model
+
+        class Raising(Integrator):
+            """Raises in f, the Jacobians or the domain check when told to."""
+            where = ''
+            def f(self, x, u):
+                if self.where == 'f':
+                    raise RuntimeError('f exploded')
+                return super().f(x, u)
+            def jacobians(self, x, u):
+                if self.where == 'jacobians':
+                    raise ZeroDivisionError('jacobians exploded')
+                return super().jacobians(x, u)
+            def in_domain(self, x):
+                if self.where == 'in_domain':
+                    raise KeyError('in_domain exploded')
+                return True
+
+        def failing_factory(ts=0.1):
+            raise RuntimeError('the factory failed\\non two lines')
     '''))
+    (tmp_path / 'user_import_raises.py').write_text('raise RuntimeError("no hardware")\n')
+    (tmp_path / 'user_syntax_error.py').write_text('def f(:\n')
+    (tmp_path / 'user_type_error.py').write_text('x = 1 + "a"\n')
     monkeypatch.syspath_prepend(str(tmp_path))
     return 'usermodels'
 
@@ -111,3 +133,38 @@ def test_bad_import_strings(user_module, spec, match):
 
 def test_model_error_is_a_value_error():
     assert issubclass(ModelError, ValueError)
+
+
+@pytest.mark.parametrize('spec, words', [
+    ('user_import_raises:f', 'importing user_import_raises raised RuntimeError: no hardware'),
+    ('user_syntax_error:f', 'importing user_syntax_error raised SyntaxError'),
+    ('user_type_error:f', 'importing user_type_error raised TypeError'),
+    ('os:getcwd', 'must give f(x, u)'),
+    ('usermodels:failing_factory', 'RuntimeError: the factory failed on two lines'),
+])
+def test_user_code_that_raises_anything_at_load_is_one_model_error_line(
+        user_module, spec, words):
+    with pytest.raises(ModelError) as caught:
+        get_model(spec)
+    text = str(caught.value)
+    assert text.startswith(f"model '{spec}'") and words in text and '\n' not in text, text
+
+
+def test_a_callable_that_takes_no_ts_is_a_model_error_naming_it():
+    with pytest.raises(ModelError, match="model 'os:getcwd': .*TypeError: .*keyword"):
+        get_model('os:getcwd', ts=0.01)  # what the nodes call
+
+
+@pytest.mark.parametrize('where, kind', [
+    ('f', 'RuntimeError: f exploded'), ('jacobians', 'ZeroDivisionError: jacobians exploded'),
+    ('in_domain', "KeyError: 'in_domain exploded'"),
+])
+def test_user_code_that_raises_in_use_is_a_model_error_naming_model_and_method(
+        user_module, where, kind):
+    model = get_model(f'{user_module}:Raising')
+    model._spec.where = where
+    call = {'f': lambda: model.f([0.0, 0.0], [0.0, 0.0]),
+            'jacobians': lambda: model.jacobians([0.0, 0.0], [0.0, 0.0]),
+            'in_domain': lambda: model.in_domain([0.0, 0.0])}[where]
+    with pytest.raises(ModelError, match=f"model 'usermodels:Raising': {where} raised {kind}"):
+        call()

@@ -16,7 +16,8 @@ SIM_NAMES = {'model', 'ts', 'x0', 'integrator', 'substeps', 'process_noise', 'se
 CONTROLLER_NAMES = {'model', 'ts', 'horizon', 'u_max', 'goal', 'h0', 'h_min', 'refinement',
                     'error_tolerance', 'initial_sequence', 'seed', 'state_timeout', 'interface',
                     'stamped_cmd_vel', 'publish_predicted', 'diagnostics_period',
-                    'tick_on_state', 'wait_for_readers', 'sigma_min_warn'}
+                    'tick_on_state', 'wait_for_readers', 'sigma_min_warn', 'divergence_time',
+                    'clock_timeout'}
 _names = itertools.count()
 
 

@@ -3,7 +3,7 @@
 import math
 
 from gradnmpc_ros import get_model
-from gradnmpc_ros.core.watchdog import StateWatchdog
+from gradnmpc_ros.core.watchdog import ClockMonitor, DivergenceMonitor, StateWatchdog, Throttle
 import numpy as np
 import pytest
 
@@ -82,6 +82,98 @@ def test_disabled_holds_whatever_the_state():
     assert state is None and 'disabled' in reason
     dog.enabled = True
     assert dog.decide(now=1.0)[0] is not None
+
+
+def test_the_rule_that_held_is_named_for_throttling_whatever_the_text():
+    dog = make_watchdog(timeout=0.5)
+    dog.decide(now=0.0)
+    assert dog.held_by == 'no_state'
+    dog.offer([0.0, 5.0, 0.0], now=1.0)
+    texts = {dog.decide(now=t)[1] for t in (1.6, 1.7, 1.8)}
+    assert len(texts) == 3 and dog.held_by == 'stale'  # the age is in the text, not the rule
+    dog.offer([math.nan, 5.0, 0.0], now=2.0)
+    dog.decide(now=2.0)
+    assert dog.held_by == 'malformed'
+    dog.offer([0.0, 5.0, 0.0], now=2.1)
+    dog.decide(now=2.1)
+    assert dog.held_by == ''
+    dog.enabled = False
+    dog.decide(now=2.1)
+    assert dog.held_by == 'disabled'
+
+
+def test_a_check_that_raises_anything_drops_the_state_as_malformed():
+    def check(x):
+        raise RuntimeError('the user domain check broke')
+
+    dog = StateWatchdog(check)
+    assert 'the user domain check broke' in dog.offer([0.0], now=0.0)
+    assert dog.decide(now=0.0)[0] is None and dog.held_by == 'malformed'
+
+
+def test_the_throttle_says_a_reason_once_per_period_and_a_changed_reason_at_once():
+    throttle = Throttle(5.0)
+    said = [t for t in np.arange(0.0, 12.0, 0.01) if throttle.ready('stale', t)]
+    assert said == pytest.approx([0.0, 5.0, 10.0])
+    assert throttle.ready('malformed', 10.5)      # another reason has its own period
+    assert not throttle.ready('stale', 10.6)
+    assert throttle.ready('stale', 10.6, changed=True)
+
+
+def errors_over(times, errors):
+    """Return a monitor of window 2 s fed these samples."""
+    monitor = DivergenceMonitor(2.0)
+    for t, e in zip(times, errors):
+        monitor.add(t, e)
+    return monitor
+
+
+def test_a_state_error_growing_for_the_window_is_a_divergence():
+    times = np.arange(0.0, 3.0, 0.01)
+    growing = errors_over(times, np.exp(times))   # e^2 = 7.4-fold over 2 s
+    ratio, first, last = growing.growth(times[-1])
+    # the quarter means of e^t over [t - 2, t]: an independent closed form
+    quarter = [np.mean(np.exp(times[(times >= times[-1] - 2 + q / 2)
+                                    & (times < times[-1] - 2 + (q + 1) / 2 - 1e-9)]))
+               for q in (0, 3)]
+    assert (first, last) == pytest.approx(quarter, rel=0.02)
+    assert 2.0 <= ratio < DivergenceMonitor.ERROR_GROWTH
+    assert errors_over(times, np.exp(2 * times)).growth(times[-1])[0] >= 10.0
+
+
+@pytest.mark.parametrize('name, errors', [
+    ('converging', lambda t: np.exp(-t)),
+    ('constant', lambda t: np.full_like(t, 3.0)),
+    ('a push, then convergence', lambda t: np.where(t < 1.5, 1e-9, 5.0 * np.exp(-(t - 1.5)))),
+    ('growing by less than two-fold', lambda t: 5.0 + 0.5 * t),
+    ('noise at equilibrium', lambda t: 0.1 + 0.05 * np.random.default_rng(1).random(t.size)),
+])
+def test_no_divergence_without_sustained_growth(name, errors):
+    times = np.arange(0.0, 3.0, 0.01)
+    assert errors_over(times, errors(times)).growth(times[-1]) is None, name
+
+
+def test_divergence_needs_samples_over_the_whole_window_and_zero_disables():
+    times = np.arange(0.0, 1.0, 0.01)
+    assert errors_over(times, np.exp(5 * times)).growth(1.0) is None   # only half a window
+    off = DivergenceMonitor(0.0)
+    for t in np.arange(0.0, 3.0, 0.01):
+        off.add(t, math.exp(t))
+    assert off.growth(3.0) is None
+    times = np.arange(0.0, 3.0, 0.01)
+    cleared = errors_over(times, np.exp(times))
+    cleared.clear()
+    assert cleared.growth(3.0) is None
+
+
+def test_a_clock_that_stands_still_for_the_timeout_has_stopped():
+    monitor = ClockMonitor(1.0)
+    assert monitor.stopped_for(5.0, wall=0.0) == 0.0
+    assert monitor.stopped_for(5.0, wall=0.9) == 0.0
+    assert monitor.stopped_for(5.0, wall=1.5) == pytest.approx(1.5)
+    assert monitor.stopped_for(5.01, wall=1.6) == 0.0          # it moves again
+    monitor.timeout = 0.0
+    assert monitor.stopped_for(5.01, wall=100.0) == 0.0       # 0 disables
 
 
 def test_a_negative_or_nan_timeout_is_refused():

@@ -14,7 +14,13 @@ __all__ = ['Model', 'ModelError', 'get_model', 'model_names', 'register_model']
 
 
 class ModelError(ValueError):
-    """A model that cannot be built or that returned wrong shapes or non-finite values."""
+    """A model that cannot be built, raised, or returned wrong shapes or non-finite values."""
+
+
+def describe_error(error):
+    """Return an exception as one line: its type and its message (line breaks folded)."""
+    text = ' '.join(str(error).split())
+    return f'{type(error).__name__}: {text}' if text else type(error).__name__
 
 
 class Model:
@@ -196,7 +202,8 @@ class UserModel(Model):
     ``n``/``m``). Optional: ``jacobians(x, u)`` returning (A, B), ``continuous(x, u)``, ``ts``,
     ``state_labels``, ``input_labels``, ``equilibrium_input``, ``default_goal``,
     ``in_domain(x)``. Missing Jacobians fall back to central finite differences. Every call is
-    checked: wrong shapes or non-finite values raise :class:`ModelError` naming the model.
+    checked: wrong shapes or non-finite values, and an exception of any kind raised by the
+    user's code, raise :class:`ModelError` naming the model and the method.
     """
 
     batched = False
@@ -243,8 +250,22 @@ class UserModel(Model):
             return np.zeros(size)
         return self._checked(value, (size,), what)
 
+    def _call(self, func, what, *args):
+        """Call user code; any exception it raises becomes a ModelError naming the model."""
+        try:
+            return func(*args)
+        except ModelError:
+            raise
+        except Exception as error:  # user code may fail in any way
+            raise ModelError(f"model '{self.name}': {what} raised {describe_error(error)}") \
+                from None
+
     def _checked(self, value, shape, what):
-        arr = np.asarray(value, dtype=float)
+        try:
+            arr = np.asarray(value, dtype=float)
+        except (TypeError, ValueError) as error:
+            raise ModelError(f"model '{self.name}': {what} returned a non-numeric value "
+                             f'({describe_error(error)})') from None
         if arr.shape != shape:
             raise ModelError(f"model '{self.name}': {what} returned shape {arr.shape}, "
                              f'expected {shape}')
@@ -259,7 +280,7 @@ class UserModel(Model):
         batch = np.broadcast_shapes(x.shape[:-1], u.shape[:-1])
         xs = np.broadcast_to(x, batch + x.shape[-1:]).reshape(-1, x.shape[-1])
         us = np.broadcast_to(u, batch + u.shape[-1:]).reshape(-1, u.shape[-1])
-        outs = [func(xi, ui) for xi, ui in zip(xs, us)]
+        outs = [self._call(func, what, xi, ui) for xi, ui in zip(xs, us)]
         if len(shapes) == 1:
             outs = [(o,) for o in outs]
         result = []
@@ -272,8 +293,9 @@ class UserModel(Model):
     def in_domain(self, x):
         """Whether ``x`` is in the user model's domain (everywhere unless it says)."""
         check = getattr(self._spec, 'in_domain', None)
-        return bool(check(np.asarray(x, dtype=float))) if callable(check) else \
-            super().in_domain(x)
+        if not callable(check):
+            return super().in_domain(x)
+        return bool(self._call(check, 'in_domain', np.asarray(x, dtype=float)))
 
     def f(self, x, u):
         """Evaluate the user's f, checked for shape (n,) and finite values."""
@@ -318,9 +340,16 @@ def _import_factory(spec):
         module = importlib.import_module(module_name)
     except ImportError as exc:
         raise ModelError(f"model '{spec}': cannot import {module_name} ({exc})") from None
+    except Exception as exc:  # the user's module may fail in any way while it is imported
+        raise ModelError(f"model '{spec}': importing {module_name} raised "
+                         f'{describe_error(exc)}') from None
     factory = module
     for part in attr.split('.'):
-        factory = getattr(factory, part, None)
+        try:
+            factory = getattr(factory, part, None)
+        except Exception as exc:  # a module __getattr__ or a property of user code
+            raise ModelError(f"model '{spec}': looking up {attr} raised "
+                             f'{describe_error(exc)}') from None
         if factory is None:
             raise ModelError(f"model '{spec}': {module_name} has no attribute {attr}")
     return factory
@@ -355,11 +384,19 @@ def get_model(name, **params):
         returns a :class:`Model`, or an object with ``f`` and its dimensions that
         :class:`UserModel` adapts.
     **params
-        Passed to the model's constructor (e.g. ``ts``); unknown names are a TypeError.
+        Passed to the model's constructor (e.g. ``ts``); unknown names are a TypeError for a
+        registered model.
 
     Returns
     -------
     Model
+
+    Raises
+    ------
+    ModelError
+        The name is unknown, or (import strings) the user's module, factory or model raised or
+        returned wrong values while it was imported, built and checked at (x_d, u_d): the
+        message is one line naming the model and the exception.
 
     """
     if not isinstance(name, str) or not name:
@@ -373,10 +410,19 @@ def get_model(name, **params):
                          f"{', '.join(model_names())}, or give 'package.module:factory'")
     if not callable(factory):
         raise ModelError(f"model '{name}': {type(factory).__name__} object is not callable")
+    if ':' not in name:
+        try:
+            built = factory(**params)
+        except TypeError as exc:
+            raise TypeError(f"model '{name}': {exc}") from None
+        return validate_model(built)
     try:
         built = factory(**params)
-    except TypeError as exc:
-        raise TypeError(f"model '{name}': {exc}") from None
-    if not isinstance(built, Model):
-        built = UserModel(built, name)
-    return validate_model(built)
+        if not isinstance(built, Model):
+            built = UserModel(built, name)
+        return validate_model(built)
+    except ModelError:
+        raise
+    except Exception as exc:  # user code may fail in any way
+        raise ModelError(f"model '{name}': building and checking it raised "
+                         f'{describe_error(exc)}') from None

@@ -31,8 +31,13 @@ from rclpy.parameter import Parameter
 
 __all__ = [
     'Param', 'ParamTable', 'SIM_PARAMS', 'CONTROLLER_PARAMS', 'TABLES', 'coerce',
-    'markdown_table',
+    'markdown_table', 'SENSIBLE_MAGNITUDE',
 ]
+
+# Largest |value| of a goal or state component and of an input bound the controller accepts:
+# far beyond any robot (1e9 m is 25 times around the earth) and far below what overflows the
+# predicted error (|x|^2 of 1e308), so a finite but absurd value is refused with its reason.
+SENSIBLE_MAGNITUDE = 1e9
 
 _TYPES = {
     'bool': Parameter.Type.BOOL,
@@ -508,10 +513,11 @@ CONTROLLER_PARAMS = ParamTable('controller', (
           min=1, max=100000),
     Param('u_max', 'double_array', (),
           'input saturation levels (28), one per input; empty = unconstrained; effective at '
-          'the next tick', min=0.0, min_exclusive=True, length='m', empty_ok=True),
+          'the next tick', min=0.0, min_exclusive=True, max=SENSIBLE_MAGNITUDE, length='m',
+          empty_ok=True),
     Param('goal', 'double_array', (),
           "desired state x_d; empty = the model's default goal; effective at the next tick",
-          length='n', empty_ok=True),
+          min=-SENSIBLE_MAGNITUDE, max=SENSIBLE_MAGNITUDE, length='n', empty_ok=True),
     Param('h0', 'double', 1.0, 'initial step size h of the update (10)/(12), per tick',
           min=0.0, min_exclusive=True),
     Param('h_min', 'double', 1e-6,
@@ -547,6 +553,14 @@ CONTROLLER_PARAMS = ParamTable('controller', (
     Param('sigma_min_warn', 'double', 1e-6,
           '/diagnostics warns when sigma_min(D_k) falls below this (near-singular gradient '
           'matrix, Wen & Jung Sec. II.B); 0 disables the warning', min=0.0),
+    Param('divergence_time', 'double', 2.0,
+          '/diagnostics warns (ERROR at ten-fold) when the state error |x - x_d| has grown '
+          'for this long [s, node clock]: the means of the four quarters of that time increase '
+          'and the last is at least twice the first; 0 disables', min=0.0, max=3600.0),
+    Param('clock_timeout', 'double', 1.0,
+          'timer ticks: wall seconds the node clock may stand still (use_sim_time with no '
+          '/clock, a paused simulator) before the controller publishes u_d, logs and reports '
+          'ERROR on /diagnostics on a wall-clock timer; 0 disables', min=0.0, max=3600.0),
     Param('diagnostics_period', 'double', 1.0,
           'period of the /diagnostics summary [s, node clock]; 0 disables', min=0.0,
           read_only=True),
