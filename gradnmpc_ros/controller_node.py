@@ -14,7 +14,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped, Twist, TwistStamped
 from gradnmpc_ros import get_model, GradientNMPC
 from gradnmpc_ros.core.watchdog import StateWatchdog
-from gradnmpc_ros.ros import conversions, OUTPUT_DEPTH
+from gradnmpc_ros.ros import cli, conversions, OUTPUT_DEPTH
 from gradnmpc_ros.ros.params import CONTROLLER_PARAMS
 from gradnmpc_ros.ros.spin import run_node
 from nav_msgs.msg import Odometry, Path
@@ -484,9 +484,25 @@ class ControllerNode(Node):
         self._stats.new_window()
 
 
+def build_parser():
+    """Return the command line of `controller` (its ``--help``: usage, parameters, examples)."""
+    return cli.node_parser(
+        'controller', 'Run one pass of Algorithm 1 of Wen & Jung (gradient-based NMPC on the '
+        'predicted state error) on every tick and publish the command.', CONTROLLER_PARAMS,
+        ['ros2 run gradnmpc_ros controller --ros-args --params-file {config}/unicycle.yaml',
+         'ros2 run gradnmpc_ros controller --ros-args -p model:=double_chain -p horizon:=20 '
+         "-p u_max:='[1.0, 1.0, 1.0]'",
+         'ros2 param set /controller horizon 50     # on the running node, at the next tick'],
+        topics='  sub state (sensor_msgs/JointState) or odom (interface diff_drive), goal, '
+        'goal_pose\n  pub cmd (std_msgs/Float64MultiArray) or cmd_vel, ~/predicted_error, '
+        '~/state_error, ~/step_size,\n      ~/sigma_min, ~/compute_time, ~/open_loop, '
+        '~/predicted_states, ~/predicted_path, /diagnostics\n  srv ~/reset '
+        '(std_srvs/Trigger), ~/enable (std_srvs/SetBool)')
+
+
 def main(args=None):
     """Run the controller node until Ctrl-C, SIGTERM or an external shutdown."""
-    return run_node(ControllerNode, args, 'controller', ValueError)
+    return run_node(ControllerNode, args, 'controller', ValueError, build_parser())
 
 
 if __name__ == '__main__':

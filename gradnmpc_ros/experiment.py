@@ -1,8 +1,11 @@
 """
 Run one example end to end: simulator, controller and recorder, then a one-screen summary.
 
-    experiment config/unicycle.yaml                 # real time, recorded to runs/
+    experiment unicycle.yaml                        # real time, recorded to runs/
     experiment config/unicycle.yaml --lockstep --no-record --tolerance 1e-3
+
+A config that is not a path to a file is looked up by name in the installed
+``share/gradnmpc_ros/config`` (``unicycle.yaml`` or ``unicycle``), as launch's ``config:=`` is.
 
 The three nodes run as separate processes (the installed executables, found through the ament
 index the way ``ros2 run`` finds them), each in its own process group with the config as
@@ -14,7 +17,6 @@ The recorder is stopped last, with SIGINT, so it finalizes its file.
 Exit status: 0 converged, 1 not converged (or a node failed), 2 bad config or missing executable.
 """
 
-import argparse
 import datetime
 import math
 import os
@@ -23,6 +25,7 @@ import signal
 import subprocess
 import sys
 import tempfile
+import textwrap
 import threading
 import time
 
@@ -34,6 +37,13 @@ PACKAGE = 'gradnmpc_ros'
 EXIT_CONVERGED, EXIT_NOT_CONVERGED, EXIT_BAD_CONFIG = 0, 1, 2
 EXPERIMENT_DEFAULTS = {'tolerance': 0.01, 'settle_time': 0.5, 'max_time': 30.0,
                        'startup_timeout': 30.0, 'stall_timeout': 10.0}
+EXPERIMENT_HELP = {
+    'tolerance': 'state error |x - x_d| that counts as converged (--tolerance)',
+    'settle_time': 'simulated seconds the error must stay below the tolerance',
+    'max_time': 'simulated seconds after which the run stops, not converged (--duration)',
+    'startup_timeout': 'wall-clock seconds for the nodes to come up',
+    'stall_timeout': 'wall-clock seconds without a state after which the run is stopped',
+}
 
 
 class ConfigError(ValueError):
@@ -459,10 +469,27 @@ def run(config, mode, record_path, work_dir, out=sys.stdout):
 
 def main(argv=None):
     """Parse the command line, run the experiment and exit with its status."""
-    parser = argparse.ArgumentParser(prog='experiment', description=__doc__.split('\n')[0])
-    parser.add_argument('config', help='params file (e.g. config/unicycle.yaml)')
-    parser.add_argument('--output', help='recording: an .mcap path, or a directory '
-                        '(default runs/<config-stem>-<timestamp>.mcap)')
+    from gradnmpc_ros.ros import cli
+    experiment_keys = '\n'.join(
+        f'  {key} (default {value:g}): {EXPERIMENT_HELP[key]}'
+        for key, value in EXPERIMENT_DEFAULTS.items())
+    parser = cli.help_parser(
+        'experiment', __doc__.split('\n')[1].strip() + ' Exit 0 converged, 1 not converged, '
+        '2 bad config.',
+        ['ros2 run gradnmpc_ros experiment unicycle.yaml            # a shipped config, by name',
+         'ros2 run gradnmpc_ros experiment double_chain --lockstep --output runs/',
+         'ros2 run gradnmpc_ros experiment my_robot.yaml --realtime --duration 60 --no-record'],
+        [('config', '  a params file with /**/sim and /**/controller sections (their parameters: '
+                    '`sim --help`,\n  `controller --help`) and an optional experiment section; '
+                    'a name that is not a file\n  is taken from the installed share/gradnmpc_ros/'
+                    "config, as launch's config:= does.\n"
+                    + textwrap.fill('Shipped: ' + ', '.join(cli.shipped_configs()), 92,
+                                    initial_indent='  ', subsequent_indent='  ')),
+         ('experiment section (ros__parameters)', experiment_keys)])
+    parser.add_argument('config', help='params file, or the name of a shipped config '
+                        '(unicycle.yaml, unicycle, ...)')
+    parser.add_argument('--output', help='recording: an .mcap path, or a directory; a missing '
+                        'directory is created (default runs/<config-stem>-<timestamp>.mcap)')
     parser.add_argument('--no-record', action='store_true', help='run without the recorder')
     parser.add_argument('--duration', type=float,
                         help="time limit [simulated s] (default: the config's max_time)")
@@ -476,7 +503,7 @@ def main(argv=None):
                       'sets lockstep)')
     args = parser.parse_args(argv)
     try:
-        config = Config(args.config)
+        config = Config(cli.resolve_config(args.config))
         for key, option, value in (('max_time', '--duration', args.duration),
                                    ('tolerance', '--tolerance', args.tolerance)):
             if value is not None:
@@ -485,7 +512,7 @@ def main(argv=None):
                 config.experiment[key] = value
         for name in ('sim', 'controller') + (() if args.no_record else ('record',)):
             executable(name)
-    except (ConfigError, FileNotFoundError) as error:
+    except (ConfigError, FileNotFoundError, cli.StartupError) as error:
         print(f'experiment: {error}', file=sys.stderr)
         return EXIT_BAD_CONFIG
     mode = args.mode or ('lockstep' if config.sim['lockstep'] else 'real time')

@@ -15,7 +15,6 @@ tolerance, measured from the log, next to the same number from the offline core
 (:func:`gradnmpc_ros.closed_loop`), which lockstep reproduces.
 """
 
-import argparse
 import pathlib
 import subprocess
 import sys
@@ -25,6 +24,7 @@ from gradnmpc_ros import closed_loop, get_model, GradientNMPC
 from gradnmpc_ros.experiment import Config, ConfigError, executable
 from gradnmpc_ros.logs.mcap_io import LogError
 from gradnmpc_ros.logs.plot import convergence_table, plot_runs, PlotError
+from gradnmpc_ros.ros.cli import config_dir, help_parser
 import numpy as np
 
 # (figure folder, paper figures, [(config stem, label)])
@@ -34,18 +34,6 @@ EXAMPLES = (
     ('satellite', 'Fig. 5', ('satellite', 'satellite_constrained')),
     ('grimm', 'Fig. 6', ('grimm', 'grimm_disturbed')),
 )
-
-
-def config_dir():
-    """Return the installed config folder (share/gradnmpc_ros/config), else the source one."""
-    try:
-        from ament_index_python.packages import get_package_share_directory
-        installed = pathlib.Path(get_package_share_directory('gradnmpc_ros'), 'config')
-        if installed.is_dir():
-            return installed
-    except (ImportError, LookupError, ValueError):
-        pass
-    return pathlib.Path(__file__).resolve().parents[1] / 'config'
 
 
 def offline_tick(config, tolerance, ticks):
@@ -75,6 +63,28 @@ def run_example(stem, configs, runs, tolerance, log):
     return target, result.returncode, time.monotonic() - started
 
 
+def expected(config, code):
+    """
+    Whether an experiment's exit code is what the example should give.
+
+    A noise-free example converges (exit 0). Under state noise (``process_noise`` > 0, Grimm's
+    disturbed case, Fig. 6) the error stays at the noise level, above the tolerance, so "not
+    converged" (exit 1) is the expected outcome there, not a failure.
+    """
+    disturbed = config.sim['process_noise'] > 0.0
+    return code == 0 or (code == 1 and disturbed)
+
+
+def verdict(config, code, tolerance):
+    """Return the one-line outcome of an example's experiment (see :func:`expected`)."""
+    if code == 0:
+        return 'converged'
+    if code == 1 and expected(config, code):
+        return (f'not converged to {tolerance:g}, as expected: state noise '
+                f"{config.sim['process_noise']:g} keeps the error at the noise level")
+    return f'FAILED (experiment exit {code}; see experiments.log)'
+
+
 def reproduce(output, runs, tolerance=1e-3, only=None, out=sys.stdout, rerun=True):
     """Run (unless ``rerun`` is false: reuse the logs), plot and tabulate; return the failures."""
     configs = config_dir()
@@ -90,11 +100,9 @@ def reproduce(output, runs, tolerance=1e-3, only=None, out=sys.stdout, rerun=Tru
                 config = Config(configs / f'{stem}.yaml')
                 if rerun:
                     path, code, seconds = run_example(stem, configs, runs, tolerance, log)
-                    disturbed = config.sim['process_noise'] > 0.0
-                    if code not in (0, 1) or (code == 1 and not disturbed):
-                        failures += 1
-                    print(f'{stem}: experiment exit {code} in {seconds:.0f} s -> {path}',
-                          file=out, flush=True)
+                    print(f'{stem}: {verdict(config, code, tolerance)} in {seconds:.0f} s '
+                          f'-> {path}', file=out, flush=True)
+                    failures += not expected(config, code)
                 else:
                     path = runs / f'{stem}.mcap'
                 logs.append(path)
@@ -137,9 +145,17 @@ def format_table(rows, tolerance):
 
 def main(argv=None):
     """Parse the command line and reproduce the examples; exit 0, 1 (a run failed) or 2."""
-    parser = argparse.ArgumentParser(prog='paper', description=__doc__.strip().splitlines()[0])
-    parser.add_argument('--output', default='docs', help='figures and table (default docs)')
-    parser.add_argument('--runs', default='runs/paper', help='MCAP logs (default runs/paper)')
+    parser = help_parser(
+        'paper', __doc__.strip().splitlines()[0] + ' Exit 0 when every example behaves as '
+        'expected (the noisy grimm_disturbed is expected not to reach the tolerance), 1 if one '
+        'does not, 2 on a bad argument.',
+        ['ros2 run gradnmpc_ros paper --output docs                # all examples, ~5 min',
+         'ros2 run gradnmpc_ros paper --only grimm --output /tmp/paper --runs /tmp/paper/runs',
+         'ros2 run gradnmpc_ros paper --no-run                      # re-plot the kept logs'])
+    parser.add_argument('--output', default='docs', help='figures and table (default docs; '
+                        'created if missing)')
+    parser.add_argument('--runs', default='runs/paper', help='MCAP logs (default runs/paper; '
+                        'created if missing)')
     parser.add_argument('--tolerance', type=float, default=1e-3,
                         help='state error that counts as converged (default 1e-3)')
     parser.add_argument('--only', nargs='+', choices=[e[0] for e in EXAMPLES],

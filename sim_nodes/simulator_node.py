@@ -49,10 +49,10 @@ import time
 
 from geometry_msgs.msg import Twist
 from geometry_msgs.msg import TwistStamped
-from gradnmpc_ros import get_model
+from gradnmpc_ros import get_model, ModelError
 from gradnmpc_ros import PAPER_EXAMPLES
 from gradnmpc_ros import Plant
-from gradnmpc_ros.ros import conversions, OUTPUT_DEPTH
+from gradnmpc_ros.ros import cli, conversions, OUTPUT_DEPTH
 from gradnmpc_ros.ros.params import SIM_PARAMS
 from gradnmpc_ros.ros.spin import run_node
 from nav_msgs.msg import Odometry
@@ -103,6 +103,8 @@ class Simulator(Node):
             raise ConfigurationError(str(error)) from None
         try:
             self._model = get_model(values['model'], ts=values['ts'])
+        except ModelError as error:  # names the model already
+            raise ConfigurationError(str(error)) from None
         except Exception as error:  # a user import string can fail in any way
             raise ConfigurationError(f"model: cannot load {values['model']!r}: {error}") from None
         model = self._model
@@ -368,6 +370,20 @@ class Simulator(Node):
         self.get_logger().info(f'state set to {x.tolist()}')
 
 
+def build_parser():
+    """Return the command line of `sim` (its ``--help``: usage, parameters, examples)."""
+    return cli.node_parser(
+        'sim', 'Simulate a model of gradnmpc_ros (the Wen & Jung examples or your own) and '
+        'publish its state; the controller closes the loop over cmd (or cmd_vel).', SIM_PARAMS,
+        ['ros2 run gradnmpc_ros sim --ros-args --params-file {config}/unicycle.yaml',
+         'ros2 run gradnmpc_ros sim --ros-args -p model:=grimm -p process_noise:=0.01 '
+         '-r __ns:=/robot1',
+         "ros2 run gradnmpc_ros sim --ros-args -p model:=mypkg.models:bicycle -p x0:='[0, 1, 0]'"],
+        topics='  pub state (sensor_msgs/JointState), odom (nav_msgs/Odometry, unicycle), '
+        '/clock (lockstep)\n  sub cmd (std_msgs/Float64MultiArray), cmd_vel '
+        '(geometry_msgs/TwistStamped, unicycle), ~/set_state\n  srv ~/reset (std_srvs/Trigger)')
+
+
 def main(args=None):
     """Run the `sim` node until interrupted; exit 2 on a bad configuration."""
-    return run_node(Simulator, args, 'sim', ConfigurationError)
+    return run_node(Simulator, args, 'sim', ConfigurationError, build_parser())

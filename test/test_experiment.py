@@ -92,12 +92,12 @@ def test_states_after_the_time_limit_do_not_count():
     assert watch.time == pytest.approx(0.03) and watch.states == 4 and not watch.converged
 
 
-def run_experiment(args, timeout=240):
+def run_experiment(args, timeout=240, cwd=None):
     """Run the installed experiment executable in the isolated environment."""
     env = dict(os.environ)
     env.update(ros_harness.isolated_environ())
     return subprocess.run([str(ros_harness.executable('experiment'))] + args, env=env,
-                          capture_output=True, text=True, timeout=timeout, check=False)
+                          capture_output=True, text=True, timeout=timeout, check=False, cwd=cwd)
 
 
 def test_experiment_end_to_end_converges_records_and_prints_its_summary(ros_env, tmp_path):
@@ -123,8 +123,20 @@ def test_experiment_end_to_end_converges_records_and_prints_its_summary(ros_env,
     assert convergence_table(output, 1e-3)[0].converged_tick == reference.converged_tick(1e-3)
 
 
-def test_experiment_exits_1_when_the_time_limit_comes_first(ros_env):
-    config = ros_harness.package_prefix() / 'share' / 'gradnmpc_ros' / 'config' / 'unicycle.yaml'
-    done = run_experiment([str(config), '--lockstep', '--no-record', '--duration', '0.05'])
+def test_experiment_exits_1_when_the_time_limit_comes_first(ros_env, tmp_path):
+    # A shipped config by name, from a directory without config/ (as launch's config:=).
+    done = run_experiment(['unicycle.yaml', '--lockstep', '--no-record', '--duration', '0.05'],
+                          cwd=tmp_path)
     assert done.returncode == 1, done.stdout + done.stderr
-    assert 'NOT CONVERGED (time limit 0.05 s reached)' in done.stdout
+    assert 'experiment unicycle.yaml: NOT CONVERGED (time limit 0.05 s reached)' in done.stdout
+
+
+def test_a_config_name_that_is_neither_a_file_nor_shipped_lists_the_shipped_ones(
+        ros_env, tmp_path):
+    done = run_experiment(['unicyle.yaml', '--no-record'], cwd=tmp_path)
+    assert done.returncode == 2 and done.stdout == ''
+    assert done.stderr.count('\n') == 1 and 'Traceback' not in done.stderr
+    assert done.stderr.startswith('experiment: unicyle.yaml: no such file, and no shipped '
+                                  "config of that name; did you mean 'unicycle.yaml'?")
+    for name in ('double_chain.yaml', 'grimm_disturbed.yaml', 'unicycle_constrained.yaml'):
+        assert name in done.stderr

@@ -182,11 +182,20 @@ def test_writer_refuses_to_overwrite_unless_told(tmp_path):
     assert LogReader(path).message_count == 1
 
 
-@pytest.mark.parametrize('where', ['missing_dir/run.mcap', 'file.txt/run.mcap', '.'])
+@pytest.mark.parametrize('where', ['file.txt/run.mcap', 'file.txt/sub/run.mcap', '.'])
 def test_writer_on_an_unwritable_path_is_a_clear_error(tmp_path, where):
     (tmp_path / 'file.txt').write_text('x')
     with pytest.raises(LogWriteError, match=str(tmp_path)):
         LogWriter(tmp_path / where)
+
+
+def test_writer_creates_a_missing_directory(tmp_path):
+    # The one output rule of record, replay --what-if, experiment --output and plot -o.
+    path = tmp_path / 'missing' / 'dir' / 'run.mcap'
+    with LogWriter(path) as writer:
+        writer.add_channel('/x', 'std_msgs/msg/Float64')
+        writer.write('/x', 5, float64(1.0))
+    assert LogReader(path).message_count == 1
 
 
 def test_writer_on_a_full_disk_fails_at_start_naming_the_path():

@@ -51,6 +51,12 @@ def user_module(tmp_path, monkeypatch):
             model = Integrator()
             model.ts = ts
             return model
+
+        def needs_wheelbase(ts, wheelbase):
+            return integrator(ts)
+
+        def takes_anything(**params):
+            return integrator(**params)
     '''))
     monkeypatch.syspath_prepend(str(tmp_path))
     return 'usermodels'
@@ -111,3 +117,16 @@ def test_bad_import_strings(user_module, spec, match):
 
 def test_model_error_is_a_value_error():
     assert issubclass(ModelError, ValueError)
+
+
+@pytest.mark.parametrize('factory', ['Pendulumish', 'needs_wheelbase'])
+def test_a_factory_that_cannot_take_what_the_nodes_pass_is_refused_naming_it(
+        user_module, factory):
+    with pytest.raises(ModelError, match=rf"model 'usermodels:{factory}': the factory "
+                       rf'{factory}\(.*\) cannot be called as factory\(ts=0.01\).*keyword ts'):
+        get_model(f'{user_module}:{factory}', ts=0.01)
+
+
+def test_a_factory_taking_ts_or_any_keyword_meets_the_contract(user_module):
+    assert get_model(f'{user_module}:takes_anything', ts=0.05).ts == 0.05
+    assert get_model(f'{user_module}:integrator', ts=0.05).ts == 0.05

@@ -6,7 +6,6 @@ import math
 from gradnmpc_ros.ros import params as P
 import pytest
 from rcl_interfaces.msg import ParameterType
-from rclpy.exceptions import InvalidParameterValueException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
@@ -144,10 +143,17 @@ def test_yaml_u_max_with_values_is_read(make_node):
     assert P.CONTROLLER_PARAMS.declare(node)['u_max'] == [0.3, 0.3]
 
 
-def test_yaml_value_out_of_range_fails_the_declaration_naming_it(make_node):
-    node = make_node('h0: -2.0')
-    with pytest.raises(InvalidParameterValueException, match='h0'):
+@pytest.mark.parametrize('text, reason', [
+    ('h0: -2.0', r'h0: must be > 0 \(got -2\)'),
+    ('horizon: ten', r"horizon: must be of type integer \(got string 'ten'\)"),
+    ('u_max: [a, b]', r'u_max: must be of type double_array \(got string_array'),
+    ('goal: [1.0, .nan, 0.0]', r'goal: elements must be finite'),
+])
+def test_a_bad_start_up_value_fails_the_declaration_naming_it(make_node, text, reason):
+    node = make_node(text)
+    with pytest.raises(P.ParameterError, match=reason) as raised:
         P.CONTROLLER_PARAMS.declare(node)
+    assert raised.value.name == text.split(':')[0]
 
 
 def _installed(make_node, hook=None, yaml_text=None):

@@ -76,6 +76,13 @@ def test_default_output_is_a_fresh_timestamped_file(tmp_path):
     assert recorder_node.resolve_output(str(tmp_path)).parent == tmp_path
 
 
+def test_output_rule_is_experiments_a_path_ending_in_mcap_is_the_file_else_a_directory(tmp_path):
+    assert recorder_node.resolve_output(str(tmp_path / 'a' / 'x.mcap')) == tmp_path / 'a' / 'x.mcap'
+    into = recorder_node.resolve_output(str(tmp_path / 'new'))
+    assert into.parent == tmp_path / 'new' and into.name.startswith('run-')
+    assert recorder_node.resolve_output('').parent == recorder_node.Path('runs')
+
+
 def _warm_up(probe, path, rec, pubs):
     """
     Publish marker messages until the recorder stored one per topic.

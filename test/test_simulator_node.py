@@ -302,7 +302,7 @@ def test_namespace_moves_every_topic_and_service(probe):
 
 @pytest.mark.parametrize('params, reason', [
     ({'model': 'unicycle', 'x0': [1.0]}, 'x0: length must be the state dimension n = 3'),
-    ({'model': 'no_such_model'}, "model: cannot load 'no_such_model'"),
+    ({'model': 'no_such_model'}, "sim: bad configuration: unknown model 'no_such_model': known"),
     ({'model': 'grimm', 'integrator': 'rk4'}, "integrator: 'rk4' needs a continuous-time"),
     ({'model': 'unicycle', 'ts': -0.1}, 'ts'),
     ({'publish_clock': True, 'use_sim_time': True}, 'use_sim_time: a real-time sim cannot'),

@@ -7,6 +7,7 @@ Driftless models come from a continuous-time g(x) discretized by the finite diff
 """
 
 import importlib
+import inspect
 
 import numpy as np
 
@@ -326,6 +327,28 @@ def _import_factory(spec):
     return factory
 
 
+def _check_factory_signature(name, factory, params):
+    """
+    Refuse a user factory that cannot be called the way the nodes call it.
+
+    The nodes (``sim``, ``controller``, ``experiment``) build a model with
+    ``factory(ts=<sampling period [s]>)``; a factory that cannot take these keywords is a
+    :class:`ModelError` naming it, instead of a TypeError from inside the node.
+    """
+    try:
+        signature = inspect.signature(factory)
+    except (TypeError, ValueError):  # a builtin or an extension type: call it and see
+        return
+    try:
+        signature.bind(**params)
+    except TypeError as exc:
+        given = ', '.join(f'{key}={value!r}' for key, value in params.items())
+        raise ModelError(
+            f"model '{name}': the factory {getattr(factory, '__qualname__', factory)}{signature} "
+            f'cannot be called as factory({given}) ({exc}); a factory must accept the keyword '
+            f'ts, the sampling period [s] the nodes pass') from None
+
+
 def validate_model(model):
     """Evaluate f and the Jacobians at (x_d, u_d); raise ModelError on wrong shapes or values."""
     n, m = model.state_dim, model.input_dim
@@ -353,9 +376,12 @@ def get_model(name, **params):
         One of :func:`model_names` (``'unicycle'``, ``'double_chain'``, ``'satellite'``,
         ``'grimm'``), or ``'package.module:factory'`` for a user model: ``factory(**params)``
         returns a :class:`Model`, or an object with ``f`` and its dimensions that
-        :class:`UserModel` adapts.
+        :class:`UserModel` adapts. The nodes call ``factory(ts=ts)`` with their ``ts``
+        parameter (the sampling period [s]), so a factory must accept ``ts``; one that cannot
+        take ``params`` is refused with a :class:`ModelError` naming it.
     **params
-        Passed to the model's constructor (e.g. ``ts``); unknown names are a TypeError.
+        Passed to the model's constructor (e.g. ``ts``); unknown names are a TypeError for a
+        registered model.
 
     Returns
     -------
@@ -373,6 +399,8 @@ def get_model(name, **params):
                          f"{', '.join(model_names())}, or give 'package.module:factory'")
     if not callable(factory):
         raise ModelError(f"model '{name}': {type(factory).__name__} object is not callable")
+    if ':' in name:
+        _check_factory_signature(name, factory, params)
     try:
         built = factory(**params)
     except TypeError as exc:

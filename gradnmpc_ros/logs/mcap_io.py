@@ -382,7 +382,7 @@ class LogWriter:
     Raises
     ------
     LogExistsError, LogWriteError
-        If the file exists or cannot be created and written.
+        If the file exists or cannot be created and written (a missing directory is created).
 
     """
 
@@ -398,6 +398,11 @@ class LogWriter:
             raise ValueError(f'max_chunk_age {max_chunk_age!r} must be >= 0 seconds')
         if self.path.is_dir():
             raise LogWriteError(self.path, 'is a directory, not a file')
+        try:  # the one rule of every output: a missing directory is created
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise LogWriteError(self.path, f'cannot create its directory {self.path.parent}: '
+                                           f'{exc.strerror or exc}') from None
         try:
             self._file = open(self.path, 'wb' if overwrite else 'xb')
         except FileExistsError:

@@ -457,7 +457,12 @@ def build_parser() -> argparse.ArgumentParser:
     """Return the command line of ``plot``."""
     parser = argparse.ArgumentParser(
         prog='plot', description='Draw the figures of gradnmpc_ros runs from MCAP logs '
-        '(errors, inputs, states, path, step). Several logs overlay. No ROS graph needed.')
+        '(errors, inputs, states, path, step). Several logs overlay; a what-if log draws the '
+        'original and the what-if run. No ROS graph needed.',
+        formatter_class=argparse.RawDescriptionHelpFormatter, epilog='examples:\n'
+        '  ros2 run gradnmpc_ros plot runs/unicycle.mcap -o figs\n'
+        '  ros2 run gradnmpc_ros plot runs/a.mcap runs/b.mcap -o figs/ab --format svg\n'
+        '  ros2 run gradnmpc_ros plot runs/unicycle.mcap -o figs --convergence 1e-3')
     parser.add_argument('logs', nargs='+', metavar='FILE.mcap', help='recorded runs')
     parser.add_argument('-o', '--output', required=True, metavar='DIR',
                         help='directory for the figures (created if missing)')

@@ -22,21 +22,24 @@ from pathlib import Path
 import queue
 import signal
 import sys
+import textwrap
 import threading
 import time
 from typing import Any, Dict, List, Optional, Sequence
 
 from gradnmpc_ros.logs import mcap_io
 from gradnmpc_ros.logs.mcap_io import LogWriteError, LogWriter
+from gradnmpc_ros.ros import cli
+from gradnmpc_ros.ros.params import ParameterError
+from gradnmpc_ros.ros.spin import init_ros
 from rcl_interfaces.msg import ParameterDescriptor, ParameterEvent, ParameterType
 from rcl_interfaces.srv import GetParameters, ListParameters
 import rclpy
-from rclpy.exceptions import ParameterUninitializedException
+from rclpy.exceptions import ParameterException, ParameterUninitializedException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from rclpy.signals import SignalHandlerOptions
 
 #: Topics of a run (relative names resolve in the recorder's namespace).
 DEFAULT_TOPICS = (
@@ -72,8 +75,9 @@ QUEUE_DEPTH = 1000
 
 _NODE_PARAMETERS = (
     ('output', ParameterType.PARAMETER_STRING, '',
-     'log file, or a directory for a timestamped file; empty = ./runs/<timestamp>.mcap. '
-     'An existing file is never overwritten'),
+     'log file (a path ending in .mcap), else a directory for a timestamped file; empty = '
+     './runs/run-<timestamp>.mcap; a missing directory is created, an existing file is never '
+     'overwritten'),
     ('topics', ParameterType.PARAMETER_STRING_ARRAY, None,
      'topics to record (relative names resolve in the namespace); empty = the run set '
      '(state, cmd, odom, cmd_vel, goal, goal_pose, controller/*, /diagnostics, '
@@ -87,6 +91,9 @@ _NODE_PARAMETERS = (
      'chunk compression: zstd, lz4 or none'),
 )
 
+_TYPE_NAMES = {ParameterType.PARAMETER_STRING: 'string',
+               ParameterType.PARAMETER_INTEGER: 'integer',
+               ParameterType.PARAMETER_STRING_ARRAY: 'string_array'}
 
 # Messages a subscription may hold while the recorder is busy: a lockstep run produces about a
 # dozen messages per step at over 1000 steps per second, and a keep-last reader that falls
@@ -106,18 +113,17 @@ def default_output(directory: Path = Path('runs')) -> Path:
 
 
 def resolve_output(output: str) -> Path:
-    """Return the file to write for the ``output`` parameter (creating a default directory)."""
-    if not output:
-        directory = Path('runs')
-        try:
-            directory.mkdir(parents=True, exist_ok=True)
-        except OSError as exc:
-            raise LogWriteError(directory.resolve(), f'cannot create: {exc.strerror}') from None
-        return default_output(directory)
-    path = Path(output).expanduser()
-    if path.is_dir() or output.endswith('/'):
-        return default_output(path)
-    return path
+    """
+    Return the file to write for the ``output`` parameter.
+
+    The rule of every gradnmpc_ros output (``experiment --output``, ``plot -o``): a path ending
+    in ``.mcap`` is the file, anything else a directory for a timestamped file, ``runs/`` when
+    empty; a missing directory is created (by :class:`LogWriter`).
+    """
+    path = Path(output).expanduser() if output else Path('runs')
+    if path.suffix == '.mcap' and not path.is_dir():
+        return path
+    return default_output(path)
 
 
 def message_class(type_name: str):
@@ -285,10 +291,20 @@ class Recorder(Node):
         super().__init__('recorder', **kwargs)
         for name, kind, default, text in _NODE_PARAMETERS:
             descriptor = ParameterDescriptor(description=text, type=kind, read_only=True)
-            if default is None:
-                self.declare_parameter(name, Parameter.Type.STRING_ARRAY, descriptor)
-            else:
-                self.declare_parameter(name, default, descriptor)
+            try:
+                if default is None:
+                    self.declare_parameter(name, Parameter.Type.STRING_ARRAY, descriptor)
+                else:
+                    self.declare_parameter(name, default, descriptor)
+            except ParameterException:
+                given = self._parameter_overrides[name]
+                raise ParameterError(name, f'must be of type {_TYPE_NAMES[kind]} (got '
+                                           f'{given.type_.name.lower()} {given.value!r})') \
+                    from None
+        for name in cli.unknown_parameters(list(self._parameter_overrides),
+                                           [n for n in self._parameter_overrides
+                                            if self.has_parameter(n)]):
+            raise ParameterError(name, 'no such parameter of record')
         topics = list(self._param('topics') or []) or list(DEFAULT_TOPICS)
         self.wanted = set()
         for topic in topics:
@@ -484,13 +500,35 @@ class Recorder(Node):
         return ok
 
 
+def _parameter_help() -> str:
+    """Render the recorder's parameters for ``--help``."""
+    lines = []
+    for name, kind, default, text in _NODE_PARAMETERS:
+        kind_name = _TYPE_NAMES[kind]
+        shown = '[]' if default is None else (
+            '[' + ', '.join(default) + ']' if isinstance(default, list) else default)
+        lines.append(f'  {name} ({kind_name}, read-only, default {shown!s})')
+        lines += textwrap.wrap(text, 92, initial_indent=' ' * 6, subsequent_indent=' ' * 6)
+    return '\n'.join(lines)
+
+
 def build_parser(prog: str = 'record') -> argparse.ArgumentParser:
     """Return the command line of ``record`` (a thin layer over the node's parameters)."""
-    parser = argparse.ArgumentParser(
-        prog=prog, description='Record a gradnmpc_ros run to an MCAP file (ros2 bag format). '
-        'Options set the node parameters of the same name; --ros-args -p works as well.')
-    parser.add_argument('-o', '--output', help='log file or directory (default: '
-                        './runs/run-<timestamp>.mcap); an existing file is never overwritten')
+    parser = cli.help_parser(
+        prog, 'Record a gradnmpc_ros run to an MCAP file (ros2 bag format). Options set the '
+        'node parameters of the same name; --ros-args -p works as well. SIGINT or SIGTERM '
+        'finalizes the file.',
+        ['ros2 run gradnmpc_ros record -o runs/unicycle.mcap',
+         'ros2 run gradnmpc_ros record -o runs/ --topics state cmd --ros-args -r __ns:=/robot1',
+         'ros2 run gradnmpc_ros record --ros-args -p output:=runs/ -p compression:=lz4'],
+        [('parameters (set with the options, -p NAME:=VALUE or --params-file)',
+          _parameter_help())],
+        usage=f'ros2 run gradnmpc_ros {prog} [-h] [-o OUTPUT] [--topics TOPIC ...] '
+        f'[--parameter-nodes [NODE ...]] [--compression {{{",".join(mcap_io.COMPRESSIONS)}}}] '
+        f'[--chunk-size BYTES] {cli.ROS_USAGE}')
+    parser.add_argument('-o', '--output', help='log file (ending in .mcap) or directory '
+                        '(default: ./runs/run-<timestamp>.mcap); a missing directory is '
+                        'created, an existing file is never overwritten')
     parser.add_argument('--topics', nargs='+', metavar='TOPIC',
                         help='topics to record (default: the run set)')
     parser.add_argument('--parameter-nodes', nargs='*', metavar='NODE',
@@ -526,12 +564,22 @@ def install_stop_handlers(stop: threading.Event) -> None:
 def main(args: Optional[List[str]] = None) -> int:
     """Run the recorder until SIGINT/SIGTERM; return 0 if the log is complete, else 1."""
     argv = list(sys.argv if args is None else args)
-    cli = build_parser().parse_args(rclpy.utilities.remove_ros_args(argv)[1:])
+    options = build_parser().parse_args(cli.split_ros_args(argv[1:])[0])
     stop = threading.Event()
     install_stop_handlers(stop)
-    rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
     try:
-        node = Recorder(parameter_overrides=overrides(cli))
+        init_ros(argv, 'record')
+    except cli.StartupError as exc:
+        print(f'record: error: {exc}', file=sys.stderr)
+        return cli.EXIT_BAD_ARGUMENTS
+    try:
+        node = Recorder(parameter_overrides=overrides(options))
+    except ParameterError as exc:
+        source = cli.source_of(exc.name, cli.split_ros_args(argv[1:])[1])
+        print(f'record: error: {exc} ({source}; `record --help` lists the parameters)',
+              file=sys.stderr)
+        rclpy.try_shutdown()
+        return cli.EXIT_BAD_ARGUMENTS
     except (LogWriteError, ValueError) as exc:
         print(f'record: error: {exc}', file=sys.stderr)
         rclpy.try_shutdown()

@@ -37,11 +37,12 @@ from gradnmpc_ros.logs import mcap_io
 from gradnmpc_ros.logs.mcap_io import LogError, LogReader, LogTruncatedError, LogWriteError
 from gradnmpc_ros.logs.recorder_node import (
     install_stop_handlers, LogSink, message_class, offered_profile, subscription_qos)
+from gradnmpc_ros.ros import cli
+from gradnmpc_ros.ros.spin import init_ros
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from rclpy.signals import SignalHandlerOptions
 from rosgraph_msgs.msg import Clock
 import yaml
 
@@ -412,33 +413,18 @@ def _wait(stop: threading.Event, timeout: float, predicate) -> bool:
     return False
 
 
-def split_ros_args(argv: Sequence[str]) -> tuple:
-    """
-    Split a command line into (our arguments, ROS arguments).
-
-    ROS arguments are the ``--ros-args ... [--]`` sections; everything else is ours, including
-    ``from:=to`` items that rcl would otherwise take for legacy remap rules.
-    """
-    ours, ros, inside = [], [], False
-    for item in argv:
-        if item == '--ros-args':
-            inside = True
-            ros.append(item)
-        elif inside and item == '--':
-            inside = False
-            ros.append(item)
-        elif inside:
-            ros.append(item)
-        else:
-            ours.append(item)
-    return ours, ros
-
-
 def build_parser() -> argparse.ArgumentParser:
     """Return the command line of ``replay``."""
-    parser = argparse.ArgumentParser(
-        prog='replay', description='Publish the messages of a gradnmpc_ros MCAP log again, '
-        'with the recorded timing (or feed its states to a what-if controller).')
+    parser = cli.help_parser(
+        'replay', 'Publish the messages of a gradnmpc_ros MCAP log again, with the recorded '
+        'timing (or feed its states to a what-if controller). ROS arguments (--ros-args -r '
+        '__ns:=/robot1 ...) apply to the replaying node.',
+        ['ros2 run gradnmpc_ros replay runs/unicycle.mcap --rate 2 --clock',
+         'ros2 run gradnmpc_ros replay runs/unicycle.mcap --topics state '
+         '--remap state:=/robot1/state',
+         'ros2 run gradnmpc_ros replay runs/unicycle.mcap --what-if --set horizon:=20 '
+         '-o runs/whatif.mcap',
+         'ros2 run gradnmpc_ros plot runs/whatif.mcap -o figs/whatif   # original and what-if'])
     parser.add_argument('log', metavar='FILE.mcap', help='recorded run')
     parser.add_argument('--rate', type=float, default=1.0, help='speed factor (default 1)')
     parser.add_argument('--start-offset', type=float, default=0.0, metavar='S',
@@ -459,7 +445,8 @@ def build_parser() -> argparse.ArgumentParser:
                         help='feed the recorded states to a new controller (in /whatif) and '
                         'record its commands next to the originals')
     whatif.add_argument('-o', '--output', metavar='NEW.mcap',
-                        help='log to write in what-if mode (must not exist)')
+                        help='log to write in what-if mode (must not exist; a missing '
+                        'directory is created)')
     whatif.add_argument('--set', nargs='+', default=[], metavar='NAME:=VALUE',
                         help='controller parameters that differ from the recorded ones')
     whatif.add_argument('--controller-arg', nargs='+', default=[], metavar='ARG',
@@ -471,7 +458,7 @@ def main(args: Optional[List[str]] = None) -> int:
     """Run ``replay``; 0 when done, 2 with one error line for a bad log or bad options."""
     argv = list(sys.argv if args is None else args)
     parser = build_parser()
-    ours, ros_args = split_ros_args(argv[1:])
+    ours, ros_args = cli.split_ros_args(argv[1:])
     options = parser.parse_args(ours)
     if not options.rate > 0:
         parser.error(f'--rate must be > 0, got {options.rate}')
@@ -493,7 +480,11 @@ def main(args: Optional[List[str]] = None) -> int:
         print(f'replay: warning: {log.path}: {log.problem}', file=sys.stderr)
     stop = threading.Event()
     install_stop_handlers(stop)
-    rclpy.init(args=argv[:1] + ros_args, signal_handler_options=SignalHandlerOptions.NO)
+    try:
+        init_ros(argv[:1] + ros_args, 'replay')
+    except cli.StartupError as exc:
+        print(f'replay: error: {exc}', file=sys.stderr)
+        return cli.EXIT_BAD_ARGUMENTS
     try:
         if options.what_if:
             return run_whatif(log, Path(options.output), options, stop)

@@ -20,6 +20,7 @@ parameters goes through the node's ``hook``.
 """
 
 from dataclasses import dataclass
+import difflib
 import math
 from typing import Any, Callable, Dict, Iterable, List, Mapping, Optional, Sequence, Tuple
 
@@ -30,7 +31,7 @@ from rcl_interfaces.msg import SetParametersResult
 from rclpy.parameter import Parameter
 
 __all__ = [
-    'Param', 'ParamTable', 'SIM_PARAMS', 'CONTROLLER_PARAMS', 'TABLES', 'coerce',
+    'Param', 'ParameterError', 'ParamTable', 'SIM_PARAMS', 'CONTROLLER_PARAMS', 'TABLES', 'coerce',
     'markdown_table',
 ]
 
@@ -49,6 +50,14 @@ _INT64_MAX = 2 ** 63 - 1
 _DIM_WORDS = {'n': 'state dimension n', 'm': 'input dimension m'}
 
 Hook = Callable[[Dict[str, Any]], Optional[str]]
+
+
+class ParameterError(ValueError):
+    """A start-up value (``-p`` or ``--params-file``) of the wrong type or out of range."""
+
+    def __init__(self, name: str, reason: str):
+        super().__init__(f'{name}: {reason}')
+        self.name = name
 
 
 @dataclass(frozen=True)
@@ -241,6 +250,18 @@ def coerce(spec: Param, param: Parameter) -> Parameter:
     return param
 
 
+def _check_override(spec: Param, param: Parameter) -> None:
+    """Raise :class:`ParameterError` for a start-up value of the wrong type or range."""
+    if param.type_ != spec.ros_type and not (
+            spec.type == 'double_array' and len(param.value or ()) == 0):
+        raise ParameterError(spec.name, f'must be of type {spec.type} '
+                                        f'(got {param.type_.name.lower()} {_show(param.value)})')
+    value = _plain(spec, param.value)
+    problem = spec.check(value)
+    if problem is not None:
+        raise ParameterError(spec.name, f'{problem} (got {_show(value)})')
+
+
 def _plain(spec: Param, value: Any) -> Any:
     """Turn an rclpy value into plain Python (arrays become lists of float)."""
     if spec.type == 'double_array':
@@ -287,9 +308,11 @@ class ParamTable:
         Declare every parameter on ``node`` and return the start-up values.
 
         Overrides from ``--params-file`` / ``-p`` are first brought to the declared type with
-        :func:`coerce`. Type and range are enforced by rclpy through the descriptors (a bad
-        override raises rclpy's exception, which names the parameter); the remaining rules are
-        checked by :meth:`check_values` by the caller once it knows the model.
+        :func:`coerce`, then checked for type and range (:class:`ParameterError` naming the
+        parameter, before rclpy would raise its own exception); an override of a name that is
+        neither in the table nor declared by rclpy (``use_sim_time``) is a ParameterError too.
+        The rules that need the model are checked by :meth:`check_values` by the caller once it
+        knows it.
 
         Parameters
         ----------
@@ -311,6 +334,7 @@ class ParamTable:
         for spec in self.params:
             if spec.name in overrides:
                 overrides[spec.name] = coerce(spec, overrides[spec.name])
+                _check_override(spec, overrides[spec.name])
             if spec.type != 'double_array':
                 continue
             if spec.name in overrides and len(overrides[spec.name].value) == 0:
@@ -318,6 +342,12 @@ class ParamTable:
                 del overrides[spec.name]
             if spec.name not in overrides:
                 unset_arrays.append(spec)
+        for name in sorted(overrides):
+            if name not in self.by_name and not node.has_parameter(name) and \
+                    not name.startswith('qos_overrides.'):
+                close = difflib.get_close_matches(name, list(self.by_name), n=1)
+                raise ParameterError(name, f'no such parameter of {self.node_name}' + (
+                    f"; did you mean '{close[0]}'?" if close else ''))
         node.declare_parameters('', [
             (spec.name, spec.ros_type if spec.type == 'double_array' else spec.default,
              spec.descriptor()) for spec in self.params])
@@ -452,7 +482,7 @@ def _show(value: Any) -> str:
 
 
 _MODEL = ('model name: unicycle, double_chain, satellite, grimm, or an import string '
-          '`pkg.mod:factory` returning a model')
+          '`pkg.mod:factory`: the node calls `factory(ts=ts)`, which returns the model')
 
 SIM_PARAMS = ParamTable('sim', (
     Param('model', 'string', 'unicycle', _MODEL, read_only=True),

@@ -1,5 +1,10 @@
 """
-The shared ``main()`` body of the nodes: init, spin until Ctrl-C or SIGTERM, clean shutdown.
+The shared ``main()`` body of the nodes: help, init, spin until Ctrl-C or SIGTERM, clean shutdown.
+
+``-h``/``--help`` prints the node's usage, parameters and examples and exits 0 without starting
+anything. A bad start-up (a missing or malformed ``--params-file``, a ``-p`` value of the wrong
+type, a parameter name the node does not have, any other bad configuration) is one line on
+stderr and exit code 2, never an RCLError traceback.
 
 rclpy's own SIGINT handler shuts the context down while a callback may still be running, which
 then fails inside the callback ("publisher's context is invalid"); here SIGINT and SIGTERM raise
@@ -7,15 +12,79 @@ KeyboardInterrupt in the spinning thread instead, so the node stops between call
 handlers are installed explicitly because a parent process may have left SIGINT ignored.
 """
 
+import os
+import re
 import signal
 import sys
+import tempfile
 
+from gradnmpc_ros.ros import cli
+from gradnmpc_ros.ros.params import ParameterError
 import rclpy
+from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.signals import SignalHandlerOptions
 
+RCLError = _rclpy.RCLError
 
-def run_node(factory, args=None, name='node', config_errors=(ValueError,)):
+
+def init_ros(argv, name):
+    """
+    Check the params files of ``argv`` and ``rclpy.init`` with it; raise StartupError if bad.
+
+    rcl's own parse errors (a malformed ``-p`` rule, a params file rcl refuses) become one line
+    without its C source locations.
+    """
+    _, ros_args = cli.split_ros_args(argv[1:])
+    for path in cli.params_files(ros_args):
+        problem = cli.check_params_file(path)
+        if problem is not None:
+            raise cli.StartupError(problem)
+    # rcl logs "Failed to parse global arguments" to stderr before it raises: hold stderr
+    # back during init and pass it on only if init succeeded (the error is our one line).
+    held = tempfile.TemporaryFile()
+    saved = os.dup(2)
+    sys.stderr.flush()
+    os.dup2(held.fileno(), 2)
+    try:
+        rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
+    except RCLError as error:
+        raise cli.StartupError(_rcl_line(error)) from None
+    else:
+        held.seek(0)
+        os.write(saved, held.read())
+    finally:
+        os.dup2(saved, 2)
+        os.close(saved)
+        held.close()
+
+
+def _as_tuple(errors):
+    """Return an exception type or a tuple of them as a tuple."""
+    return errors if isinstance(errors, tuple) else (errors,)
+
+
+def _rcl_line(error):
+    """Return rcl's message without ``failed to initialize rcl:`` and its source locations."""
+    text = ' '.join(str(error).split())
+    text = re.sub(r',? at [^,]*\.c:\d+', '', text)
+    text = text.replace('failed to initialize rcl: ', '')
+    return f'bad ROS arguments: {text}'
+
+
+def check_declared(node, argv, prog):
+    """Raise StartupError if the node was given a parameter it does not declare."""
+    _, ros_args = cli.split_ros_args(argv[1:])
+    overrides = getattr(node, '_parameter_overrides', None) or {}
+    declared = [name for name in overrides if node.has_parameter(name)]
+    unknown = cli.unknown_parameters(list(overrides), declared)
+    if unknown:
+        known = list(node._parameters)  # noqa: SLF001 - no public listing
+        raise cli.StartupError(cli.unknown_parameter_message(unknown[0], known, ros_args, prog))
+
+
+def run_node(factory, args=None, name='node', config_errors=(ValueError,), parser=None):
     """
     Build the node with ``factory()`` and spin it; return the process exit code.
 
@@ -29,18 +98,38 @@ def run_node(factory, args=None, name='node', config_errors=(ValueError,)):
         Prefix of the one-line error message.
     config_errors : tuple of exception types
         Raised by ``factory`` for a bad configuration: printed as one line, exit code 2.
+    parser : argparse.ArgumentParser, optional
+        The node's command line (:func:`gradnmpc_ros.ros.cli.node_parser`): ``--help`` prints
+        it and returns 0 before anything starts; unknown non-ROS arguments return 2.
 
     """
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    argv = list(sys.argv if args is None else args)
+    if parser is not None:
+        try:
+            parser.parse_args(cli.split_ros_args(argv[1:])[0])
+        except SystemExit as done:  # --help (0) or a bad argument (2, argparse printed it)
+            return done.code if isinstance(done.code, int) else cli.EXIT_BAD_ARGUMENTS
+    try:
+        init_ros(argv, name)
+    except cli.StartupError as error:
+        print(f'{name}: {error}', file=sys.stderr)
+        return cli.EXIT_BAD_ARGUMENTS
     signal.signal(signal.SIGINT, signal.default_int_handler)
     signal.signal(signal.SIGTERM, signal.default_int_handler)
     node = None
     try:
         node = factory()
+        check_declared(node, argv, name)
         rclpy.spin(node)
-    except config_errors as error:
-        print(f'{name}: bad configuration: {error}', file=sys.stderr)
-        return 2
+    except ParameterError as error:
+        _, ros_args = cli.split_ros_args(argv[1:])
+        print(f'{name}: bad configuration: {error} ({cli.source_of(error.name, ros_args)}; '
+              f'`{name} --help` lists the parameters)', file=sys.stderr)
+        return cli.EXIT_BAD_ARGUMENTS
+    except (cli.StartupError, ParameterException) + _as_tuple(config_errors) as error:
+        prefix = '' if isinstance(error, cli.StartupError) else 'bad configuration: '
+        print(f'{name}: {prefix}{error}', file=sys.stderr)
+        return cli.EXIT_BAD_ARGUMENTS
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
