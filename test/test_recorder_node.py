@@ -77,7 +77,8 @@ def test_default_output_is_a_fresh_timestamped_file(tmp_path):
 
 
 def test_output_rule_is_experiments_a_path_ending_in_mcap_is_the_file_else_a_directory(tmp_path):
-    assert recorder_node.resolve_output(str(tmp_path / 'a' / 'x.mcap')) == tmp_path / 'a' / 'x.mcap'
+    file = tmp_path / 'a' / 'x.mcap'
+    assert recorder_node.resolve_output(str(file)) == file
     into = recorder_node.resolve_output(str(tmp_path / 'new'))
     assert into.parent == tmp_path / 'new' and into.name.startswith('run-')
     assert recorder_node.resolve_output('').parent == recorder_node.Path('runs')

@@ -7,9 +7,13 @@ type, a parameter name the node does not have, any other bad configuration) is o
 stderr and exit code 2, never an RCLError traceback.
 
 rclpy's own SIGINT handler shuts the context down while a callback may still be running, which
-then fails inside the callback ("publisher's context is invalid"); here SIGINT and SIGTERM raise
-KeyboardInterrupt in the spinning thread instead, so the node stops between callbacks. The
-handlers are installed explicitly because a parent process may have left SIGINT ignored.
+then fails inside the callback ("publisher's context is invalid"). Raising KeyboardInterrupt
+from a Python handler is not safe either: it surfaces wherever the interpreter happens to be,
+and inside a finalizer (``Future.__del__``) Python prints "Exception ignored" and swallows it,
+so the node ticks on. Here SIGINT and SIGTERM only set a flag once the node spins; the spin
+loop waits at most ``SPIN_POLL`` seconds at a time, sees the flag and stops between callbacks.
+A signal during start-up (before spinning) or a second signal raises KeyboardInterrupt at once.
+The handlers are installed explicitly because a parent process may have left SIGINT ignored.
 """
 
 import os
@@ -22,11 +26,28 @@ from gradnmpc_ros.ros import cli
 from gradnmpc_ros.ros.params import ParameterError
 import rclpy
 from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.signals import SignalHandlerOptions
 
 RCLError = _rclpy.RCLError
+SPIN_POLL = 0.1  # [s, wall] longest wait in the executor before the stop flag is looked at
+
+
+class _StopFlag:
+    """What the signal handler sets, by phase: 'starting', 'spinning' or 'stopping'."""
+
+    def __init__(self):
+        self.requested = False
+        self.phase = 'starting'
+
+    def handler(self, signum, frame):
+        """Ask the spin loop to stop; while starting, or on a second signal, interrupt now."""
+        if self.phase == 'stopping':
+            return
+        if self.requested or self.phase == 'starting':
+            raise KeyboardInterrupt
+        self.requested = True
 
 
 def init_ros(argv, name):
@@ -114,13 +135,19 @@ def run_node(factory, args=None, name='node', config_errors=(ValueError,), parse
     except cli.StartupError as error:
         print(f'{name}: {error}', file=sys.stderr)
         return cli.EXIT_BAD_ARGUMENTS
-    signal.signal(signal.SIGINT, signal.default_int_handler)
-    signal.signal(signal.SIGTERM, signal.default_int_handler)
+    stop = _StopFlag()
+    signal.signal(signal.SIGINT, stop.handler)
+    signal.signal(signal.SIGTERM, stop.handler)
     node = None
+    executor = None
     try:
         node = factory()
         check_declared(node, argv, name)
-        rclpy.spin(node)
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        stop.phase = 'spinning'
+        while not stop.requested and rclpy.ok():
+            executor.spin_once(timeout_sec=SPIN_POLL)
     except ParameterError as error:
         _, ros_args = cli.split_ros_args(argv[1:])
         print(f'{name}: bad configuration: {error} ({cli.source_of(error.name, ros_args)}; '
@@ -133,6 +160,9 @@ def run_node(factory, args=None, name='node', config_errors=(ValueError,), parse
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
+        stop.phase = 'stopping'
+        if executor is not None:
+            executor.shutdown(timeout_sec=1.0)
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
