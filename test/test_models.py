@@ -70,6 +70,12 @@ def user_module(tmp_path, monkeypatch):
 
         def failing_factory(ts=0.1):
             raise RuntimeError('the factory failed\\non two lines')
+
+        def needs_wheelbase(ts, wheelbase):
+            return integrator(ts)
+
+        def takes_anything(**params):
+            return integrator(**params)
     '''))
     (tmp_path / 'user_import_raises.py').write_text('raise RuntimeError("no hardware")\n')
     (tmp_path / 'user_syntax_error.py').write_text('def f(:\n')
@@ -135,6 +141,19 @@ def test_model_error_is_a_value_error():
     assert issubclass(ModelError, ValueError)
 
 
+@pytest.mark.parametrize('factory', ['Pendulumish', 'needs_wheelbase'])
+def test_a_factory_that_cannot_take_what_the_nodes_pass_is_refused_naming_it(
+        user_module, factory):
+    with pytest.raises(ModelError, match=rf"model 'usermodels:{factory}': the factory "
+                       rf'{factory}\(.*\) cannot be called as factory\(ts=0.01\).*keyword ts'):
+        get_model(f'{user_module}:{factory}', ts=0.01)
+
+
+def test_a_factory_taking_ts_or_any_keyword_meets_the_contract(user_module):
+    assert get_model(f'{user_module}:takes_anything', ts=0.05).ts == 0.05
+    assert get_model(f'{user_module}:integrator', ts=0.05).ts == 0.05
+
+
 @pytest.mark.parametrize('spec, words', [
     ('user_import_raises:f', 'importing user_import_raises raised RuntimeError: no hardware'),
     ('user_syntax_error:f', 'importing user_syntax_error raised SyntaxError'),
@@ -151,7 +170,8 @@ def test_user_code_that_raises_anything_at_load_is_one_model_error_line(
 
 
 def test_a_callable_that_takes_no_ts_is_a_model_error_naming_it():
-    with pytest.raises(ModelError, match="model 'os:getcwd': .*TypeError: .*keyword"):
+    with pytest.raises(ModelError, match=r"model 'os:getcwd': the factory getcwd\(\) cannot be "
+                       r'called as factory\(ts=0.01\)'):
         get_model('os:getcwd', ts=0.01)  # what the nodes call
 
 
