@@ -6,7 +6,7 @@ model: satellite
 tolerance: 1.0e-3
 settle_time: 0.5
 max_time: 30.0
-ipopt: {state_weight: 1.0, input_weight: 0.01, terminal_weight: 10.0, max_iter: 100}
+ipopt: {state_weight: 1.0, input_weight: 1.0e-4, terminal_weight: 1000.0, max_iter: 100}
 axes:
   controller: [gradient, ipopt]
   horizon: [10, 30]

@@ -40,6 +40,18 @@ def _deterministic(rows):
     return sorted(tuple((k, v) for k, v in row.items() if k not in TIMING) for row in rows)
 
 
+def test_the_sweep_api_and_tool_never_import_rclpy():
+    code = ('import sys\nfrom gradnmpc_ros.sweep import cli, parse_sweep, run_case\n'
+            'from gradnmpc_ros.sweep import figures, ipopt, runner\n'
+            'cli.build_parser()\n'
+            "run_case(parse_sweep({'model': 'grimm', 'max_time': 0.1}).cases[0])\n"
+            "ros = ('rclpy', 'rosidl_runtime_py')\n"
+            "bad = sorted(m for m in sys.modules if m.split('.')[0] in ros)\n"
+            'assert not bad, bad\n')
+    out = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+
+
 # -- sweep files ----------------------------------------------------------------------------
 
 BAD_FILES = [
@@ -359,3 +371,19 @@ def test_report_of_no_rows_is_one_line(tmp_path, capsys):
     (tmp_path / 'r.csv').write_text((tmp_path / 'r.csv').read_text().splitlines()[0] + '\n')
     assert cli.main(['report', str(tmp_path / 'r.csv'), '-o', str(tmp_path / 'out')]) == 2
     assert capsys.readouterr().err.strip().endswith('r.csv: no rows')
+
+
+def test_docs_runs_the_shipped_sweeps_and_writes_the_index(tmp_path, monkeypatch, capsys):
+    shipped = tmp_path / 'sweeps'
+    shipped.mkdir()
+    _write(shipped, dict(SMALL, description='tiny'), 'tiny.yaml')
+    _write(shipped, dict(SMALL, axes={'horizon': 10}), 'other.yaml')
+    monkeypatch.setattr(cli, 'sweep_dir', lambda: shipped)
+    out = tmp_path / 'docs'
+    assert cli.main(['docs', '--output', str(out), '--only', 'tiny', '-j', '1']) == 0
+    assert (out / 'tiny' / 'results.csv').exists() and (out / 'tiny' / 'summary.md').exists()
+    assert not (out / 'other').exists()
+    index = (out / 'index.md').read_text()
+    assert '## [tiny](tiny/summary.md): tiny' in index and '| u_max | M = 10 | M = 30 |' in index
+    assert cli.main(['docs', '--output', str(out), '--only', 'nope']) == 2
+    assert '--only nope: no such shipped sweep (other, tiny)' in capsys.readouterr().err

@@ -7,6 +7,7 @@ Run::
     ros2 run gradnmpc_ros sweep run my_sweep.yaml --jobs 2                   # or a file
     ros2 run gradnmpc_ros sweep run my_sweep.yaml --scheduler tcp://host:8786
     ros2 run gradnmpc_ros sweep report unicycle.csv -o docs/sweeps/unicycle
+    ros2 run gradnmpc_ros sweep docs --output docs/sweeps         # every shipped sweep
 
 Running again with the same ``--output`` resumes: the cases already in the CSV are not run again.
 Exit status: 0 every case has a row, 1 some cases were refused or failed, 2 a bad sweep file,
@@ -54,7 +55,8 @@ def build_parser():
         '`sweep run -h`, `sweep report -h` give the options of each command.',
         ['ros2 run gradnmpc_ros sweep run unicycle_horizon_bound -o unicycle.csv',
          'ros2 run gradnmpc_ros sweep run my_sweep.yaml --jobs 2',
-         'ros2 run gradnmpc_ros sweep report unicycle.csv -o docs/sweeps/unicycle'],
+         'ros2 run gradnmpc_ros sweep report unicycle.csv -o docs/sweeps/unicycle',
+         'ros2 run gradnmpc_ros sweep docs --output docs/sweeps'],
         [(f'shipped sweeps ({folder})', textwrap.fill(
             ', '.join(shipped), 92, initial_indent='  ', subsequent_indent='  '))]
         if shipped else [])
@@ -75,6 +77,11 @@ def build_parser():
     report.add_argument('-o', '--output', required=True, metavar='DIR',
                         help='directory for summary.md and the figures')
     report.add_argument('--format', choices=('png', 'svg', 'pdf'), default='png')
+    docs = sub.add_parser('docs', help='run (or resume) the shipped sweeps and report each')
+    docs.add_argument('--output', default='docs/sweeps', metavar='DIR',
+                      help='one folder per sweep and index.md (default: docs/sweeps)')
+    docs.add_argument('--only', nargs='+', metavar='NAME', help='only these shipped sweeps')
+    docs.add_argument('-j', '--jobs', type=int, help='local worker processes (default: cores)')
     return parser
 
 
@@ -87,6 +94,8 @@ def main(args=None):
             for path in report(options.csv, options.output, options.format):
                 print(path)
             return 0
+        if options.command == 'docs':
+            return publish(options.output, options.only, options.jobs)
         sweep = load_sweep(_resolve(options.sweep))
         if options.dry_run:
             print(f'sweep {sweep.name}: {len(sweep.cases)} cases of model {sweep.model}')
@@ -108,6 +117,38 @@ def main(args=None):
           f'{summary.already_done} were done before; {summary.refused} refused, '
           f'{summary.failed} failed; rows in {output}')
     return 0 if summary.complete else 1
+
+
+def publish(output, only=None, jobs=None):
+    """Run (resuming) every shipped sweep into ``output``/<name>/results.csv and report it."""
+    from .figures import horizon_table, report, summary_table
+    from .results import read_rows
+    from .runner import run_sweep
+    files = sorted(sweep_dir().glob('*.yaml'))
+    names = [path.stem for path in files]
+    unknown = sorted(set(only or ()) - set(names))
+    if unknown:
+        raise SweepError(f"--only {unknown[0]}: no such shipped sweep ({', '.join(names)})")
+    index = ['# Sweeps', '', 'Made by `sweep docs` (each sweep file in `sweeps/`, run on the '
+             "core's offline closed loop; one folder per sweep with its CSV, tables and "
+             'figures).', '']
+    status = 0
+    for path in files:
+        folder = pathlib.Path(output, path.stem)
+        if only is None or path.stem in only:
+            sweep = load_sweep(path)
+            summary = run_sweep(sweep, folder / 'results.csv', jobs)
+            status = status or (0 if summary.complete else 1)
+            report([folder / 'results.csv'], folder)
+        if not (folder / 'results.csv').exists():
+            continue
+        rows = read_rows(folder / 'results.csv')
+        description = load_sweep(path).settings['description'] or path.stem
+        index += [f'## [{path.stem}]({path.stem}/summary.md): {description}', '',
+                  horizon_table(rows) or summary_table(rows), '']
+    pathlib.Path(output, 'index.md').write_text('\n'.join(index))
+    print(pathlib.Path(output, 'index.md'))
+    return status
 
 
 def _short(values, limit=6):

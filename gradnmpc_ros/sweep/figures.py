@@ -281,8 +281,22 @@ def _edges(values):
 
 
 def _distribution(Figure, varying, groups):
-    fig = Figure(figsize=(max(6.0, 0.45 * len(groups) + 2), 4.8), layout='constrained')
-    ax = fig.add_subplot()
+    rows = [row for _, members in groups for row in members]
+    seeds = sorted({row['seed'] for row in rows})
+    width = max(6.0, 0.45 * len(groups) + 2)
+    fig = Figure(figsize=(width + (4.5 if len(seeds) > 1 else 0), 4.8), layout='constrained')
+    if len(seeds) > 1:
+        ax, by_seed = fig.subplots(1, 2, width_ratios=[width, 4.5])
+        per_seed = [[row for row in rows if row['seed'] == seed] for seed in seeds]
+        by_seed.boxplot([_times(members) or [np.nan] for members in per_seed])
+        by_seed.set_xticks(range(1, len(seeds) + 1),
+                           [f'{seed}\n{len(_times(m))}/{len(m)}' for seed, m in
+                            zip(seeds, per_seed)], fontsize='x-small')
+        by_seed.set_xlabel('seed (of the initial sequence and the noise)')
+        by_seed.set_title('by seed, all groups')
+        by_seed.grid(True, axis='y', alpha=0.3)
+    else:
+        ax = fig.add_subplot()
     data = [_times(members) or [np.nan] for _, members in groups]
     ax.boxplot(data, showfliers=True)
     labels = [f'{_label(varying, key)}\n{len(_times(members))}/{len(members)}'

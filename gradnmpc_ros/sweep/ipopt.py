@@ -79,7 +79,7 @@ class IpoptNMPC:
     backend = 'casadi'
 
     def __init__(self, model, horizon, u_max=None, goal=None, state_weight=1.0,
-                 input_weight=0.01, terminal_weight=10.0, max_iter=100,
+                 input_weight=1e-4, terminal_weight=1000.0, max_iter=100,
                  initial_sequence='zeros', seed=0, initial_scale=0.1):
         try:
             import casadi as ca

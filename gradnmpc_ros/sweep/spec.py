@@ -58,7 +58,7 @@ SETTINGS = {
     'substeps': 1, 'goal': None, 'seed': 0, 'backend': 'auto', 'tolerance': 1e-3,
     'settle_time': 0.5, 'max_time': 30.0, 'axes': {}, 'ipopt': {},
 }
-IPOPT_SETTINGS = {'state_weight': 1.0, 'input_weight': 0.01, 'terminal_weight': 10.0,
+IPOPT_SETTINGS = {'state_weight': 1.0, 'input_weight': 1e-4, 'terminal_weight': 1000.0,
                   'max_iter': 100}
 RULES = ('linspace', 'geomspace', 'range', 'uniform', 'log_uniform', 'choice')
 
