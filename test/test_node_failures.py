@@ -13,8 +13,8 @@ from ros_harness import isolated_environ, NodeProcess
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import SetBool
-from test_controller_node import (commands_after, CONTROLLER_ALONE, error_of, start_lockstep,
-                                  StatePublisher, stamp_s, stop)
+from test_controller_node import (commands_after, CONTROLLER_ALONE, error_of, stamp_s,
+                                  StatePublisher, stop)
 
 pytestmark = pytest.mark.slow
 
@@ -98,7 +98,7 @@ def user_models(tmp_path):
 
 
 def statuses(diagnostics, name='/controller'):
-    """The controller's /diagnostics statuses received so far."""
+    """Return the controller's /diagnostics statuses received so far."""
     return [s for a in list(diagnostics) for s in a.status if s.name.startswith(name + ':')]
 
 
@@ -129,12 +129,12 @@ def wait_controlling(probe, diagnostics, procs, timeout=20):
     ('boom_runtime:f', 'RuntimeError: no hardware found'),
     ('boom_syntax:f', 'SyntaxError'),
     ('boom_type:f', 'TypeError'),
-    ('os:getcwd', 'TypeError'),
+    ('os:getcwd', 'must accept the keyword ts'),
     ('node_test_models:failing_factory', 'RuntimeError: no such robot'),
     ('node_test_models:nothing_here', 'has no attribute nothing_here'),
 ])
-def test_a_user_model_that_fails_at_start_is_one_line_and_exit_2(user_models, exe, spec,
-                                                                  words):
+def test_a_user_model_that_fails_at_start_is_one_line_and_exit_2(
+        user_models, exe, spec, words):
     env, _ = user_models
     with NodeProcess(exe, params={'model': spec}, env=env) as node:
         assert node.wait(30) == 2
@@ -228,7 +228,7 @@ def test_a_simulator_step_that_raises_holds_the_last_finite_state_and_says_why(
                        'the robot moving again', alive=[sim])
         text = sim.output()
     assert len(set(held)) == 1, 'the state moved while the model raised'
-    assert "raised RuntimeError: f failed on purpose: holding the last finite state" in text
+    assert 'raised RuntimeError: f failed on purpose: holding the last finite state' in text
     assert 'node_test_models:flaky' in text and 'Traceback' not in text
     assert text.count('f failed on purpose') <= 2, 'not throttled'
 
