@@ -20,6 +20,7 @@ parameters goes through the node's ``hook``.
 """
 
 from dataclasses import dataclass
+import difflib
 import math
 from typing import Any, Callable, Dict, Iterable, List, Mapping, Optional, Sequence, Tuple
 
@@ -30,9 +31,14 @@ from rcl_interfaces.msg import SetParametersResult
 from rclpy.parameter import Parameter
 
 __all__ = [
-    'Param', 'ParamTable', 'SIM_PARAMS', 'CONTROLLER_PARAMS', 'TABLES', 'coerce',
-    'markdown_table',
+    'Param', 'ParameterError', 'ParamTable', 'SIM_PARAMS', 'CONTROLLER_PARAMS', 'TABLES', 'coerce',
+    'markdown_table', 'SENSIBLE_MAGNITUDE',
 ]
+
+# Largest |value| of a goal or state component and of an input bound the controller accepts:
+# far beyond any robot (1e9 m is 25 times around the earth) and far below what overflows the
+# predicted error (|x|^2 of 1e308), so a finite but absurd value is refused with its reason.
+SENSIBLE_MAGNITUDE = 1e9
 
 _TYPES = {
     'bool': Parameter.Type.BOOL,
@@ -49,6 +55,14 @@ _INT64_MAX = 2 ** 63 - 1
 _DIM_WORDS = {'n': 'state dimension n', 'm': 'input dimension m'}
 
 Hook = Callable[[Dict[str, Any]], Optional[str]]
+
+
+class ParameterError(ValueError):
+    """A start-up value (``-p`` or ``--params-file``) of the wrong type or out of range."""
+
+    def __init__(self, name: str, reason: str):
+        super().__init__(f'{name}: {reason}')
+        self.name = name
 
 
 @dataclass(frozen=True)
@@ -241,6 +255,18 @@ def coerce(spec: Param, param: Parameter) -> Parameter:
     return param
 
 
+def _check_override(spec: Param, param: Parameter) -> None:
+    """Raise :class:`ParameterError` for a start-up value of the wrong type or range."""
+    if param.type_ != spec.ros_type and not (
+            spec.type == 'double_array' and len(param.value or ()) == 0):
+        raise ParameterError(spec.name, f'must be of type {spec.type} '
+                                        f'(got {param.type_.name.lower()} {_show(param.value)})')
+    value = _plain(spec, param.value)
+    problem = spec.check(value)
+    if problem is not None:
+        raise ParameterError(spec.name, f'{problem} (got {_show(value)})')
+
+
 def _plain(spec: Param, value: Any) -> Any:
     """Turn an rclpy value into plain Python (arrays become lists of float)."""
     if spec.type == 'double_array':
@@ -287,9 +313,11 @@ class ParamTable:
         Declare every parameter on ``node`` and return the start-up values.
 
         Overrides from ``--params-file`` / ``-p`` are first brought to the declared type with
-        :func:`coerce`. Type and range are enforced by rclpy through the descriptors (a bad
-        override raises rclpy's exception, which names the parameter); the remaining rules are
-        checked by :meth:`check_values` by the caller once it knows the model.
+        :func:`coerce`, then checked for type and range (:class:`ParameterError` naming the
+        parameter, before rclpy would raise its own exception); an override of a name that is
+        neither in the table nor declared by rclpy (``use_sim_time``) is a ParameterError too.
+        The rules that need the model are checked by :meth:`check_values` by the caller once it
+        knows it.
 
         Parameters
         ----------
@@ -311,6 +339,7 @@ class ParamTable:
         for spec in self.params:
             if spec.name in overrides:
                 overrides[spec.name] = coerce(spec, overrides[spec.name])
+                _check_override(spec, overrides[spec.name])
             if spec.type != 'double_array':
                 continue
             if spec.name in overrides and len(overrides[spec.name].value) == 0:
@@ -318,6 +347,12 @@ class ParamTable:
                 del overrides[spec.name]
             if spec.name not in overrides:
                 unset_arrays.append(spec)
+        for name in sorted(overrides):
+            if name not in self.by_name and not node.has_parameter(name) and \
+                    not name.startswith('qos_overrides.'):
+                close = difflib.get_close_matches(name, list(self.by_name), n=1)
+                raise ParameterError(name, f'no such parameter of {self.node_name}' + (
+                    f"; did you mean '{close[0]}'?" if close else ''))
         node.declare_parameters('', [
             (spec.name, spec.ros_type if spec.type == 'double_array' else spec.default,
              spec.descriptor()) for spec in self.params])
@@ -452,7 +487,7 @@ def _show(value: Any) -> str:
 
 
 _MODEL = ('model name: unicycle, double_chain, satellite, grimm, or an import string '
-          '`pkg.mod:factory` returning a model')
+          '`pkg.mod:factory`: the node calls `factory(ts=ts)`, which returns the model')
 
 SIM_PARAMS = ParamTable('sim', (
     Param('model', 'string', 'unicycle', _MODEL, read_only=True),
@@ -508,10 +543,11 @@ CONTROLLER_PARAMS = ParamTable('controller', (
           min=1, max=100000),
     Param('u_max', 'double_array', (),
           'input saturation levels (28), one per input; empty = unconstrained; effective at '
-          'the next tick', min=0.0, min_exclusive=True, length='m', empty_ok=True),
+          'the next tick', min=0.0, min_exclusive=True, max=SENSIBLE_MAGNITUDE, length='m',
+          empty_ok=True),
     Param('goal', 'double_array', (),
           "desired state x_d; empty = the model's default goal; effective at the next tick",
-          length='n', empty_ok=True),
+          min=-SENSIBLE_MAGNITUDE, max=SENSIBLE_MAGNITUDE, length='n', empty_ok=True),
     Param('h0', 'double', 1.0, 'initial step size h of the update (10)/(12), per tick',
           min=0.0, min_exclusive=True),
     Param('h_min', 'double', 1e-6,
@@ -521,6 +557,22 @@ CONTROLLER_PARAMS = ParamTable('controller', (
           choices=('newton', 'steepest_descent', 'levenberg_marquardt')),
     Param('error_tolerance', 'double', 0.0,
           'predicted error below which the tick skips the refinement; 0 = off', min=0.0),
+    Param('reseed', 'string', 'auto',
+          'auto: a plan that has decayed to u_d (the singular control) while the state is far '
+          'from the goal, after a push, a new goal or a restart, is replaced by a fresh random '
+          'sequence (remark after Theorem 1), and so is one on which the search fails; off: the '
+          "paper's Algorithm 1 as printed (a parked unicycle that is pushed never moves again)",
+          choices=('auto', 'off')),
+    Param('reseed_threshold', 'double', 1e-3,
+          'state error |x - x_d| above which a spent plan is re-seeded', min=0.0),
+    Param('delay_compensation', 'bool', True,
+          'timer ticks: apply the commands already sent that act before this one (from the '
+          "state's stamp, the time now and actuation_delay) to the state through the model, and "
+          'plan from where the command will act; false = plan from the measured state'),
+    Param('actuation_delay', 'double', 0.0,
+          'time from publishing a command to the plant using it [s], beyond this tick (transport, '
+          'motor driver); the next plant step after it is the first to use the command',
+          min=0.0, max=10.0),
     Param('initial_sequence', 'string', 'zeros',
           'initial input sequence u_{0,M}: zeros, or small random values (needed where zero '
           'input is singular, e.g. the unicycle); used at start and after `~/reset`',
@@ -547,6 +599,14 @@ CONTROLLER_PARAMS = ParamTable('controller', (
     Param('sigma_min_warn', 'double', 1e-6,
           '/diagnostics warns when sigma_min(D_k) falls below this (near-singular gradient '
           'matrix, Wen & Jung Sec. II.B); 0 disables the warning', min=0.0),
+    Param('divergence_time', 'double', 2.0,
+          '/diagnostics warns (ERROR at ten-fold) when the state error |x - x_d| has grown '
+          'for this long [s, node clock]: the means of the four quarters of that time increase '
+          'and the last is at least twice the first; 0 disables', min=0.0, max=3600.0),
+    Param('clock_timeout', 'double', 1.0,
+          'timer ticks: wall seconds the node clock may stand still (use_sim_time with no '
+          '/clock, a paused simulator) before the controller publishes u_d, logs and reports '
+          'ERROR on /diagnostics on a wall-clock timer; 0 disables', min=0.0, max=3600.0),
     Param('diagnostics_period', 'double', 1.0,
           'period of the /diagnostics summary [s, node clock]; 0 disables', min=0.0,
           read_only=True),
