@@ -263,6 +263,7 @@ def test_a_registered_factory_is_found_by_name(monkeypatch):
     assert 'slow_unicycle' in model_names()
     assert get_model('slow_unicycle').ts == 0.5
 
+
 @pytest.mark.parametrize('factory', ['Pendulumish', 'needs_wheelbase'])
 def test_a_factory_that_cannot_take_what_the_nodes_pass_is_refused_naming_it(
         user_module, factory):
