@@ -62,12 +62,13 @@ def run_data(ticks=50, scale=1.0):
             'sigma_min': 1.0 + 0.01 * k}
 
 
-def write_run(path, data, u_max=(0.3, 0.3), with_state_error=True, prefix='', lockstep=False):
+def write_run(path, data, u_max=(0.3, 0.3), with_state_error=True, prefix='', lockstep=False,
+              gap=None):
     """
     Write a log with one message per tick on each topic of the run, 10 ms apart.
 
     ``lockstep``: the states are stamped k * 10 ms but logged 1 ms apart, as a lockstep run
-    that goes ten times faster than real time.
+    that goes ten times faster than real time. ``gap=(k0, k1)``: no command for ticks k0..k1-1.
     """
     metrics = ['predicted_error', 'step_size', 'sigma_min'] + \
         (['state_error'] if with_state_error else [])
@@ -82,7 +83,8 @@ def write_run(path, data, u_max=(0.3, 0.3), with_state_error=True, prefix='', lo
             stamp = START + k * (TICK // 10 if lockstep else TICK)
             writer.write(f'{prefix}/state', stamp,
                          _state(data['states'][k], k * TICK if lockstep else 0))
-            writer.write(f'{prefix}/cmd', stamp + 1, _array(data['inputs'][k]))
+            if gap is None or not gap[0] <= k < gap[1]:
+                writer.write(f'{prefix}/cmd', stamp + 1, _array(data['inputs'][k]))
             for name in metrics:
                 writer.write(f'{prefix}/controller/{name}', stamp + 2, _float(data[name][k]))
     return path
@@ -125,8 +127,9 @@ def test_error_figure_overlays_predicted_and_actual_on_a_log_scale(two_runs):
     (a, first), (b, second) = two_runs
     runs = plot.load_runs(a) + plot.load_runs(b)
     fig = plot.error_figure(runs)
-    (ax,) = fig.axes
+    (ax,) = fig.axes   # 0.49 s and 0.39 s: one shared time axis
     assert ax.get_yscale() == 'log'
+    assert ax.get_xlabel() == 'time since the run started [s]'
     assert sorted(x.get_label() for x in ax.lines) == [
         'constrained: actual', 'constrained: predicted', 'free: actual', 'free: predicted']
     np.testing.assert_array_equal(_line(ax, 'constrained: predicted').get_ydata(),
@@ -135,26 +138,95 @@ def test_error_figure_overlays_predicted_and_actual_on_a_log_scale(two_runs):
                                   first['state_error'])
     # The free run has no state_error topic: it is computed from state and the goal (origin).
     np.testing.assert_allclose(_line(ax, 'free: actual').get_ydata(), second['state_error'])
+    assert _line(ax, 'constrained: predicted').get_color() == \
+        _line(ax, 'constrained: actual').get_color() != _line(ax, 'free: actual').get_color()
+    # One short legend above the panels (covering no data): run names and the two line styles.
+    assert ax.get_legend() is None
+    (legend,) = fig.legends
+    assert [t.get_text() for t in legend.get_texts()] == [
+        'constrained', 'free', 'predicted ||e_k,M||', 'actual ||x - x_d||']
+
+
+def test_runs_of_very_different_durations_get_their_own_time_axes(tmp_path):
+    short = write_run(tmp_path / 'fast.mcap', run_data(ticks=13))
+    long = write_run(tmp_path / 'slow-20261212-163402.mcap', run_data(ticks=1400))
+    runs = plot.load_runs(short) + plot.load_runs(long)
+    assert [r.name for r in runs] == ['fast', 'slow']   # the time stamp is not in the label
+    errors = plot.error_figure(runs)
+    assert [ax.get_title() for ax in errors.axes] == ['fast', 'slow']
+    assert errors.axes[0].get_xlim()[1] < 0.2 < 10.0 < errors.axes[1].get_xlim()[1]
+    states = plot.state_figure(runs)
+    assert len(states.axes) == 6   # three states x two runs, each column its own time axis
+    assert states.axes[0].get_xlim()[1] < 0.2 and states.axes[1].get_xlim()[1] > 10.0
+
+
+def test_the_error_axis_is_floored_above_rounding_noise(tmp_path):
+    data = run_data()
+    data['predicted_error'] = 10.0 ** -np.arange(50.0)   # down to 1e-49
+    (run,) = plot.load_runs(write_run(tmp_path / 'deep.mcap', data))
+    (ax,) = plot.error_figure([run]).axes
+    floor = plot.ERROR_FLOOR * 5.0   # the largest error drawn is |x0| = 5
+    assert ax.get_ylim()[0] == pytest.approx(floor / 2.0)
+    drawn = _line(ax, 'deep: predicted').get_ydata()
+    assert drawn.min() == pytest.approx(floor)   # the deep tail lies on the floor
+    np.testing.assert_array_equal(drawn[:12], data['predicted_error'][:12])
+
+
+def test_lines_break_where_no_command_was_sent(tmp_path):
+    data = run_data()
+    path = write_run(tmp_path / 'gap.mcap', data, gap=(10, 30))
+    (run,) = plot.load_runs(path)
+    (ax, _) = plot.input_figure([run]).axes
+    x, y = ax.lines[0].get_xdata(), ax.lines[0].get_ydata()
+    assert np.isnan(y).sum() == 1   # one break, in the 0.1-0.3 s gap
+    where = int(np.nonzero(np.isnan(y))[0][0])
+    assert x[where - 1] == pytest.approx(0.09) and x[where + 1] == pytest.approx(0.30)
+    # The states kept coming: their lines are whole.
+    assert not any(np.isnan(ax.lines[0].get_ydata()).any()
+                   for ax in plot.state_figure([run]).axes)
+
+
+def test_broken_inserts_nan_only_in_gaps():
+    t, v = plot.broken(np.array([0.0, 0.01, 0.02, 0.5, 0.51]), np.arange(5.0), 0.03)
+    np.testing.assert_allclose(t, [0.0, 0.01, 0.02, 0.26, 0.5, 0.51])
+    assert np.isnan(v[3]) and not np.isnan(np.delete(v, 3)).any()
+    t2, v2 = plot.broken(np.array([0.0, 0.01]), np.ones((2, 3)), 0.03)
+    assert v2.shape == (2, 3)
 
 
 def test_input_figure_has_one_axes_per_input_and_the_bounds_when_constrained(two_runs):
     (a, first), (b, _second) = two_runs
     fig = plot.input_figure(plot.load_runs(a) + plot.load_runs(b))
     assert len(fig.axes) == 2
+    assert [ax.get_ylabel() for ax in fig.axes] == ['v [m/s]', 'omega [rad/s]']
     for j, ax in enumerate(fig.axes):
-        assert ax.get_ylabel() == f'u{j + 1}'
         np.testing.assert_array_equal(_line(ax, 'constrained').get_ydata(), first['inputs'][:, j])
         bounds = [x for x in ax.lines if x.get_linestyle() == ':']
         assert sorted(float(x.get_ydata()[0]) for x in bounds) == [-0.3, 0.3]
         assert len(ax.lines) == 4
+        assert ax.get_legend() is None
+    assert [t.get_text() for t in fig.legends[0].get_texts()] == ['constrained', 'free']
 
 
-def test_state_figure_labels_axes_with_the_joint_names(two_runs):
+def test_state_figure_labels_axes_with_the_joint_names_and_units(two_runs):
     (a, first), _ = two_runs
     fig = plot.state_figure(plot.load_runs(a))
-    assert [ax.get_ylabel() for ax in fig.axes] == ['x', 'y', 'theta']
+    assert [ax.get_ylabel() for ax in fig.axes] == ['x [m]', 'y [m]', 'theta [rad]']
     for i, ax in enumerate(fig.axes):
         np.testing.assert_array_equal(ax.lines[0].get_ydata(), first['states'][:, i])
+    assert not fig.legends   # one run: nothing to tell apart
+
+
+def test_an_unwound_angle_is_annotated_with_its_turns(tmp_path):
+    data = run_data()
+    data['states'][:, 2] = np.linspace(120.0, 0.0, 50)
+    fig = plot.state_figure(plot.load_runs(write_run(tmp_path / 'spin.mcap', data)))
+    theta = fig.axes[2]
+    assert 'unwrapped' in ' '.join(t.get_text() for t in theta.texts)
+    (turns,) = theta.child_axes
+    assert turns.get_ylabel() == 'turns'
+    calm = plot.state_figure(plot.load_runs(write_run(tmp_path / 'calm.mcap', run_data())))
+    assert not calm.axes[2].texts and not calm.axes[2].child_axes
 
 
 def test_path_figure_draws_x_against_y_and_is_skipped_without_a_path(two_runs, tmp_path):
@@ -197,6 +269,14 @@ def test_whatif_log_holds_two_runs(tmp_path):
     runs = plot.load_runs(merged)
     assert [r.name for r in runs] == ['merged', 'merged (what-if)']
     np.testing.assert_array_equal(runs[1].states, 3.0 * data['states'])
+    # The original log next to its what-if log: the original run is drawn once, not twice.
+    overlay = plot.load_runs(path) + runs
+    assert [r.name for r in plot.distinct(overlay)] == ['whatif', 'merged (what-if)']
+    figures = plot.make_figures(overlay)
+    assert sorted(x.get_label() for x in figures['errors'].axes[0].lines) == [
+        'merged (what-if): actual', 'merged (what-if): predicted', 'whatif: actual',
+        'whatif: predicted']
+    assert len(figures['states'].axes[0].lines) == 2
 
 
 def test_plot_runs_writes_every_figure_in_the_format(two_runs, tmp_path):

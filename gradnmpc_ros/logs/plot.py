@@ -20,8 +20,9 @@ import argparse
 from dataclasses import dataclass, field
 import math
 from pathlib import Path
+import re
 import sys
-from typing import Any, Dict, List, Optional, Sequence, Tuple
+from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple
 
 from gradnmpc_ros.logs.mcap_io import LogError, LogReader, LogTruncatedError
 from matplotlib.figure import Figure
@@ -137,6 +138,11 @@ def _param_goal(parameters: Dict[str, Dict[str, Any]], whatif: bool) -> Optional
     return None
 
 
+def short_name(stem: str) -> str:
+    """Return a log's label: its file stem without the ``-YYYYmmdd-HHMMSS[-N]`` time stamp."""
+    return re.sub(r'-\d{8}-\d{6}(-\d+)?$', '', stem) or stem
+
+
 def load_runs(path, allow_truncated: bool = False) -> List[Run]:
     """
     Read the runs of a log: the recorded run, plus the what-if run if the log has one.
@@ -166,7 +172,7 @@ def load_runs(path, allow_truncated: bool = False) -> List[Run]:
               if role == 'state']
     t0 = min(states) if states else min(starts)
     clock = _simulated_clock(collected[False].get('state', []))
-    stem = Path(path).stem
+    stem = short_name(Path(path).stem)
     runs = []
     for whatif in (False, True):
         found = collected[whatif]
@@ -221,75 +227,286 @@ def _simulated_clock(states: List[Tuple[int, Any]]):
     return clock
 
 
+#: Units of the built-in models' states and inputs (a user model's are drawn without).
+UNITS = {
+    'unicycle': (('m', 'm', 'rad'), ('m/s', 'rad/s')),
+    'satellite': (('-', '-', '-'), ('rad/s', 'rad/s')),
+    'double_chain': (('-',) * 5, ('-',) * 3),
+    'grimm': (('-', '-'), ('-',)),
+}
+#: An error axis ends this far below the largest error drawn: lower values are rounding noise
+#: of float64 (the lockstep runs reach 1e-30 and below), drawn on the floor.
+ERROR_FLOOR = 1e-12
+#: Runs whose durations differ by more than this factor get their own panels (time axes).
+SHARED_AXIS_RATIO = 5.0
+#: A line is broken where no sample came for this many periods ts (the node sent nothing).
+GAP_PERIODS = 10.0
+
+
 def _positive(values: np.ndarray) -> np.ndarray:
     """Return the values with non-positive entries hidden (for a log axis)."""
     values = np.asarray(values, dtype=float)
     return np.where(values > 0, values, np.nan)
 
 
-def _figure(rows: int, height: float = 2.2) -> Tuple[Figure, List[Any]]:
-    fig = Figure(figsize=(7.0, max(3.0, height * rows)), layout='constrained')
-    axes = fig.subplots(rows, 1, sharex=True, squeeze=False)[:, 0]
-    return fig, list(axes)
+def _model(run: Run) -> str:
+    for node, params in run.parameters.items():
+        if node.rstrip('/').split('/')[-1].endswith(('controller', 'sim')):
+            if isinstance(params.get('model'), str):
+                return params['model']
+    return ''
+
+
+def _period(run: Run) -> float:
+    """Return the run's sampling period ts: the recorded parameter, else the state spacing."""
+    for params in run.parameters.values():
+        ts = params.get('ts')
+        if isinstance(ts, (int, float)) and not isinstance(ts, bool) and ts > 0:
+            return float(ts)
+    for t in (run.state_t, run.input_t):
+        if len(t) > 2:
+            return float(np.median(np.diff(t)))
+    return math.inf
+
+
+def broken(t: np.ndarray, values: np.ndarray, max_gap: float) -> Series:
+    """
+    Return ``(t, values)`` with a NaN row inserted in every gap longer than ``max_gap``.
+
+    Matplotlib breaks a line at NaN, so a stretch in which nothing was sent (a controller that
+    was not commanding yet, a stalled node) shows as a gap, not as a straight ramp across it.
+    """
+    t = np.asarray(t, dtype=float)
+    values = np.asarray(values, dtype=float)
+    if len(t) < 2 or not math.isfinite(max_gap):
+        return t, values
+    gaps = np.nonzero(np.diff(t) > max_gap)[0] + 1
+    if not len(gaps):
+        return t, values
+    blank = np.full((len(gaps),) + values.shape[1:], np.nan)
+    return (np.insert(t, gaps, (t[gaps - 1] + t[gaps]) / 2.0),
+            np.insert(values, gaps, blank, axis=0))
+
+
+def _duration(run: Run) -> float:
+    ends = [t[-1] for t in [run.state_t, run.input_t] + [s[0] for s in run.metrics.values()]
+            if len(t)]
+    return max(ends, default=0.0)
+
+
+def panels(runs: Sequence[Run]) -> List[List[Run]]:
+    """
+    Group runs that share a time axis: durations within :data:`SHARED_AXIS_RATIO`.
+
+    A 0.13 s run next to a 140 s one would be a vertical line at t = 0; each gets its own
+    panel instead. A run and its what-if run (the same time line) stay together.
+    """
+    groups: List[List[Run]] = []
+    for run in sorted(runs, key=_duration):
+        if groups and _duration(run) <= SHARED_AXIS_RATIO * max(_duration(groups[-1][0]), 1e-9):
+            groups[-1].append(run)
+        else:
+            groups.append([run])
+    order = {id(run): i for i, run in enumerate(runs)}
+    groups.sort(key=lambda group: min(order[id(r)] for r in group))
+    return groups
+
+
+def _grid(rows: int, columns: int, height: float = 2.0,
+          sharex: bool = True) -> Tuple[Figure, np.ndarray]:
+    width = 7.0 if columns == 1 else 5.2 * columns
+    fig = Figure(figsize=(width, max(3.0, height * rows + 0.8)), layout='constrained')
+    axes = fig.subplots(rows, columns, sharex='col' if sharex else False, squeeze=False)
+    return fig, axes
+
+
+def _colors(runs: Sequence[Run]) -> Dict[int, str]:
+    return {id(run): f'C{i % 10}' for i, run in enumerate(runs)}
+
+
+def _legend(fig: Figure, handles: List[Any]) -> None:
+    """Put one short legend below the panels, where it covers no data."""
+    if handles:
+        fig.legend(handles=handles, loc='outside lower center', ncols=min(len(handles), 4),
+                   fontsize='small', frameon=False)
+
+
+def _run_handles(runs: Sequence[Run], colors: Dict[int, str]) -> List[Any]:
+    """Return a legend entry per run, or none when every panel holds one run (its title)."""
+    from matplotlib.lines import Line2D
+    if all(len(group) == 1 for group in panels(runs)) and len(runs) > 1:
+        return []
+    return [Line2D([], [], color=colors[id(run)], label=run.name) for run in runs]
+
+
+def _column_titles(axes: np.ndarray, groups: List[List[Run]]) -> None:
+    if len(groups) > 1:
+        for column, group in enumerate(groups):
+            axes[0, column].set_title(', '.join(run.name for run in group), fontsize='medium')
+
+
+def _label(name: str, unit: Optional[str]) -> str:
+    return f'{name} [{unit}]' if unit else name
+
+
+def error_floor(values: Sequence[np.ndarray]) -> Optional[float]:
+    """Return the bottom of an error axis: :data:`ERROR_FLOOR` times the largest error."""
+    finite = [v[np.isfinite(v) & (v > 0)] for v in values]
+    finite = [v for v in finite if len(v)]
+    if not finite:
+        return None
+    top = max(float(v.max()) for v in finite)
+    low = min(float(v.min()) for v in finite)
+    return max(low, ERROR_FLOOR * top)
 
 
 def error_figure(runs: Sequence[Run]) -> Figure:
-    """Draw predicted ``||e_{k,M}||`` vs actual state error per run, log scale (Figs. 2, 4-6)."""
-    fig, (ax,) = _figure(1, 4.0)
-    for run in runs:
-        if 'predicted_error' in run.metrics:
-            t, v = run.metrics['predicted_error']
-            ax.plot(t, _positive(v), label=f'{run.name}: predicted')
-        actual = run.state_error()
-        if actual is not None:
-            ax.plot(actual[0], _positive(actual[1]), linestyle='--',
-                    label=f'{run.name}: actual')
-    ax.set_yscale('log')
-    ax.set_xlabel('time [s]')
-    ax.set_ylabel('error norm')
-    ax.set_title('Predicted vs actual state error')
-    ax.grid(True, which='both', alpha=0.3)
-    if ax.lines:
-        ax.legend(fontsize='small')
+    """
+    Draw predicted ``||e_{k,M}||`` (solid) vs actual state error (dashed), log scale.
+
+    The paper's Figs. 2 and 4-6. One panel per group of runs of similar duration; the error
+    axis is floored at :data:`ERROR_FLOOR` times the largest error (values below are drawn on
+    the floor), and lines break where no sample came.
+    """
+    from matplotlib.lines import Line2D
+    groups = panels(runs) or [[]]
+    colors = _colors(runs)
+    fig, axes = _grid(len(groups), 1, height=3.2, sharex=False)
+    for ax, group in zip(axes[:, 0], groups):
+        drawn = []
+        for run in group:
+            gap = GAP_PERIODS * _period(run)
+            series = []
+            if 'predicted_error' in run.metrics:
+                series.append((run.metrics['predicted_error'], '-', 'predicted'))
+            actual = run.state_error()
+            if actual is not None:
+                series.append((actual, '--', 'actual'))
+            for (t, v), style, what in series:
+                t, v = broken(t, _positive(v), gap)
+                ax.plot(t, v, linestyle=style, color=colors[id(run)],
+                        label=f'{run.name}: {what}')
+                drawn.append(v)
+        floor = error_floor(drawn)
+        ax.set_yscale('log')
+        if floor is not None:
+            for line in ax.lines:
+                line.set_ydata(np.where(np.asarray(line.get_ydata()) < floor, floor,
+                                        line.get_ydata()))
+            ax.set_ylim(bottom=floor / 2.0)
+            if any(np.nanmin(v) < floor for v in drawn if np.isfinite(v).any()):
+                ax.text(0.99, 0.97, f'floor {floor:.0e}: lower values are rounding noise, '
+                        'drawn on it', transform=ax.transAxes, ha='right', va='top',
+                        fontsize='x-small', color='0.35')
+        ax.set_ylabel('error norm')
+        ax.set_xlabel('time since the run started [s]')
+        ax.grid(True, which='major', alpha=0.3)
+        if len(groups) > 1:
+            ax.set_title(', '.join(run.name for run in group), fontsize='medium')
+    fig.suptitle('Predicted vs actual state error')
+    handles = _run_handles(runs, colors) + [
+        Line2D([], [], color='0.3', label='predicted ||e_k,M||'),
+        Line2D([], [], color='0.3', linestyle='--', label='actual ||x - x_d||')]
+    _legend(fig, handles if runs else [])
     return fig
 
 
+def _component_figure(runs: Sequence[Run], title: str, count: int,
+                      draw: Callable[[Any, Run, int, str], None],
+                      ylabel: Callable[[int], str]) -> Tuple[Figure, np.ndarray]:
+    """Draw one row per component and one column per group of runs (own time axes)."""
+    groups = panels(runs) or [[]]
+    colors = _colors(runs)
+    fig, axes = _grid(count, len(groups))
+    for column, group in enumerate(groups):
+        for row in range(count):
+            ax = axes[row, column]
+            for run in group:
+                draw(ax, run, row, colors[id(run)])
+            if column == 0:
+                ax.set_ylabel(ylabel(row))
+            ax.grid(True, alpha=0.3)
+        axes[-1, column].set_xlabel('time since the run started [s]')
+    _column_titles(axes, groups)
+    fig.suptitle(title)
+    _legend(fig, _run_handles(runs, colors) if len(runs) > 1 else [])
+    return fig, axes
+
+
+def _units(runs: Sequence[Run], which: int) -> Tuple[str, ...]:
+    for run in runs:
+        if _model(run) in UNITS:
+            return UNITS[_model(run)][which]
+    return ()
+
+
+def _input_labels(runs: Sequence[Run]) -> Tuple[str, ...]:
+    """Return the input names of the runs' built-in model (a log holds no input names)."""
+    from gradnmpc_ros.core.models import get_model, model_names
+    for run in runs:
+        if _model(run) in model_names():
+            return tuple(get_model(_model(run)).input_labels)
+    return ()
+
+
 def input_figure(runs: Sequence[Run]) -> Figure:
-    """Draw each input over time, with ``+-u_max`` when a run was constrained (Fig. 3)."""
+    """Draw each input over time, with ``+-u_max`` dotted when a run was constrained (Fig. 3)."""
     m = max([r.inputs.shape[1] for r in runs if len(r.input_t)] + [1])
-    fig, axes = _figure(m)
-    for j, ax in enumerate(axes):
-        for run in runs:
-            if len(run.input_t) and j < run.inputs.shape[1]:
-                line, = ax.plot(run.input_t, run.inputs[:, j], label=run.name)
-                if run.u_max is not None and j < len(run.u_max):
-                    for sign in (1.0, -1.0):
-                        ax.axhline(sign * run.u_max[j], color=line.get_color(), linestyle=':',
-                                   label=f'{run.name}: u_max' if sign > 0 else None)
-        ax.set_ylabel(f'u{j + 1}')
-        ax.grid(True, alpha=0.3)
-        if ax.lines:
-            ax.legend(fontsize='small')
-    axes[0].set_title('Inputs')
-    axes[-1].set_xlabel('time [s]')
+    names, units = _input_labels(runs), _units(runs, 1)
+
+    def draw(ax, run, j, color):
+        if len(run.input_t) and j < run.inputs.shape[1]:
+            t, v = broken(run.input_t, run.inputs[:, j], GAP_PERIODS * _period(run))
+            ax.plot(t, v, color=color, label=run.name)
+            if run.u_max is not None and j < len(run.u_max):
+                for sign in (1.0, -1.0):
+                    ax.axhline(sign * run.u_max[j], color=color, linestyle=':', linewidth=1.0,
+                               label=f'{run.name}: u_max' if sign > 0 else None)
+
+    def ylabel(j):
+        name = names[j] if j < len(names) else f'u{j + 1}'
+        return _label(name, units[j] if j < len(units) else None)
+
+    fig, axes = _component_figure(runs, 'Inputs (dotted: +-u_max)' if any(
+        r.u_max is not None for r in runs) else 'Inputs', m, draw, ylabel)
     return fig
 
 
 def state_figure(runs: Sequence[Run]) -> Figure:
-    """Draw each state component over time, labelled by the JointState names."""
+    """
+    Draw each state component over time, labelled by the JointState names and units.
+
+    An angle (unit rad) is drawn as the controller sees it, unwrapped: the goal is theta = 0,
+    not 0 modulo 2 pi. When it leaves [-2 pi, 2 pi] the panel says so and shows the turns on
+    a second axis.
+    """
     n = max([r.states.shape[1] for r in runs if len(r.state_t)] + [1])
     names = next((r.state_names for r in runs if len(r.state_names) == n), ())
-    fig, axes = _figure(n)
-    for i, ax in enumerate(axes):
-        for run in runs:
-            if len(run.state_t) and i < run.states.shape[1]:
-                ax.plot(run.state_t, run.states[:, i], label=run.name)
-        ax.set_ylabel(names[i] if i < len(names) else f'x{i + 1}')
-        ax.grid(True, alpha=0.3)
-        if ax.lines:
-            ax.legend(fontsize='small')
-    axes[0].set_title('States')
-    axes[-1].set_xlabel('time [s]')
+    units = _units(runs, 0)
+
+    def draw(ax, run, i, color):
+        if len(run.state_t) and i < run.states.shape[1]:
+            t, v = broken(run.state_t, run.states[:, i], GAP_PERIODS * _period(run))
+            ax.plot(t, v, color=color, label=run.name)
+
+    def ylabel(i):
+        return _label(names[i] if i < len(names) else f'x{i + 1}',
+                      units[i] if i < len(units) else None)
+
+    fig, axes = _component_figure(runs, 'States', n, draw, ylabel)
+    for i in range(n):
+        if i < len(units) and units[i] == 'rad':
+            for ax in axes[i]:
+                values = np.concatenate([np.asarray(x.get_ydata(), dtype=float)
+                                         for x in ax.lines] or [np.zeros(0)])
+                if len(values) and np.nanmax(np.abs(values)) > 2.0 * math.pi:
+                    turns = ax.secondary_yaxis(
+                        'right', functions=(lambda r: r / (2.0 * math.pi),
+                                            lambda k: k * 2.0 * math.pi))
+                    turns.set_ylabel('turns')
+                    ax.text(0.99, 0.97, 'unwrapped: the goal is 0 rad, not 0 mod 2π',
+                            transform=ax.transAxes, ha='right', va='top',
+                            fontsize='x-small', color='0.35')
     return fig
 
 
@@ -306,40 +523,63 @@ def path_figure(runs: Sequence[Run]) -> Optional[Figure]:
     paths = [(run, xy) for run, xy in paths if xy is not None and len(xy[0])]
     if not paths:
         return None
-    fig, (ax,) = _figure(1, 5.0)
+    colors = _colors(runs)
+    fig, axes = _grid(1, 1, height=5.0)
+    ax = axes[0, 0]
     for run, (x, y) in paths:
-        line, = ax.plot(x, y, label=run.name)
-        ax.plot(x[:1], y[:1], marker='o', color=line.get_color(), linestyle='none')
+        ax.plot(x, y, color=colors[id(run)], label=run.name)
+        ax.plot(x[:1], y[:1], marker='o', color=colors[id(run)], linestyle='none')
     ax.set_xlabel('x [m]')
     ax.set_ylabel('y [m]')
     ax.set_aspect('equal', adjustable='datalim')
-    ax.set_title('Path (o: start)')
     ax.grid(True, alpha=0.3)
-    ax.legend(fontsize='small')
+    fig.suptitle('Path (o: start)')
+    _legend(fig, _run_handles([run for run, _ in paths], colors) if len(paths) > 1 else [])
     return fig
 
 
 def step_figure(runs: Sequence[Run]) -> Figure:
     """Draw the accepted step size h and sigma_min(D_k) per tick, log scale."""
-    fig, axes = _figure(2)
-    for ax, name, label in zip(axes, ('step_size', 'sigma_min'),
-                               ('step size h', 'sigma_min(D_k)')):
-        for run in runs:
-            if name in run.metrics:
-                t, v = run.metrics[name]
-                ax.plot(t, _positive(v), label=run.name)
+    metric_names = ('step_size', 'sigma_min')
+
+    def draw(ax, run, row, color):
+        name = metric_names[row]
+        if name in run.metrics:
+            t, v = run.metrics[name]
+            t, v = broken(t, _positive(v), GAP_PERIODS * _period(run))
+            ax.plot(t, v, color=color, label=run.name)
         ax.set_yscale('log')
-        ax.set_ylabel(label)
-        ax.grid(True, which='both', alpha=0.3)
-        if ax.lines:
-            ax.legend(fontsize='small')
-    axes[0].set_title('Step size and smallest singular value of D_k')
-    axes[-1].set_xlabel('time [s]')
+
+    fig, axes = _component_figure(runs, 'Step size and smallest singular value of D_k', 2, draw,
+                                  lambda row: ('step size h', 'sigma_min(D_k)')[row])
     return fig
+
+
+def distinct(runs: Sequence[Run]) -> List[Run]:
+    """
+    Drop a run that is drawn already (the original run of a what-if log given next to its log).
+
+    Two runs are the same if they hold the same states and inputs; the first one is kept.
+    """
+    kept: List[Run] = []
+    for run in runs:
+        if not any(_same(run, other) for other in kept):
+            kept.append(run)
+    return kept
+
+
+def _same(a: Run, b: Run) -> bool:
+    if a.states.shape != b.states.shape or a.inputs.shape != b.inputs.shape:
+        return False
+    if not (len(a.state_t) or len(a.input_t)):
+        return False
+    return bool(np.array_equal(a.states, b.states, equal_nan=True)
+                and np.array_equal(a.inputs, b.inputs, equal_nan=True))
 
 
 def make_figures(runs: Sequence[Run]) -> Dict[str, Figure]:
     """Return every figure for the runs, by name (``path`` only for runs with x, y)."""
+    runs = distinct(runs)
     figures = {'errors': error_figure(runs), 'inputs': input_figure(runs),
                'states': state_figure(runs), 'step': step_figure(runs)}
     path = path_figure(runs)
