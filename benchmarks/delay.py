@@ -1,0 +1,103 @@
+"""
+Actuation delay: convergence ticks in real time against lockstep, and a one-tick delay offline.
+
+    benchmarks/delay.py                          # both tables, every config, 1 real-time run each
+    benchmarks/delay.py --offline                # only the offline table (seconds)
+    benchmarks/delay.py config/unicycle.yaml --runs 3
+
+Real time: the installed ``experiment`` runs each config in lockstep once (the reference tick),
+then ``--runs`` times in real time with the controller's ``delay_compensation`` true and false
+(a copy of the config with that one change), and prints the convergence ticks and the ratio to
+lockstep; the goal is at most 1.5. Configs whose runs are long in simulated time (the
+constrained double chain, 138 s) take as long in real time.
+
+Offline: each paper example through ``closed_loop`` with no delay, a one-tick actuation delay
+uncompensated, and compensated (``GradientNMPC.step(x, pending)``).
+"""
+
+import argparse
+import pathlib
+import re
+import subprocess
+import sys
+import tempfile
+
+import yaml
+
+REPO = pathlib.Path(__file__).resolve().parents[1]
+TICK = re.compile(r'convergence\s+tick (\d+)')
+
+
+def experiment_tick(config, mode, extra=None, work=None):
+    """Run ``experiment`` on a config (with controller overrides); return its tick or None."""
+    from gradnmpc_ros.experiment import executable
+    path = pathlib.Path(config)
+    if extra:
+        data = yaml.safe_load(path.read_text())
+        for key, section in data.items():
+            if key.endswith('controller'):
+                section['ros__parameters'].update(extra)
+        path = pathlib.Path(work) / path.name
+        path.write_text(yaml.safe_dump(data, sort_keys=False))
+    done = subprocess.run([str(executable('experiment')), str(path), f'--{mode}', '--no-record'],
+                          stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    found = TICK.search(done.stdout)
+    return int(found.group(1)) if found else None
+
+
+def real_time_table(configs, runs):
+    """Print lockstep tick, real-time ticks with and without compensation, and the ratio."""
+    print('| config | lockstep tick | real time, compensated | ratio (max) | real time, '
+          'uncompensated |')
+    print('| --- | --- | --- | --- | --- |')
+    with tempfile.TemporaryDirectory() as work:
+        for config in configs:
+            lockstep = experiment_tick(config, 'lockstep')
+            on = [experiment_tick(config, 'realtime', {'delay_compensation': True}, work)
+                  for _ in range(runs)]
+            off = [experiment_tick(config, 'realtime', {'delay_compensation': False}, work)
+                   for _ in range(runs)]
+            ratio = ('n/a' if lockstep in (None, 0) or None in on
+                     else f'{max(on) / lockstep:.2f}')
+            print(f'| {pathlib.Path(config).stem} | {lockstep} | {_ticks(on)} | {ratio} | '
+                  f'{_ticks(off)} |', flush=True)
+
+
+def _ticks(values):
+    return ', '.join('not converged' if v is None else str(v) for v in values)
+
+
+def offline_table():
+    """Print convergence ticks offline: no delay, one tick uncompensated, compensated."""
+    from gradnmpc_ros import closed_loop, get_model, GradientNMPC, PAPER_EXAMPLES
+    print('| example | no delay | 1-tick delay | 1-tick delay, compensated |')
+    print('| --- | --- | --- | --- |')
+    for name, example in PAPER_EXAMPLES.items():
+        model = get_model(name)
+        row = []
+        for delay, compensate in ((0, True), (1, False), (1, True)):
+            ctrl = GradientNMPC(model, example.horizon, seed=1,
+                                initial_sequence=example.initial_sequence)
+            traj = closed_loop(model, ctrl, example.x0, 2000, delay=delay,
+                               compensate=compensate)
+            row.append(traj.converged_tick(1e-3))
+        print(f'| {name} (M = {example.horizon}) | ' + ' | '.join(map(str, row)) + ' |')
+
+
+def main(argv=None):
+    """Print the tables."""
+    parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
+    parser.add_argument('configs', nargs='*', help='params files (default: config/*.yaml)')
+    parser.add_argument('--runs', type=int, default=1, help='real-time runs per setting')
+    parser.add_argument('--offline', action='store_true', help='only the offline table')
+    args = parser.parse_args(argv)
+    offline_table()
+    if not args.offline:
+        print()
+        configs = args.configs or sorted(str(p) for p in (REPO / 'config').glob('*.yaml'))
+        real_time_table(configs, args.runs)
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
