@@ -77,6 +77,8 @@ class _TickStats:
         self.held = 0
         self.failed = 0
         self.failure = None               # the last failed step's reason, while failing
+        self.reseeds = 0
+        self.last_reseed = None           # the reason of the last re-seed of the plan
         self.last = None
         self.max_input = 0.0
         self.recent_times = collections.deque(maxlen=RECENT_TICKS)
@@ -104,6 +106,9 @@ class _TickStats:
         self.recent_times.append(float(diag.compute_time))
         self.halvings += int(diag.halvings)
         self.open_loop += int(bool(diag.open_loop))
+        if diag.reseeded:
+            self.reseeds += 1
+            self.last_reseed = diag.reseeded
         self.window_times.append(float(diag.compute_time))
         if math.isfinite(diag.sigma_min):
             self.window_sigma = min(self.window_sigma, float(diag.sigma_min))
@@ -518,6 +523,10 @@ class ControllerNode(Node):
             self.get_logger().info(f'acting again after: {self._hold_reason[1]}')
             self._hold_reason = None
         self._publish_outputs()
+        if self._ctrl.last.reseeded:
+            self.get_logger().info(
+                f're-seeded the plan ({self._ctrl.last.reseeded}): state error '
+                f'{self._ctrl.last.state_error:.3g}, a fresh random sequence (reseed: auto)')
         self._stats.add(self._ctrl.last, time.perf_counter() - started, self._ts, u)
         self._divergence.add(now, self._ctrl.last.state_error)
 
@@ -634,6 +643,8 @@ class ControllerNode(Node):
             'halvings': stats.halvings,
             'open-loop ticks': stats.open_loop,
             'held ticks (u_d)': stats.held,
+            're-seeds': stats.reseeds,
+            'last re-seed': stats.last_reseed,
             'failed steps': stats.failed,
             'state age [s]': age,
             'enabled': self._watchdog.enabled,
