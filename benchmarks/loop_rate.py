@@ -3,6 +3,7 @@ Lockstep loop rate of sim + controller: simulated steps per wall second, one row
 
     benchmarks/loop_rate.py                       # every config/*.yaml, 1000 steps each
     benchmarks/loop_rate.py config/unicycle.yaml --steps 3000
+    benchmarks/loop_rate.py --timer-on-sim-time      # the controller on its timer, use_sim_time
 
 Runs the installed ``sim`` (lockstep) and ``controller`` (tick_on_state) as separate processes,
 over DDS on a private domain (localhost only) unless ROS_DOMAIN_ID is set, and times the state
@@ -19,7 +20,7 @@ import threading
 import time
 
 
-def measure(config_path, steps, skip, work_dir):
+def measure(config_path, steps, skip, work_dir, tick=('-p', 'tick_on_state:=true')):
     """Return (steps per second, controller mean tick compute time [ms] or None)."""
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
@@ -60,7 +61,7 @@ def measure(config_path, steps, skip, work_dir):
             time.sleep(0.05)
         time.sleep(1.0)  # the watcher's own match with the simulator
         children.append(Child('controller', [executable('controller')] + params
-                              + ['-p', 'tick_on_state:=true'], work_dir))
+                              + list(tick), work_dir))
         deadline = time.monotonic() + 120
         while skip + steps not in marks and time.monotonic() < deadline:
             if not all(c.alive() for c in children):
@@ -87,11 +88,17 @@ def main(argv=None):
     parser.add_argument('configs', nargs='*', help='params files (default: config/*.yaml)')
     parser.add_argument('--steps', type=int, default=1000, help='steps timed per config')
     parser.add_argument('--skip', type=int, default=100, help='steps skipped at the start')
+    parser.add_argument('--timer-on-sim-time', action='store_true',
+                        help='run the controller on its timer with use_sim_time (not '
+                        'tick_on_state)')
     args = parser.parse_args(argv)
+    tick = (('-p', 'use_sim_time:=true') if args.timer_on_sim_time else
+            ('-p', 'tick_on_state:=true'))
     configs = args.configs or sorted(str(p) for p in (repo / 'config').glob('*.yaml'))
     os.environ.setdefault('ROS_DOMAIN_ID', str(random.SystemRandom().randint(100, 200)))
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-    print(f'lockstep sim + controller, {args.steps} steps after {args.skip}, '
+    print(f'lockstep sim + controller ({" ".join(tick[1:])}), {args.steps} steps after '
+          f'{args.skip}, '
           f'ROS_DOMAIN_ID={os.environ["ROS_DOMAIN_ID"]}, {os.cpu_count()} CPUs')
     print(f'| {"config":26s} | {"M":>4s} | {"steps/s":>8s} | {"ms/step":>8s} | '
           f'{"ctrl ms/tick":>12s} |')
@@ -102,7 +109,7 @@ def main(argv=None):
         for path in configs:
             name = pathlib.Path(path).stem
             try:
-                rate, compute = measure(path, args.steps, args.skip, work_dir)
+                rate, compute = measure(path, args.steps, args.skip, work_dir, tick)
             except (RuntimeError, ValueError, FileNotFoundError) as error:
                 print(f'| {name:26s} | failed: {error}')
                 failed = True

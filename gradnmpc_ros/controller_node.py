@@ -159,8 +159,8 @@ class ControllerNode(Node):
         self._divergence = DivergenceMonitor(values['divergence_time'])
         self._clock_watch = ClockMonitor(values['clock_timeout'])
         self._clock_stopped = 0.0         # wall seconds the node clock has stood still
-        self._due = -math.inf             # sim time: a timer tick waiting for its state
-        self._state_time = -math.inf      # latest state: max(stamp, receipt) [s, node clock]
+        self._next_due = -math.inf        # sim time: the time base of the next state tick
+        self._last_tick = -math.inf       # sim time: node-clock time of the last tick
         self._stats = _TickStats()
         self._is_unicycle = self._model.name == 'unicycle'
         self._last_yaw = None
@@ -335,10 +335,13 @@ class ControllerNode(Node):
         if self._tick_on_state:
             self._tick()
             return
-        self._state_time = max(conversions.stamp_to_ns(stamp) * 1e-9, self._now())
-        if (self._due is not None and self._state_time >= self._due
-                and self.get_parameter('use_sim_time').value):
-            self._due = None
+        if not self.get_parameter('use_sim_time').value:
+            return
+        now = self._now()
+        state_time = max(conversions.stamp_to_ns(stamp) * 1e-9, now)
+        if state_time >= self._next_due - 0.5 * self._ts:
+            self._next_due = state_time + self._ts
+            self._last_tick = now
             self._tick()
 
     def _request_goal(self, goal, source):
@@ -398,28 +401,24 @@ class ControllerNode(Node):
 
     def _on_timer(self):
         """
-        Run a timer tick; on simulated time, wait for the state of its time.
+        Run a timer tick; on simulated time, tick on the states instead while they come.
 
-        With ``use_sim_time`` the tick due at time t runs on the first state stamped or
-        received at or after t (at once if that state is already in), so that against the
-        lockstep simulator, which publishes /clock k ts and then state k, each state is
-        answered once with the command computed from it, whichever of the two messages is
-        taken first; the first state is answered at once (the lockstep simulator waits for
-        it). A tick that found no state by the next timer tick runs anyway (the watchdog
-        then holds on a stale state).
+        With ``use_sim_time`` a tick runs when a state arrives whose time (the later of its
+        stamp and its receipt on the node clock) has reached the next tick time, ts after
+        the time of the state ticked last (within half a period; the first state at once).
+        Against the lockstep simulator, which publishes /clock k ts and then state k, each
+        state is thus answered once with the command computed from it, whichever of the two
+        messages is taken first, and as fast as the pair can go: a timer on simulated time
+        only wakes on the wall clock. The timer still ticks when no state has ticked for one
+        and a half periods of simulated time (the watchdog then holds on a stale state).
         """
         if not self.get_parameter('use_sim_time').value:
             self._tick()
             return
         now = self._now()
-        if self._due is not None and self._due > -math.inf:
-            self._due = None
-            self._tick()              # no state since the last tick: let the watchdog judge
-        elif self._state_time >= now:
-            self._due = None
+        if now - self._last_tick >= 1.5 * self._ts:
+            self._last_tick = now
             self._tick()
-            return
-        self._due = now
 
     def _watch_clock(self):
         """Wall-clock timer: a node clock that stopped gives u_d, a log line and ERROR."""

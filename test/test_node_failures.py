@@ -373,3 +373,61 @@ def test_diagnostics_report_a_state_error_that_grows_for_divergence_time(probe, 
     assert found, 'no divergence reported'
     assert max(s.level for s in found) == level, [(s.level, s.message) for s in found]
     assert 'divergence_time' in found[-1].message and 'diverging' in text
+
+
+# -- time -----------------------------------------------------------------------------------
+
+def test_a_timer_controller_on_sim_time_runs_the_lockstep_simulator_like_the_core(probe):
+    ticks = 300
+    states = probe.collect('state', JointState, 1000)
+    sim = NodeProcess('sim', params={'model': 'unicycle', 'ts': 0.01, 'x0': [0.0, 5.0, 0.0],
+                                     'lockstep': True, 'lockstep_timeout': 30.0}).start()
+    probe.wait_for(lambda: states, 30, 'state 0 of the simulator', alive=[sim])
+    ctrl = NodeProcess('controller', params={
+        'model': 'unicycle', 'ts': 0.01, 'horizon': 10, 'initial_sequence': 'random',
+        'seed': 7, 'use_sim_time': True, 'tick_on_state': False}).start()
+    try:
+        probe.wait_for(lambda: len(states) > 1, 30, 'the first step', alive=[sim, ctrl])
+        started = time.monotonic()
+        probe.wait_for(lambda: stamp_s(states[-1]) >= ticks * 0.01 - 1e-9, 60,
+                       f'{ticks} lockstep steps', alive=[sim, ctrl])
+        wall = time.monotonic() - started
+    finally:
+        stop(ctrl, sim)
+    model = get_model('unicycle', ts=0.01)
+    reference = closed_loop(model, GradientNMPC(model, 10, initial_sequence='random', seed=7),
+                            (0.0, 5.0, 0.0), ticks)
+    seen = {}
+    for msg in states:
+        seen.setdefault(int(round(stamp_s(msg) / 0.01)), np.asarray(msg.position))
+    missing = [k for k in range(ticks + 1) if k not in seen]
+    assert not missing, f'lockstep states missing: {missing[:10]}'
+    worst = max(float(np.max(np.abs(seen[k] - reference.states[k]))) for k in range(ticks + 1))
+    assert worst <= 1e-9, f'the sim-time timer run differs from closed_loop by {worst}'
+    print(f'sim-time timer controller: {ticks} steps in {wall:.2f} s wall = '
+          f'{ticks * 0.01 / wall:.1f}x real time')
+    assert 'lockstep: no command' not in sim.output(), 'the pair stalled'
+
+
+def test_a_timer_controller_that_loses_its_clock_publishes_u_d_and_says_so(probe):
+    commands = probe.collect('cmd', Float64MultiArray)
+    diagnostics = probe.collect('/diagnostics', DiagnosticArray)
+    feed = StatePublisher(probe)
+    feed.publish([0.0, 5.0, 0.0])
+    params = {**CONTROLLER_ALONE, 'diagnostics_period': 0.3, 'clock_timeout': 0.5}
+    with NodeProcess('controller', params=params) as ctrl:
+        wait_controlling(probe, diagnostics, [ctrl])
+        assert max(np.max(np.abs(u)) for u in commands_after(commands, probe)) > 1e-3
+        # no /clock on this graph: the node clock stands still from now on
+        assert probe.set_parameters('/controller', {'use_sim_time': True})[0].successful
+        status = wait_status(probe, diagnostics, DiagnosticStatus.ERROR, 'node clock stopped',
+                             [ctrl])
+        held = commands_after(commands, probe)
+        assert len(held) >= 10 and all(np.array_equal(u, [0.0, 0.0]) for u in held), held[:3]
+        assert probe.set_parameters('/controller', {'use_sim_time': False})[0].successful
+        assert max(np.max(np.abs(u)) for u in commands_after(commands, probe)) > 1e-3
+        text = ctrl.output()
+    feed.close()
+    assert 'publishing u_d' in status.message
+    assert 'the node clock has stood at' in text and 'is /clock published?' in text
+    assert text.count('the node clock has stood at') <= 2, 'not throttled'
