@@ -80,13 +80,15 @@ def test_odometry_yaw_is_unwrapped_across_pi():
 # -- closed loops with the simulator ------------------------------------------------------------
 
 CONVERGENCE = [
-    # config, model, tolerance on |x - x_d|, simulated seconds allowed to get there
-    ('unicycle', 'unicycle', 1e-6, 3.0),
-    ('double_chain', 'double_chain', 1e-6, 3.0),
-    ('satellite', 'satellite', 1e-6, 3.0),
-    ('satellite_constrained', 'satellite', 1e-6, 3.0),
-    ('grimm', 'grimm', 1e-6, 3.0),
-    ('grimm_disturbed', 'grimm', 0.1, 3.0),
+    # config, model, tolerance on |x - x_d|, simulated seconds allowed to get there: the README's
+    # convergence table (tick x ts to 1e-3: 0.13, 0.13, 0.14, 0.26, 0.19 s) and its lockstep
+    # column for grimm_disturbed (0.09 s to 0.1), plus two ticks
+    ('unicycle', 'unicycle', 1e-3, 0.15),
+    ('double_chain', 'double_chain', 1e-3, 0.15),
+    ('satellite', 'satellite', 1e-3, 0.16),
+    ('satellite_constrained', 'satellite', 1e-3, 0.28),
+    ('grimm', 'grimm', 1e-3, 0.21),
+    ('grimm_disturbed', 'grimm', 0.1, 0.11),
 ]
 
 
@@ -107,8 +109,10 @@ def test_every_paper_example_closes_the_loop_and_converges_in_lockstep(
     finally:
         stop(ctrl, sim)
     errors = [(stamp_s(m), error_of(m, goal)) for m in states]
-    above = [t for t, e in errors if e >= tolerance]
-    entered = max(above) if above else 0.0
+    received = {int(round(t / 0.01)) for t, _ in errors}
+    missing = sorted(set(range(int(round(limit / 0.01)) + 1)) - received)
+    assert not missing, f'{stem}: states {missing} never arrived'
+    entered = max(t for t, e in errors if e >= tolerance)   # state 0 is far from x_d
     assert entered <= limit, f'{stem}: last above tolerance at t = {entered} s'
 
 
@@ -131,7 +135,8 @@ def core_closed_loop(stem, ctrl_params, ticks):
         model, ctrl['horizon'], u_max=ctrl['u_max'] or None, goal=ctrl['goal'] or None,
         h0=ctrl['h0'], h_min=ctrl['h_min'], refinement=ctrl['refinement'],
         initial_sequence=ctrl['initial_sequence'], seed=ctrl['seed'],
-        error_tolerance=ctrl['error_tolerance'])
+        error_tolerance=ctrl['error_tolerance'], reseed=ctrl['reseed'],
+        reseed_threshold=ctrl['reseed_threshold'])
     return closed_loop(model, controller, sim['x0'], ticks, process_noise=sim['process_noise'],
                        seed=sim['seed'])
 
