@@ -109,11 +109,31 @@ def test_constrained_unicycle_parks_with_a_long_horizon():
     assert 29.0 < traj.converged_tick(1e-3) * 0.01 < 29.6   # README: 29.3 s
 
 
-def test_grimm_with_state_noise_stays_bounded_near_the_noise_level():
-    noise = 0.01
-    traj = run('grimm', steps=2000, noise=noise, seed=4)
-    assert np.max(traj.errors()[200:]) < 10 * noise
-    assert np.mean(traj.errors()[200:]) < 3 * noise
+@pytest.mark.parametrize('horizon, h0, seed', [(1, 1.0, 4), (1, 1.0, 0), (2, 0.5, 0)])
+def test_grimm_with_state_noise_stays_near_the_noise_level(horizon, h0, seed):
+    # README: at M = 1, or M = 2 with h0 = 0.5, |x| stays near the noise level, mean 0.015
+    traj = run('grimm', steps=2000, noise=0.01, seed=seed, horizon=horizon, h0=h0)
+    assert np.max(traj.errors()[200:]) < 0.1
+    assert 0.013 < np.mean(traj.errors()[200:]) < 0.017
+
+
+def test_grimm_at_horizon_2_with_the_full_step_stalls_under_noise():
+    # README: at M = 2 with h0 = 1 |x| stays near 11
+    traj = run('grimm', steps=2000, noise=0.01, horizon=2)
+    assert 10.0 < np.mean(traj.errors()[200:]) < 12.0
+
+
+def test_constrained_unicycle_at_the_papers_horizon_is_still_far_after_100_s():
+    # README: |x| is 3.8 at 100 s (it parks only after 2137 s; too long to run here)
+    traj = run('unicycle', u_max=(0.3, 0.3), steps=10000)
+    assert 3.7 < traj.errors()[-1] < 3.9
+
+
+def test_deep_in_saturation_d_is_very_ill_conditioned():
+    # README: sigma_min(D_k) of the constrained chain is about 1e-8 on its way
+    traj = run_readme_row('double_chain_constrained', README_STEPS['double_chain_constrained'])
+    tick = traj.converged_tick(1e-3)
+    assert 1e-9 < np.median(traj.sigma_min[:tick]) < 1e-7
 
 
 @pytest.mark.parametrize('name', ['unicycle', 'double_chain', 'satellite', 'grimm'])

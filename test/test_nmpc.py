@@ -449,3 +449,41 @@ def test_a_user_model_closes_the_loop_like_the_built_in_one():
     np.testing.assert_allclose(runs[1].states, runs[0].states, rtol=1e-9, atol=1e-12)
     np.testing.assert_array_equal(runs[1].halvings, runs[0].halvings)
     assert runs[1].errors()[-1] < 1e-9
+
+
+# -- (10)-(12) in minimum norm where D is rank deficient, and the Armijo rule of Section III -----
+
+@pytest.mark.parametrize('name, horizon, x0, h0', [
+    ('satellite', 2, [0.1, 0.1, 0.707], 64.0),    # D = [B B]: rank 2 < n = 3 <= mM = 4
+    ('double_chain', 4, [-5.0, 5.0, 10.0, -20.0, 8.0], 1.0),   # rank 3 < n = 5
+    ('grimm', 1, [5.0, 10.0], 1.0),               # n = 2 > mM = 1: least squares
+    ('grimm', 1, [5.0, 10.0], 3.0),
+])
+def test_the_step_is_the_pseudo_inverse_one_at_the_largest_h_that_decreases_the_error(
+        name, horizon, x0, h0):
+    model = get_model(name)
+    x0 = np.asarray(x0, dtype=float)
+    zeros = np.zeros((horizon, model.input_dim))
+    error = model.rollout(x0, zeros)[-1]
+    direction = -np.linalg.pinv(fd_sensitivity(model, x0, zeros)) @ error
+    steps = [h0 / 2 ** j * direction.reshape(zeros.shape) for j in range(21)]
+    norms = [np.linalg.norm(model.rollout(x0, step)[-1]) for step in steps]
+    expected = next(j for j, norm in enumerate(norms) if norm < np.linalg.norm(error))
+    ctrl = GradientNMPC(model, horizon, h0=h0, reseed='off')
+    u_now = ctrl.step(x0)
+    assert ctrl.last.halvings == expected and ctrl.last.step_size == h0 / 2 ** expected
+    assert ctrl.last.predicted_error == pytest.approx(norms[expected], rel=1e-6)
+    np.testing.assert_allclose(refined_sequence(ctrl, u_now).ravel(),
+                               h0 / 2 ** expected * direction, rtol=1e-6,
+                               atol=1e-9 * np.abs(direction).max())
+    if h0 > 1.0:
+        assert expected >= 1
+
+
+def test_the_defaults_are_the_documented_ones():
+    ctrl = GradientNMPC(get_model('double_chain'), 10)
+    assert (ctrl.h0, ctrl.h_min, ctrl.error_tolerance) == (1.0, 1e-6, 0.0)
+    assert (ctrl.refinement, ctrl.initial_sequence, ctrl.seed) == ('newton', 'zeros', 0)
+    assert (ctrl.initial_scale, ctrl.lm_damping) == (0.1, 1e-3)
+    assert ctrl.u_max is None and ctrl.backend == 'numba'
+    np.testing.assert_array_equal(ctrl.goal, np.zeros(5))

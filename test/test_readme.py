@@ -37,3 +37,15 @@ def test_readme_opens_with_the_two_commands_and_ci_runs_the_test_one():
 def test_readme_figures_exist():
     for target in re.findall(r'\]\((docs/[^)]+)\)', README):
         assert (REPO / target).exists(), target
+
+
+def test_the_python_api_example_runs_as_printed(capsys):
+    block = re.search(r'## The Python API\n.*?```python\n(.*?)```', README, re.S).group(1)
+    lines = block.splitlines()
+    # the last line is a placeholder for the reader's own package
+    assert 'mypkg.models:bicycle' in lines[-1]
+    exec(compile('\n'.join(lines[:-1]), 'README.md', 'exec'), {})
+    printed = capsys.readouterr().out.splitlines()
+    assert printed[0].startswith('TickDiagnostics(predicted_error_before=')
+    tick, shape = printed[1].split(' [')[0].split(' ', 1)
+    assert tick == '13' and shape == '(301, 3)'   # the unicycle's tick in the convergence table
