@@ -162,3 +162,17 @@ def test_shipped_configs_resolve_by_name_from_any_directory(tmp_path, monkeypatc
         cli.resolve_config(os.path.join('sub', 'unicycle.yaml'))
     source = sorted(p.name for p in (REPO / 'config').glob('*.yaml'))
     assert cli.shipped_configs() == source
+
+
+def test_a_params_file_with_no_section_for_the_node_is_a_warning(probe, tmp_path):
+    path = tmp_path / 'other.yaml'
+    path.write_text('controler:\n  ros__parameters:\n    horizon: 3\n')
+    expected = f"params file {path} has no section for node 'controller' (it has controler)"
+    with ros_harness.NodeProcess('controller', ros_args=['--params-file', str(path)]) as node:
+        probe.wait_for(lambda: expected in node.output(), 30, 'the warning', alive=[node])
+    shipped = cli.config_dir() / 'unicycle.yaml'
+    with ros_harness.NodeProcess('controller', ros_args=['--params-file', str(shipped)]) as node:
+        # The first tick (after the check) warns that no state came yet.
+        probe.wait_for(lambda: 'no state received yet' in node.output(), 30, 'the first tick',
+                       alive=[node])
+    assert 'has no section' not in node.output()

@@ -130,6 +130,27 @@ def _file_parameters(path: str) -> List[str]:
     return names
 
 
+def sections_for(path: str, node_name: str) -> Optional[List[str]]:
+    """
+    Return a params file's top-level sections, or None if one may apply to ``node_name``.
+
+    A section applies when its last name component is the node's name or a wildcard (``/**``,
+    ``/**/controller``, ``controller``, ``/robot1/controller``); rcl's full matching also looks
+    at the namespace, so None means "maybe", a list means "certainly none".
+    """
+    try:
+        data = yaml.safe_load(pathlib.Path(path).read_text())
+    except (OSError, UnicodeDecodeError, yaml.YAMLError):
+        return None
+    if not isinstance(data, dict):
+        return None
+    keys = [str(key) for key in data]
+    for key in keys:
+        if key.rstrip('/').split('/')[-1] in (node_name, '*', '**'):
+            return None
+    return keys
+
+
 def source_of(name: str, ros_args: Sequence[str]) -> str:
     """Say where parameter ``name`` came from: ``-p <rule>`` or ``in <params file>``."""
     rules = [rule for target, rule in param_rules(ros_args) if target == name]
