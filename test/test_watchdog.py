@@ -199,3 +199,52 @@ def test_a_sample_that_could_not_be_read_holds_like_a_malformed_one():
     assert dog.decide(now=1.0) == (None, problem)
     dog.offer([0.0, 4.0, 0.0], now=1.1)
     assert np.array_equal(dog.decide(now=1.1)[0], [0.0, 4.0, 0.0])
+
+
+def test_before_any_decision_the_rule_that_holds_is_no_state():
+    assert make_watchdog().held_by == 'no_state'
+
+
+def quarters(means, window=2.0, per_quarter=10, now=10.0):
+    """Return a monitor fed piecewise-constant errors: ``means[q]`` over quarter q."""
+    monitor = DivergenceMonitor(window)
+    step = window / len(means) / per_quarter
+    for q, mean in enumerate(means):
+        for i in range(per_quarter):
+            monitor.add(now - window + (q * per_quarter + i) * step, mean)
+    monitor.add(now, means[-1])
+    return monitor
+
+
+@pytest.mark.parametrize('means, ratio', [
+    ((1.0, 1.2, 1.5, 2.5), 2.5),          # growing; only the last quarter is twice the first
+    ((1.0, 1.5, 1.8, 2.0), 2.0),          # exactly two-fold counts
+    ((0.5, 1.0, 1.5, 2.0), 4.0),
+    ((0.0, 1.0, 2.0, 3.0), math.inf),     # from zero
+    ((1.0, 1.0, 2.0, 3.0), None),         # a plateau is not growth
+    ((1.0, 3.0, 2.0, 4.0), None),         # nor a dip
+    ((1.0, 1.4, 1.8, 2.5), 2.5),
+    ((1.0, 1.4, 1.8, 1.99), None),        # short of two-fold
+])
+def test_growth_compares_the_quarter_means(means, ratio):
+    found = quarters(means).growth(10.0)
+    if ratio is None:
+        assert found is None
+    else:
+        assert found == (pytest.approx(ratio), means[0], means[-1])
+
+
+def test_growth_needs_eight_samples_and_none_when_the_samples_are_old():
+    sparse = DivergenceMonitor(2.0)
+    for t, e in zip((8.1, 8.6, 9.1, 9.6), (1.0, 2.0, 3.0, 4.0)):
+        sparse.add(t, e)
+    assert sparse.growth(9.9) is None                   # one sample per quarter is too few
+    assert quarters((1.0, 2.0, 3.0, 4.0), per_quarter=2).growth(10.0) is not None
+    assert quarters((1.0, 2.0, 3.0, 4.0)).growth(30.0) is None   # nothing in the window
+
+
+def test_a_clock_monitor_measures_from_when_the_value_last_changed():
+    monitor = ClockMonitor(1.0)
+    monitor.stopped_for(5.0, wall=100.0)
+    assert monitor.stopped_for(5.0, wall=101.0) == 1.0    # exactly the timeout: stopped
+    assert monitor.stopped_for(5.0, wall=102.5) == 2.5
