@@ -54,7 +54,9 @@ def test_every_readme_convergence_row_is_tested():
     assert set(README_ROWS) == set(README_STEPS)
 
 
-@pytest.mark.parametrize('stem', sorted(README_STEPS))
+@pytest.mark.parametrize('stem', [
+    pytest.param(stem, marks=[pytest.mark.slow] if README_STEPS[stem] > 2000 else [])
+    for stem in sorted(README_STEPS)])
 def test_the_core_reproduces_each_row_of_the_readme_convergence_table(stem):
     row = README_ROWS[stem]
     traj = run_readme_row(stem, README_STEPS[stem])
@@ -89,6 +91,7 @@ def test_constrained_satellite_converges_within_its_bound():
     assert traj.converged_tick(1e-3) is not None
 
 
+@pytest.mark.slow
 def test_constrained_chain_converges_within_its_bound_in_about_two_and_a_half_minutes():
     traj = run_readme_row('double_chain_constrained', README_STEPS['double_chain_constrained'])
     assert np.all(np.abs(traj.inputs) <= 1.0)
@@ -103,6 +106,7 @@ def test_constrained_unicycle_at_m_10_respects_the_bound_and_never_increases_the
     assert traj.predicted_error[-1] < traj.predicted_error_before[0]
 
 
+@pytest.mark.slow
 def test_constrained_unicycle_parks_with_a_long_horizon():
     traj = run_readme_row('unicycle_constrained', README_STEPS['unicycle_constrained'])
     assert np.all(np.abs(traj.inputs) <= 0.3)
@@ -123,12 +127,14 @@ def test_grimm_at_horizon_2_with_the_full_step_stalls_under_noise():
     assert 10.0 < np.mean(traj.errors()[200:]) < 12.0
 
 
+@pytest.mark.slow
 def test_constrained_unicycle_at_the_papers_horizon_is_still_far_after_100_s():
     # README: |x| is 3.8 at 100 s (it parks only after 2137 s; too long to run here)
     traj = run('unicycle', u_max=(0.3, 0.3), steps=10000)
     assert 3.7 < traj.errors()[-1] < 3.9
 
 
+@pytest.mark.slow
 def test_deep_in_saturation_d_is_very_ill_conditioned():
     # README: sigma_min(D_k) of the constrained chain is about 1e-8 on its way
     traj = run_readme_row('double_chain_constrained', README_STEPS['double_chain_constrained'])
@@ -136,6 +142,7 @@ def test_deep_in_saturation_d_is_very_ill_conditioned():
     assert 1e-9 < np.median(traj.sigma_min[:tick]) < 1e-7
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize('name', ['unicycle', 'double_chain', 'satellite', 'grimm'])
 def test_random_initial_states_converge_too(name):
     model = get_model(name)

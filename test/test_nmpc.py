@@ -487,3 +487,16 @@ def test_the_defaults_are_the_documented_ones():
     assert (ctrl.initial_scale, ctrl.lm_damping) == (0.1, 1e-3)
     assert ctrl.u_max is None and ctrl.backend == 'numba'
     np.testing.assert_array_equal(ctrl.goal, np.zeros(5))
+
+
+def test_configure_sets_either_step_size_alone_or_both_in_any_order():
+    ctrl = GradientNMPC(get_model('grimm'), 1)
+    ctrl.configure(h0=10.0, h_min=5.0)      # raising both: the new h_min exceeds the old h0
+    assert (ctrl.h0, ctrl.h_min) == (10.0, 5.0)
+    ctrl.configure(h0=20.0)
+    assert (ctrl.h0, ctrl.h_min) == (20.0, 5.0)
+    ctrl.configure(h_min=1e-3)
+    assert (ctrl.h0, ctrl.h_min) == (20.0, 1e-3)
+    with pytest.raises(ValueError, match='h_min'):
+        ctrl.configure(h_min=30.0)
+    assert (ctrl.h0, ctrl.h_min) == (20.0, 1e-3)
