@@ -310,3 +310,29 @@ def test_converged_tick_is_the_first_tick_from_which_the_error_stays_inside(erro
     traj = trajectory_with_errors(errors)
     found = traj.converged_tick() if tolerance is None else traj.converged_tick(tolerance)
     assert found == tick
+
+
+@pytest.mark.slow
+def test_truncating_the_pseudo_inverse_at_1e_6_doubles_the_constrained_chain(monkeypatch):
+    # README: numpy's machine-precision cut-off, not 1e-6 (about 296 s instead of 138 s)
+    lstsq = np.linalg.lstsq
+    monkeypatch.setattr(np.linalg, 'lstsq', lambda a, b, rcond=None: lstsq(a, b, rcond=1e-6))
+    traj = run('double_chain', u_max=(1.0, 1.0, 1.0), steps=32000)
+    assert 290.0 < traj.converged_tick(1e-3) * 0.01 < 300.0
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize('stem', sorted(README_STEPS))
+def test_re_seeding_changes_only_the_constrained_chain_of_the_shipped_examples(stem):
+    # README: only the constrained double chain changes (two stalls re-seeded, 13144 ticks)
+    row = README_ROWS[stem]
+    paper = run_readme_row(stem, README_STEPS[stem])
+    u_max = None if row['u_max'] == 'none' else tuple(float(u) for u in row['u_max'].split(','))
+    auto = run(row['example'], u_max=u_max, steps=README_STEPS[stem], horizon=int(row['M']),
+               noise=float(row['noise']), reseed='auto')
+    if stem == 'double_chain_constrained':
+        assert np.count_nonzero(auto.reseeded != '') == 2
+        assert auto.converged_tick(1e-3) == 13144
+    else:
+        assert np.all(auto.reseeded == '')
+        np.testing.assert_array_equal(auto.states, paper.states)

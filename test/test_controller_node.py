@@ -147,7 +147,7 @@ def test_every_shipped_config_is_checked_in_lockstep():
 
 
 @pytest.mark.parametrize('stem', sorted(LOCKSTEP_RUNS))
-def test_lockstep_reproduces_the_core_closed_loop_to_1e_9(probe, stem):
+def test_lockstep_reproduces_the_core_closed_loop_bit_for_bit(probe, stem):
     ctrl_params, ticks = LOCKSTEP_RUNS[stem]
     ts = 0.01
     sim, ctrl, states = start_lockstep(probe, stem, ctrl_params=ctrl_params,
@@ -166,10 +166,10 @@ def test_lockstep_reproduces_the_core_closed_loop_to_1e_9(probe, stem):
     missing = sorted(set(range(ticks + 1)) - set(seen))
     assert not missing, f'states {missing[:10]}... of 0..{ticks} never arrived'
     for k in range(ticks + 1):
-        scale = max(1.0, float(np.max(np.abs(reference.states[k]))))
-        difference = float(np.max(np.abs(seen[k] - reference.states[k])))
-        assert difference <= 1e-9 * scale, (
-            f'{stem}: lockstep state {k} differs from closed_loop by {difference}: '
+        # the same Plant and GradientNMPC code on the same numbers: equal bit for bit
+        assert np.array_equal(seen[k], reference.states[k]), (
+            f'{stem}: lockstep state {k} differs from closed_loop by '
+            f'{float(np.max(np.abs(seen[k] - reference.states[k])))}: '
             f'{seen[k].tolist()} vs {reference.states[k].tolist()}')
     # the comparison covers the informative part: the state moved a lot within it
     assert np.linalg.norm(reference.states[0] - reference.states[ticks]) > 0.1
