@@ -16,6 +16,7 @@ ENTRY_POINTS = {
     'record': 'gradnmpc_ros.logs.recorder_node:main',
     'replay': 'gradnmpc_ros.logs.replay_node:main',
     'plot': 'gradnmpc_ros.logs.plot:main',
+    'reindex': 'gradnmpc_ros.logs.reindex:main',
     'paper': 'gradnmpc_ros.paper:main',
 }
 

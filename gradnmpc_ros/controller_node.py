@@ -13,8 +13,9 @@ import time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped, Twist, TwistStamped
 from gradnmpc_ros import get_model, GradientNMPC
+from gradnmpc_ros.core import kernels
 from gradnmpc_ros.core.watchdog import StateWatchdog
-from gradnmpc_ros.ros import conversions, OUTPUT_DEPTH
+from gradnmpc_ros.ros import conversions, OUTPUT_QOS
 from gradnmpc_ros.ros.params import CONTROLLER_PARAMS
 from gradnmpc_ros.ros.spin import run_node
 from nav_msgs.msg import Odometry, Path
@@ -128,6 +129,8 @@ class ControllerNode(Node):
             raise ValueError(f"interface 'diff_drive' needs the unicycle model "
                              f'(got {self._model.name!r})')
         self._ctrl = self._build(values)
+        # Compile (or load) the numba kernels now, before any tick: never in the control loop.
+        self.get_logger().info(kernels.warm_up(self._model))
         self._u_d = np.asarray(self._model.equilibrium_input, dtype=float)
         self._watchdog = StateWatchdog(self._checked_state, values['state_timeout'])
         self._tick_on_state = bool(values['tick_on_state'])
@@ -145,18 +148,18 @@ class ControllerNode(Node):
         self._answered_key = None
 
         if self._interface == 'vector':
-            self._cmd_pub = self.create_publisher(Float64MultiArray, 'cmd', OUTPUT_DEPTH)
+            self._cmd_pub = self.create_publisher(Float64MultiArray, 'cmd', OUTPUT_QOS)
             self.create_subscription(JointState, 'state', self._on_state, 10)
         else:
             cmd_type = TwistStamped if values['stamped_cmd_vel'] else Twist
-            self._cmd_pub = self.create_publisher(cmd_type, 'cmd_vel', OUTPUT_DEPTH)
+            self._cmd_pub = self.create_publisher(cmd_type, 'cmd_vel', OUTPUT_QOS)
             self.create_subscription(Odometry, 'odom', self._on_odom, 10)
-        self._metric_pubs = {name: self.create_publisher(Float64, '~/' + name, OUTPUT_DEPTH)
+        self._metric_pubs = {name: self.create_publisher(Float64, '~/' + name, OUTPUT_QOS)
                              for name in METRICS}
-        self._open_loop_pub = self.create_publisher(Bool, '~/open_loop', OUTPUT_DEPTH)
+        self._open_loop_pub = self.create_publisher(Bool, '~/open_loop', OUTPUT_QOS)
         self._states_pub = self.create_publisher(Float64MultiArray, '~/predicted_states',
-                                                 OUTPUT_DEPTH)
-        self._path_pub = (self.create_publisher(Path, '~/predicted_path', OUTPUT_DEPTH)
+                                                 OUTPUT_QOS)
+        self._path_pub = (self.create_publisher(Path, '~/predicted_path', OUTPUT_QOS)
                           if self._is_unicycle else None)
         self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self.create_subscription(Float64MultiArray, 'goal', self._on_goal, 10)

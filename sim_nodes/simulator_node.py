@@ -52,7 +52,7 @@ from geometry_msgs.msg import TwistStamped
 from gradnmpc_ros import get_model
 from gradnmpc_ros import PAPER_EXAMPLES
 from gradnmpc_ros import Plant
-from gradnmpc_ros.ros import conversions, OUTPUT_DEPTH
+from gradnmpc_ros.ros import conversions, OUTPUT_QOS
 from gradnmpc_ros.ros.params import SIM_PARAMS
 from gradnmpc_ros.ros.spin import run_node
 from nav_msgs.msg import Odometry
@@ -136,10 +136,10 @@ class Simulator(Node):
         self._published_wall = 0.0       # lockstep: wall time of the last state publication
         self._last_warn = {}
 
-        self._state_pub = self.create_publisher(JointState, 'state', OUTPUT_DEPTH)
-        self._odom_pub = (self.create_publisher(Odometry, 'odom', OUTPUT_DEPTH)
+        self._state_pub = self.create_publisher(JointState, 'state', OUTPUT_QOS)
+        self._odom_pub = (self.create_publisher(Odometry, 'odom', OUTPUT_QOS)
                           if self._unicycle else None)
-        self._clock_pub = (self.create_publisher(ClockMsg, '/clock', OUTPUT_DEPTH)
+        self._clock_pub = (self.create_publisher(ClockMsg, '/clock', OUTPUT_QOS)
                            if self._sim_clock else None)
         self._cmd_subs = [
             self.create_subscription(Float64MultiArray, 'cmd', self._on_cmd, 10)]

@@ -207,18 +207,32 @@ def test_writer_rejects_bad_arguments(tmp_path):
             writer.write('/x', 1.5, float64(1.0))
 
 
-def test_old_chunks_are_flushed_so_a_killed_writer_loses_little(tmp_path):
+def test_old_chunks_are_flushed_so_a_killed_writer_loses_little(tmp_path, monkeypatch):
+    # A chunk far from full is still written once it is max_chunk_age old (a fake clock).
+    from gradnmpc_ros.logs import mcap_io
+    clock = [100.0]
+    monkeypatch.setattr(mcap_io.time, 'monotonic', lambda: clock[0])
     path = tmp_path / 'run.mcap'
-    writer = LogWriter(path, chunk_size=10 ** 9, max_chunk_age=0.0)
+    writer = LogWriter(path, chunk_size=10 ** 9, max_chunk_age=1.0)
     writer.add_channel('/x', 'std_msgs/msg/Float64')
     writer.write('/x', 1, float64(1.0))
-    assert not writer.flush_if_due()
-    writer.flush()
+    clock[0] += 0.5
     writer.write('/x', 2, float64(2.0))
+    assert not writer.flush_if_due()
+    clock[0] += 0.6
+    writer.write('/x', 3, float64(3.0))  # the chunk is 1.1 s old: written with this one
+    writer.write('/x', 4, float64(4.0))
     # No close: the file is what a SIGKILL leaves.
     reader = LogReader(path, allow_truncated=True)
     assert reader.truncated
-    assert [m.msg.data for m in reader.messages()] == [1.0]
+    assert [m.msg.data for m in reader.messages()] == [1.0, 2.0, 3.0]
+    # max_chunk_age 0 disables the timed flush: only a full chunk is written.
+    never = LogWriter(tmp_path / 'never.mcap', chunk_size=10 ** 9, max_chunk_age=0.0)
+    never.add_channel('/x', 'std_msgs/msg/Float64')
+    never.write('/x', 1, float64(1.0))
+    clock[0] += 100.0
+    never.write('/x', 2, float64(2.0))
+    assert LogReader(tmp_path / 'never.mcap', allow_truncated=True).message_count == 0
 
 
 def _bytes(tmp_path, data, name='bad.mcap'):

@@ -22,8 +22,10 @@ CONTRACT = {
     'replay': 'gradnmpc_ros.logs.replay_node:main',
     'plot': 'gradnmpc_ros.logs.plot:main',
     'paper': 'gradnmpc_ros.paper:main',
+    'reindex': 'gradnmpc_ros.logs.reindex:main',
 }
-TOOLS = ('experiment', 'plot', 'paper')  # argparse tools: `--help` must work without a ROS graph
+# argparse tools: `--help` must work without a ROS graph
+TOOLS = ('experiment', 'plot', 'paper', 'reindex')
 
 # Top-level modules whose rosdep key differs from the module name (ROS packages: same name).
 ROSDEP_KEYS = {

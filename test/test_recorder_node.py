@@ -1,11 +1,15 @@
 """Tests of the recorder node (``record``): what it writes, how it ends, how it fails."""
 
 import itertools
+from pathlib import Path
 import signal
+import time
 
 from geometry_msgs.msg import TwistStamped
+from gradnmpc_ros.logs import mcap_io
 from gradnmpc_ros.logs import recorder_node
 from gradnmpc_ros.logs.mcap_io import LogReader, LogTruncatedError
+from gradnmpc_ros.ros import OUTPUT_QOS
 from mcap.reader import make_reader
 import numpy as np
 import pytest
@@ -29,7 +33,7 @@ def _count(path):
     """Return how many messages the log holds so far (0 if it has no complete chunk yet)."""
     try:
         return LogReader(path, allow_truncated=True).message_count
-    except LogTruncatedError:
+    except mcap_io.LogError:
         return 0
 
 
@@ -76,57 +80,30 @@ def test_default_output_is_a_fresh_timestamped_file(tmp_path):
     assert recorder_node.resolve_output(str(tmp_path)).parent == tmp_path
 
 
-def _warm_up(probe, path, rec, pubs):
-    """
-    Publish marker messages until the recorder stored one per topic.
-
-    A publisher sees its subscription matched before the subscriber has matched the publisher;
-    samples sent in between are lost to a volatile reader. The markers bridge that gap.
-    """
-    def stored():
-        for pub, msg in pubs:
-            pub.publish(msg)
-        try:
-            log = LogReader(path, allow_truncated=True)
-        except LogTruncatedError:
-            return False
-        return all(pub.topic_name in log.channels for pub, _msg in pubs)
-    probe.wait_for(stored, 20, 'the warm-up messages in the log', alive=[rec])
-
-
-def _is_marker(msg):
-    return getattr(msg, 'name', None) == ['warmup'] or getattr(msg, 'data', None) is not None \
-        and list(np.atleast_1d(msg.data)) == [-1.0] or \
-        getattr(getattr(msg, 'header', None), 'frame_id', None) == 'warmup'
-
-
 def test_recorder_writes_the_run_topics_and_parameters(probe, tmp_path, ns):
     path = tmp_path / 'run.mcap'
     controller = Node('controller', namespace=ns)
     controller.declare_parameter('u_max', [0.3, 0.3])
     controller.declare_parameter('horizon', 10)
     probe.executor.add_node(controller)
-    state = probe.publisher(f'{ns}/state', JointState)
-    cmd = probe.publisher(f'{ns}/cmd', Float64MultiArray)
-    error = probe.publisher(f'{ns}/controller/predicted_error', Float64)
-    with NodeProcess('record', args=['--output', str(path)], namespace=ns) as rec:
-        for pub in (state, cmd, error):
-            probe.wait_for_subscription(pub, timeout=20)
-        # cmd_vel has no fixed type: it is found by polling the graph once it is published.
-        cmd_vel = probe.publisher(f'{ns}/cmd_vel', TwistStamped)
-        probe.wait_for_subscription(cmd_vel, timeout=20)
-        marker = TwistStamped()
-        marker.header.frame_id = 'warmup'
-        _warm_up(probe, path, rec, [(state, JointState(name=['warmup'])),
-                                    (cmd, Float64MultiArray(data=[-1.0])),
-                                    (error, Float64(data=-1.0)), (cmd_vel, marker)])
-        for i in range(40):
+    # The publishers use the nodes' output QoS. The first half of the run is published before
+    # the recorder exists, the second half as soon as its process runs (before any match):
+    # a lost leading sample shows as a missing index, nothing bridges it.
+    state = probe.publisher(f'{ns}/state', JointState, OUTPUT_QOS)
+    cmd = probe.publisher(f'{ns}/cmd', Float64MultiArray, OUTPUT_QOS)
+    error = probe.publisher(f'{ns}/controller/predicted_error', Float64, OUTPUT_QOS)
+    cmd_vel = probe.publisher(f'{ns}/cmd_vel', TwistStamped, OUTPUT_QOS)
+
+    def publish(indices):
+        for i in indices:
             state.publish(_state(i))
             cmd.publish(Float64MultiArray(data=[0.1 * i, -0.1 * i]))
             error.publish(Float64(data=0.5 ** i))
-        cmd_vel.publish(TwistStamped())
-        base = _count(path)
-        probe.wait_for(lambda: _count(path) >= base + 121, 15, '121 more messages in the log',
+    publish(range(20))
+    cmd_vel.publish(TwistStamped())
+    with NodeProcess('record', args=['--output', str(path)], namespace=ns) as rec:
+        publish(range(20, 40))
+        probe.wait_for(lambda: _count(path) >= 121, 20, '121 messages in the log',
                        alive=[rec])
         probe.set_parameters(f'{ns}/controller', {'horizon': 20})
         probe.wait_for(lambda: len(LogReader(path, allow_truncated=True).parameter_history())
@@ -144,13 +121,13 @@ def test_recorder_writes_the_run_topics_and_parameters(probe, tmp_path, ns):
         assert conns[f'{ns}/cmd_vel'].msgtype == 'geometry_msgs/msg/TwistStamped'
         (offered,) = conns[f'{ns}/state'].ext.offered_qos_profiles
         assert offered.reliability.name == 'RELIABLE'
+        assert offered.durability.name == 'TRANSIENT_LOCAL'
         values = {topic: [] for topic in conns}
         stamps = {topic: [] for topic in conns}
         for connection, stamp, raw in reader.messages():
             msg = reader.deserialize(raw, connection.msgtype)
             stamps[connection.topic].append(stamp)
-            if not _is_marker(msg):
-                values[connection.topic].append(msg)
+            values[connection.topic].append(msg)
     assert [m.position.tolist() for m in values[f'{ns}/state']] == \
         [[float(i), 2.0 * i, -0.5 * i] for i in range(40)]
     assert [m.name for m in values[f'{ns}/state']] == [['x', 'y', 'theta']] * 40
@@ -172,24 +149,27 @@ def test_recorder_writes_the_run_topics_and_parameters(probe, tmp_path, ns):
 
 
 def record_then_signal(probe, path, ns, count, sig):
-    """Record `state` until ``count`` states are in the file, send ``sig``, return the code."""
-    state = probe.publisher(f'{ns}/state', JointState)
+    """
+    Record `state` until ``count`` states are in the file, send ``sig``.
+
+    Returns the exit code and the wall time (monotonic) of each state sent, by index.
+    """
+    state = probe.publisher(f'{ns}/state', JointState, OUTPUT_QOS)
+    sent = []
     with NodeProcess('record', args=['-o', str(path), '--topics', 'state'],
                      namespace=ns) as rec:
-        probe.wait_for_subscription(state, timeout=20)
-        sent = itertools.count()
-
         def publish_and_count():
-            state.publish(_state(next(sent)))
+            state.publish(_state(len(sent)))
+            sent.append(time.monotonic())
             return _count(path) >= count
         probe.wait_for(publish_and_count, 20, f'{count} states in the log', alive=[rec])
-        return rec.stop(sig)
+        return rec.stop(sig), sent
 
 
 @pytest.mark.parametrize('sig', [signal.SIGINT, signal.SIGTERM], ids=['SIGINT', 'SIGTERM'])
 def test_signal_finalizes_the_file(probe, tmp_path, ns, sig):
     path = tmp_path / 'run.mcap'
-    assert record_then_signal(probe, path, ns, 10, sig) == 0
+    assert record_then_signal(probe, path, ns, 10, sig)[0] == 0
     log = LogReader(path)
     assert not log.truncated and log.channels[f'{ns}/state'].message_count >= 10
     with open(path, 'rb') as handle:
@@ -199,18 +179,42 @@ def test_signal_finalizes_the_file(probe, tmp_path, ns, sig):
 
 def test_sigkill_leaves_the_completed_chunks_readable(probe, tmp_path, ns):
     path = tmp_path / 'run.mcap'
-    assert record_then_signal(probe, path, ns, 30, signal.SIGKILL) == -signal.SIGKILL
+    code, sent = record_then_signal(probe, path, ns, 30, signal.SIGKILL)
+    killed = time.monotonic()
+    assert code == -signal.SIGKILL
     with pytest.raises(LogTruncatedError, match='no MCAP footer'):
         LogReader(path)
     log = LogReader(path, allow_truncated=True)
     assert log.truncated
-    positions = [m.msg.position for m in log.messages()]
-    assert len(positions) >= 30
-    # The recorder subscribes before any publisher exists, so DDS may drop the very first
-    # sample while the match completes on its side; after that nothing is lost.
-    first = int(positions[0][0])
-    assert positions == [[float(i), 2.0 * i, -0.5 * i]
-                         for i in range(first, first + len(positions))]
+    positions = [list(m.msg.position) for m in log.messages()]
+    # Nothing is lost at the start (the recorder gets the writer's history) and at the end
+    # at most what was sent in the last chunk period (the open chunk dies with the process).
+    assert positions == [[float(i), 2.0 * i, -0.5 * i] for i in range(len(positions))]
+    lost = sent[len(positions):]
+    assert not lost or lost[0] >= killed - mcap_io.DEFAULT_CHUNK_AGE - 1.0, \
+        f'{len(lost)} states lost, sent up to {killed - lost[0]:.2f} s before the kill'
+
+    # `reindex` writes a finalized copy that every MCAP reader opens in full.
+    with pytest.raises(Exception):
+        with open(path, 'rb') as handle:
+            list(make_reader(handle).iter_messages())
+    copy = tmp_path / 'fixed.mcap'
+    with NodeProcess('reindex', args=[path, '-o', copy]) as tool:
+        assert tool.wait(60) == 0, tool.output()
+    assert 'cut off' in tool.output()
+    with open(copy, 'rb') as handle:
+        reader = make_reader(handle)
+        assert reader.get_summary().statistics.message_count == len(positions)
+        decoded = [m.data for _s, _c, m in reader.iter_messages()]
+    with AnyReader([copy]) as reader:
+        read = [list(reader.deserialize(raw, c.msgtype).position)
+                for c, _t, raw in reader.messages()]
+    assert read == positions and len(decoded) == len(positions)
+    assert [(m.log_time_ns, m.publish_time_ns) for m in LogReader(copy).raw_messages()] == \
+        [(m.log_time_ns, m.publish_time_ns) for m in log.raw_messages()]
+    with NodeProcess('reindex', args=[path, '-o', copy]) as tool:
+        assert tool.wait(60) == 2
+    assert 'exists already (--overwrite replaces it)' in tool.output()
 
 
 @pytest.mark.parametrize('where', ['file.txt/run.mcap', 'existing.mcap'])
@@ -240,3 +244,163 @@ def test_full_disk_during_the_run_is_logged_and_exits_1(probe, tmp_path, ns):
         probe.wait_for(publish_until_exit, 30, 'the recorder to stop on the write failure')
     assert rec.returncode == 1
     assert 'recording failed' in rec.output() and 'File too large' in rec.output()
+
+
+def _publish_until_recorded(probe, path, rec, pubs, what):
+    """Publish on every (publisher, message) until each topic has a message in the log."""
+    def recorded():
+        for pub, msg in pubs:
+            pub.publish(msg)
+        try:
+            log = LogReader(path, allow_truncated=True)
+        except mcap_io.LogError:
+            return False
+        return all(log.channels.get(pub.topic_name) is not None and
+                   log.channels[pub.topic_name].message_count for pub, _msg in pubs)
+    probe.wait_for(recorded, 20, what, alive=[rec])
+
+
+def test_recorder_resubscribes_to_the_qos_the_publishers_offer(probe, tmp_path, ns):
+    # state and cmd are subscribed reliable and transient local at start (the nodes' output
+    # QoS); a best-effort or a volatile publisher matches neither, so the recorder must
+    # resubscribe with what they offer, as rosbag2 adapts its request to the offers.
+    path = tmp_path / 'run.mcap'
+    best_effort = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
+    volatile = QoSProfile(depth=10, durability=DurabilityPolicy.VOLATILE)
+    with NodeProcess('record', args=['-o', str(path)], namespace=ns) as rec:
+        state = probe.publisher(f'{ns}/state', JointState, best_effort)
+        cmd = probe.publisher(f'{ns}/cmd', Float64MultiArray, volatile)
+        _publish_until_recorded(probe, path, rec, [(state, _state(1)),
+                                                   (cmd, Float64MultiArray(data=[1.0]))],
+                                'the best-effort state and the volatile cmd in the log')
+        assert rec.stop(signal.SIGINT) == 0
+    assert rec.output().count('resubscribing with the QoS its publishers offer') == 2
+    channels = LogReader(path).channels
+    assert [q.reliability for q in channels[f'{ns}/state'].qos] == ['best_effort']
+    assert [q.durability for q in channels[f'{ns}/cmd'].qos] == ['volatile']
+
+
+def test_recorder_follows_the_published_type_and_refuses_a_type_conflict(probe, tmp_path, ns):
+    from geometry_msgs.msg import Twist
+    import rclpy
+    from std_msgs.msg import String
+    path = tmp_path / 'run.mcap'
+    # A second participant (DDS refuses two types for one topic in one participant).
+    other = rclpy.Context()
+    rclpy.init(context=other)
+    node = rclpy.create_node('other_talker', context=other)
+    with NodeProcess('record', args=['-o', str(path)], namespace=ns) as rec:
+        goal = probe.publisher(f'{ns}/goal', String)
+        twist = probe.publisher(f'{ns}/cmd_vel', Twist)
+        stamped = node.create_publisher(TwistStamped, f'{ns}/cmd_vel', 10)
+        _publish_until_recorded(probe, path, rec, [(goal, String(data='home'))],
+                                'the String goal in the log')
+        probe.wait_for(lambda: 'publishers disagree' in rec.output(), 10,
+                       'the type-conflict error', alive=[rec])
+        for _ in range(5):
+            twist.publish(Twist())
+            stamped.publish(TwistStamped())
+        assert rec.stop(signal.SIGINT) == 0
+    node.destroy_node()
+    rclpy.shutdown(context=other)
+    assert f'{ns}/goal is std_msgs/msg/String, not std_msgs/msg/Float64MultiArray' \
+        in rec.output()
+    log = LogReader(path)
+    assert log.channels[f'{ns}/goal'].type_name == 'std_msgs/msg/String'
+    assert [m.msg.data for m in log.messages([f'{ns}/goal'])][0] == 'home'
+
+
+def test_log_time_is_the_receive_time_whatever_the_callback_latency(probe, tmp_path, ns):
+    # A burst on six topics queues thousands of samples in the recorder's readers at once;
+    # its one executor runs their callbacks one after the other, the last ones seconds late.
+    # The log time must be the middleware's receive time and the publish time the writer's
+    # send time (the message info rosbag2 stores), not the moment a callback got to run.
+    path = tmp_path / 'run.mcap'
+    count = 1500  # per topic: within the recorder's reader depth
+    names = ['state_error', 'predicted_error', 'predicted_error_before', 'step_size',
+             'sigma_min', 'compute_time']
+    pubs = [probe.publisher(f'{ns}/controller/{name}', Float64, QoSProfile(
+        depth=count, durability=DurabilityPolicy.TRANSIENT_LOCAL)) for name in names]
+    topics = [f'controller/{name}' for name in names]
+    with NodeProcess('record', args=['-o', str(path), '--topics', *topics],
+                     namespace=ns) as rec:
+        for pub in pubs:
+            probe.wait_for_subscription(pub, timeout=20)
+        sent = {pub.topic_name: [] for pub in pubs}
+        for i in range(count):
+            for pub in pubs:
+                sent[pub.topic_name].append(time.time_ns())
+                pub.publish(Float64(data=float(i)))
+        total = count * len(pubs)
+        probe.wait_for(lambda: _count(path) >= total, 60, f'{total} messages in the log',
+                       alive=[rec])
+        assert rec.stop(signal.SIGINT) == 0
+    log = LogReader(path)
+    assert log.message_count == total
+    for topic, stamps in sent.items():
+        raw = list(log.raw_messages([topic]))
+        publish = np.array([m.publish_time_ns for m in raw])
+        received = np.array([m.log_time_ns for m in raw])
+        # the send stamp is taken inside publish(): between our clock reads around that call
+        assert np.all(publish >= np.array(stamps))
+        assert np.all(publish[:-1] <= np.array(stamps[1:]))
+        assert np.all(received >= publish)
+        # Callback times fall behind the sends by more with every sample of the burst
+        # (seconds by its end); reception keeps pace with the writer.
+        latency = (received - publish) * 1e-9
+        spread = latency.max() - latency.min()
+        assert spread < 0.4, f'{topic}: receive - send spreads over {spread:.3f} s'
+
+
+CONFIG = str(Path(__file__).resolve().parents[1] / 'config' / 'unicycle.yaml')
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize('late', [False, True], ids=['recorder_first', 'recorder_5s_late'])
+def test_a_recorder_keeps_the_whole_run_with_default_parameters(probe, tmp_path, ns, late):
+    # A user's run: `record`, `sim` and `controller` with the config's parameters only (no
+    # wait_for_readers), the recorder started before the nodes or 5 s after them. A reference
+    # reader of this test follows every stream from before the start.
+    path = tmp_path / 'run.mcap'
+    streams = {'state': JointState, 'cmd': Float64MultiArray,
+               'controller/state_error': Float64, 'controller/predicted_error': Float64}
+    seen = {name: probe.collect(f'{ns}/{name}', kind, OUTPUT_QOS)
+            for name, kind in streams.items()}
+    recorder = NodeProcess('record', args=['-o', str(path)], namespace=ns)
+    nodes = [NodeProcess(exe, namespace=ns, ros_args=['--params-file', CONFIG])
+             for exe in ('sim', 'controller')]
+    if not late:
+        recorder.start()
+        probe.wait_for(lambda: probe.node.count_subscribers(f'{ns}/state') >= 2, 20,
+                       'the recorder on state', alive=[recorder])
+    for node in nodes:
+        node.start()
+    if late:
+        probe.wait_for(lambda: len(seen['state']) >= 500, 30, '5 s of states', alive=nodes)
+        recorder.start()
+    probe.wait_for(lambda: len(seen['state']) >= (900 if late else 300), 60,
+                   'a few seconds of the run after the recorder started', alive=nodes)
+    for node in nodes:
+        assert node.stop() == 0
+    expected = {name: len(items) for name, items in seen.items()}
+
+    def complete():
+        try:
+            log = LogReader(path, allow_truncated=True)
+        except mcap_io.LogError:
+            return False
+        return all(log.channels.get(f'{ns}/{name}') is not None and
+                   log.channels[f'{ns}/{name}'].message_count >= count
+                   for name, count in expected.items())
+    probe.wait_for(complete, 20, 'every reference message in the log', alive=[recorder])
+    assert recorder.stop() == 0
+    log = LogReader(path)
+    got = {name: [m.msg for m in log.messages([f'{ns}/{name}'])] for name in streams}
+    x0 = [0.0, 5.0, 0.0]
+    assert list(got['state'][0].position) == x0 == list(seen['state'][0].position)
+    assert [list(m.position) for m in got['state']] == \
+        [list(m.position) for m in seen['state']]
+    assert [list(m.data) for m in got['cmd']] == [list(m.data) for m in seen['cmd']]
+    assert got['controller/state_error'][0].data == pytest.approx(np.linalg.norm(x0))
+    for name in ('controller/state_error', 'controller/predicted_error'):
+        assert [m.data for m in got[name]] == [m.data for m in seen[name]], name

@@ -6,15 +6,19 @@ reference; these kernels compute the same quantities with loops that numba compi
 of Algorithm 1 costs a few numpy calls instead of a few dozen. They agree with the reference to
 rounding (the tests compare them). Without numba, :func:`kernels_for` returns None and the
 controller uses the numpy path. Compiled code is cached on disk (``cache=True``), so only the
-first run on a machine pays the compilation, about a second per model.
+first run on a machine pays the compilation, about a second per model: ``scripts/bootstrap``
+pays it at install time (:func:`main`), and the controller node
+calls :func:`warm_up` before its first tick, so compilation never happens inside the control
+loop.
 """
 
 import importlib.util
 import math
+import time
 
 import numpy as np
 
-__all__ = ['available', 'kernels_for']
+__all__ = ['available', 'kernels_for', 'warm_up']
 
 
 def available():
@@ -217,3 +221,43 @@ def kernels_for(model):
         _KERNELS.update(_build())
     rollout, jacobians = _KERNELS[model.name]
     return Kernels(rollout, jacobians, _KERNELS['sensitivity'], model.ts)
+
+
+def warm_up(model):
+    """
+    Compile or load from the disk cache the kernels of ``model`` now; return what happened.
+
+    The kernels are called once with arguments of the types Algorithm 1 passes (C-contiguous
+    float64: a batch of input sequences, the Jacobians along a horizon), so the first real
+    tick finds them ready. Returns one line for the log: ``'numpy path (...)'``, ``'loaded
+    from the cache in 0.2 s'`` or ``'compiled in 1.9 s (no cache yet)'``.
+    """
+    fast = kernels_for(model)
+    if fast is None:
+        why = 'numba not installed' if not available() else 'not a built-in model'
+        return f'numpy path for {model.name} ({why}): nothing to compile'
+    started = time.perf_counter()
+    n, m = model.state_dim, model.input_dim
+    x0 = np.zeros(n)
+    inputs = np.zeros((2, 2, m))
+    states = fast.rollout(x0, inputs)[0]
+    jac_a, jac_b = fast.jacobians(states[:-1], inputs[0])
+    fast.sensitivity(jac_a, np.ascontiguousarray(jac_b * np.ones((2, 1, m))))
+    seconds = time.perf_counter() - started
+    dispatchers = (fast._rollout, fast._jacobians, fast.sensitivity)
+    misses = sum(sum(d.stats.cache_misses.values()) for d in dispatchers)
+    if misses:
+        return (f'numba kernels for {model.name} compiled in {seconds:.1f} s (no disk cache '
+                f'yet; scripts/bootstrap compiles them ahead)')
+    return f'numba kernels for {model.name} loaded from the disk cache in {seconds:.2f} s'
+
+
+def main(argv=None):
+    """Compile (or check the cache of) the kernels of every built-in model; print each."""
+    from .systems import DoubleChain, Grimm, Satellite, Unicycle
+    if not available():
+        print('numba is not installed: the numpy path is used, nothing to compile')
+        return 0
+    for cls in (Unicycle, DoubleChain, Satellite, Grimm):
+        print(warm_up(cls()))
+    return 0

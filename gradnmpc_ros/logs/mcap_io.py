@@ -401,8 +401,7 @@ class LogWriter:
         try:
             self._file = open(self.path, 'wb' if overwrite else 'xb')
         except FileExistsError:
-            raise LogExistsError(self.path, 'exists already (pass overwrite to replace it)') \
-                from None
+            raise LogExistsError(self.path, 'exists already') from None
         except OSError as exc:
             raise LogWriteError(self.path, f'cannot create: {exc.strerror or exc}') from None
         kind = {'zstd': CompressionType.ZSTD, 'lz4': CompressionType.LZ4,

@@ -66,6 +66,12 @@ KNOWN_TYPES = {
     '/parameter_events': 'rcl_interfaces/msg/ParameterEvent',
     '/clock': 'rosgraph_msgs/msg/Clock',
 }
+#: Topics the run's nodes publish transient local (their per-tick outputs, see
+#: ``gradnmpc_ros.ros.OUTPUT_QOS``): subscribed transient local at start, so that a recorder
+#: started before or after the nodes is sent their history from the first sample on. The
+#: other known topics (inputs a user publishes) are subscribed volatile.
+NODE_OUTPUTS = frozenset(('state', 'cmd', 'odom', '/clock') + tuple(
+    t for t in KNOWN_TYPES if t.startswith('controller/')))
 DEFAULT_PARAMETER_NODES = ('sim', 'controller')
 DISCOVERY_PERIOD = 0.25
 QUEUE_DEPTH = 1000
@@ -90,8 +96,10 @@ _NODE_PARAMETERS = (
 
 # Messages a subscription may hold while the recorder is busy: a lockstep run produces about a
 # dozen messages per step at over 1000 steps per second, and a keep-last reader that falls
-# behind by more than its depth loses the oldest ones.
-RECORD_DEPTH = 10000
+# behind by more than its depth loses the oldest ones. As deep as the nodes' output history
+# (OUTPUT_DEPTH): deeper transient-local readers (10000) made discovery of the run's dozen
+# writers stall for tens of seconds on a loaded 2-core machine.
+RECORD_DEPTH = 2000
 
 
 def default_output(directory: Path = Path('runs')) -> Path:
@@ -160,6 +168,11 @@ def subscription_qos(offered: Sequence[Any]) -> QoSProfile:
         history=HistoryPolicy.KEEP_LAST, depth=depth,
         reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
         durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
+
+
+def _same_kind(a: QoSProfile, b: QoSProfile) -> bool:
+    """Whether two profiles agree on the policies that decide matching and history."""
+    return a.reliability == b.reliability and a.durability == b.durability
 
 
 def parameter_value(value) -> Any:
@@ -323,10 +336,13 @@ class Recorder(Node):
                                      QoSProfile(depth=1000))
         self.get_logger().info(f'recording to {self.path}')
         self._types: Dict[str, str] = {}
+        self._qos: Dict[str, QoSProfile] = {}
+        self._recorded_type: Dict[str, str] = {}
+        self._conflicts: set = set()
         for name, type_name in KNOWN_TYPES.items():
             topic = self.resolve_topic_name(name)
             if topic in self.wanted:
-                self._subscribe(topic, type_name, None)
+                self._subscribe(topic, type_name, None, name in NODE_OUTPUTS)
         self._discover()
         self.create_timer(DISCOVERY_PERIOD, self._discover)
 
@@ -353,23 +369,30 @@ class Recorder(Node):
         return sorted(self._recording)
 
     def _discover(self) -> None:
-        for topic, types in self.get_topic_names_and_types():
+        for topic, _types in self.get_topic_names_and_types():
             if topic not in self.wanted:
                 continue
             known = self._types.get(topic)
-            if topic in self._recording and known is None:
-                continue
             infos = self.get_publishers_info_by_topic(topic)
+            # The publishers' types (the graph's list also holds our own subscription's).
+            types = sorted({mcap_io.normalize_type(i.topic_type) for i in infos})
+            if topic in self._recording and known is None:
+                self._check_late_types(topic, types)
+                continue
             if not infos:
                 continue
-            if known is not None and known in types:
-                # Subscribed at start: keep it unless a publisher is best effort (no match).
+            if known is not None and types == [known]:
+                # Subscribed at start: keep it if it matches every offer as rosbag2 would
+                # request (reliable and transient local only when all publishers are).
                 del self._types[topic]
-                if all(i.qos_profile.reliability == ReliabilityPolicy.RELIABLE for i in infos):
+                if _same_kind(self._qos[topic], subscription_qos(
+                        [i.qos_profile for i in infos])):
                     continue
+                self.get_logger().info(f'{topic}: resubscribing with the QoS its publishers '
+                                       f'offer')
                 self._drop(topic)
                 known = None
-            if len(set(types)) != 1:
+            if len(types) != 1:
                 self._drop(topic)
                 self._recording[topic] = None
                 self.get_logger().error(f'not recording {topic}: publishers disagree on the '
@@ -385,18 +408,31 @@ class Recorder(Node):
                 if list_client.service_is_ready():
                     self._fetch(target)
 
+    def _check_late_types(self, topic: str, types: List[str]) -> None:
+        """Say once that a publisher of another type joined a recorded topic (not recorded)."""
+        recorded = self._recorded_type.get(topic)
+        if recorded is None or topic in self._conflicts or types in ([], [recorded]):
+            return
+        self._conflicts.add(topic)
+        self.get_logger().error(f'{topic}: publishers disagree on the type '
+                                f'({", ".join(types)}); recording only {recorded}')
+
     def _drop(self, topic: str) -> None:
         subscription = self._recording.pop(topic, None)
         self._types.pop(topic, None)
+        self._recorded_type.pop(topic, None)
         if subscription is not None:
             self.destroy_subscription(subscription)
 
-    def _subscribe(self, topic: str, type_name: str, offered) -> None:
+    def _subscribe(self, topic: str, type_name: str, offered, latched: bool = False) -> None:
         """
         Subscribe (raw) to a topic; ``offered`` None means no publisher is known yet.
 
-        Without offers the subscription is reliable and volatile (the contract's publishers) and
-        the channel is registered, with the publishers' offered QoS, at the first message.
+        Without offers the subscription is reliable, transient local if ``latched`` (a node
+        output) else volatile, and the channel is registered, with the publishers' offered QoS,
+        at the first message. Each message is stored with the middleware's receive time as its
+        log time and the writer's send time as its publish time (as rosbag2 stores them), not
+        the time the callback ran.
         """
         try:
             cls = message_class(type_name)
@@ -423,11 +459,15 @@ class Recorder(Node):
         def on_message(data: bytes, info: Dict[str, Any]) -> None:
             if not registered[0]:
                 register()
-            sink.message(topic, time.time_ns(), data, info.get('source_timestamp') or None)
+            received = info.get('received_timestamp') or time.time_ns()
+            sink.message(topic, received, data, info.get('source_timestamp') or received)
 
         qos = subscription_qos(offered) if offered is not None else QoSProfile(
             depth=RECORD_DEPTH, reliability=ReliabilityPolicy.RELIABLE,
-            durability=DurabilityPolicy.VOLATILE)
+            durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else
+            DurabilityPolicy.VOLATILE)
+        self._qos[topic] = qos
+        self._recorded_type[topic] = mcap_io.normalize_type(type_name)
         self._recording[topic] = self.create_subscription(cls, topic, on_message, qos, raw=True)
         if offered is None:
             self._types[topic] = type_name
@@ -533,7 +573,9 @@ def main(args: Optional[List[str]] = None) -> int:
     try:
         node = Recorder(parameter_overrides=overrides(cli))
     except (LogWriteError, ValueError) as exc:
-        print(f'record: error: {exc}', file=sys.stderr)
+        hint = ' (record never overwrites a log: choose another --output, or delete it)' \
+            if isinstance(exc, mcap_io.LogExistsError) else ''
+        print(f'record: error: {exc}{hint}', file=sys.stderr)
         rclpy.try_shutdown()
         return 1
     executor = SingleThreadedExecutor()

@@ -1,8 +1,18 @@
 """rclpy glue shared by the nodes: the parameter table, the message conversions, main()."""
 
-# History depth of the per-tick output topics (state, odom, /clock, commands, metrics). A
-# reliable writer keeps only its last `depth` samples for a reader that has not acknowledged
-# them yet, so a recorder that falls behind in a burst (a lockstep run makes a dozen messages
-# per step at about 1000 steps per second on two cores) loses whatever the writer dropped; 1000
-# covers about a second of lockstep and ten seconds of a 100 Hz run.
-OUTPUT_DEPTH = 1000
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+# History depth of the per-tick output topics (state, odom, /clock, commands, metrics). The
+# writers are transient local, so a reader that matches late (a recorder started after the
+# nodes, or one whose discovery took a few seconds) is sent the last OUTPUT_DEPTH samples
+# first, the late-joiner history rosbag2 records when every publisher of a topic offers it:
+# 2000 samples are 20 s of a 100 Hz run (a recorder started up to 5 s late plus 3 s of
+# discovery still gets the run from its first state) and about 2 s of lockstep. A reliable
+# writer also keeps them for a reader that falls behind in a burst.
+OUTPUT_DEPTH = 2000
+
+#: QoS of every per-tick output: reliable, transient local, keep last OUTPUT_DEPTH. Volatile
+#: subscribers (the default of ``ros2 topic echo`` and of the nodes) match it as well.
+OUTPUT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=OUTPUT_DEPTH,
+                        reliability=ReliabilityPolicy.RELIABLE,
+                        durability=DurabilityPolicy.TRANSIENT_LOCAL)
