@@ -57,9 +57,9 @@ def _float(value):
 
 
 def make_log(path, ns, count=50, spacing=SPACING, jitter=False):
-    """Write ``count`` states and errors on ``ns`` topics, ``spacing`` ns apart (+-5 ms)."""
+    """Write ``count`` states and errors on ``ns`` topics, ``spacing`` ns apart (+-15 ms)."""
     rng = np.random.default_rng(0)
-    times = START + np.cumsum([0] + [spacing + (int(rng.integers(-5, 6)) * 1_000_000
+    times = START + np.cumsum([0] + [spacing + (int(rng.integers(-15, 16)) * 1_000_000
                                                 if jitter else 0) for _ in range(count - 1)])
     with LogWriter(path) as writer:
         writer.add_parameters('/controller', {'model': 'unicycle', 'horizon': 10,
@@ -104,8 +104,9 @@ def test_replay_reproduces_the_messages_and_their_spacing(probe, tmp_path, ns, r
     # Recorded as offered best effort: a reliable subscriber would not match the replay.
     errors = _timed(probe, f'{ns}/controller/predicted_error', Float64,
                     QoSProfile(depth=1000, reliability=ReliabilityPolicy.BEST_EFFORT))
-    with NodeProcess('replay', args=[path, '--rate', rate, '--wait-for-subscribers', 20,
-                                     '--topics', f'{ns}/state',
+    # The subscribers run before the replay starts: it reaches them with no option.
+    probe.wait_for(lambda: probe.node.count_subscribers(f'{ns}/state') >= 1, 10, 'the probe')
+    with NodeProcess('replay', args=[path, '--rate', rate, '--topics', f'{ns}/state',
                                      f'{ns}/controller/predicted_error']) as rep:
         assert rep.wait(60) == 0
         probe.wait_for(lambda: len(states) == 50 and len(errors) >= 45, 10,
@@ -116,8 +117,11 @@ def test_replay_reproduces_the_messages_and_their_spacing(probe, tmp_path, ns, r
     assert [m.data for _t, m in errors] == [0.9 ** i for i in range(50)][:len(errors)]
     got = np.diff([t for t, _m in states])
     want = np.diff(times) * 1e-9 / rate
-    # Spacing within a tolerance (2 cores shared with other tests: generous bounds).
-    assert np.median(np.abs(got - want)) < 0.005, (got, want)
+    # The recorded spacing (5-35 ms) is reproduced interval by interval, not only on average:
+    # a replay at the mean rate would be uncorrelated with it (and off by 7.5 ms / rate in
+    # the median).
+    assert np.corrcoef(got, want)[0, 1] > 0.6, (got, want)
+    assert np.median(np.abs(got - want)) < 0.004, (got, want)
     assert abs(got.sum() - want.sum()) < 0.1 * want.sum() + 0.02
 
 
@@ -222,33 +226,105 @@ def test_help_and_bad_options_exit_cleanly(ros_env, tmp_path):
     assert '--rate must be > 0' in rep.output() and 'Traceback' not in rep.output()
 
 
-@pytest.mark.skipif(not (REPO / 'gradnmpc_ros' / 'controller_node.py').is_file(),
-                    reason='the controller node has not landed yet')
-def test_whatif_records_a_new_controller_next_to_the_original(ros_env, tmp_path):
-    path = tmp_path / 'run.mcap'
+def _whatif_log(path, model='unicycle', count=150, odom=True):
+    """Write a unicycle run: states (and odom) every 10 ms, the recorded controller's commands."""
     with LogWriter(path) as writer:
-        writer.add_parameters('/controller', {'model': 'unicycle', 'ts': 0.01, 'horizon': 10,
+        writer.add_parameters('/controller', {'model': model, 'ts': 0.01, 'horizon': 10,
                                               'u_max': [0.3, 0.3]}, START)
         writer.add_channel('/state', 'sensor_msgs/msg/JointState', [QosProfile()])
         writer.add_channel('/cmd', 'std_msgs/msg/Float64MultiArray', [QosProfile()])
+        if odom:
+            writer.add_channel('/odom', 'nav_msgs/msg/Odometry', [QosProfile()])
         cmd = bytes(STORE.serialize_cdr(T['std_msgs/msg/Float64MultiArray'](
             layout=T['std_msgs/msg/MultiArrayLayout'](dim=[], data_offset=0),
             data=np.array([0.1, 0.2])), 'std_msgs/msg/Float64MultiArray'))
-        for i in range(150):
+        odom_msg = bytes(STORE.serialize_cdr(T['nav_msgs/msg/Odometry'](
+            header=T['std_msgs/msg/Header'](stamp=T['builtin_interfaces/msg/Time'](
+                sec=0, nanosec=0), frame_id='odom'), child_frame_id='base_link',
+            pose=T['geometry_msgs/msg/PoseWithCovariance'](
+                pose=T['geometry_msgs/msg/Pose'](
+                    position=T['geometry_msgs/msg/Point'](x=0.0, y=0.0, z=0.0),
+                    orientation=T['geometry_msgs/msg/Quaternion'](x=0.0, y=0.0, z=0.0,
+                                                                  w=1.0)),
+                covariance=np.zeros(36)),
+            twist=T['geometry_msgs/msg/TwistWithCovariance'](
+                twist=T['geometry_msgs/msg/Twist'](
+                    linear=T['geometry_msgs/msg/Vector3'](x=0.0, y=0.0, z=0.0),
+                    angular=T['geometry_msgs/msg/Vector3'](x=0.0, y=0.0, z=0.0)),
+                covariance=np.zeros(36))), 'nav_msgs/msg/Odometry'))
+        for i in range(count):
             writer.write('/state', START + i * 10_000_000, _state(i))
+            if odom:
+                writer.write('/odom', START + i * 10_000_000 + 500, odom_msg)
             writer.write('/cmd', START + i * 10_000_000 + 1000, cmd)
+
+
+def test_whatif_answers_every_recorded_state_once_on_the_original_time_line(ros_env, tmp_path):
+    path = tmp_path / 'run.mcap'
+    _whatif_log(path)
     out = tmp_path / 'whatif.mcap'
+    started = time.monotonic()
     with NodeProcess('replay', args=[path, '--what-if', '-o', out, '--set', 'horizon:=5',
                                      'u_max:=[0.1, 0.1]']) as rep:
-        assert rep.wait(90) == 0
+        assert rep.wait(90) == 0, rep.output()
+    took = time.monotonic() - started
+    assert 'not matched' not in rep.output()
+    assert '150 states of /state replayed, 150 what-if commands' in rep.output()
     log = LogReader(out)
     assert log.channels['/state'].message_count == 150
+    assert log.channels['/odom'].message_count == 150
     assert log.channels['/cmd'].message_count == 150
-    whatif = log.channels['/whatif/cmd']
-    assert whatif.type_name == 'std_msgs/msg/Float64MultiArray' and whatif.message_count > 10
+    states = list(log.messages(['/state']))
     commands = list(log.messages(['/whatif/cmd']))
+    # One answer per state: a controller that never got a state (input remapped to nowhere)
+    # would publish nothing in tick_on_state mode.
+    assert len(commands) == 150
+    # The answers act on the states: saturated by the new u_max and not u_d = 0.
     assert all(abs(u) <= 0.1 + 1e-12 for m in commands for u in m.msg.data)
-    times = [m.log_time_ns for m in commands]
-    assert START <= times[0] and times[-1] <= START + 3 * 10 ** 9
+    assert max(abs(u) for m in commands for u in m.msg.data) > 0.05
+    errors = [m.msg.data for m in log.messages(['/whatif/controller/state_error'])]
+    assert errors[0] == pytest.approx(np.linalg.norm([5.0, 1.0, 0.1]))
+    # Each answer is dated on the original time line, after its state and before the next
+    # few (wall-clock stamps would be decades off).
+    for state, command in zip(states, commands):
+        assert 0 <= command.log_time_ns - state.log_time_ns < 500_000_000, \
+            (state.log_time_ns, command.log_time_ns)
     params = log.parameters()['/whatif/controller']
     assert params['horizon'] == 5 and params['u_max'] == [0.1, 0.1]
+    assert took < 45, f'{took:.1f} s'
+
+
+@pytest.mark.parametrize('option, message', [
+    (['horizn:=5'], r'--set horizn: not a controller parameter \(parameters: .*horizon'),
+    (['horizon:=0'], r'horizon'),
+    (['u_max:=[0.1]'], r'u_max'),
+])
+def test_whatif_refuses_a_bad_set_in_one_line_and_leaves_no_file(
+        ros_env, tmp_path, option, message):
+    path = tmp_path / 'run.mcap'
+    _whatif_log(path, count=5)
+    out = tmp_path / 'whatif.mcap'
+    with NodeProcess('replay', args=[path, '--what-if', '-o', out, '--set', *option]) as rep:
+        assert rep.wait(30) == 2
+    lines = [line for line in rep.output().splitlines() if line.strip()]
+    assert len(lines) == 1 and lines[0].startswith('replay: error: '), rep.output()
+    assert re.search(message, lines[0]), lines[0]
+    assert not out.exists()
+
+
+def test_a_log_naming_an_import_string_is_not_imported(ros_env, tmp_path):
+    # A crafted log names a module of its choosing as the model: it must never be imported.
+    marker = tmp_path / 'imported'
+    (tmp_path / 'evil_model.py').write_text(
+        f'import pathlib\npathlib.Path({str(marker)!r}).write_text("ran")\n'
+        'def make(**kw):\n    raise SystemExit(3)\n')
+    path = tmp_path / 'run.mcap'
+    _whatif_log(path, model='evil_model:make', count=5)
+    out = tmp_path / 'whatif.mcap'
+    with NodeProcess('replay', args=[path, '--what-if', '-o', out],
+                     env={'PYTHONPATH': f'{tmp_path}:{os.environ.get("PYTHONPATH", "")}'}) \
+            as rep:
+        assert rep.wait(30) == 2
+    assert "the log names model 'evil_model:make', which is not built in" in rep.output()
+    assert '--set model:=evil_model:make' in rep.output()
+    assert not marker.exists() and not out.exists()

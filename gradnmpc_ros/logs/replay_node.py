@@ -46,8 +46,6 @@ from rosgraph_msgs.msg import Clock
 import yaml
 
 WHATIF_NAMESPACE = '/whatif'
-WHATIF_INPUTS = ('state', 'odom', 'goal', 'goal_pose')
-_SKIPPED_PARAMETERS = ('qos_overrides.', 'start_type_description_service', 'use_sim_time')
 
 
 class ReplayError(ValueError):
@@ -67,6 +65,8 @@ def parse_remaps(items: Sequence[str]) -> Dict[str, str]:
 
 REPLAY_DEPTH = 1000
 MATCH_GRACE = 1.0  # [s] after the publishers matched, for the subscribers' side of the match
+DISCOVERY_SETTLE = 2.0  # [s] the graph must stay unchanged before the running readers count
+DISCOVERY_TIMEOUT = 10.0  # [s] at most, waiting for the running readers to match
 
 
 def replay_qos(profiles: Sequence[mcap_io.QosProfile]) -> QoSProfile:
@@ -176,6 +176,39 @@ class Replayer(Node):
             return True
         return False
 
+    def _graph(self):
+        """Return the nodes seen and (readers in the graph, readers matched) per track."""
+        return (len(self.get_node_names_and_namespaces()),) + tuple(
+            (self.count_subscribers(t.topic), t.publisher.get_subscription_count())
+            for t in self.tracks.values())
+
+    def wait_for_running_subscribers(self, stop: threading.Event,
+                                     timeout: float = DISCOVERY_TIMEOUT) -> bool:
+        """
+        Wait until every subscriber already running on a replayed topic is matched.
+
+        Discovery of the running nodes takes a moment (seconds on a loaded machine): first
+        another node must appear (at most DISCOVERY_SETTLE + 3 s: a replay to nobody starts
+        then), then the graph must stay the same for DISCOVERY_SETTLE s with every reader it
+        shows matched by our publisher (at most ``timeout`` s in all), then MATCH_GRACE s pass
+        for the readers' side of the match. Returns whether every reader seen was matched.
+        """
+        deadline = time.monotonic() + timeout
+        _wait(stop, DISCOVERY_SETTLE + 3.0, lambda: len(self.get_node_names()) > 1)
+        last, since = None, time.monotonic()
+        while not stop.is_set() and time.monotonic() < deadline:
+            graph = self._graph()
+            if graph != last:
+                last, since = graph, time.monotonic()
+            elif time.monotonic() - since >= DISCOVERY_SETTLE and \
+                    all(matched >= readers for readers, matched in graph[1:]):
+                break
+            stop.wait(0.05)
+        graph = self._graph()[1:]
+        if any(matched for _readers, matched in graph):
+            stop.wait(MATCH_GRACE)
+        return all(matched >= readers for readers, matched in graph)
+
     def play(self, stop: threading.Event, rate: float = 1.0, start_offset: float = 0.0,
              loop: bool = False, on_message=None, on_start=None) -> int:
         """
@@ -253,6 +286,9 @@ class WhatIfRecorder:
         self.node = node
         self.rate = rate
         self._t0 = None
+        self._start_ns = log.start_ns or 0
+        self.states = 0
+        self._answers: Dict[str, int] = {}
         writer = mcap_io.LogWriter(output, library='gradnmpc_ros replay --what-if')
         self.sink = LogSink(writer, node.get_logger())
         for name, params in log.parameters().items():
@@ -269,14 +305,21 @@ class WhatIfRecorder:
         self._t0 = (first_ns, wall0_ns)
 
     def now(self) -> int:
-        """Return the current time on the original log's time line [ns]."""
+        """Return the current time on the original log's time line [ns] (its start before)."""
         if self._t0 is None:
-            return time.time_ns()
+            return self._start_ns
         first, wall0 = self._t0
         return first + int((time.monotonic_ns() - wall0) * self.rate)
 
+    def answered(self) -> int:
+        """Return the number of what-if commands recorded so far."""
+        return max(self._answers.values(), default=0)
+
     def original(self, message: mcap_io.RawMessage) -> None:
         """Copy one original message (called at its replay time)."""
+        if message.topic.rstrip('/').split('/')[-1] in ('state', 'odom') and \
+                message.topic in self.node.tracks:
+            self.states += 1
         self.sink.message(message.topic, message.log_time_ns, message.data,
                           message.publish_time_ns)
 
@@ -297,7 +340,11 @@ class WhatIfRecorder:
             offered = [i.qos_profile for i in infos]
             self.sink.channel(topic, types[0], [offered_profile(q) for q in offered])
 
-            def on_message(data: bytes, topic=topic) -> None:
+            is_command = topic.endswith(('/cmd', '/cmd_vel'))
+
+            def on_message(data: bytes, topic=topic, is_command=is_command) -> None:
+                if is_command:
+                    self._answers[topic] = self._answers.get(topic, 0) + 1
                 self.sink.message(topic, self.now(), data)
 
             self.recorded[topic] = self.node.create_subscription(
@@ -322,37 +369,83 @@ def whatif_parameters(log: LogReader, overrides: Sequence[str]) -> Dict[str, Any
     """
     Return the recorded controller parameters with ``name:=value`` overrides (YAML values).
 
+    Every name must be a controller parameter and every value in its range (the table of
+    ``gradnmpc_ros.ros.params``). A log is data, not code: a model the log names is used only
+    if it is built in; an import string (``package.module:factory``) is taken only from the
+    user's own ``--set model:=...``. The what-if controller answers every replayed state
+    exactly once (``tick_on_state``) and acts only once the recorder follows its outputs.
+
     Raises
     ------
     ReplayError
-        For a malformed override.
+        For a malformed or unknown override, a value out of range, or a model import string
+        that comes from the log.
 
     """
+    from gradnmpc_ros import get_model, model_names
+    from gradnmpc_ros.ros.params import CONTROLLER_PARAMS
     params: Dict[str, Any] = {}
     for node, values in log.parameters().items():
         parts = [p for p in node.split('/') if p]
         if parts and parts[-1] == 'controller' and 'whatif' not in parts:
             params = {k: v for k, v in values.items()
-                      if not k.startswith(_SKIPPED_PARAMETERS) and v is not None}
+                      if k in CONTROLLER_PARAMS.by_name and v is not None}
+    given = {}
     for item in overrides or ():
         name, sep, text = item.partition(':=')
         if not sep or not name:
             raise ReplayError(f'--set {item!r} is not of the form name:=value')
+        if name not in CONTROLLER_PARAMS.by_name:
+            raise ReplayError(f'--set {name}: not a controller parameter (parameters: '
+                              f'{", ".join(sorted(CONTROLLER_PARAMS.by_name))})')
         try:
-            params[name] = yaml.safe_load(text)
+            given[name] = yaml.safe_load(text)
         except yaml.YAMLError as exc:
             raise ReplayError(f'--set {item!r}: value is not YAML ({exc})') from None
-    return params
+    model = given.get('model', params.get('model', CONTROLLER_PARAMS['model'].default))
+    if 'model' not in given and model not in model_names():
+        raise ReplayError(f'the log names model {model!r}, which is not built in '
+                          f'({", ".join(model_names())}); a log is data, not code: pass '
+                          f'--set model:={model} to import it yourself')
+    from gradnmpc_ros.experiment import plain_value
+    values = {**CONTROLLER_PARAMS.defaults(), **params}
+    for name, value in given.items():
+        kind = CONTROLLER_PARAMS[name].type
+        if kind == 'double_array' and isinstance(value, (int, float)) and \
+                not isinstance(value, bool):
+            value = [value]
+        values[name] = plain_value(kind, value)
+    # Every replayed state answered once; the outputs are transient local, so the recorder
+    # gets the first answers even if it subscribes a moment late.
+    values.update(tick_on_state=True, wait_for_readers=0)
+    try:
+        built = get_model(values['model'], ts=values['ts'])
+    except (ValueError, TypeError) as exc:
+        raise ReplayError(f'--set model: {exc}') from None
+    problem = CONTROLLER_PARAMS.check_values(
+        values, {'n': built.state_dim, 'm': built.input_dim})
+    if problem is not None:
+        raise ReplayError(f'what-if controller parameters: {problem}')
+    return values
+
+
+def whatif_inputs(log: LogReader, interface: str) -> List[str]:
+    """Return the recorded topics the what-if controller subscribes to (state first)."""
+    wanted = ('state', 'goal') if interface == 'vector' else ('odom', 'goal', 'goal_pose')
+    found = [t for t in log.channels if t.rstrip('/').split('/')[-1] in wanted and
+             WHATIF_NAMESPACE.strip('/') not in t.split('/')]
+    if not any(t.rstrip('/').split('/')[-1] == wanted[0] for t in found):
+        raise ReplayError(f'{log.path}: no {wanted[0]} topic to replay into a what-if '
+                          f'controller with interface {interface!r}')
+    return sorted(found, key=lambda t: t.rstrip('/').split('/')[-1] != wanted[0])
 
 
 def run_whatif(log: LogReader, output: Path, options: argparse.Namespace,
                stop: threading.Event) -> int:
-    """Run the what-if experiment; return the exit code."""
+    """Run the what-if experiment; return the exit code (no output file is left on failure)."""
     params = whatif_parameters(log, options.set)
-    inputs = [t for t in log.channels if t.rstrip('/').split('/')[-1] in WHATIF_INPUTS and
-              'whatif' not in t.split('/')]
-    if not inputs:
-        raise ReplayError(f'{log.path}: no state stream to replay ({", ".join(WHATIF_INPUTS)})')
+    inputs = whatif_inputs(log, params['interface'])
+    state_topic = inputs[0]
     node = Replayer(log, topics=inputs, clock=False)
     recorder = WhatIfRecorder(node, log, output, options.rate, params)
     executor = SingleThreadedExecutor()
@@ -370,7 +463,7 @@ def run_whatif(log: LogReader, output: Path, options: argparse.Namespace,
                                   *options.controller_arg])
     node.get_logger().info(f'what-if controller: {" ".join(command)}')
     child = subprocess.Popen(command, start_new_session=True)
-    code = 0
+    code, failed = 0, True
     try:
         ready = _wait(stop, 30.0, lambda: child.poll() is not None or (
             node.matched() and any(
@@ -379,11 +472,13 @@ def run_whatif(log: LogReader, output: Path, options: argparse.Namespace,
             raise ReplayError(f'the what-if controller exited with {child.returncode} before '
                               f'the replay started')
         if not ready:
-            node.get_logger().warning('the what-if controller is not matched yet; replaying '
-                                      'anyway')
+            raise ReplayError('the what-if controller did not subscribe to '
+                              f'{", ".join(inputs)} within 30 s')
+        stop.wait(MATCH_GRACE)
         node.play(stop, options.rate, options.start_offset, False, recorder.original,
                   recorder.on_start)
-        stop.wait(0.5)
+        _wait(stop, 5.0, lambda: recorder.answered() >= recorder.states)
+        failed = False
     finally:
         if child.poll() is None:
             os.killpg(child.pid, signal.SIGINT)
@@ -397,9 +492,11 @@ def run_whatif(log: LogReader, output: Path, options: argparse.Namespace,
             code = 1
         os.unlink(params_file)
         node.destroy_node()
+        if failed:
+            output.unlink(missing_ok=True)
     recorded = sorted(t for t, s in recorder.recorded.items() if s)
-    print(f'replay: what-if log {output} ({node.published} state messages replayed, '
-          f'recorded {", ".join(recorded) or "no what-if topic"})')
+    print(f'replay: what-if log {output} ({recorder.states} states of {state_topic} replayed, '
+          f'{recorder.answered()} what-if commands; recorded {", ".join(recorded)})')
     return code
 
 
@@ -451,7 +548,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument('--clock', action='store_true',
                         help='publish /clock from the log time (use_sim_time for listeners)')
     parser.add_argument('--wait-for-subscribers', type=float, default=0.0, metavar='S',
-                        help='wait up to S seconds until every topic has a subscriber')
+                        help='wait up to S seconds until every topic has a subscriber '
+                        '(default: wait only for the subscribers already running)')
     parser.add_argument('--allow-truncated', action='store_true',
                         help='replay the complete chunks of a log whose writer was killed')
     whatif = parser.add_argument_group('what-if mode')
@@ -483,7 +581,9 @@ def main(args: Optional[List[str]] = None) -> int:
         remaps = parse_remaps(options.remap)
         log = LogReader(options.log, allow_truncated=options.allow_truncated)
         if options.what_if and Path(options.output).exists():
-            raise LogWriteError(options.output, 'exists already')
+            raise LogWriteError(options.output, 'exists already (choose another --output)')
+        if options.what_if:
+            whatif_parameters(log, options.set)  # refuse bad --set before anything starts
     except (LogError, ReplayError, LogWriteError) as exc:
         hint = ' (--allow-truncated replays its complete chunks)' \
             if isinstance(exc, LogTruncatedError) else ''
@@ -501,6 +601,9 @@ def main(args: Optional[List[str]] = None) -> int:
         try:
             if options.wait_for_subscribers > 0:
                 node.wait_for_subscribers(options.wait_for_subscribers, stop)
+            elif not node.wait_for_running_subscribers(stop):
+                node.get_logger().warning('not every running subscriber matched within '
+                                          f'{DISCOVERY_TIMEOUT:g} s; replaying anyway')
             count = node.play(stop, options.rate, options.start_offset, options.loop)
             print(f'replay: published {count} messages from {log.path}')
         finally:
