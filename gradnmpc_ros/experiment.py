@@ -11,7 +11,9 @@ index the way ``ros2 run`` finds them), each in its own process group with the c
 tolerance for ``settle_time`` simulated seconds, or when ``max_time`` simulated seconds passed.
 The recorder is stopped last, with SIGINT, so it finalizes its file.
 
-Exit status: 0 converged, 1 not converged (or a node failed), 2 bad config or missing executable.
+Exit status: 0 converged, 1 not converged (or a node failed), 2 bad config, missing executable
+or an existing ``--output`` (without ``--overwrite``), 130 interrupted (Ctrl-C or SIGTERM: every
+child is stopped within 2 s).
 """
 
 import argparse
@@ -31,7 +33,8 @@ import numpy as np
 import yaml
 
 PACKAGE = 'gradnmpc_ros'
-EXIT_CONVERGED, EXIT_NOT_CONVERGED, EXIT_BAD_CONFIG = 0, 1, 2
+EXIT_CONVERGED, EXIT_NOT_CONVERGED, EXIT_BAD_CONFIG, EXIT_INTERRUPTED = 0, 1, 2, 130
+INTERRUPT_TIMEOUT = 1.5  # [s] for every child to stop after Ctrl-C (then SIGKILL)
 EXPERIMENT_DEFAULTS = {'tolerance': 0.01, 'settle_time': 0.5, 'max_time': 30.0,
                        'startup_timeout': 30.0, 'stall_timeout': 10.0}
 
@@ -114,13 +117,13 @@ class Config:
                     continue
                 if name not in table.by_name:
                     raise ConfigError(f'{self.path}: {key}: unknown parameter {name!r}')
-                values[name] = _plain_value(table[name].type, value)
+                values[name] = plain_value(table[name].type, value)
         if not found:
             raise ConfigError(f'{self.path}: no /**/{node} section')
         return values
 
 
-def _plain_value(kind, value):
+def plain_value(kind, value):
     """Bring a YAML value to the table's type where YAML is lenient (1 for 1.0, [] untyped)."""
     def number(item):
         if isinstance(item, int) and not isinstance(item, bool):
@@ -170,17 +173,10 @@ class Child:
 
     def stop(self, timeout=10.0):
         """SIGINT the group, wait, then SIGKILL; return the exit code."""
-        if self.alive():
-            self._signal(signal.SIGINT)
-            try:
-                self.process.wait(timeout)
-            except subprocess.TimeoutExpired:
-                self._signal(signal.SIGKILL)
-                self.process.wait(5.0)
-        self._log.close()
-        return self.process.returncode
+        return stop_children([self], timeout)[0]
 
-    def _signal(self, sig):
+    def send_signal(self, sig):
+        """Send ``sig`` to the child's process group (nothing if it is gone)."""
         try:
             os.killpg(self.process.pid, sig)
         except ProcessLookupError:
@@ -193,6 +189,26 @@ class Child:
         except OSError:
             return ''
         return '\n'.join(text[-lines:])
+
+
+def stop_children(children, timeout=10.0):
+    """
+    SIGINT every child's group at once, wait up to ``timeout`` s in all, SIGKILL the rest.
+
+    Returns their exit codes in order.
+    """
+    for child in children:
+        if child.alive():
+            child.send_signal(signal.SIGINT)
+    deadline = time.monotonic() + timeout
+    for child in children:
+        try:
+            child.process.wait(max(0.0, deadline - time.monotonic()))
+        except subprocess.TimeoutExpired:
+            child.send_signal(signal.SIGKILL)
+            child.process.wait(5.0)
+        child._log.close()
+    return [child.process.returncode for child in children]
 
 
 class Watch:
@@ -216,6 +232,8 @@ class Watch:
         self.error = math.nan
         self.states = 0
         self.below_since = None
+        self.times = []
+        self.errors = []
 
     def on_state(self, stamp_s, x):
         """
@@ -233,6 +251,8 @@ class Watch:
         self.last_state_wall = time.monotonic()
         self.time = stamp_s
         self.error = float(np.linalg.norm(np.asarray(x, dtype=float) - self.goal))
+        self.times.append(stamp_s)
+        self.errors.append(self.error)
         if self.error < self.tolerance:
             if self.below_since is None:
                 self.below_since = stamp_s
@@ -253,9 +273,20 @@ class Watch:
 
     @property
     def converged(self):
-        """Whether the error has stayed below the tolerance for ``settle_time``."""
+        """Whether the error has stayed below the tolerance for ``settle_time`` (stop rule)."""
         return (self.below_since is not None
                 and self.time - self.below_since >= self.settle_time - 1e-9)
+
+    def convergence(self):
+        """
+        Return (tick, time [s]) of convergence by the rule ``plot --convergence`` uses, or None.
+
+        Tick k is the k-th state seen (state 0 = x0), its time the state's stamp since state
+        0: :func:`gradnmpc_ros.logs.timeline.convergence_tick` over the errors seen.
+        """
+        from gradnmpc_ros.logs.timeline import convergence_tick
+        tick = convergence_tick(self.errors, self.tolerance)
+        return None if tick is None else (tick, self.times[tick])
 
 
 def _watcher(watch, controller_name='/controller'):
@@ -268,10 +299,9 @@ def _watcher(watch, controller_name='/controller'):
     """
     from diagnostic_msgs.msg import DiagnosticArray
     from rclpy.node import Node
-    from rclpy.qos import QoSProfile
     from sensor_msgs.msg import JointState
 
-    from gradnmpc_ros.ros import conversions
+    from gradnmpc_ros.ros import conversions, OUTPUT_QOS
 
     node = Node('experiment', start_parameter_services=False)
 
@@ -283,33 +313,10 @@ def _watcher(watch, controller_name='/controller'):
             if status.name.startswith(controller_name + ':'):
                 watch.on_diagnostics({kv.key: kv.value for kv in status.values})
 
-    node.create_subscription(JointState, 'state', on_state, QoSProfile(depth=1000))
+    # Transient local: state 0 arrives even if this reader's side of the match completes late.
+    node.create_subscription(JointState, 'state', on_state, OUTPUT_QOS)
     node.create_subscription(DiagnosticArray, '/diagnostics', on_diagnostics, 10)
     return node
-
-
-def _wait_quietly(predicate, timeout):
-    """Poll ``predicate`` until true or ``timeout`` [s]; return its last value."""
-    deadline = time.monotonic() + timeout
-    while not predicate() and time.monotonic() < deadline:
-        time.sleep(0.02)
-    return predicate()
-
-
-def _call_trigger(node, service, timeout):
-    """Call a std_srvs/Trigger service from the main thread (the executor spins elsewhere)."""
-    from std_srvs.srv import Trigger
-    client = node.create_client(Trigger, service)
-    try:
-        if not client.wait_for_service(timeout_sec=timeout):
-            raise RuntimeError(f'service {service} did not appear')
-        future = client.call_async(Trigger.Request())
-        if not _wait_quietly(future.done, timeout):
-            raise RuntimeError(f'service {service} did not answer')
-        if not future.result().success:
-            raise RuntimeError(f'{service} failed: {future.result().message}')
-    finally:
-        node.destroy_client(client)
 
 
 def _spin(executor):
@@ -334,18 +341,18 @@ def default_output(config_path, output=None, now=None):
 def summary(config, mode, watch, converged, log_path, reason):
     """Format the one-screen summary."""
     ctrl = config.controller
-    conv_time = watch.below_since if converged else None
+    found = watch.convergence() if converged else None
+    verdict = 'CONVERGED' if converged else (
+        'INTERRUPTED' if reason == 'interrupted' else f'NOT CONVERGED ({reason})')
     lines = [
-        f'experiment {config.path.name}: {"CONVERGED" if converged else "NOT CONVERGED"}'
-        + ('' if converged else f' ({reason})'),
+        f'experiment {config.path.name}: {verdict}',
         f'  model            {config.model.name} (n={config.model.state_dim}, '
         f'm={config.model.input_dim}), ts {ctrl["ts"]:g} s, {mode}',
         f'  horizon M        {ctrl["horizon"]}',
         f'  u_max            {ctrl["u_max"] or "unconstrained"}',
         f'  tolerance        |x - x_d| < {watch.tolerance:g} for {watch.settle_time:g} s',
-        '  convergence      ' + ('-' if conv_time is None else
-                                 f'tick {int(round(conv_time / watch.ts))}, '
-                                 f't = {conv_time:.2f} s'),
+        '  convergence      ' + ('-' if found is None else
+                                 f'tick {found[0]}, t = {found[1]:.2f} s'),
         f'  final error      {watch.error:.3g} at t = {(watch.time or 0.0):.2f} s '
         f'({watch.states} states seen)',
         f'  max |u|          {watch.stat("max |u|")}',
@@ -361,6 +368,7 @@ def run(config, mode, record_path, work_dir, out=sys.stdout):
     """Bring the nodes up, watch to convergence or the limit, stop them; return the exit code."""
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
+    from rclpy.signals import SignalHandlerOptions
 
     lockstep = mode == 'lockstep'
     exp = config.experiment
@@ -371,7 +379,10 @@ def run(config, mode, record_path, work_dir, out=sys.stdout):
             + (('record',) if record_path else ())}
     watch = Watch(config.goal, config.controller['ts'], exp['tolerance'], exp['settle_time'],
                   exp['max_time'])
-    rclpy.init(args=[])
+    # Our own handlers: Ctrl-C (or SIGTERM) interrupts the main thread, which stops the
+    # children; rclpy's handler would only shut the watcher down and leave them running.
+    rclpy.init(args=[], signal_handler_options=SignalHandlerOptions.NO)
+    previous = {sig: signal.signal(sig, _interrupt) for sig in (signal.SIGINT, signal.SIGTERM)}
     node = _watcher(watch)
     executor = SingleThreadedExecutor()
     executor.add_node(node)
@@ -401,27 +412,16 @@ def run(config, mode, record_path, work_dir, out=sys.stdout):
                                '--ros-args', '-r', '__node:=recorder'])
             wait(lambda: 'recorder' in node.get_node_names(), exp['startup_timeout'],
                  'the recorder')
-        # The controller (and the recorder) come up first; the simulator starts (lockstep:
-        # publishes state 0; real time: steps) only once the controller, the watcher and the
-        # recorder all follow `state`, and the controller acts only once the recorder follows
-        # its outputs (both wait_for_readers), so the log misses no step of the run.
+        # The controller (and the recorder) come up first (the controller compiles its kernels
+        # before it subscribes); the simulator publishes state 0 (and, in real time, starts
+        # stepping) only once the controller, the watcher and the recorder all follow `state`,
+        # so state 0 = x0 is the first state of the log and of the summary: one time line.
         readers = 2 + bool(record_path)
         start('controller', [exes['controller']] + ctrl_args
               + ['-p', f'wait_for_readers:={int(bool(record_path))}'])
         wait(lambda: node.count_subscribers('state') >= readers, exp['startup_timeout'],
              'the controller')
         start('sim', [exes['sim']] + sim_args + ['-p', f'wait_for_readers:={readers}'])
-        if lockstep:
-            # Lockstep is the core's closed_loop from state 0 on.
-            watch.restart()
-        else:
-            # Real time steps from the start: once the controller commands, reset the plant
-            # to x0 and the controller's plan together.
-            wait(lambda: watch.stat('ticks') not in ('-', '0'), exp['startup_timeout'],
-                 'the controller to command')
-            watch.restart()
-            for service in ('sim/reset', 'controller/reset'):
-                _call_trigger(node, service, exp['startup_timeout'])
         wait(lambda: watch.states > 0, exp['startup_timeout'], 'the first state of the run')
         while True:
             time.sleep(0.02)
@@ -446,15 +446,32 @@ def run(config, mode, record_path, work_dir, out=sys.stdout):
     except KeyboardInterrupt:
         reason = 'interrupted'
     finally:
-        for name in ('sim', 'controller', 'recorder'):
-            if name in children:
-                children[name].stop()
+        # Interrupted: every child at once, within INTERRUPT_TIMEOUT. Otherwise the nodes
+        # first, then the recorder, so it stores what they sent last.
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, signal.SIG_IGN)
+        nodes = [children[n] for n in ('sim', 'controller') if n in children]
+        recorder = [children['recorder']] if 'recorder' in children else []
+        if reason == 'interrupted':
+            stop_children(nodes + recorder, INTERRUPT_TIMEOUT)
+        else:
+            stop_children(nodes)
+            stop_children(recorder)
         executor.shutdown()
         spinner.join(5.0)
         node.destroy_node()
         rclpy.try_shutdown()
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
     print(summary(config, mode, watch, converged, record_path, reason), file=out)
+    if reason == 'interrupted':
+        return EXIT_INTERRUPTED
     return EXIT_CONVERGED if converged else EXIT_NOT_CONVERGED
+
+
+def _interrupt(signum, frame):
+    """SIGINT/SIGTERM handler: end the watch loop in the main thread."""
+    raise KeyboardInterrupt
 
 
 def main(argv=None):
@@ -463,6 +480,8 @@ def main(argv=None):
     parser.add_argument('config', help='params file (e.g. config/unicycle.yaml)')
     parser.add_argument('--output', help='recording: an .mcap path, or a directory '
                         '(default runs/<config-stem>-<timestamp>.mcap)')
+    parser.add_argument('--overwrite', action='store_true',
+                        help='replace an existing --output file (default: refuse, exit 2)')
     parser.add_argument('--no-record', action='store_true', help='run without the recorder')
     parser.add_argument('--duration', type=float,
                         help="time limit [simulated s] (default: the config's max_time)")
@@ -490,6 +509,12 @@ def main(argv=None):
         return EXIT_BAD_CONFIG
     mode = args.mode or ('lockstep' if config.sim['lockstep'] else 'real time')
     record_path = None if args.no_record else default_output(config.path, args.output)
+    if record_path is not None and record_path.exists():
+        if not args.overwrite or not record_path.is_file():
+            print(f'experiment: {record_path} exists already (--overwrite replaces it)',
+                  file=sys.stderr)
+            return EXIT_BAD_CONFIG
+        record_path.unlink()
     with tempfile.TemporaryDirectory(prefix='experiment-') as work_dir:
         return run(config, mode, record_path, work_dir)
 

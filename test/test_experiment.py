@@ -4,7 +4,10 @@ import collections
 import datetime
 import os
 import pathlib
+import re
+import signal
 import subprocess
+import time
 
 from gradnmpc_ros import closed_loop, get_model, GradientNMPC
 from gradnmpc_ros.experiment import Config, ConfigError, default_output, main, Watch
@@ -128,3 +131,107 @@ def test_experiment_exits_1_when_the_time_limit_comes_first(ros_env):
     done = run_experiment([str(config), '--lockstep', '--no-record', '--duration', '0.05'])
     assert done.returncode == 1, done.stdout + done.stderr
     assert 'NOT CONVERGED (time limit 0.05 s reached)' in done.stdout
+
+
+def _config(stem='unicycle'):
+    return ros_harness.package_prefix() / 'share' / 'gradnmpc_ros' / 'config' / f'{stem}.yaml'
+
+
+def _summary_convergence(text):
+    match = re.search(r'convergence +tick (\d+), t = ([0-9.]+) s', text)
+    assert match, text
+    return int(match.group(1)), float(match.group(2))
+
+
+@pytest.mark.slow
+def test_experiment_in_real_time_logs_the_run_from_x0_on_the_summary_time_line(
+        ros_env, tmp_path):
+    output = tmp_path / 'run.mcap'
+    done = run_experiment([str(_config()), '--realtime', '--output', str(output)])
+    assert done.returncode == 0, done.stdout + done.stderr
+    assert 'real time' in done.stdout
+    tick, seconds = _summary_convergence(done.stdout)
+    log = LogReader(output)
+    states = [m.msg for m in log.messages(['/state'])]
+    # The log starts at the run's start: state 0 is x0 (no reset inside the log) ...
+    assert list(states[0].position) == [0.0, 5.0, 0.0]
+    assert [m.msg.data for m in log.messages(['/controller/state_error'])][0] == \
+        pytest.approx(5.0)
+    # ... and plot's convergence table names the tick and time the summary named.
+    (row,) = convergence_table(output, 0.01)
+    assert (row.converged_tick, round(row.converged_time, 2)) == (tick, seconds), done.stdout
+
+
+def test_lockstep_summary_and_plot_agree_on_tick_and_time(ros_env, tmp_path):
+    output = tmp_path / 'run.mcap'
+    done = run_experiment([str(_config()), '--lockstep', '--output', str(output),
+                           '--tolerance', '1e-3'])
+    assert done.returncode == 0, done.stdout + done.stderr
+    (row,) = convergence_table(output, 1e-3)
+    assert (row.converged_tick, round(row.converged_time, 2)) == \
+        _summary_convergence(done.stdout)
+
+
+def _children(pid):
+    """Return the pids whose parent is ``pid``."""
+    found = []
+    for entry in pathlib.Path('/proc').iterdir():
+        try:
+            fields = (entry / 'stat').read_text().rsplit(')', 1)[1].split()
+        except (OSError, IndexError):
+            continue
+        if int(fields[1]) == pid:
+            found.append(int(entry.name))
+    return found
+
+
+def _gone(pid):
+    try:
+        state = pathlib.Path(f'/proc/{pid}/stat').read_text().rsplit(')', 1)[1].split()[0]
+    except OSError:
+        return True
+    return state == 'Z'
+
+
+@pytest.mark.slow
+def test_ctrl_c_stops_every_child_within_2_s_and_exits_130(probe, tmp_path):
+    env = dict(os.environ)
+    env.update(ros_harness.isolated_environ())
+    output = tmp_path / 'run.mcap'
+    proc = subprocess.Popen([str(ros_harness.executable('experiment')), str(_config()),
+                             '--realtime', '--duration', '60', '--tolerance', '1e-30',
+                             '--output', str(output)], env=env, stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True, start_new_session=True)
+    try:
+        probe.wait_for(lambda: probe.node.count_publishers('/state') >= 1 and
+                       probe.node.count_publishers('/cmd') >= 1, 60, 'the run')
+        children = _children(proc.pid)
+        assert len(children) == 3, children
+        started = time.monotonic()
+        os.killpg(proc.pid, signal.SIGINT)  # what Ctrl-C in the terminal does
+        text, _ = proc.communicate(timeout=30)
+        took = time.monotonic() - started
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    assert proc.returncode == 130, text
+    assert 'INTERRUPTED' in text and 'NOT CONVERGED' not in text, text
+    assert took < 2.5, f'{took:.2f} s to stop'
+    assert all(_gone(pid) for pid in children)
+    assert LogReader(output, allow_truncated=True).message_count > 0
+
+
+def test_an_existing_output_is_refused_before_anything_starts(ros_env, tmp_path):
+    output = tmp_path / 'run.mcap'
+    output.write_bytes(b'keep me')
+    started = time.monotonic()
+    done = run_experiment([str(_config()), '--output', str(output)])
+    assert done.returncode == 2, done.stdout + done.stderr
+    assert f'{output} exists already (--overwrite replaces it)' in done.stderr
+    assert output.read_bytes() == b'keep me' and done.stdout == ''
+    assert time.monotonic() - started < 20
+    done = run_experiment([str(_config()), '--lockstep', '--output', str(output),
+                           '--overwrite'])
+    assert done.returncode == 0, done.stdout + done.stderr
+    assert LogReader(output).message_count > 0

@@ -24,6 +24,7 @@ import sys
 from typing import Any, Dict, List, Optional, Sequence, Tuple
 
 from gradnmpc_ros.logs.mcap_io import LogError, LogReader, LogTruncatedError
+from gradnmpc_ros.logs.timeline import convergence_tick
 from matplotlib.figure import Figure
 import numpy as np
 
@@ -79,6 +80,10 @@ class Run:
         """
         if 'state_error' in self.metrics:
             return self.metrics['state_error']
+        return self.distance_to_goal()
+
+    def distance_to_goal(self) -> Optional[Series]:
+        """Return ``||x_k - x_d||`` of every recorded state (goal: recorded, else 0), or None."""
         if not len(self.state_t):
             return None
         goal = np.zeros(self.states.shape[1]) if self.goal is None or \
@@ -130,7 +135,11 @@ def _param_goal(parameters: Dict[str, Dict[str, Any]], whatif: bool) -> Optional
             if isinstance(goal, list) and goal:
                 return np.asarray(goal, dtype=float)
             try:
-                from gradnmpc_ros import get_model
+                from gradnmpc_ros import get_model, model_names
+                # A log is data, not code: only a built-in model named by the log is built,
+                # never an import string it holds.
+                if params.get('model') not in model_names():
+                    return None
                 return np.asarray(get_model(params['model']).default_goal, dtype=float)
             except Exception:  # noqa: BLE001 - no core or an unknown model: fall back to 0
                 return None
@@ -152,11 +161,15 @@ def load_runs(path, allow_truncated: bool = False) -> List[Run]:
     log = LogReader(path, allow_truncated=allow_truncated)
     parameters = log.parameters()
     collected: Dict[bool, Dict[str, List[Tuple[int, Any]]]] = {False: {}, True: {}}
-    for message in log.messages():
+    # Messages are placed by their publish time (the writer's send time): a recorder that
+    # joined late receives the nodes' history in a burst, so receive times bunch up and mix
+    # the topics' order, while send times keep the run's own order.
+    for raw in log.raw_messages():
         for whatif in (False, True):
-            role = _role(message.topic, whatif)
+            role = _role(raw.topic, whatif)
             if role is not None:
-                collected[whatif].setdefault(role, []).append((message.log_time_ns, message.msg))
+                collected[whatif].setdefault(role, []).append(
+                    (raw.publish_time_ns or raw.log_time_ns, log.decode(raw)))
     starts = [t for parts in collected.values() for items in parts.values() for t, _ in items]
     if not starts:
         raise PlotError(f'{path}: nothing to plot (no state, cmd or controller metric topic '
@@ -390,27 +403,6 @@ def plot_runs(paths: Sequence, out_dir, fmt: str = 'png',
     return written
 
 
-def convergence_tick(errors: Sequence[float], tolerance: float) -> Optional[int]:
-    """
-    Return the first tick from which every error stays below ``tolerance``, or None.
-
-    Parameters
-    ----------
-    errors : (K,) array_like
-        State error per tick.
-    tolerance : float
-        Threshold (strict: an error equal to it does not count as converged).
-
-    """
-    values = np.asarray(errors, dtype=float)
-    above = np.nonzero(~(values < tolerance))[0]
-    if not len(values):
-        return None
-    if not len(above):
-        return 0
-    return None if above[-1] == len(values) - 1 else int(above[-1] + 1)
-
-
 @dataclass
 class Convergence:
     """One row of the convergence table of a run."""
@@ -427,10 +419,16 @@ class Convergence:
 
 def convergence_table(path, tolerance: float = 1e-3,
                       allow_truncated: bool = False) -> List[Convergence]:
-    """Return, per run of a log, the tick at which the state error stays below ``tolerance``."""
+    """
+    Return, per run of a log, the tick at which the state error stays below ``tolerance``.
+
+    The rule of :mod:`~gradnmpc_ros.logs.timeline`, the one ``experiment`` reports: ticks are
+    the run's states, the error is |x_k - x_d| of each state (the controller's recorded
+    ``state_error`` only for a log without states), time is on the states' clock.
+    """
     rows = []
     for run in load_runs(path, allow_truncated):
-        series = run.state_error()
+        series = run.distance_to_goal() or run.state_error()
         if series is None or not len(series[1]):
             continue
         t, errors = series
