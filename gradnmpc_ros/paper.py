@@ -13,9 +13,12 @@ draws each pair overlaid with :func:`gradnmpc_ros.logs.plot.plot_runs` into
 ``<output>/convergence.md``: for each run the tick at which the state error stays below the
 tolerance, measured from the log, next to the same number from the offline core
 (:func:`gradnmpc_ros.closed_loop`), which lockstep reproduces.
+
+Every run uses the paper's Algorithm 1 as printed: the controller's ``reseed`` is set to
+``off`` (the shipped configs keep the default ``auto``, which re-seeds a spent plan; it changes
+only the constrained double chain's run here, 13755 -> 13144 ticks).
 """
 
-import argparse
 import pathlib
 import subprocess
 import sys
@@ -25,7 +28,9 @@ from gradnmpc_ros import closed_loop, get_model, GradientNMPC
 from gradnmpc_ros.experiment import Config, ConfigError, executable
 from gradnmpc_ros.logs.mcap_io import LogError
 from gradnmpc_ros.logs.plot import convergence_table, plot_runs, PlotError
+from gradnmpc_ros.ros.cli import config_dir, help_parser
 import numpy as np
+import yaml
 
 # (figure folder, paper figures, [(config stem, label)])
 EXAMPLES = (
@@ -36,18 +41,6 @@ EXAMPLES = (
 )
 
 
-def config_dir():
-    """Return the installed config folder (share/gradnmpc_ros/config), else the source one."""
-    try:
-        from ament_index_python.packages import get_package_share_directory
-        installed = pathlib.Path(get_package_share_directory('gradnmpc_ros'), 'config')
-        if installed.is_dir():
-            return installed
-    except (ImportError, LookupError, ValueError):
-        pass
-    return pathlib.Path(__file__).resolve().parents[1] / 'config'
-
-
 def offline_tick(config, tolerance, ticks):
     """Return the core's convergence tick for a config (None if it does not converge)."""
     sim, ctrl = config.sim, config.controller
@@ -56,10 +49,21 @@ def offline_tick(config, tolerance, ticks):
         model, ctrl['horizon'], u_max=ctrl['u_max'] or None, goal=ctrl.get('goal') or None,
         h0=ctrl['h0'], h_min=ctrl['h_min'], refinement=ctrl['refinement'],
         initial_sequence=ctrl['initial_sequence'], seed=ctrl['seed'],
-        error_tolerance=ctrl.get('error_tolerance', 0.0))
+        error_tolerance=ctrl.get('error_tolerance', 0.0), reseed='off')
     traj = closed_loop(model, controller, sim['x0'], ticks,
                        process_noise=sim['process_noise'], seed=sim['seed'])
     return traj.converged_tick(tolerance), float(np.abs(traj.inputs).max())
+
+
+def paper_exact(config, runs):
+    """Write a copy of ``config`` into ``runs`` with the controller's ``reseed: off``."""
+    data = yaml.safe_load(config.read_text())
+    for key, section in data.items():
+        if key.endswith('controller'):
+            section.setdefault('ros__parameters', {})['reseed'] = 'off'
+    copy = runs / config.name
+    copy.write_text(yaml.safe_dump(data, sort_keys=False))
+    return copy
 
 
 def run_example(stem, configs, runs, tolerance, log):
@@ -68,11 +72,34 @@ def run_example(stem, configs, runs, tolerance, log):
     if target.exists():
         target.unlink()
     started = time.monotonic()
-    argv = [str(executable('experiment')), str(configs / f'{stem}.yaml'), '--lockstep',
+    argv = [str(executable('experiment')), str(paper_exact(configs / f'{stem}.yaml', runs)),
+            '--lockstep',
             '--tolerance', f'{tolerance:g}', '--output', str(target)]
     result = subprocess.run(argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     log.write(result.stdout)
     return target, result.returncode, time.monotonic() - started
+
+
+def expected(config, code):
+    """
+    Whether an experiment's exit code is what the example should give.
+
+    A noise-free example converges (exit 0). Under state noise (``process_noise`` > 0, Grimm's
+    disturbed case, Fig. 6) the error stays at the noise level, above the tolerance, so "not
+    converged" (exit 1) is the expected outcome there, not a failure.
+    """
+    disturbed = config.sim['process_noise'] > 0.0
+    return code == 0 or (code == 1 and disturbed)
+
+
+def verdict(config, code, tolerance):
+    """Return the one-line outcome of an example's experiment (see :func:`expected`)."""
+    if code == 0:
+        return 'converged'
+    if code == 1 and expected(config, code):
+        return (f'not converged to {tolerance:g}, as expected: state noise '
+                f"{config.sim['process_noise']:g} keeps the error at the noise level")
+    return f'FAILED (experiment exit {code}; see experiments.log)'
 
 
 def reproduce(output, runs, tolerance=1e-3, only=None, out=sys.stdout, rerun=True):
@@ -90,11 +117,9 @@ def reproduce(output, runs, tolerance=1e-3, only=None, out=sys.stdout, rerun=Tru
                 config = Config(configs / f'{stem}.yaml')
                 if rerun:
                     path, code, seconds = run_example(stem, configs, runs, tolerance, log)
-                    disturbed = config.sim['process_noise'] > 0.0
-                    if code not in (0, 1) or (code == 1 and not disturbed):
-                        failures += 1
-                    print(f'{stem}: experiment exit {code} in {seconds:.0f} s -> {path}',
-                          file=out, flush=True)
+                    print(f'{stem}: {verdict(config, code, tolerance)} in {seconds:.0f} s '
+                          f'-> {path}', file=out, flush=True)
+                    failures += not expected(config, code)
                 else:
                     path = runs / f'{stem}.mcap'
                 logs.append(path)
@@ -137,9 +162,17 @@ def format_table(rows, tolerance):
 
 def main(argv=None):
     """Parse the command line and reproduce the examples; exit 0, 1 (a run failed) or 2."""
-    parser = argparse.ArgumentParser(prog='paper', description=__doc__.strip().splitlines()[0])
-    parser.add_argument('--output', default='docs', help='figures and table (default docs)')
-    parser.add_argument('--runs', default='runs/paper', help='MCAP logs (default runs/paper)')
+    parser = help_parser(
+        'paper', __doc__.strip().splitlines()[0] + ' Exit 0 when every example behaves as '
+        'expected (the noisy grimm_disturbed is expected not to reach the tolerance), 1 if one '
+        'does not, 2 on a bad argument.',
+        ['ros2 run gradnmpc_ros paper --output docs                # all examples, ~5 min',
+         'ros2 run gradnmpc_ros paper --only grimm --output /tmp/paper --runs /tmp/paper/runs',
+         'ros2 run gradnmpc_ros paper --no-run                      # re-plot the kept logs'])
+    parser.add_argument('--output', default='docs', help='figures and table (default docs; '
+                        'created if missing)')
+    parser.add_argument('--runs', default='runs/paper', help='MCAP logs (default runs/paper; '
+                        'created if missing)')
     parser.add_argument('--tolerance', type=float, default=1e-3,
                         help='state error that counts as converged (default 1e-3)')
     parser.add_argument('--only', nargs='+', choices=[e[0] for e in EXAMPLES],

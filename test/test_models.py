@@ -2,7 +2,8 @@
 
 import textwrap
 
-from gradnmpc_ros import get_model, model_names, ModelError
+from gradnmpc_ros import (closed_loop, get_model, GradientNMPC, model_names, ModelError, Plant,
+                          register_model)
 import numpy as np
 import pytest
 
@@ -51,7 +52,102 @@ def user_module(tmp_path, monkeypatch):
             model = Integrator()
             model.ts = ts
             return model
+
+        class Disc:
+            """A point on the unit disc, with its continuous form, labels and goal."""
+            state_dim = 2
+            input_dim = 2
+            input_labels = ('vx', 'vy')
+            equilibrium_input = (0.0, 0.0)
+            default_goal = (0.5, 0.0)
+            def continuous(self, x, u):
+                return np.asarray(u, dtype=float)
+            def f(self, x, u):
+                return x + 0.01 * np.asarray(u)
+            def in_domain(self, x):
+                return bool(x @ x <= 1.0)
+
+        class GivenJacobians:
+            """Jacobians the adapter must use as given (not finite differences of f)."""
+            state_dim = 1
+            input_dim = 1
+            def f(self, x, u):
+                return x + u
+            def jacobians(self, x, u):
+                return np.array([[2.0]]), np.array([[3.0]])
+
+        class BadJacobians:
+            state_dim = 2
+            input_dim = 1
+            def f(self, x, u):
+                return x
+            def jacobians(self, x, u):
+                return np.eye(3), np.zeros((2, 1))
+
+        class Factories:
+            @staticmethod
+            def integrator():
+                return Integrator()
+
+        class OnlyN:
+            n = 2
+            def f(self, x, u):
+                return x
+
+        class BadDims:
+            n = 'two'
+            m = 1
+            def f(self, x, u):
+                return x
+
+        class ZeroDims:
+            n = 0
+            m = 1
+            def f(self, x, u):
+                return x
+
+        class BadLabels:
+            n = 2
+            m = 1
+            state_labels = ('a', 'b', 'c')
+            def f(self, x, u):
+                return x
+
+        class BadGoal:
+            n = 2
+            m = 1
+            default_goal = (0.0, 0.0, 0.0)
+            def f(self, x, u):
+                return x
+
+        class Raising(Integrator):
+            """Raises in f, the Jacobians or the domain check when told to."""
+            where = ''
+            def f(self, x, u):
+                if self.where == 'f':
+                    raise RuntimeError('f exploded')
+                return super().f(x, u)
+            def jacobians(self, x, u):
+                if self.where == 'jacobians':
+                    raise ZeroDivisionError('jacobians exploded')
+                return super().jacobians(x, u)
+            def in_domain(self, x):
+                if self.where == 'in_domain':
+                    raise KeyError('in_domain exploded')
+                return True
+
+        def failing_factory(ts=0.1):
+            raise RuntimeError('the factory failed\\non two lines')
+
+        def needs_wheelbase(ts, wheelbase):
+            return integrator(ts)
+
+        def takes_anything(**params):
+            return integrator(**params)
     '''))
+    (tmp_path / 'user_import_raises.py').write_text('raise RuntimeError("no hardware")\n')
+    (tmp_path / 'user_syntax_error.py').write_text('def f(:\n')
+    (tmp_path / 'user_type_error.py').write_text('x = 1 + "a"\n')
     monkeypatch.syspath_prepend(str(tmp_path))
     return 'usermodels'
 
@@ -92,7 +188,13 @@ def test_user_model_without_jacobians_falls_back_to_finite_differences(user_modu
     ('NotFinite', "model 'usermodels:NotFinite': f returned non-finite"),
     ('missing', 'has no attribute missing'),
     ('np', 'module object is not callable'),
-    ('NoF', 'must give f'),
+    ('NoF', 'must give f.*got NoF'),
+    ('OnlyN', 'must give f'),
+    ('BadDims', r"dimensions must be integers \(got n='two', m=1\)"),
+    ('ZeroDims', r'dimensions must be positive \(got n=0, m=1\)'),
+    ('BadLabels', '3 state labels and 1 input labels for n=2, m=1'),
+    ('BadGoal', r'default_goal returned shape \(3,\), expected \(2,\)'),
+    ('BadJacobians', r'jacobians returned shape \(3, 3\), expected \(2, 2\)'),
 ])
 def test_bad_user_models_fail_with_an_error_naming_them(user_module, factory, match):
     with pytest.raises(ModelError, match=match):
@@ -111,3 +213,101 @@ def test_bad_import_strings(user_module, spec, match):
 
 def test_model_error_is_a_value_error():
     assert issubclass(ModelError, ValueError)
+
+
+def test_user_model_defaults(user_module):
+    model = get_model(f'{user_module}:Pendulumish')
+    assert model.ts == 0.01 and model.state_labels == ('x1', 'x2')
+    assert model.input_labels == ('u1',) and not model.has_continuous
+    np.testing.assert_array_equal(model.default_goal, [0.0, 0.0])
+    np.testing.assert_array_equal(model.equilibrium_input, [0.0])
+    assert model.in_domain([1e6, -1e6]) and not model.in_domain([np.nan, 0.0])
+    with pytest.raises(NotImplementedError, match='usermodels:Pendulumish'):
+        model.continuous([0.0, 0.0], [0.0])
+
+
+def test_user_model_with_continuous_form_labels_goal_and_domain(user_module):
+    model = get_model(f'{user_module}:Disc')
+    assert model.has_continuous and model.input_labels == ('vx', 'vy')
+    np.testing.assert_array_equal(model.continuous([0.1, 0.2], [1.0, -1.0]), [1.0, -1.0])
+    np.testing.assert_array_equal(model.default_goal, [0.5, 0.0])
+    assert model.in_domain([0.6, 0.8]) and not model.in_domain([0.8, 0.8])
+    with pytest.raises(ValueError, match='outside the domain'):
+        GradientNMPC(model, 5, goal=[0.9, 0.9])
+    plant = Plant(model, [0.0, 0.0], integrator='rk4', substeps=2)
+    np.testing.assert_allclose(plant.step([1.0, 2.0]), [0.01, 0.02], rtol=1e-12)
+    ctrl = GradientNMPC(model, 5)
+    traj = closed_loop(model, ctrl, [0.0, 0.0], 10)
+    np.testing.assert_allclose(traj.states[-1], [0.5, 0.0], atol=1e-9)
+
+
+def test_user_jacobians_are_used_as_given_and_broadcast(user_module):
+    model = get_model(f'{user_module}:GivenJacobians')
+    jac_a, jac_b = model.jacobians(np.zeros((4, 1)), np.zeros(1))
+    np.testing.assert_array_equal(jac_a, np.full((4, 1, 1), 2.0))
+    np.testing.assert_array_equal(jac_b, np.full((4, 1, 1), 3.0))
+    np.testing.assert_array_equal(model.f(np.arange(3.0)[:, None], [1.0]), [[1.0], [2.0], [3.0]])
+    np.testing.assert_array_equal(model.f([1.0], np.arange(3.0)[:, None]), [[1.0], [2.0], [3.0]])
+    assert model.f(np.zeros((0, 1)), np.zeros((0, 1))).shape == (0, 1)
+
+
+def test_a_factory_may_be_a_nested_attribute(user_module):
+    model = get_model(f'{user_module}:Factories.integrator')
+    assert (model.state_dim, model.input_dim) == (2, 2)
+
+
+def test_a_registered_factory_is_found_by_name(monkeypatch):
+    from gradnmpc_ros.core import models
+    monkeypatch.setattr(models, '_REGISTRY', dict(models._REGISTRY))
+    register_model('slow_unicycle', lambda ts=0.5: get_model('unicycle', ts=ts))
+    assert 'slow_unicycle' in model_names()
+    assert get_model('slow_unicycle').ts == 0.5
+
+
+@pytest.mark.parametrize('factory', ['Pendulumish', 'needs_wheelbase'])
+def test_a_factory_that_cannot_take_what_the_nodes_pass_is_refused_naming_it(
+        user_module, factory):
+    with pytest.raises(ModelError, match=rf"model 'usermodels:{factory}': the factory "
+                       rf'{factory}\(.*\) cannot be called as factory\(ts=0.01\).*keyword ts'):
+        get_model(f'{user_module}:{factory}', ts=0.01)
+
+
+def test_a_factory_taking_ts_or_any_keyword_meets_the_contract(user_module):
+    assert get_model(f'{user_module}:takes_anything', ts=0.05).ts == 0.05
+    assert get_model(f'{user_module}:integrator', ts=0.05).ts == 0.05
+
+
+@pytest.mark.parametrize('spec, words', [
+    ('user_import_raises:f', 'importing user_import_raises raised RuntimeError: no hardware'),
+    ('user_syntax_error:f', 'importing user_syntax_error raised SyntaxError'),
+    ('user_type_error:f', 'importing user_type_error raised TypeError'),
+    ('os:getcwd', 'must give f(x, u)'),
+    ('usermodels:failing_factory', 'RuntimeError: the factory failed on two lines'),
+])
+def test_user_code_that_raises_anything_at_load_is_one_model_error_line(
+        user_module, spec, words):
+    with pytest.raises(ModelError) as caught:
+        get_model(spec)
+    text = str(caught.value)
+    assert text.startswith(f"model '{spec}'") and words in text and '\n' not in text, text
+
+
+def test_a_callable_that_takes_no_ts_is_a_model_error_naming_it():
+    with pytest.raises(ModelError, match=r"model 'os:getcwd': the factory getcwd\(\) cannot be "
+                       r'called as factory\(ts=0.01\)'):
+        get_model('os:getcwd', ts=0.01)  # what the nodes call
+
+
+@pytest.mark.parametrize('where, kind', [
+    ('f', 'RuntimeError: f exploded'), ('jacobians', 'ZeroDivisionError: jacobians exploded'),
+    ('in_domain', "KeyError: 'in_domain exploded'"),
+])
+def test_user_code_that_raises_in_use_is_a_model_error_naming_model_and_method(
+        user_module, where, kind):
+    model = get_model(f'{user_module}:Raising')
+    model._spec.where = where
+    call = {'f': lambda: model.f([0.0, 0.0], [0.0, 0.0]),
+            'jacobians': lambda: model.jacobians([0.0, 0.0], [0.0, 0.0]),
+            'in_domain': lambda: model.in_domain([0.0, 0.0])}[where]
+    with pytest.raises(ModelError, match=f"model 'usermodels:Raising': {where} raised {kind}"):
+        call()

@@ -22,10 +22,11 @@ CONTRACT = {
     'replay': 'gradnmpc_ros.logs.replay_node:main',
     'plot': 'gradnmpc_ros.logs.plot:main',
     'paper': 'gradnmpc_ros.paper:main',
+    'sweep': 'gradnmpc_ros.sweep.cli:main',
     'reindex': 'gradnmpc_ros.logs.reindex:main',
 }
 # argparse tools: `--help` must work without a ROS graph
-TOOLS = ('experiment', 'plot', 'paper', 'reindex')
+TOOLS = ('experiment', 'plot', 'paper', 'sweep', 'reindex')
 
 # Top-level modules whose rosdep key differs from the module name (ROS packages: same name).
 ROSDEP_KEYS = {
@@ -36,6 +37,9 @@ ROSDEP_KEYS = {
     'mcap': 'python3-mcap',
     'mcap_ros2': 'python3-mcap-ros2-support',
     'rosbags': 'python3-rosbags',
+    'tqdm': 'python3-tqdm',
+    'distributed': 'python3-distributed',
+    'casadi': 'python3-casadi',
 }
 
 
@@ -143,11 +147,11 @@ def test_ament_index_finds_the_package_like_ros2_run(ros_env):
     assert pathlib.Path(share) == pathlib.Path(prefix) / 'share' / 'gradnmpc_ros'
 
 
-@pytest.mark.parametrize('folder,pattern', [('config', '*.yaml'), ('launch', '*.launch.py')])
+@pytest.mark.parametrize('folder,pattern', [('config', '*.yaml'), ('launch', '*.launch.py'),
+                                            ('sweeps', '*.yaml')])
 def test_config_and_launch_files_are_installed(folder, pattern):
     sources = sorted(p.name for p in (REPO / folder).glob(pattern))
-    if not sources:
-        pytest.skip('no %s/%s yet' % (folder, pattern))
+    assert sources, f'no {folder}/{pattern}'
     share = ros_harness.package_prefix() / 'share' / 'gradnmpc_ros' / folder
     installed = sorted(p.name for p in share.glob(pattern))
     assert installed == sources, 'rebuild with scripts/bootstrap'
@@ -170,8 +174,7 @@ def _run_python(code):
 @pytest.mark.parametrize('name', sorted(CONTRACT))
 def test_entry_point_targets_exist_and_import_without_side_effects(name):
     target = CONTRACT[name]
-    if not _module_file(target).is_file():
-        pytest.skip('%s not written yet' % _module_file(target).relative_to(REPO))
+    assert _module_file(target).is_file(), f'{target}: no such module'
     module, func = target.split(':')
     code = ('import importlib, rclpy\n'
             'm = importlib.import_module(%r)\n'
@@ -184,8 +187,6 @@ def test_entry_point_targets_exist_and_import_without_side_effects(name):
 
 @pytest.mark.parametrize('name', TOOLS)
 def test_installed_tool_answers_help(name):
-    if not _module_file(CONTRACT[name]).is_file():
-        pytest.skip('%s not written yet' % _module_file(CONTRACT[name]).relative_to(REPO))
     with ros_harness.NodeProcess(ros_harness.executable(name), args=['--help']) as proc:
         status = proc.wait(120)
     assert status == 0, proc.output()
@@ -193,8 +194,6 @@ def test_installed_tool_answers_help(name):
 
 
 def test_import_gradnmpc_ros_does_not_import_rclpy():
-    if not (REPO / 'gradnmpc_ros' / '__init__.py').is_file():
-        pytest.skip('gradnmpc_ros/__init__.py not written yet')
     core = sorted(p.stem for p in (REPO / 'gradnmpc_ros' / 'core').glob('*.py')
                   if p.stem != '__init__')
     code = ('import importlib, sys\nimport gradnmpc_ros\n'

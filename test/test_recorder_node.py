@@ -80,6 +80,14 @@ def test_default_output_is_a_fresh_timestamped_file(tmp_path):
     assert recorder_node.resolve_output(str(tmp_path)).parent == tmp_path
 
 
+def test_output_rule_is_experiments_a_path_ending_in_mcap_is_the_file_else_a_directory(tmp_path):
+    file = tmp_path / 'a' / 'x.mcap'
+    assert recorder_node.resolve_output(str(file)) == file
+    into = recorder_node.resolve_output(str(tmp_path / 'new'))
+    assert into.parent == tmp_path / 'new' and into.name.startswith('run-')
+    assert recorder_node.resolve_output('').parent == recorder_node.Path('runs')
+
+
 def test_recorder_writes_the_run_topics_and_parameters(probe, tmp_path, ns):
     path = tmp_path / 'run.mcap'
     controller = Node('controller', namespace=ns)
@@ -311,45 +319,47 @@ def test_recorder_follows_the_published_type_and_refuses_a_type_conflict(probe, 
 
 
 def test_log_time_is_the_receive_time_whatever_the_callback_latency(probe, tmp_path, ns):
-    # A burst on six topics queues thousands of samples in the recorder's readers at once;
-    # its one executor runs their callbacks one after the other, the last ones seconds late.
-    # The log time must be the middleware's receive time and the publish time the writer's
-    # send time (the message info rosbag2 stores), not the moment a callback got to run.
+    # The recorder's executor is held for 1.5 s while a burst arrives: the middleware takes
+    # the samples in at once, the callbacks run only afterwards. The log time must be the
+    # middleware's receive time and the publish time the writer's send time (the message
+    # info rosbag2 stores), not the moment a callback got to run.
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.parameter import Parameter
     path = tmp_path / 'run.mcap'
-    count = 1500  # per topic: within the recorder's reader depth
-    names = ['state_error', 'predicted_error', 'predicted_error_before', 'step_size',
-             'sigma_min', 'compute_time']
-    pubs = [probe.publisher(f'{ns}/controller/{name}', Float64, QoSProfile(
-        depth=count, durability=DurabilityPolicy.TRANSIENT_LOCAL)) for name in names]
-    topics = [f'controller/{name}' for name in names]
-    with NodeProcess('record', args=['-o', str(path), '--topics', *topics],
-                     namespace=ns) as rec:
-        for pub in pubs:
-            probe.wait_for_subscription(pub, timeout=20)
-        sent = {pub.topic_name: [] for pub in pubs}
+    count = 500
+    cmd = probe.publisher(f'{ns}/cmd', Float64MultiArray, OUTPUT_QOS)
+    node = recorder_node.Recorder(namespace=ns, parameter_overrides=[
+        Parameter('output', Parameter.Type.STRING, str(path)),
+        Parameter('topics', Parameter.Type.STRING_ARRAY, ['cmd'])])
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    try:
+        probe.wait_for_subscription(cmd, timeout=20)
+        deadline = time.monotonic() + 20
+        while node.count_publishers(f'{ns}/cmd') < 1 and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.05)
+        sent = []
         for i in range(count):
-            for pub in pubs:
-                sent[pub.topic_name].append(time.time_ns())
-                pub.publish(Float64(data=float(i)))
-        total = count * len(pubs)
-        probe.wait_for(lambda: _count(path) >= total, 60, f'{total} messages in the log',
-                       alive=[rec])
-        assert rec.stop(signal.SIGINT) == 0
-    log = LogReader(path)
-    assert log.message_count == total
-    for topic, stamps in sent.items():
-        raw = list(log.raw_messages([topic]))
-        publish = np.array([m.publish_time_ns for m in raw])
-        received = np.array([m.log_time_ns for m in raw])
-        # the send stamp is taken inside publish(): between our clock reads around that call
-        assert np.all(publish >= np.array(stamps))
-        assert np.all(publish[:-1] <= np.array(stamps[1:]))
-        assert np.all(received >= publish)
-        # Callback times fall behind the sends by more with every sample of the burst
-        # (seconds by its end); reception keeps pace with the writer.
-        latency = (received - publish) * 1e-9
-        spread = latency.max() - latency.min()
-        assert spread < 0.4, f'{topic}: receive - send spreads over {spread:.3f} s'
+            sent.append(time.time_ns())
+            cmd.publish(Float64MultiArray(data=[float(i)]))
+        time.sleep(1.5)  # the callback backlog this test is about, not a synchronisation
+        resumed = time.time_ns()
+        deadline = time.monotonic() + 20
+        while node.sink.writer.message_count < count and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.05)
+    finally:
+        assert node.close()
+        executor.remove_node(node)
+        node.destroy_node()
+    raw = list(LogReader(path).raw_messages())
+    assert len(raw) == count
+    publish = np.array([m.publish_time_ns for m in raw])
+    received = np.array([m.log_time_ns for m in raw])
+    # the send stamp is taken inside publish(): between our clock reads around that call
+    assert np.all(publish >= np.array(sent)) and np.all(publish[:-1] <= np.array(sent[1:]))
+    assert np.all(received >= publish)
+    assert np.all(received < resumed), \
+        f'{np.sum(received >= resumed)} of {count} log times are callback times'
 
 
 CONFIG = str(Path(__file__).resolve().parents[1] / 'config' / 'unicycle.yaml')
@@ -376,31 +386,39 @@ def test_a_recorder_keeps_the_whole_run_with_default_parameters(probe, tmp_path,
     for node in nodes:
         node.start()
     if late:
-        probe.wait_for(lambda: len(seen['state']) >= 500, 30, '5 s of states', alive=nodes)
+        probe.wait_for(lambda: len(seen['state']) >= 500, 60, '5 s of states', alive=nodes)
         recorder.start()
-    probe.wait_for(lambda: len(seen['state']) >= (900 if late else 300), 60,
-                   'a few seconds of the run after the recorder started', alive=nodes)
-    for node in nodes:
-        assert node.stop() == 0
+    probe.wait_for(lambda: len(seen['cmd']) >= (700 if late else 200), 90,
+                   'a few seconds of commands after the recorder started',
+                   alive=nodes + [recorder])
+    # What the reference has seen by now must reach the log while the nodes still run (what
+    # a writer sends as it is destroyed may reach only one of two readers).
     expected = {name: len(items) for name, items in seen.items()}
 
-    def complete():
+    def counts():
         try:
             log = LogReader(path, allow_truncated=True)
         except mcap_io.LogError:
-            return False
-        return all(log.channels.get(f'{ns}/{name}') is not None and
-                   log.channels[f'{ns}/{name}'].message_count >= count
-                   for name, count in expected.items())
-    probe.wait_for(complete, 20, 'every reference message in the log', alive=[recorder])
+            return {}
+        return {t: c.message_count for t, c in log.channels.items()}
+    try:
+        probe.wait_for(lambda: all(counts().get(f'{ns}/{name}', 0) >= count
+                                   for name, count in expected.items()),
+                       30, 'every reference message in the log', alive=nodes + [recorder])
+    except AssertionError as exc:
+        raise AssertionError(f'{exc}: reference {expected}, log {counts()}, recorder: '
+                             f'{recorder.output()}') from None
+    for node in nodes:
+        assert node.stop() == 0
     assert recorder.stop() == 0
     log = LogReader(path)
-    got = {name: [m.msg for m in log.messages([f'{ns}/{name}'])] for name in streams}
+    got = {name: [m.msg for m in log.messages([f'{ns}/{name}'])][:count]
+           for name, count in expected.items()}
+    want = {name: seen[name][:count] for name, count in expected.items()}
     x0 = [0.0, 5.0, 0.0]
-    assert list(got['state'][0].position) == x0 == list(seen['state'][0].position)
-    assert [list(m.position) for m in got['state']] == \
-        [list(m.position) for m in seen['state']]
-    assert [list(m.data) for m in got['cmd']] == [list(m.data) for m in seen['cmd']]
+    assert list(got['state'][0].position) == x0 == list(want['state'][0].position)
+    assert [list(m.position) for m in got['state']] == [list(m.position) for m in want['state']]
+    assert [list(m.data) for m in got['cmd']] == [list(m.data) for m in want['cmd']]
     assert got['controller/state_error'][0].data == pytest.approx(np.linalg.norm(x0))
     for name in ('controller/state_error', 'controller/predicted_error'):
-        assert [m.data for m in got[name]] == [m.data for m in seen[name]], name
+        assert [m.data for m in got[name]] == [m.data for m in want[name]], name

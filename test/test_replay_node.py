@@ -109,8 +109,11 @@ def test_replay_reproduces_the_messages_and_their_spacing(probe, tmp_path, ns, r
     with NodeProcess('replay', args=[path, '--rate', rate, '--topics', f'{ns}/state',
                                      f'{ns}/controller/predicted_error']) as rep:
         assert rep.wait(60) == 0
-        probe.wait_for(lambda: len(states) == 50 and len(errors) >= 45, 10,
-                       '50 replayed states')
+        try:
+            probe.wait_for(lambda: len(states) == 50 and len(errors) >= 45, 10,
+                           '50 replayed states')
+        except AssertionError as exc:
+            raise AssertionError(f'{exc} (got {len(states)}): {rep.output()}') from None
     assert [list(m.position) for _t, m in states] == \
         [[5.0 - 0.01 * i, 1.0, 0.1] for i in range(50)]
     assert [m.header.stamp.sec for _t, m in states] == list(range(50))
