@@ -12,6 +12,7 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 ENTRY_POINTS = {
     'sim': 'sim_nodes.simulator_node:main',
     'controller': 'gradnmpc_ros.controller_node:main',
+    'fleet': 'sim_nodes.fleet:main',
     'experiment': 'gradnmpc_ros.experiment:main',
     'record': 'gradnmpc_ros.logs.recorder_node:main',
     'replay': 'gradnmpc_ros.logs.replay_node:main',

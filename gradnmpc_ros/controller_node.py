@@ -81,14 +81,20 @@ class _TickStats:
         self.window_overruns = 0
 
     def add(self, diag, tick_time, period, u):
-        """Count one tick: core diagnostics, wall time of the whole tick [s], the command."""
+        """
+        Count one tick: core diagnostics, wall time of the whole tick [s], the command.
+
+        The compute times kept are those of the whole tick (state checks, Algorithm 1, the
+        command and every per-tick output), not only the core's step (``diag.compute_time``,
+        on ``~/compute_time``): that is what must fit in ts.
+        """
         self.ticks += 1
         self.last = diag
         self.max_input = max(self.max_input, float(np.max(np.abs(u))) if len(u) else 0.0)
-        self.recent_times.append(float(diag.compute_time))
+        self.recent_times.append(float(tick_time))
         self.halvings += int(diag.halvings)
         self.open_loop += int(bool(diag.open_loop))
-        self.window_times.append(float(diag.compute_time))
+        self.window_times.append(float(tick_time))
         if math.isfinite(diag.sigma_min):
             self.window_sigma = min(self.window_sigma, float(diag.sigma_min))
         if tick_time > period:
@@ -400,17 +406,29 @@ class ControllerNode(Node):
                 u, self.get_clock().now().nanoseconds, BASE_FRAME))
 
     def _publish_outputs(self):
-        """Per-tick metrics and the predicted trajectory."""
+        """
+        Per-tick metrics and the predicted trajectory, each only if someone subscribes.
+
+        An output nobody reads is not built (a fleet's controllers mostly have no readers of
+        them); the predicted path goes out pre-serialized (:func:`conversions.serialized_path`)
+        so that it costs little at any horizon.
+        """
         diag = self._ctrl.last
         for name, pub in self._metric_pubs.items():
-            pub.publish(Float64(data=float(getattr(diag, name))))
-        self._open_loop_pub.publish(Bool(data=bool(diag.open_loop)))
+            if pub.get_subscription_count():
+                pub.publish(Float64(data=float(getattr(diag, name))))
+        if self._open_loop_pub.get_subscription_count():
+            self._open_loop_pub.publish(Bool(data=bool(diag.open_loop)))
         if not self._publish_predicted:
             return
-        states = np.asarray(self._ctrl.predicted_states, dtype=float)
-        self._states_pub.publish(conversions.to_float64_array(states))
-        if self._path_pub is not None:
-            self._path_pub.publish(conversions.trajectory_to_path(
+        states = None
+        if self._states_pub.get_subscription_count():
+            states = np.asarray(self._ctrl.predicted_states, dtype=float)
+            self._states_pub.publish(conversions.to_float64_array(states))
+        if self._path_pub is not None and self._path_pub.get_subscription_count():
+            if states is None:
+                states = np.asarray(self._ctrl.predicted_states, dtype=float)
+            self._path_pub.publish(conversions.serialized_path(
                 states, self.get_clock().now().nanoseconds, self._ts, ODOM_FRAME))
 
     # -- diagnostics ---------------------------------------------------------------------------

@@ -8,8 +8,10 @@ from geometry_msgs.msg import Twist
 from geometry_msgs.msg import TwistStamped
 from gradnmpc_ros.ros import conversions as cv
 from nav_msgs.msg import Odometry
+from nav_msgs.msg import Path
 import numpy as np
 import pytest
+from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from std_msgs.msg import MultiArrayDimension
@@ -182,6 +184,22 @@ def test_path_has_one_pose_per_predicted_step_stamped_ts_apart():
     assert cv.stamp_to_ns(path.poses[10].header.stamp) == 1_100_000_000
     assert path.poses[10].pose.position.x == 1.0
     assert cv.quaternion_to_yaw(path.poses[10].pose.orientation) == pytest.approx(0.5)
+
+
+@pytest.mark.parametrize('frame', ['odom', '', 'map', 'robot1/odom'])
+@pytest.mark.parametrize('poses', [0, 1, 2, 11, 2001])
+def test_serialized_path_is_the_path_message(poses, frame):
+    states = np.random.default_rng(poses).normal(scale=5.0, size=(poses, 3))
+    stamp = 12_345_678_901
+    path = deserialize_message(cv.serialized_path(states, stamp, 0.01, frame), Path)
+    assert path == cv.trajectory_to_path(states, stamp, 0.01, frame)
+
+
+def test_serialized_path_refuses_what_the_message_refuses():
+    with pytest.raises(ValueError, match=r'\(M\+1, 3\)'):
+        cv.serialized_path(np.zeros((5, 2)), 0, 0.01)
+    with pytest.raises(ValueError, match='>= 0'):
+        cv.serialized_path(np.zeros((5, 3)), -1, 0.01)
 
 
 def test_path_needs_three_columns():

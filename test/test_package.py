@@ -17,13 +17,15 @@ SOURCE_DIRS = ('gradnmpc_ros', 'sim_nodes')
 CONTRACT = {
     'sim': 'sim_nodes.simulator_node:main',
     'controller': 'gradnmpc_ros.controller_node:main',
+    'fleet': 'sim_nodes.fleet:main',
     'experiment': 'gradnmpc_ros.experiment:main',
     'record': 'gradnmpc_ros.logs.recorder_node:main',
     'replay': 'gradnmpc_ros.logs.replay_node:main',
     'plot': 'gradnmpc_ros.logs.plot:main',
     'paper': 'gradnmpc_ros.paper:main',
 }
-TOOLS = ('experiment', 'plot', 'paper')  # argparse tools: `--help` must work without a ROS graph
+# argparse tools: `--help` must work without a ROS graph
+TOOLS = ('fleet', 'experiment', 'plot', 'paper')
 
 # Top-level modules whose rosdep key differs from the module name (ROS packages: same name).
 ROSDEP_KEYS = {

@@ -1,0 +1,108 @@
+"""
+The `fleet` executable: N simulated robots (a `sim` and a `controller` each) in few processes.
+
+Run (after ``colcon build`` and ``source install/setup.bash``)::
+
+    ros2 run gradnmpc_ros fleet --robots 10 --ros-args --params-file config/unicycle.yaml
+    ros2 run gradnmpc_ros fleet --robots 4 --nodes controller --ros-args --params-file my.yaml
+    ros2 launch gradnmpc_ros unicycle.launch.py robots:=10
+
+Robot i (1..N) lives in the namespace ``/<prefix><i>`` (``/robot1``, ...): its nodes are
+``/robot1/sim`` and ``/robot1/controller``, with the topics, services, parameters and
+/diagnostics status of the one-robot nodes under that namespace, exactly as if each had been
+started with ``ros2 run ... --ros-args -r __ns:=/robot1``. The params file applies the way it
+does to separate processes: ``/**/sim`` and ``/**/controller`` sections to every robot, and a
+section such as ``/robot2/sim`` only to that robot (later sections override earlier ones).
+
+Why: one rclpy process per node costs about 130 MB and a share of a core in the executor
+alone, so ten robots as twenty processes saturate a 2-core machine. Here the nodes of a
+process share one EventsExecutor (see :mod:`gradnmpc_ros.ros.spin`), and with ``--processes
+P`` the robots are dealt round-robin over P processes, so a fleet can use every core (one
+Python process runs on one core at a time).
+"""
+
+import argparse
+import signal
+import subprocess
+import sys
+
+from rclpy.utilities import remove_ros_args
+
+NODE_KINDS = ('sim', 'controller')
+
+
+def robot_namespaces(robots, prefix='robot', processes=1, slot=0):
+    """Return the namespaces of the robots that process ``slot`` of ``processes`` hosts."""
+    return [f'/{prefix}{i}' for i in range(1 + slot, robots + 1, processes)]
+
+
+def _make_nodes(namespaces, kinds):
+    """Return a ``factory(nodes)`` for :func:`run_nodes` that builds every robot's nodes."""
+    def factory(nodes):
+        # Imported here: a fleet of controllers only does not load the simulator, and back.
+        makers = []
+        if 'sim' in kinds:
+            from sim_nodes.simulator_node import Simulator
+            makers.append(Simulator)
+        if 'controller' in kinds:
+            from gradnmpc_ros.controller_node import ControllerNode
+            makers.append(ControllerNode)
+        for namespace in namespaces:
+            for make in makers:
+                nodes.append(make(namespace=namespace))
+    return factory
+
+
+def parse_args(argv):
+    """Parse the fleet's own options (``argv`` without the ROS arguments)."""
+    parser = argparse.ArgumentParser(prog='fleet', description=__doc__.strip().splitlines()[0])
+    parser.add_argument('--robots', type=int, default=1, help='number of robots N (>= 1)')
+    parser.add_argument('--prefix', default='robot',
+                        help='namespace prefix: robot i lives in /<prefix><i> (default robot)')
+    parser.add_argument('--nodes', choices=('both',) + NODE_KINDS, default='both',
+                        help='which nodes each robot runs here (default both)')
+    parser.add_argument('--processes', type=int, default=1,
+                        help='spread the robots over this many processes (default 1)')
+    parser.add_argument('--slot', type=int, default=None, help=argparse.SUPPRESS)
+    args = parser.parse_args(argv)
+    if args.robots < 1:
+        parser.error(f'--robots must be >= 1 (got {args.robots})')
+    if not 1 <= args.processes <= args.robots:
+        parser.error(f'--processes must be in 1..{args.robots} (got {args.processes})')
+    if not args.prefix.isidentifier():
+        parser.error(f'--prefix must be a valid name token (got {args.prefix!r})')
+    return args
+
+
+def _run_processes(args, argv):
+    """Start one child per slot, forward SIGINT/SIGTERM, return the worst exit code."""
+    own = [a for a in argv if not a.startswith('--slot')]
+    children = [subprocess.Popen([sys.executable, '-m', 'sim_nodes.fleet', f'--slot={slot}',
+                                  *own]) for slot in range(args.processes)]
+
+    def forward(signum, frame):
+        for child in children:
+            if child.poll() is None:
+                child.send_signal(signum)
+    signal.signal(signal.SIGINT, forward)
+    signal.signal(signal.SIGTERM, forward)
+    codes = [child.wait() for child in children]
+    return max(codes, key=abs)
+
+
+def main(argv=None):
+    """Run the fleet until Ctrl-C or SIGTERM; exit 2 on a bad configuration."""
+    argv = list(sys.argv if argv is None else argv)
+    args = parse_args(remove_ros_args(argv)[1:])
+    if args.processes > 1 and args.slot is None:
+        return _run_processes(args, argv[1:])
+    from gradnmpc_ros.ros.spin import run_nodes
+    slot = args.slot or 0
+    processes = args.processes if args.slot is not None else 1
+    kinds = NODE_KINDS if args.nodes == 'both' else (args.nodes,)
+    namespaces = robot_namespaces(args.robots, args.prefix, processes, slot)
+    return run_nodes(_make_nodes(namespaces, kinds), argv, 'fleet', ValueError)
+
+
+if __name__ == '__main__':
+    sys.exit(main())
