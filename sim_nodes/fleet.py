@@ -26,7 +26,7 @@ import signal
 import subprocess
 import sys
 
-from rclpy.utilities import remove_ros_args
+from gradnmpc_ros.ros import cli
 
 NODE_KINDS = ('sim', 'controller')
 
@@ -53,9 +53,24 @@ def _make_nodes(namespaces, kinds):
     return factory
 
 
+EXAMPLES = (
+    'ros2 run gradnmpc_ros fleet --robots 10 --ros-args --params-file {config}/unicycle.yaml',
+    'ros2 run gradnmpc_ros fleet --robots 10 --processes 2 --ros-args --params-file '
+    '{config}/unicycle.yaml -p horizon:=20',
+    'ros2 run gradnmpc_ros fleet --robots 3 --nodes controller --ros-args --params-file my.yaml',
+    'ros2 launch gradnmpc_ros unicycle.launch.py robots:=10',
+)
+
+
 def parse_args(argv):
     """Parse the fleet's own options (``argv`` without the ROS arguments)."""
-    parser = argparse.ArgumentParser(prog='fleet', description=__doc__.strip().splitlines()[0])
+    parser = cli.help_parser(
+        'fleet', __doc__.strip().split('\n\n')[0].replace('`', ''),
+        [line.format(config=cli.config_dir()) for line in EXAMPLES],
+        [('parameters', "  those of `sim --help` and `controller --help`; a params file's "
+          '/**/sim and /**/controller\n  sections reach every robot, /robot2/sim only robot 2')],
+        usage=f'ros2 run {cli.PACKAGE} fleet [-h] [--robots N] [--processes P] [--nodes NODES] '
+              f'[--prefix PREFIX] {cli.ROS_USAGE}')
     parser.add_argument('--robots', type=int, default=1, help='number of robots N (>= 1)')
     parser.add_argument('--prefix', default='robot',
                         help='namespace prefix: robot i lives in /<prefix><i> (default robot)')
@@ -93,7 +108,7 @@ def _run_processes(args, argv):
 def main(argv=None):
     """Run the fleet until Ctrl-C or SIGTERM; exit 2 on a bad configuration."""
     argv = list(sys.argv if argv is None else argv)
-    args = parse_args(remove_ros_args(argv)[1:])
+    args = parse_args(cli.split_ros_args(argv[1:])[0])
     if args.processes > 1 and args.slot is None:
         return _run_processes(args, argv[1:])
     from gradnmpc_ros.ros.spin import run_nodes
