@@ -126,12 +126,13 @@ def check_declared(nodes, argv, prog):
     unknown = cli.unknown_parameters(list(dict.fromkeys(overrides)), declared)
     if unknown:
         raise cli.StartupError(cli.unknown_parameter_message(unknown[0], known, ros_args, prog))
-    for path in cli.params_files(ros_args):
-        others = cli.sections_for(path, node.get_name())
-        if others is not None:
-            node.get_logger().warning(
-                f'params file {path} has no section for node {node.get_name()!r} (it has '
-                f'{", ".join(others)}): none of its parameters apply to this node')
+    for node in nodes:
+        for path in cli.params_files(ros_args):
+            others = cli.sections_for(path, node.get_name())
+            if others is not None:
+                node.get_logger().warning(
+                    f'params file {path} has no section for node {node.get_name()!r} (it has '
+                    f'{", ".join(others)}): none of its parameters apply to this node')
 
 
 def run_node(factory, args=None, name='node', config_errors=(ValueError,), parser=None):
