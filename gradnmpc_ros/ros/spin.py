@@ -14,6 +14,11 @@ so the node ticks on. Here SIGINT and SIGTERM only set a flag once the node spin
 loop waits at most ``SPIN_POLL`` seconds at a time, sees the flag and stops between callbacks.
 A signal during start-up (before spinning) or a second signal raises KeyboardInterrupt at once.
 The handlers are installed explicitly because a parent process may have left SIGINT ignored.
+
+The executor is rclpy's EventsExecutor where the installed rclpy has it (Jazzy's
+``rclpy.experimental``): it dispatches each event as it comes instead of rebuilding a wait set
+of every entity on every wake-up, which cuts the cost of a 100 Hz node several times and lets
+many nodes share one process (the ``fleet``, :func:`run_nodes`).
 """
 
 import os
@@ -48,6 +53,15 @@ class _StopFlag:
         if self.requested or self.phase == 'starting':
             raise KeyboardInterrupt
         self.requested = True
+
+
+def make_executor(context=None):
+    """Return an EventsExecutor if rclpy has one, else a SingleThreadedExecutor."""
+    try:
+        from rclpy.experimental.events_executor import EventsExecutor
+    except ImportError:
+        return SingleThreadedExecutor(context=context)
+    return EventsExecutor(context=context)
 
 
 def init_ros(argv, name):
@@ -94,31 +108,47 @@ def _rcl_line(error):
     return f'bad ROS arguments: {text}'
 
 
-def check_declared(node, argv, prog):
-    """Raise StartupError if the node was given a parameter it does not declare."""
+def check_declared(nodes, argv, prog):
+    """
+    Raise StartupError if the nodes were given a parameter that none of them declares.
+
+    One ``-p`` reaches every node of a process (a fleet's simulators and controllers): a name
+    is refused only when no node declares it.
+    """
     _, ros_args = cli.split_ros_args(argv[1:])
-    overrides = getattr(node, '_parameter_overrides', None) or {}
-    declared = [name for name in overrides if node.has_parameter(name)]
-    unknown = cli.unknown_parameters(list(overrides), declared)
+    overrides, declared, known = [], [], []
+    for node in nodes:
+        for name in getattr(node, '_parameter_overrides', None) or {}:
+            overrides.append(name)
+            if node.has_parameter(name):
+                declared.append(name)
+        known += [name for name in node._parameters if name not in known]  # noqa: SLF001
+    unknown = cli.unknown_parameters(list(dict.fromkeys(overrides)), declared)
     if unknown:
-        known = list(node._parameters)  # noqa: SLF001 - no public listing
         raise cli.StartupError(cli.unknown_parameter_message(unknown[0], known, ros_args, prog))
-    for path in cli.params_files(ros_args):
-        others = cli.sections_for(path, node.get_name())
-        if others is not None:
-            node.get_logger().warning(
-                f'params file {path} has no section for node {node.get_name()!r} (it has '
-                f'{", ".join(others)}): none of its parameters apply to this node')
+    for node in nodes:
+        for path in cli.params_files(ros_args):
+            others = cli.sections_for(path, node.get_name())
+            if others is not None:
+                node.get_logger().warning(
+                    f'params file {path} has no section for node {node.get_name()!r} (it has '
+                    f'{", ".join(others)}): none of its parameters apply to this node')
 
 
 def run_node(factory, args=None, name='node', config_errors=(ValueError,), parser=None):
+    """Build one node with ``factory()`` and spin it (see :func:`run_nodes`)."""
+    return run_nodes(lambda nodes: nodes.append(factory()), args, name, config_errors, parser)
+
+
+def run_nodes(factory, args=None, name='node', config_errors=(ValueError,), parser=None):
     """
-    Build the node with ``factory()`` and spin it; return the process exit code.
+    Build the nodes with ``factory(nodes)``, spin them on one executor; return the exit code.
 
     Parameters
     ----------
     factory : callable
-        Returns the node (after ``rclpy.init``).
+        ``factory(nodes)`` appends the nodes it makes to the list ``nodes`` (after
+        ``rclpy.init``; those made before a failure are destroyed too).
     args : list of str, optional
         Command line for ``rclpy.init`` (default ``sys.argv``).
     name : str
@@ -144,13 +174,14 @@ def run_node(factory, args=None, name='node', config_errors=(ValueError,), parse
     stop = _StopFlag()
     signal.signal(signal.SIGINT, stop.handler)
     signal.signal(signal.SIGTERM, stop.handler)
-    node = None
+    nodes = []
     executor = None
     try:
-        node = factory()
-        check_declared(node, argv, name)
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
+        factory(nodes)
+        check_declared(nodes, argv, name)
+        executor = make_executor()
+        for node in nodes:
+            executor.add_node(node)
         stop.phase = 'spinning'
         while not stop.requested and rclpy.ok():
             executor.spin_once(timeout_sec=SPIN_POLL)
@@ -169,7 +200,7 @@ def run_node(factory, args=None, name='node', config_errors=(ValueError,), parse
         stop.phase = 'stopping'
         if executor is not None:
             executor.shutdown(timeout_sec=1.0)
-        if node is not None:
+        for node in nodes:
             node.destroy_node()
         rclpy.try_shutdown()
     return 0
