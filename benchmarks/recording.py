@@ -10,7 +10,8 @@ reference reader in this process subscribes (transient local, before anything st
 ``state``, ``cmd`` and the controller's per-tick outputs; after ``--run-time`` seconds the nodes
 stop, then the recorder. Each row compares the log with the reference: the fraction of each
 stream kept and whether the log starts at the run's first state (x0) and first tick.
-Runs on a private domain (localhost only) unless ROS_DOMAIN_ID is set.
+A last row replays the first log (no option) to a reader that runs before ``replay`` starts
+and counts what arrives. Runs on a private domain (localhost only) unless ROS_DOMAIN_ID is set.
 """
 
 import argparse
@@ -90,7 +91,44 @@ def measure(config_path, offset, run_time, work_dir):
     row['first tick'] = ('/controller/state_error' in first and bool(
         seen['/controller/state_error']) and first['/controller/state_error'].data ==
         seen['/controller/state_error'][0].data)
+    row['path'] = path
     return row
+
+
+def measure_replay(path, work_dir):
+    """Replay ``path`` to readers that run first; return (fraction of states, of commands)."""
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64MultiArray
+
+    from gradnmpc_ros.experiment import Child, executable
+    from gradnmpc_ros.logs.mcap_io import LogReader
+
+    log = LogReader(path)
+    recorded = {t: log.channels[t].message_count for t in ('/state', '/cmd')}
+    got = {'/state': 0, '/cmd': 0}
+    context = rclpy.Context()
+    rclpy.init(context=context, args=[])
+    node = rclpy.create_node('replay_reference', context=context)
+    for topic, kind in (('/state', JointState), ('/cmd', Float64MultiArray)):
+        node.create_subscription(kind, topic, lambda _m, t=topic: got.__setitem__(
+            t, got[t] + 1), 1000)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    thread = threading.Thread(target=executor.spin, daemon=True)
+    thread.start()
+    try:
+        time.sleep(4.0)  # the readers run before the replay starts
+        child = Child('replay', [executable('replay'), path, '--topics', '/state', '/cmd'],
+                      work_dir)
+        child.process.wait(300)
+        time.sleep(1.0)
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.shutdown(context=context)
+    return got['/state'] / recorded['/state'], got['/cmd'] / recorded['/cmd']
 
 
 def main(argv=None):
@@ -108,16 +146,22 @@ def main(argv=None):
           f'| first state = x0 | first tick kept |  ({args.config}, real time, '
           f'{args.run_time:g} s runs)')
     print('| ---: | ---: | ---: | ---: | ---: | --- | --- |')
+    replayed = None
     for offset in args.offsets:
         with tempfile.TemporaryDirectory(prefix='recording-') as work_dir:
             os.environ['ROS_LOG_DIR'] = work_dir
             row = measure(args.config, offset, args.run_time, work_dir)
+            if replayed is None:
+                replayed = measure_replay(row['path'], work_dir)
         when = 'with the nodes' if offset == 0 else (
             f'{-offset:g} s before' if offset < 0 else f'{offset:g} s after')
         outputs = min(row[f'/controller/{name}'] for name in PER_TICK)
         print(f'| {when} | {row["/state"]:.1%} | {row["/cmd"]:.1%} | {outputs:.1%} | '
               f'{row["reference"]} | {"yes" if row["first state = x0"] else "NO"} | '
               f'{"yes" if row["first tick"] else "NO"} |')
+    if replayed is not None:
+        print(f'\nreplay (no option) to readers running 4 s before it: {replayed[0]:.1%} of '
+              f'/state, {replayed[1]:.1%} of /cmd arrived')
     return 0
 
 
