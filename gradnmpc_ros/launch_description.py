@@ -1,5 +1,6 @@
 """
-The launch description shared by the example launch files in launch/ (sim, controller, record).
+The launch description shared by the example launch files in launch/ (sim, controller, record;
+or a fleet of N robots).
 
 Imported only by those files, at launch time: it needs the ``launch`` and ``launch_ros``
 packages of a ROS 2 install, which nothing else in gradnmpc_ros imports.
@@ -15,12 +16,33 @@ from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 
 
+def _count(context, name, least):
+    """Return the integer launch argument ``name`` (RuntimeError naming it if not >= least)."""
+    text = LaunchConfiguration(name).perform(context)
+    try:
+        value = int(text)
+    except ValueError:
+        value = None
+    if value is None or value < least:
+        raise RuntimeError(f'launch argument {name} must be an integer >= {least} (got {text!r})')
+    return value
+
+
 def _nodes(context):
     """Build the nodes once the launch arguments are known."""
     config = LaunchConfiguration('config').perform(context)
     if os.sep not in config:
         config = os.path.join(get_package_share_directory('gradnmpc_ros'), 'config', config)
     namespace = LaunchConfiguration('namespace')
+    robots = _count(context, 'robots', 0)
+    if robots:
+        # One `fleet` process (or `processes` of them) for robots /<namespace>/robot<i>; no
+        # namespace on the Node action, which would move every robot into the same one.
+        return [Node(package='gradnmpc_ros', executable='fleet', output='screen',
+                     arguments=['--robots', str(robots), '--processes',
+                                str(min(robots, _count(context, 'processes', 1))),
+                                '--namespace', namespace],
+                     parameters=[config])]
     return [
         Node(package='gradnmpc_ros', executable='sim', name='sim', namespace=namespace,
              parameters=[config], output='screen'),
@@ -36,6 +58,9 @@ def example_launch_description(example):
     """
     Return the launch description of one example: sim, controller and an optional recorder.
 
+    With ``robots:=N`` it is a fleet of N such robots instead (no recorder), in namespaces
+    ``/<namespace>/robot1`` .. ``robotN``, run by the ``fleet`` executable.
+
     Parameters
     ----------
     example : str
@@ -48,6 +73,11 @@ def example_launch_description(example):
             description='params file: a name in share/gradnmpc_ros/config, or a path'),
         DeclareLaunchArgument('namespace', default_value='',
                               description='namespace of the nodes and their topics'),
+        DeclareLaunchArgument('robots', default_value='0',
+                              description='N > 0: a fleet of N robots /<namespace>/robot<i> '
+                              '(the fleet executable) instead of one'),
+        DeclareLaunchArgument('processes', default_value='1',
+                              description='with robots:=N, spread them over this many processes'),
         DeclareLaunchArgument('record', default_value='false',
                               description='also run the MCAP recorder'),
         DeclareLaunchArgument('output', default_value='runs/' + example + '.mcap',

@@ -31,9 +31,11 @@ from gradnmpc_ros.ros import cli
 NODE_KINDS = ('sim', 'controller')
 
 
-def robot_namespaces(robots, prefix='robot', processes=1, slot=0):
+def robot_namespaces(robots, prefix='robot', processes=1, slot=0, namespace=''):
     """Return the namespaces of the robots that process ``slot`` of ``processes`` hosts."""
-    return [f'/{prefix}{i}' for i in range(1 + slot, robots + 1, processes)]
+    base = '/'.join(part for part in namespace.split('/') if part)
+    base = f'/{base}' if base else ''
+    return [f'{base}/{prefix}{i}' for i in range(1 + slot, robots + 1, processes)]
 
 
 def _make_nodes(namespaces, kinds):
@@ -74,6 +76,8 @@ def parse_args(argv):
     parser.add_argument('--robots', type=int, default=1, help='number of robots N (>= 1)')
     parser.add_argument('--prefix', default='robot',
                         help='namespace prefix: robot i lives in /<prefix><i> (default robot)')
+    parser.add_argument('--namespace', default='',
+                        help='namespace above the robots: /<namespace>/<prefix><i>')
     parser.add_argument('--nodes', choices=('both',) + NODE_KINDS, default='both',
                         help='which nodes each robot runs here (default both)')
     parser.add_argument('--processes', type=int, default=1,
@@ -115,7 +119,7 @@ def main(argv=None):
     slot = args.slot or 0
     processes = args.processes if args.slot is not None else 1
     kinds = NODE_KINDS if args.nodes == 'both' else (args.nodes,)
-    namespaces = robot_namespaces(args.robots, args.prefix, processes, slot)
+    namespaces = robot_namespaces(args.robots, args.prefix, processes, slot, args.namespace)
     return run_nodes(_make_nodes(namespaces, kinds), argv, 'fleet', ValueError)
 
 

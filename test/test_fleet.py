@@ -31,6 +31,7 @@ def test_robots_are_dealt_round_robin_over_the_processes():
     assert robot_namespaces(5) == ['/robot1', '/robot2', '/robot3', '/robot4', '/robot5']
     assert robot_namespaces(5, 'r', 2, 0) == ['/r1', '/r3', '/r5']
     assert robot_namespaces(5, 'r', 2, 1) == ['/r2', '/r4']
+    assert robot_namespaces(2, namespace='/site/a/') == ['/site/a/robot1', '/site/a/robot2']
 
 
 def test_three_robots_in_two_processes_each_reach_their_own_goal(probe, tmp_path):

@@ -58,12 +58,12 @@ def test_the_shared_launch_description_starts_installed_executables():
     functions = {n.name for n in tree.body if isinstance(n, ast.FunctionDef)}
     assert 'example_launch_description' in functions
     executables = keyword_strings(tree, 'Node', 'executable')
-    assert {'sim', 'controller', 'record'} <= set(executables)
+    assert {'sim', 'controller', 'record', 'fleet'} <= set(executables)
     assert set(executables) <= entry_points(), f'{executables} not all in setup.py'
     assert set(keyword_strings(tree, 'Node', 'package')) == {'gradnmpc_ros'}
     arguments = [n.args[0].value for n in ast.walk(tree) if isinstance(n, ast.Call)
                  and getattr(n.func, 'id', None) == 'DeclareLaunchArgument']
-    assert set(arguments) == {'config', 'namespace', 'record', 'output'}
+    assert set(arguments) == {'config', 'namespace', 'robots', 'processes', 'record', 'output'}
 
 
 @pytest.mark.parametrize('path', LAUNCH_FILES, ids=lambda p: p.name)
