@@ -1,6 +1,7 @@
 """
-The launch description shared by the example launch files in launch/ (sim, controller, record;
-or a fleet of N robots).
+The launch description shared by the example launch files in launch/ (sim, controller, record).
+
+With ``robots:=N`` the example runs as a fleet of N robots (the ``fleet`` executable).
 
 Imported only by those files, at launch time: it needs the ``launch`` and ``launch_ros``
 packages of a ROS 2 install, which nothing else in gradnmpc_ros imports.
