@@ -13,9 +13,10 @@ import time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped, Twist, TwistStamped
 from gradnmpc_ros import CommandHistory, get_model, GradientNMPC
+from gradnmpc_ros.core import kernels
 from gradnmpc_ros.core.models import describe_error
 from gradnmpc_ros.core.watchdog import ClockMonitor, DivergenceMonitor, StateWatchdog, Throttle
-from gradnmpc_ros.ros import cli, conversions, OUTPUT_DEPTH
+from gradnmpc_ros.ros import cli, conversions, OUTPUT_QOS
 from gradnmpc_ros.ros.params import CONTROLLER_PARAMS, SENSIBLE_MAGNITUDE
 from gradnmpc_ros.ros.spin import run_node
 from nav_msgs.msg import Odometry, Path
@@ -98,18 +99,24 @@ class _TickStats:
         self.failure = reason
 
     def add(self, diag, tick_time, period, u):
-        """Count one tick: core diagnostics, wall time of the whole tick [s], the command."""
+        """
+        Count one tick: core diagnostics, wall time of the whole tick [s], the command.
+
+        The compute times kept are those of the whole tick (state checks, Algorithm 1, the
+        command and every per-tick output), not only the core's step (``diag.compute_time``,
+        on ``~/compute_time``): that is what must fit in ts.
+        """
         self.ticks += 1
         self.failure = None
         self.last = diag
         self.max_input = max(self.max_input, float(np.max(np.abs(u))) if len(u) else 0.0)
-        self.recent_times.append(float(diag.compute_time))
+        self.recent_times.append(float(tick_time))
         self.halvings += int(diag.halvings)
         self.open_loop += int(bool(diag.open_loop))
         if diag.reseeded:
             self.reseeds += 1
             self.last_reseed = diag.reseeded
-        self.window_times.append(float(diag.compute_time))
+        self.window_times.append(float(tick_time))
         if math.isfinite(diag.sigma_min):
             self.window_sigma = min(self.window_sigma, float(diag.sigma_min))
         if tick_time > period:
@@ -153,6 +160,8 @@ class ControllerNode(Node):
             raise ValueError(f"interface 'diff_drive' needs the unicycle model "
                              f'(got {self._model.name!r})')
         self._ctrl = self._build(values)
+        # Compile (or load) the numba kernels now, before any tick: never in the control loop.
+        self.get_logger().info(kernels.warm_up(self._model))
         self._u_d = np.asarray(self._model.equilibrium_input, dtype=float)
         self._watchdog = StateWatchdog(self._checked_state, values['state_timeout'])
         self._tick_on_state = bool(values['tick_on_state'])
@@ -179,18 +188,18 @@ class ControllerNode(Node):
         self._measured_at = None          # when the plant measured the latest state [s]
 
         if self._interface == 'vector':
-            self._cmd_pub = self.create_publisher(Float64MultiArray, 'cmd', OUTPUT_DEPTH)
+            self._cmd_pub = self.create_publisher(Float64MultiArray, 'cmd', OUTPUT_QOS)
             self.create_subscription(JointState, 'state', self._on_state, 10)
         else:
             cmd_type = TwistStamped if values['stamped_cmd_vel'] else Twist
-            self._cmd_pub = self.create_publisher(cmd_type, 'cmd_vel', OUTPUT_DEPTH)
+            self._cmd_pub = self.create_publisher(cmd_type, 'cmd_vel', OUTPUT_QOS)
             self.create_subscription(Odometry, 'odom', self._on_odom, 10)
-        self._metric_pubs = {name: self.create_publisher(Float64, '~/' + name, OUTPUT_DEPTH)
+        self._metric_pubs = {name: self.create_publisher(Float64, '~/' + name, OUTPUT_QOS)
                              for name in METRICS}
-        self._open_loop_pub = self.create_publisher(Bool, '~/open_loop', OUTPUT_DEPTH)
+        self._open_loop_pub = self.create_publisher(Bool, '~/open_loop', OUTPUT_QOS)
         self._states_pub = self.create_publisher(Float64MultiArray, '~/predicted_states',
-                                                 OUTPUT_DEPTH)
-        self._path_pub = (self.create_publisher(Path, '~/predicted_path', OUTPUT_DEPTH)
+                                                 OUTPUT_QOS)
+        self._path_pub = (self.create_publisher(Path, '~/predicted_path', OUTPUT_QOS)
                           if self._is_unicycle else None)
         self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self.create_subscription(Float64MultiArray, 'goal', self._on_goal, 10)
@@ -554,17 +563,29 @@ class ControllerNode(Node):
                 u, self.get_clock().now().nanoseconds, BASE_FRAME))
 
     def _publish_outputs(self):
-        """Per-tick metrics and the predicted trajectory."""
+        """
+        Per-tick metrics and the predicted trajectory, each only if someone subscribes.
+
+        An output nobody reads is not built (a fleet's controllers mostly have no readers of
+        them); the predicted path goes out pre-serialized (:func:`conversions.serialized_path`)
+        so that it costs little at any horizon.
+        """
         diag = self._ctrl.last
         for name, pub in self._metric_pubs.items():
-            pub.publish(Float64(data=float(getattr(diag, name))))
-        self._open_loop_pub.publish(Bool(data=bool(diag.open_loop)))
+            if pub.get_subscription_count():
+                pub.publish(Float64(data=float(getattr(diag, name))))
+        if self._open_loop_pub.get_subscription_count():
+            self._open_loop_pub.publish(Bool(data=bool(diag.open_loop)))
         if not self._publish_predicted:
             return
-        states = np.asarray(self._ctrl.predicted_states, dtype=float)
-        self._states_pub.publish(conversions.to_float64_array(states))
-        if self._path_pub is not None:
-            self._path_pub.publish(conversions.trajectory_to_path(
+        states = None
+        if self._states_pub.get_subscription_count():
+            states = np.asarray(self._ctrl.predicted_states, dtype=float)
+            self._states_pub.publish(conversions.to_float64_array(states))
+        if self._path_pub is not None and self._path_pub.get_subscription_count():
+            if states is None:
+                states = np.asarray(self._ctrl.predicted_states, dtype=float)
+            self._path_pub.publish(conversions.serialized_path(
                 states, self.get_clock().now().nanoseconds, self._ts, ODOM_FRAME))
 
     # -- diagnostics ---------------------------------------------------------------------------
