@@ -1,9 +1,10 @@
 """The model registry, import-string user models and their checks."""
 
 import textwrap
+import types
 
 from gradnmpc_ros import (closed_loop, get_model, GradientNMPC, model_names, ModelError, Plant,
-                          register_model)
+                          register_model, UserModel)
 import numpy as np
 import pytest
 
@@ -112,6 +113,10 @@ def user_module(tmp_path, monkeypatch):
             state_labels = ('a', 'b', 'c')
             def f(self, x, u):
                 return x
+
+        class BadContinuous(Integrator):
+            def continuous(self, x, u):
+                return np.zeros(3)
 
         class BadGoal:
             n = 2
@@ -311,3 +316,17 @@ def test_user_code_that_raises_in_use_is_a_model_error_naming_model_and_method(
             'in_domain': lambda: model.in_domain([0.0, 0.0])}[where]
     with pytest.raises(ModelError, match=f"model 'usermodels:Raising': {where} raised {kind}"):
         call()
+
+
+def test_user_continuous_form_is_checked_and_a_silent_exception_is_named(user_module):
+    with pytest.raises(ModelError, match=r"BadContinuous': continuous returned shape \(3,\)"):
+        get_model(f'{user_module}:BadContinuous').continuous([0.0, 0.0], [0.0, 0.0])
+    model = UserModel(types.SimpleNamespace(n=2, m=2, f=lambda x, u: x), 'ok')
+    model._spec.f = lambda x, u: (_ for _ in ()).throw(RuntimeError())
+    with pytest.raises(ModelError, match=r"model 'ok': f raised RuntimeError$"):
+        model.f([0.0, 0.0], [0.0, 0.0])
+
+
+def test_a_factory_refused_for_its_keywords_lists_what_it_was_given(user_module):
+    with pytest.raises(ModelError, match=r'factory\(ts=0.1, wheelbase=0.3\)'):
+        get_model(f'{user_module}:integrator', ts=0.1, wheelbase=0.3)

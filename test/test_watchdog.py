@@ -248,3 +248,14 @@ def test_a_clock_monitor_measures_from_when_the_value_last_changed():
     monitor.stopped_for(5.0, wall=100.0)
     assert monitor.stopped_for(5.0, wall=101.0) == 1.0    # exactly the timeout: stopped
     assert monitor.stopped_for(5.0, wall=102.5) == 2.5
+
+
+def test_eight_samples_with_one_at_the_start_of_the_window_are_enough():
+    monitor = DivergenceMonitor(2.0)
+    for t, e in zip((8.0, 8.6, 8.7, 9.1, 9.2, 9.6, 9.7, 9.8), (1, 2, 2, 3, 3, 4, 4, 4)):
+        monitor.add(t, float(e))
+    assert monitor.growth(10.0) == (4.0, 1.0, 4.0)
+
+
+def test_a_short_window_sees_growth_too():
+    assert quarters((1.0, 2.0, 3.0, 4.0), window=0.5).growth(10.0) is not None
