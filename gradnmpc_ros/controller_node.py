@@ -77,6 +77,8 @@ class _TickStats:
         self.held = 0
         self.failed = 0
         self.failure = None               # the last failed step's reason, while failing
+        self.reseeds = 0
+        self.last_reseed = ''
         self.last = None
         self.max_input = 0.0
         self.recent_times = collections.deque(maxlen=RECENT_TICKS)
@@ -88,6 +90,7 @@ class _TickStats:
         self.window_sigma = math.inf
         self.window_overruns = 0
         self.window_failed = 0
+        self.window_reseeds = 0
 
     def fail(self, reason):
         """Count a tick whose step raised."""
@@ -103,6 +106,10 @@ class _TickStats:
         self.max_input = max(self.max_input, float(np.max(np.abs(u))) if len(u) else 0.0)
         self.recent_times.append(float(diag.compute_time))
         self.halvings += int(diag.halvings)
+        if diag.reseeded:
+            self.reseeds += 1
+            self.window_reseeds += 1
+            self.last_reseed = diag.reseeded
         self.open_loop += int(bool(diag.open_loop))
         self.window_times.append(float(diag.compute_time))
         if math.isfinite(diag.sigma_min):
@@ -518,6 +525,9 @@ class ControllerNode(Node):
             self._hold_reason = None
         self._publish_outputs()
         self._stats.add(self._ctrl.last, time.perf_counter() - started, self._ts, u)
+        if self._ctrl.last.reseeded and self._throttle.ready('reseeded', time.monotonic()):
+            self.get_logger().info(f're-seeded the plan with a random sequence (remark after '
+                                   f'Theorem 1): {self._ctrl.last.reseeded}')
         self._divergence.add(now, self._ctrl.last.state_error)
 
     def _hold(self, rule, reason):
@@ -612,6 +622,9 @@ class ControllerNode(Node):
         if not warnings:
             warnings.append('controlling' if last is None else
                             f'controlling: predicted error {last.predicted_error:.3g}')
+        if stats.window_reseeds:          # a note, not a fault (the remark after Theorem 1)
+            warnings.append(f're-seeded the plan {stats.window_reseeds} time(s): '
+                            f'{stats.last_reseed}')
         times = stats.window_times
         recent = list(stats.recent_times)
         age = self._watchdog.age(self._now())
@@ -634,6 +647,7 @@ class ControllerNode(Node):
             'open-loop ticks': stats.open_loop,
             'held ticks (u_d)': stats.held,
             'failed steps': stats.failed,
+            're-seeded ticks': stats.reseeds,
             'state age [s]': age,
             'enabled': self._watchdog.enabled,
         }
