@@ -12,10 +12,12 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 ENTRY_POINTS = {
     'sim': 'sim_nodes.simulator_node:main',
     'controller': 'gradnmpc_ros.controller_node:main',
+    'fleet': 'sim_nodes.fleet:main',
     'experiment': 'gradnmpc_ros.experiment:main',
     'record': 'gradnmpc_ros.logs.recorder_node:main',
     'replay': 'gradnmpc_ros.logs.replay_node:main',
     'plot': 'gradnmpc_ros.logs.plot:main',
+    'reindex': 'gradnmpc_ros.logs.reindex:main',
     'paper': 'gradnmpc_ros.paper:main',
     'sweep': 'gradnmpc_ros.sweep.cli:main',
 }

@@ -13,9 +13,10 @@ import time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped, Twist, TwistStamped
 from gradnmpc_ros import CommandHistory, get_model, GradientNMPC
+from gradnmpc_ros.core import kernels
 from gradnmpc_ros.core.models import describe_error
 from gradnmpc_ros.core.watchdog import ClockMonitor, DivergenceMonitor, StateWatchdog, Throttle
-from gradnmpc_ros.ros import cli, conversions, OUTPUT_DEPTH
+from gradnmpc_ros.ros import cli, conversions, OUTPUT_QOS
 from gradnmpc_ros.ros.params import CONTROLLER_PARAMS, SENSIBLE_MAGNITUDE
 from gradnmpc_ros.ros.spin import run_node
 from nav_msgs.msg import Odometry, Path
@@ -78,7 +79,7 @@ class _TickStats:
         self.failed = 0
         self.failure = None               # the last failed step's reason, while failing
         self.reseeds = 0
-        self.last_reseed = ''
+        self.last_reseed = None           # the reason of the last re-seed of the plan
         self.last = None
         self.max_input = 0.0
         self.recent_times = collections.deque(maxlen=RECENT_TICKS)
@@ -99,19 +100,25 @@ class _TickStats:
         self.failure = reason
 
     def add(self, diag, tick_time, period, u):
-        """Count one tick: core diagnostics, wall time of the whole tick [s], the command."""
+        """
+        Count one tick: core diagnostics, wall time of the whole tick [s], the command.
+
+        The compute times kept are those of the whole tick (state checks, Algorithm 1, the
+        command and every per-tick output), not only the core's step (``diag.compute_time``,
+        on ``~/compute_time``): that is what must fit in ts.
+        """
         self.ticks += 1
         self.failure = None
         self.last = diag
         self.max_input = max(self.max_input, float(np.max(np.abs(u))) if len(u) else 0.0)
-        self.recent_times.append(float(diag.compute_time))
+        self.recent_times.append(float(tick_time))
         self.halvings += int(diag.halvings)
+        self.open_loop += int(bool(diag.open_loop))
         if diag.reseeded:
             self.reseeds += 1
             self.window_reseeds += 1
             self.last_reseed = diag.reseeded
-        self.open_loop += int(bool(diag.open_loop))
-        self.window_times.append(float(diag.compute_time))
+        self.window_times.append(float(tick_time))
         if math.isfinite(diag.sigma_min):
             self.window_sigma = min(self.window_sigma, float(diag.sigma_min))
         if tick_time > period:
@@ -155,6 +162,8 @@ class ControllerNode(Node):
             raise ValueError(f"interface 'diff_drive' needs the unicycle model "
                              f'(got {self._model.name!r})')
         self._ctrl = self._build(values)
+        # Compile (or load) the numba kernels now, before any tick: never in the control loop.
+        self.get_logger().info(kernels.warm_up(self._model))
         self._u_d = np.asarray(self._model.equilibrium_input, dtype=float)
         self._watchdog = StateWatchdog(self._checked_state, values['state_timeout'])
         self._tick_on_state = bool(values['tick_on_state'])
@@ -181,18 +190,18 @@ class ControllerNode(Node):
         self._measured_at = None          # when the plant measured the latest state [s]
 
         if self._interface == 'vector':
-            self._cmd_pub = self.create_publisher(Float64MultiArray, 'cmd', OUTPUT_DEPTH)
+            self._cmd_pub = self.create_publisher(Float64MultiArray, 'cmd', OUTPUT_QOS)
             self.create_subscription(JointState, 'state', self._on_state, 10)
         else:
             cmd_type = TwistStamped if values['stamped_cmd_vel'] else Twist
-            self._cmd_pub = self.create_publisher(cmd_type, 'cmd_vel', OUTPUT_DEPTH)
+            self._cmd_pub = self.create_publisher(cmd_type, 'cmd_vel', OUTPUT_QOS)
             self.create_subscription(Odometry, 'odom', self._on_odom, 10)
-        self._metric_pubs = {name: self.create_publisher(Float64, '~/' + name, OUTPUT_DEPTH)
+        self._metric_pubs = {name: self.create_publisher(Float64, '~/' + name, OUTPUT_QOS)
                              for name in METRICS}
-        self._open_loop_pub = self.create_publisher(Bool, '~/open_loop', OUTPUT_DEPTH)
+        self._open_loop_pub = self.create_publisher(Bool, '~/open_loop', OUTPUT_QOS)
         self._states_pub = self.create_publisher(Float64MultiArray, '~/predicted_states',
-                                                 OUTPUT_DEPTH)
-        self._path_pub = (self.create_publisher(Path, '~/predicted_path', OUTPUT_DEPTH)
+                                                 OUTPUT_QOS)
+        self._path_pub = (self.create_publisher(Path, '~/predicted_path', OUTPUT_QOS)
                           if self._is_unicycle else None)
         self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self.create_subscription(Float64MultiArray, 'goal', self._on_goal, 10)
@@ -524,10 +533,11 @@ class ControllerNode(Node):
             self.get_logger().info(f'acting again after: {self._hold_reason[1]}')
             self._hold_reason = None
         self._publish_outputs()
-        self._stats.add(self._ctrl.last, time.perf_counter() - started, self._ts, u)
         if self._ctrl.last.reseeded and self._throttle.ready('reseeded', time.monotonic()):
-            self.get_logger().info(f're-seeded the plan with a random sequence (remark after '
-                                   f'Theorem 1): {self._ctrl.last.reseeded}')
+            self.get_logger().info(
+                f're-seeded the plan ({self._ctrl.last.reseeded}): state error '
+                f'{self._ctrl.last.state_error:.3g}, a fresh random sequence (reseed: auto)')
+        self._stats.add(self._ctrl.last, time.perf_counter() - started, self._ts, u)
         self._divergence.add(now, self._ctrl.last.state_error)
 
     def _hold(self, rule, reason):
@@ -555,17 +565,29 @@ class ControllerNode(Node):
                 u, self.get_clock().now().nanoseconds, BASE_FRAME))
 
     def _publish_outputs(self):
-        """Per-tick metrics and the predicted trajectory."""
+        """
+        Per-tick metrics and the predicted trajectory, each only if someone subscribes.
+
+        An output nobody reads is not built (a fleet's controllers mostly have no readers of
+        them); the predicted path goes out pre-serialized (:func:`conversions.serialized_path`)
+        so that it costs little at any horizon.
+        """
         diag = self._ctrl.last
         for name, pub in self._metric_pubs.items():
-            pub.publish(Float64(data=float(getattr(diag, name))))
-        self._open_loop_pub.publish(Bool(data=bool(diag.open_loop)))
+            if pub.get_subscription_count():
+                pub.publish(Float64(data=float(getattr(diag, name))))
+        if self._open_loop_pub.get_subscription_count():
+            self._open_loop_pub.publish(Bool(data=bool(diag.open_loop)))
         if not self._publish_predicted:
             return
-        states = np.asarray(self._ctrl.predicted_states, dtype=float)
-        self._states_pub.publish(conversions.to_float64_array(states))
-        if self._path_pub is not None:
-            self._path_pub.publish(conversions.trajectory_to_path(
+        states = None
+        if self._states_pub.get_subscription_count():
+            states = np.asarray(self._ctrl.predicted_states, dtype=float)
+            self._states_pub.publish(conversions.to_float64_array(states))
+        if self._path_pub is not None and self._path_pub.get_subscription_count():
+            if states is None:
+                states = np.asarray(self._ctrl.predicted_states, dtype=float)
+            self._path_pub.publish(conversions.serialized_path(
                 states, self.get_clock().now().nanoseconds, self._ts, ODOM_FRAME))
 
     # -- diagnostics ---------------------------------------------------------------------------
@@ -646,8 +668,9 @@ class ControllerNode(Node):
             'halvings': stats.halvings,
             'open-loop ticks': stats.open_loop,
             'held ticks (u_d)': stats.held,
+            're-seeds': stats.reseeds,
+            'last re-seed': stats.last_reseed,
             'failed steps': stats.failed,
-            're-seeded ticks': stats.reseeds,
             'state age [s]': age,
             'enabled': self._watchdog.enabled,
         }
