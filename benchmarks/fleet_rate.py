@@ -245,8 +245,9 @@ def main(argv=None):
           f'ROS_DOMAIN_ID={os.environ["ROS_DOMAIN_ID"]}')
     print('| robots | M | processes | state rate [Hz] | largest gap [ms] | overruns '
           '| tick mean / p99 [ms] | converged | CPU [%] | CPU per robot [%] | RSS [MB] '
-          '| RSS per robot [MB] |')
-    print('| ---: | ---: | ---: | --- | ---: | --- | --- | ---: | ---: | ---: | ---: | ---: |')
+          '| RSS per robot [MB] | RSS per process [MB] |')
+    print('| ---: | ---: | ---: | --- | ---: | --- | --- | ---: | ---: | ---: | ---: | ---: '
+          '| --- |')
     failed = False
     with tempfile.TemporaryDirectory(prefix='fleet_rate-') as work_dir:
         for horizon in args.horizon:
@@ -267,7 +268,8 @@ def main(argv=None):
                           f'| {sum(row["overruns"])} of {row["ticks"]:.0f} '
                           f'| {_span(row["mean"], "{:.2f}")} / {_span(row["p99"], "{:.2f}")} '
                           f'| {row["converged"]}/{robots} | {row["cpu"]:.0f} '
-                          f'| {row["cpu"] / robots:.1f} | {rss:.0f} | {rss / robots:.0f} |',
+                          f'| {row["cpu"] / robots:.1f} | {rss:.0f} | {rss / robots:.0f} '
+                          f'| {_span([r for r in row["rss"] if r > 0], "{:.0f}")} |',
                           flush=True)
     return 1 if failed else 0
 
