@@ -7,68 +7,80 @@ Lockstep loop rate of sim + controller: simulated steps per wall second, one row
 
 Runs the installed ``sim`` (lockstep) and ``controller`` (tick_on_state) as separate processes,
 over DDS on a private domain (localhost only) unless ROS_DOMAIN_ID is set, and times the state
-stream between step ``--skip`` and step ``--skip + --steps`` (so start-up is not counted).
+stream between step ``--skip`` and step ``--skip + --steps`` (so start-up is not counted). The
+watcher takes ``state`` undecoded and the controller's mean tick time (the whole tick) from
+/diagnostics, so that it subscribes to nothing the controller would otherwise not publish.
 """
 
 import argparse
 import os
 import pathlib
 import random
+import struct
 import sys
 import tempfile
-import threading
 import time
 
 
 def measure(config_path, steps, skip, work_dir, tick=('-p', 'tick_on_state:=true')):
     """Return (steps per second, controller mean tick compute time [ms] or None)."""
     import rclpy
-    from rclpy.executors import SingleThreadedExecutor
+    from diagnostic_msgs.msg import DiagnosticArray
     from rclpy.qos import QoSProfile
     from sensor_msgs.msg import JointState
-    from std_msgs.msg import Float64
 
     from gradnmpc_ros.experiment import Child, Config, executable
+    from gradnmpc_ros.ros.spin import make_executor
 
     config = Config(config_path)
-    ts = config.controller['ts']
+    ts_ns = int(round(config.controller['ts'] * 1e9))
     marks = {}
     compute = []
 
-    def on_state(msg):
-        k = int(round((msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec) / ts))
+    def on_state(raw):
+        # undecoded (cheap): the stamp is the first field after the 4-byte CDR header
+        sec, nanosec = struct.unpack_from('<iI', raw, 4)
+        k = int(round((sec * 1_000_000_000 + nanosec) / ts_ns))
         for mark in (skip, skip + steps):
             if k >= mark and mark not in marks:
                 marks[mark] = (time.perf_counter(), k)  # first state seen at or after mark
 
+    def on_diagnostics(msg):
+        for status in msg.status:
+            if status.name.startswith('/controller:'):
+                compute[:] = [kv.value for kv in status.values
+                              if kv.key.startswith('mean compute time, last')]
+
     context = rclpy.Context()
     rclpy.init(context=context, args=[])
     node = rclpy.create_node('loop_rate', context=context)
-    node.create_subscription(JointState, 'state', on_state, QoSProfile(depth=1000))
-    node.create_subscription(Float64, '/controller/compute_time',
-                             lambda m: compute.append(m.data), QoSProfile(depth=1000))
-    executor = SingleThreadedExecutor(context=context)
+    node.create_subscription(JointState, 'state', on_state, QoSProfile(depth=1000), raw=True)
+    node.create_subscription(DiagnosticArray, '/diagnostics', on_diagnostics, 10)
+    # The watcher spins in this thread (an EventsExecutor does not spin in another one).
+    executor = make_executor(context=context)
     executor.add_node(node)
-    thread = threading.Thread(target=executor.spin, daemon=True)
-    thread.start()
+
+    def wait(predicate, timeout):
+        deadline = time.monotonic() + timeout
+        while not predicate() and time.monotonic() < deadline:
+            if not all(c.alive() for c in children):
+                raise RuntimeError(' / '.join(c.tail() for c in children))
+            executor.spin_once(timeout_sec=0.01)
+        return predicate()
+
     params = ['--ros-args', '--params-file', str(pathlib.Path(config_path).resolve())]
     children = []
     try:
         children.append(Child('sim', [executable('sim')] + params + ['-p', 'lockstep:=true'],
                               work_dir))
-        deadline = time.monotonic() + 30
-        while node.count_publishers('state') == 0 and time.monotonic() < deadline:
-            time.sleep(0.05)
-        time.sleep(1.0)  # the watcher's own match with the simulator
+        wait(lambda: node.count_publishers('state') > 0, 30)
+        matched = time.monotonic() + 1.0  # the watcher's own match with the simulator
+        wait(lambda: time.monotonic() > matched, 2.0)
         children.append(Child('controller', [executable('controller')] + params
                               + list(tick), work_dir))
-        deadline = time.monotonic() + 120
-        while skip + steps not in marks and time.monotonic() < deadline:
-            if not all(c.alive() for c in children):
-                raise RuntimeError(' / '.join(c.tail() for c in children))
-            time.sleep(0.01)
-        if skip + steps not in marks or skip not in marks:
+        if not wait(lambda: skip + steps in marks, 120) or skip not in marks:
             raise RuntimeError(f'{config_path}: did not reach step {skip + steps}')
+        wait(lambda: compute, 3.0)  # a /diagnostics report for the tick time (about 1 Hz)
     finally:
         for child in reversed(children):
             child.stop()
@@ -77,7 +89,7 @@ def measure(config_path, steps, skip, work_dir, tick=('-p', 'tick_on_state:=true
         rclpy.shutdown(context=context)
     (start, k_start), (end, k_end) = marks[skip], marks[skip + steps]
     rate = (k_end - k_start) / (end - start)
-    mean_ms = 1e3 * sum(compute) / len(compute) if compute else None
+    mean_ms = float(compute[0]) if compute else None
     return rate, mean_ms
 
 

@@ -25,6 +25,7 @@ import argparse
 import signal
 import subprocess
 import sys
+import tempfile
 
 from gradnmpc_ros.ros import cli
 
@@ -93,6 +94,44 @@ def parse_args(argv):
     return args
 
 
+def _param_rules_to_file(argv, directory):
+    """
+    Return ``argv`` with each global ``-p NAME:=VALUE`` moved into a params file in ``directory``.
+
+    rcl gives a ``-p`` to every node of the process, but a simulator has no ``horizon`` and a
+    controller no ``x0``: each node refuses a name it does not know. The rules go to a
+    ``/**/sim`` or ``/**/controller`` section (both for ``model``, ``ts``, ...) of a params file
+    put last, so they still override the earlier files; a name neither node has stays a ``-p``
+    and is refused as usual.
+    """
+    import pathlib
+
+    from gradnmpc_ros.ros.params import CONTROLLER_PARAMS, SIM_PARAMS
+    import yaml
+    tables = {'sim': SIM_PARAMS, 'controller': CONTROLLER_PARAMS}
+    sections = {kind: {} for kind in tables}
+    out, inside, index = [], False, 0
+    while index < len(argv):
+        item = argv[index]
+        inside = item == '--ros-args' or (inside and item != '--')
+        rule = argv[index + 1] if inside and index + 1 < len(argv) else ''
+        name, _, text = rule.partition(':=')
+        kinds = [kind for kind, table in tables.items() if name in table.by_name]
+        if item in ('-p', '--param') and ':=' in rule and kinds:
+            for kind in kinds:
+                sections[kind][name] = yaml.safe_load(text)
+            index += 2
+            continue
+        out.append(item)
+        index += 1
+    if not any(sections.values()):
+        return out
+    path = pathlib.Path(directory, 'fleet_parameters.yaml')
+    path.write_text(yaml.safe_dump({f'/**/{kind}': {'ros__parameters': values}
+                                    for kind, values in sections.items() if values}))
+    return out + ['--ros-args', '--params-file', str(path)]
+
+
 def _run_processes(args, argv):
     """Start one child per slot, forward SIGINT/SIGTERM, return the worst exit code."""
     own = [a for a in argv if not a.startswith('--slot')]
@@ -113,14 +152,16 @@ def main(argv=None):
     """Run the fleet until Ctrl-C or SIGTERM; exit 2 on a bad configuration."""
     argv = list(sys.argv if argv is None else argv)
     args = parse_args(cli.split_ros_args(argv[1:])[0])
-    if args.processes > 1 and args.slot is None:
-        return _run_processes(args, argv[1:])
-    from gradnmpc_ros.ros.spin import run_nodes
-    slot = args.slot or 0
-    processes = args.processes if args.slot is not None else 1
-    kinds = NODE_KINDS if args.nodes == 'both' else (args.nodes,)
-    namespaces = robot_namespaces(args.robots, args.prefix, processes, slot, args.namespace)
-    return run_nodes(_make_nodes(namespaces, kinds), argv, 'fleet', ValueError)
+    with tempfile.TemporaryDirectory(prefix='fleet-') as directory:
+        argv = _param_rules_to_file(argv, directory)
+        if args.processes > 1 and args.slot is None:
+            return _run_processes(args, argv[1:])
+        from gradnmpc_ros.ros.spin import run_nodes
+        slot = args.slot or 0
+        processes = args.processes if args.slot is not None else 1
+        kinds = NODE_KINDS if args.nodes == 'both' else (args.nodes,)
+        namespaces = robot_namespaces(args.robots, args.prefix, processes, slot, args.namespace)
+        return run_nodes(_make_nodes(namespaces, kinds), argv, 'fleet', ValueError)
 
 
 if __name__ == '__main__':

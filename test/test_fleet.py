@@ -5,7 +5,7 @@ import math
 from diagnostic_msgs.msg import DiagnosticArray
 from ros_harness import NodeProcess, REPO
 from sensor_msgs.msg import JointState
-from sim_nodes.fleet import robot_namespaces
+from sim_nodes.fleet import _param_rules_to_file, robot_namespaces
 import yaml
 
 # Robot i starts at X0[i] and is sent to GOALS[i]: if a controller read another robot's state
@@ -18,7 +18,6 @@ def _fleet_params(tmp_path):
     """Write the shipped unicycle config plus a /robot<i> section per robot; return its path."""
     data = yaml.safe_load((REPO / 'config' / 'unicycle.yaml').read_text())
     data.pop('experiment', None)
-    data['/**/controller']['ros__parameters']['error_tolerance'] = 1e-9
     for i in X0:
         data[f'/robot{i}/sim'] = {'ros__parameters': {'x0': X0[i]}}
         data[f'/robot{i}/controller'] = {'ros__parameters': {'goal': GOALS[i]}}
@@ -32,6 +31,21 @@ def test_robots_are_dealt_round_robin_over_the_processes():
     assert robot_namespaces(5, 'r', 2, 0) == ['/r1', '/r3', '/r5']
     assert robot_namespaces(5, 'r', 2, 1) == ['/r2', '/r4']
     assert robot_namespaces(2, namespace='/site/a/') == ['/site/a/robot1', '/site/a/robot2']
+
+
+def test_a_command_line_parameter_reaches_the_nodes_that_have_it(tmp_path):
+    argv = ['fleet', '--robots', '2', '--ros-args', '--params-file', 'a.yaml', '-p',
+            'horizon:=20', '-p', 'x0:=[1.0, 2.0, 0.0]', '-p', 'ts:=0.02', '-p', 'horizn:=3',
+            '-p', 'use_sim_time:=true']
+    out = _param_rules_to_file(argv, tmp_path)
+    assert out == ['fleet', '--robots', '2', '--ros-args', '--params-file', 'a.yaml', '-p',
+                   'horizn:=3', '-p', 'use_sim_time:=true', '--ros-args', '--params-file',
+                   str(tmp_path / 'fleet_parameters.yaml')]
+    assert yaml.safe_load((tmp_path / 'fleet_parameters.yaml').read_text()) == {
+        '/**/sim': {'ros__parameters': {'x0': [1.0, 2.0, 0.0], 'ts': 0.02}},
+        '/**/controller': {'ros__parameters': {'horizon': 20, 'ts': 0.02}}}
+    assert _param_rules_to_file(['fleet', '--', '-p', 'horizon:=2'], tmp_path) == [
+        'fleet', '--', '-p', 'horizon:=2']
 
 
 def test_three_robots_in_two_processes_each_reach_their_own_goal(probe, tmp_path):
@@ -50,12 +64,13 @@ def test_three_robots_in_two_processes_each_reach_their_own_goal(probe, tmp_path
 
     params = _fleet_params(tmp_path)
     with NodeProcess('fleet', args=['--robots', '3', '--processes', '2'],
-                     ros_args=['--params-file', params]) as fleet:
+                     ros_args=['--params-file', params, '-p', 'error_tolerance:=1e-9']) as fleet:
         probe.wait_for(lambda: all(error(i) < 1e-3 for i in X0), 60,
                        'every robot at its own goal', alive=[fleet])
         for i in X0:
-            values = probe.get_parameters(f'/robot{i}/controller', ['goal', 'horizon'])
-            assert values == {'goal': GOALS[i], 'horizon': 10}
+            values = probe.get_parameters(f'/robot{i}/controller',
+                                          ['goal', 'horizon', 'error_tolerance'])
+            assert values == {'goal': GOALS[i], 'horizon': 10, 'error_tolerance': 1e-9}
             assert probe.get_parameters(f'/robot{i}/sim', ['x0']) == {'x0': X0[i]}
         names = [f'/robot{i}/controller: NMPC' for i in X0]
         probe.wait_for(lambda: all(name in statuses for name in names), 20,
