@@ -136,6 +136,24 @@ def user_module(tmp_path, monkeypatch):
                     raise KeyError('in_domain exploded')
                 return True
 
+        class Unicycle:
+            """Eq. (29) written again, independently of systems.py."""
+            state_dim = 3
+            input_dim = 2
+            def __init__(self, ts):
+                self.ts = ts
+            def f(self, x, u):
+                return np.array([x[0] + self.ts * u[0] * np.cos(x[2]),
+                                 x[1] + self.ts * u[0] * np.sin(x[2]), x[2] + self.ts * u[1]])
+            def jacobians(self, x, u):
+                c, s = np.cos(x[2]), np.sin(x[2])
+                a = np.array([[1.0, 0.0, -self.ts * u[0] * s], [0.0, 1.0, self.ts * u[0] * c],
+                              [0.0, 0.0, 1.0]])
+                return a, self.ts * np.array([[c, 0.0], [s, 0.0], [0.0, 1.0]])
+
+        def unicycle(ts=0.01):
+            return Unicycle(ts)
+
         def failing_factory(ts=0.1):
             raise RuntimeError('the factory failed\\non two lines')
 
@@ -311,3 +329,22 @@ def test_user_code_that_raises_in_use_is_a_model_error_naming_model_and_method(
             'in_domain': lambda: model.in_domain([0.0, 0.0])}[where]
     with pytest.raises(ModelError, match=f"model 'usermodels:Raising': {where} raised {kind}"):
         call()
+
+
+@pytest.mark.parametrize('u_max', [None, (0.3, 0.3)])
+def test_a_user_model_runs_algorithm_1_like_the_built_in_one(user_module, u_max):
+    """
+    Check that a user model's point-wise (non-batched) line search gives the batched run.
+
+    Over the first 100 ticks: later, the constrained unicycle's long near-singular phase
+    lets rounding differences of the two implementations grow (1e-7 by tick 120).
+    """
+    user = get_model(f'{user_module}:unicycle', ts=0.02)
+    assert not user.batched
+    built_in = get_model('unicycle', ts=0.02)
+    runs = [closed_loop(model, GradientNMPC(model, 10, u_max=u_max, initial_sequence='random',
+                                            seed=0, backend='numpy'), (0.0, 5.0, 0.0), 100)
+            for model in (user, built_in)]
+    assert np.max(runs[0].halvings) >= 2  # the candidates after the first were tried
+    np.testing.assert_allclose(runs[0].states, runs[1].states, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(runs[0].inputs, runs[1].inputs, rtol=0, atol=1e-9)
