@@ -235,6 +235,10 @@ def test_unwritable_output_is_one_error_line_and_exit_1(ros_env, tmp_path, where
     assert len(errors) == 1 and errors[0].startswith('record: error: ')
     assert str(tmp_path) in errors[0] and 'Traceback' not in rec.output()
     assert (tmp_path / 'existing.mcap').read_bytes() == b'keep me'
+    if where == 'existing.mcap':
+        # The hint names what a user can do (there is no overwrite option to pass).
+        assert 'choose another --output, or delete it' in errors[0]
+        assert 'pass overwrite' not in errors[0]
 
 
 def test_full_disk_during_the_run_is_logged_and_exits_1(probe, tmp_path, ns):

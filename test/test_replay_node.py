@@ -315,7 +315,7 @@ def test_whatif_refuses_a_bad_set_in_one_line_and_leaves_no_file(
     assert not out.exists()
 
 
-def test_a_log_naming_an_import_string_is_not_imported(ros_env, tmp_path):
+def test_a_log_naming_an_import_string_is_not_imported(ros_env, tmp_path, monkeypatch):
     # A crafted log names a module of its choosing as the model: it must never be imported.
     marker = tmp_path / 'imported'
     (tmp_path / 'evil_model.py').write_text(
@@ -331,3 +331,8 @@ def test_a_log_naming_an_import_string_is_not_imported(ros_env, tmp_path):
     assert "the log names model 'evil_model:make', which is not built in" in rep.output()
     assert '--set model:=evil_model:make' in rep.output()
     assert not marker.exists() and not out.exists()
+    # plot reads the same log (its goal falls back to 0) without importing the module either
+    from gradnmpc_ros.logs import plot
+    monkeypatch.syspath_prepend(str(tmp_path))
+    (run,) = plot.load_runs(path)
+    assert run.goal is None and not marker.exists()
