@@ -75,10 +75,11 @@ def make_log(path, ns, count=50, spacing=SPACING, jitter=False):
 
 
 def _timed(probe, topic, msg_type, qos=10):
-    """Subscribe and return a list of (monotonic time, message)."""
+    """Subscribe and return a list of (receive time [s], message): the middleware's stamp."""
     got = []
-    probe.node.create_subscription(msg_type, topic, lambda m: got.append((time.monotonic(), m)),
-                                   qos)
+    probe.node.create_subscription(
+        msg_type, topic, lambda m, info: got.append((info['received_timestamp'] * 1e-9, m)),
+        qos)
     return got
 
 
@@ -100,7 +101,7 @@ def test_remap_parsing_and_qos_follow_the_recording():
 def test_replay_reproduces_the_messages_and_their_spacing(probe, tmp_path, ns, rate):
     path = tmp_path / 'run.mcap'
     times = make_log(path, ns, jitter=True)
-    states = _timed(probe, f'{ns}/state', JointState)
+    states = _timed(probe, f'{ns}/state', JointState, 1000)
     # Recorded as offered best effort: a reliable subscriber would not match the replay.
     errors = _timed(probe, f'{ns}/controller/predicted_error', Float64,
                     QoSProfile(depth=1000, reliability=ReliabilityPolicy.BEST_EFFORT))
@@ -113,7 +114,8 @@ def test_replay_reproduces_the_messages_and_their_spacing(probe, tmp_path, ns, r
             probe.wait_for(lambda: len(states) == 50 and len(errors) >= 45, 10,
                            '50 replayed states')
         except AssertionError as exc:
-            raise AssertionError(f'{exc} (got {len(states)}): {rep.output()}') from None
+            stamps = [m.header.stamp.sec for _t, m in states]
+            raise AssertionError(f'{exc} (got {stamps}): {rep.output()}') from None
     assert [list(m.position) for _t, m in states] == \
         [[5.0 - 0.01 * i, 1.0, 0.1] for i in range(50)]
     assert [m.header.stamp.sec for _t, m in states] == list(range(50))

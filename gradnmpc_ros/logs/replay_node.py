@@ -262,6 +262,14 @@ class Replayer(Node):
                 break
         return self.published
 
+    def wait_for_delivery(self, timeout: float = 2.0) -> bool:
+        """Wait until reliable subscribers acknowledged everything (the last messages too)."""
+        from rclpy.duration import Duration
+        deadline = time.monotonic() + timeout
+        publishers = [t.publisher for t in self.tracks.values()]
+        return all(p.wait_for_all_acked(Duration(seconds=max(
+            0.0, deadline - time.monotonic()))) for p in publishers)
+
     def _publish(self, message: mcap_io.RawMessage) -> None:
         if self.clock_publisher is not None:
             sec, nanosec = divmod(message.log_time_ns, 1_000_000_000)
@@ -596,6 +604,7 @@ def main(args: Optional[List[str]] = None) -> int:
                 node.get_logger().warning('not every running subscriber matched within '
                                           f'{DISCOVERY_TIMEOUT:g} s; replaying anyway')
             count = node.play(stop, options.rate, options.start_offset, options.loop)
+            node.wait_for_delivery()
             print(f'replay: published {count} messages from {log.path}')
         finally:
             node.destroy_node()
