@@ -167,8 +167,8 @@ def test_experiment_in_real_time_logs_the_run_from_x0_on_the_summary_time_line(
     states = [m.msg for m in log.messages(['/state'])]
     # The log starts at the run's start: state 0 is x0 (no reset inside the log) ...
     assert list(states[0].position) == [0.0, 5.0, 0.0]
-    assert [m.msg.data for m in log.messages(['/controller/state_error'])][0] == \
-        pytest.approx(5.0)
+    errors = [m.msg.data for m in log.messages(['/controller/state_error'])]
+    assert errors[0] == pytest.approx(5.0), (errors[:5], len(errors), len(states), done.stdout)
     # ... and plot's convergence table names the tick and time the summary named.
     (row,) = convergence_table(output, 0.01)
     assert (row.converged_tick, round(row.converged_time, 2)) == (tick, seconds), done.stdout
