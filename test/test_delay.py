@@ -79,3 +79,15 @@ def test_a_timer_controller_with_compensation_converges_like_lockstep(name, phas
     assert ticks <= lockstep + (1 if late else 0)
     if late:  # the reference: without compensation the same timing costs many ticks
         assert timer_loop(name, phase, latency, compensate=False) > 1.5 * lockstep
+
+
+def test_memory_stays_bounded_by_keep_and_a_repeated_time_is_not_a_restart():
+    history = CommandHistory([0.0], keep=0.05)
+    for k in range(10000):
+        history.record(0.01 * k, [float(k)])
+    assert len(history._times) <= 7 and len(history._inputs) == len(history._times)
+    history = CommandHistory([0.0], keep=0.05)
+    history.record(0.0, [7.0])
+    history.record(1.0, [8.0])
+    history.record(1.0, [9.0])           # two commands in one clock reading: both kept
+    assert history.applied_at(0.5, 0.0)[0] == 7.0 and history.applied_at(1.5, 0.0)[0] == 9.0

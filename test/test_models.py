@@ -367,3 +367,18 @@ def test_a_user_model_runs_algorithm_1_like_the_built_in_one(user_module, u_max)
     assert np.max(runs[0].halvings) >= 2  # the candidates after the first were tried
     np.testing.assert_allclose(runs[0].states, runs[1].states, rtol=0, atol=1e-9)
     np.testing.assert_allclose(runs[0].inputs, runs[1].inputs, rtol=0, atol=1e-9)
+
+
+def test_user_models_broadcast_over_several_batch_dimensions(user_module):
+    model = get_model(f'{user_module}:GivenJacobians')
+    x = np.arange(6.0).reshape(2, 3, 1)
+    np.testing.assert_array_equal(model.f(x, [1.0]), x + 1.0)
+    np.testing.assert_array_equal(model.f([1.0], x), x + 1.0)
+    assert model.jacobians(x, [1.0])[0].shape == (2, 3, 1, 1)
+
+
+def test_a_user_f_returning_text_is_a_model_error_saying_so():
+    model = UserModel(types.SimpleNamespace(n=1, m=1, f=lambda x, u: ['fast']), 'texty')
+    with pytest.raises(ModelError, match=r"model 'texty': f returned a non-numeric value "
+                                         r'\(ValueError: could not convert'):
+        model.f([0.0], [0.0])
