@@ -91,3 +91,13 @@ def test_memory_stays_bounded_by_keep_and_a_repeated_time_is_not_a_restart():
     history.record(1.0, [8.0])
     history.record(1.0, [9.0])           # two commands in one clock reading: both kept
     assert history.applied_at(0.5, 0.0)[0] == 7.0 and history.applied_at(1.5, 0.0)[0] == 9.0
+
+
+def test_a_step_exactly_at_the_arrival_counts_and_the_defaults_are_documented():
+    history = CommandHistory([0.0])
+    assert (history.max_steps, history.keep) == (50, 2.0)
+    history.record(0.0, [1.0])
+    # steps at 0.01, 0.02 and 0.03 <= now + latency = 0.03 (0.03 / 0.01 is 2.9999999999999996)
+    assert history.pending(state_time=0.0, now=0.03, ts=0.01).shape == (3, 1)
+    assert history.pending(state_time=0.0, now=0.025, ts=0.01, latency=0.005).shape == (3, 1)
+    assert history.pending(state_time=0.0, now=10.0, ts=0.01).shape == (50, 1)
