@@ -500,3 +500,36 @@ def test_configure_sets_either_step_size_alone_or_both_in_any_order():
     with pytest.raises(ValueError, match='h_min'):
         ctrl.configure(h_min=30.0)
     assert (ctrl.h0, ctrl.h_min) == (20.0, 1e-3)
+
+
+# -- re-seeding with the goal away from the origin (distances are to x_d, not to 0) -------------
+
+def parked_unicycle(goal, ticks=150):
+    """Return (model, controller, state): the unicycle driven to ``goal`` and parked there."""
+    model = get_model('unicycle')
+    ctrl = GradientNMPC(model, 10, goal=goal, initial_sequence='random', seed=2)
+    x = np.array([0.0, 5.0, 0.0])
+    for _ in range(ticks):
+        x = model.f(x, ctrl.step(x))
+    assert np.linalg.norm(x - goal) < 1e-9
+    return model, ctrl, x
+
+
+def test_a_robot_parked_at_its_goal_is_never_re_seeded():
+    goal = np.array([1.0, 2.0, 0.5])
+    model, ctrl, x = parked_unicycle(goal)
+    for _ in range(100):
+        x = model.f(x, ctrl.step(x))
+        assert ctrl.last.reseeded == '' and np.linalg.norm(x - goal) < 1e-9
+
+
+@pytest.mark.parametrize('push', [1.0, 0.1])
+def test_a_push_or_a_new_goal_re_seeds_the_spent_plan_at_once(push):
+    goal = np.array([1.0, 2.0, 0.5])
+    model, ctrl, x = parked_unicycle(goal)
+    ctrl.step(x + [0.0, push, 0.0])               # away from the prediction: a push
+    assert ctrl.last.reseeded == 'spent plan'
+    model, ctrl, x = parked_unicycle(goal)
+    ctrl.goal = [1.0, 1.0, 0.5]
+    ctrl.step(x)
+    assert ctrl.last.reseeded == 'spent plan'
