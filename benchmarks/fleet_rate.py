@@ -31,7 +31,7 @@ REPO = pathlib.Path(__file__).resolve().parents[1]
 CLOCK_TICKS = os.sysconf('SC_CLK_TCK')
 
 
-def _descendants(pid):
+def descendants(pid):
     """Return ``pid`` and every process below it (from /proc)."""
     children = {}
     for entry in pathlib.Path('/proc').iterdir():
@@ -172,7 +172,7 @@ def measure(layout, robots, processes, config, overrides, seconds, warmup, toler
         watcher.spin_until(lambda: all(watcher.arrivals.values()), 120, alive)
         settle = time.monotonic() + warmup
         watcher.spin_until(lambda: time.monotonic() > settle, warmup + 5, alive)
-        pids = [pid for c in children for pid in _descendants(c.process.pid)]
+        pids = [pid for c in children for pid in descendants(c.process.pid)]
         start = time.monotonic()
         cpu0 = cpu_seconds(pids)
         first = {name: int(values.get('overruns', 0)) for name, (_, values)

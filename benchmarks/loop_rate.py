@@ -4,12 +4,16 @@ Lockstep loop rate of sim + controller: simulated steps per wall second, one row
     benchmarks/loop_rate.py                       # every config/*.yaml, 1000 steps each
     benchmarks/loop_rate.py config/unicycle.yaml --steps 3000
     benchmarks/loop_rate.py --timer-on-sim-time      # the controller on its timer, use_sim_time
+    benchmarks/loop_rate.py config/unicycle.yaml --fleet   # both nodes in one `fleet` process
 
 Runs the installed ``sim`` (lockstep) and ``controller`` (tick_on_state) as separate processes,
 over DDS on a private domain (localhost only) unless ROS_DOMAIN_ID is set, and times the state
 stream between step ``--skip`` and step ``--skip + --steps`` (so start-up is not counted). The
 watcher takes ``state`` undecoded and the controller's mean tick time (the whole tick) from
 /diagnostics, so that it subscribes to nothing the controller would otherwise not publish.
+"CPU ms/step" is the CPU time of the nodes' processes (all threads) per step; its inverse is
+the rate the loop would reach if nothing else ran and the nodes never waited for each other's
+wake-up, which on a shared machine says more than the measured rate.
 """
 
 import argparse
@@ -21,9 +25,12 @@ import sys
 import tempfile
 import time
 
+from fleet_rate import cpu_seconds, descendants
 
-def measure(config_path, steps, skip, work_dir, tick=('-p', 'tick_on_state:=true')):
-    """Return (steps per second, controller mean tick compute time [ms] or None)."""
+
+def measure(config_path, steps, skip, work_dir, tick=('-p', 'tick_on_state:=true'),
+            fleet=False):
+    """Return (steps per second, mean tick time [ms] or None, CPU [ms] per step of the nodes)."""
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
     from rclpy.qos import QoSProfile
@@ -32,6 +39,7 @@ def measure(config_path, steps, skip, work_dir, tick=('-p', 'tick_on_state:=true
     from gradnmpc_ros.experiment import Child, Config, executable
     from gradnmpc_ros.ros.spin import make_executor
 
+    namespace = '/robot1' if fleet else ''
     config = Config(config_path)
     ts_ns = int(round(config.controller['ts'] * 1e9))
     marks = {}
@@ -43,18 +51,20 @@ def measure(config_path, steps, skip, work_dir, tick=('-p', 'tick_on_state:=true
         k = int(round((sec * 1_000_000_000 + nanosec) / ts_ns))
         for mark in (skip, skip + steps):
             if k >= mark and mark not in marks:
-                marks[mark] = (time.perf_counter(), k)  # first state seen at or after mark
+                # the first state seen at or after mark, and the CPU the nodes used until then
+                marks[mark] = (time.perf_counter(), k, cpu_seconds(pids))
 
     def on_diagnostics(msg):
         for status in msg.status:
-            if status.name.startswith('/controller:'):
+            if status.name.startswith(f'{namespace}/controller:'):
                 compute[:] = [kv.value for kv in status.values
                               if kv.key.startswith('mean compute time, last')]
 
     context = rclpy.Context()
     rclpy.init(context=context, args=[])
     node = rclpy.create_node('loop_rate', context=context)
-    node.create_subscription(JointState, 'state', on_state, QoSProfile(depth=1000), raw=True)
+    node.create_subscription(JointState, f'{namespace}/state', on_state, QoSProfile(depth=1000),
+                             raw=True)
     node.create_subscription(DiagnosticArray, '/diagnostics', on_diagnostics, 10)
     # The watcher spins in this thread (an EventsExecutor does not spin in another one).
     executor = make_executor(context=context)
@@ -69,15 +79,20 @@ def measure(config_path, steps, skip, work_dir, tick=('-p', 'tick_on_state:=true
         return predicate()
 
     params = ['--ros-args', '--params-file', str(pathlib.Path(config_path).resolve())]
-    children = []
+    children, pids = [], []
     try:
-        children.append(Child('sim', [executable('sim')] + params + ['-p', 'lockstep:=true'],
-                              work_dir))
-        wait(lambda: node.count_publishers('state') > 0, 30)
-        matched = time.monotonic() + 1.0  # the watcher's own match with the simulator
-        wait(lambda: time.monotonic() > matched, 2.0)
-        children.append(Child('controller', [executable('controller')] + params
-                              + list(tick), work_dir))
+        if fleet:
+            children.append(Child('fleet', [executable('fleet'), '--robots', '1'] + params
+                                  + ['-p', 'lockstep:=true'] + list(tick), work_dir))
+        else:
+            children.append(Child('sim', [executable('sim')] + params
+                                  + ['-p', 'lockstep:=true'], work_dir))
+            wait(lambda: node.count_publishers('state') > 0, 30)
+            matched = time.monotonic() + 1.0  # the watcher's own match with the simulator
+            wait(lambda: time.monotonic() > matched, 2.0)
+            children.append(Child('controller', [executable('controller')] + params
+                                  + list(tick), work_dir))
+        pids = [pid for child in children for pid in descendants(child.process.pid)]
         if not wait(lambda: skip + steps in marks, 120) or skip not in marks:
             raise RuntimeError(f'{config_path}: did not reach step {skip + steps}')
         wait(lambda: compute, 3.0)  # a /diagnostics report for the tick time (about 1 Hz)
@@ -87,10 +102,10 @@ def measure(config_path, steps, skip, work_dir, tick=('-p', 'tick_on_state:=true
         executor.shutdown()
         node.destroy_node()
         rclpy.shutdown(context=context)
-    (start, k_start), (end, k_end) = marks[skip], marks[skip + steps]
+    (start, k_start, cpu_start), (end, k_end, cpu_end) = marks[skip], marks[skip + steps]
     rate = (k_end - k_start) / (end - start)
     mean_ms = float(compute[0]) if compute else None
-    return rate, mean_ms
+    return rate, mean_ms, 1e3 * (cpu_end - cpu_start) / (k_end - k_start)
 
 
 def main(argv=None):
@@ -103,25 +118,31 @@ def main(argv=None):
     parser.add_argument('--timer-on-sim-time', action='store_true',
                         help='run the controller on its timer with use_sim_time (not '
                         'tick_on_state)')
+    parser.add_argument('--fleet', action='store_true',
+                        help='sim and controller in one `fleet --robots 1` process (still '
+                        'over DDS, without the hop between processes)')
     args = parser.parse_args(argv)
     tick = (('-p', 'use_sim_time:=true') if args.timer_on_sim_time else
             ('-p', 'tick_on_state:=true'))
     configs = args.configs or sorted(str(p) for p in (repo / 'config').glob('*.yaml'))
     os.environ.setdefault('ROS_DOMAIN_ID', str(random.SystemRandom().randint(100, 200)))
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-    print(f'lockstep sim + controller ({" ".join(tick[1:])}), {args.steps} steps after '
+    layout = 'one fleet process' if args.fleet else 'two processes'
+    print(f'lockstep sim + controller ({" ".join(tick[1:])}, {layout}), {args.steps} steps after '
           f'{args.skip}, '
           f'ROS_DOMAIN_ID={os.environ["ROS_DOMAIN_ID"]}, {os.cpu_count()} CPUs')
     print(f'| {"config":26s} | {"M":>4s} | {"steps/s":>8s} | {"ms/step":>8s} | '
-          f'{"ctrl ms/tick":>12s} |')
-    print(f'| {"-" * 26} | {"-" * 4} | {"-" * 8} | {"-" * 8} | {"-" * 12} |')
+          f'{"ctrl ms/tick":>12s} | {"CPU ms/step":>11s} | {"CPU bound steps/s":>17s} |')
+    print(f'| {"-" * 26} | {"-" * 4} | {"-" * 8} | {"-" * 8} | {"-" * 12} | {"-" * 11} '
+          f'| {"-" * 17} |')
     from gradnmpc_ros.experiment import Config
     failed = False
     with tempfile.TemporaryDirectory(prefix='loop_rate-') as work_dir:
         for path in configs:
             name = pathlib.Path(path).stem
             try:
-                rate, compute = measure(path, args.steps, args.skip, work_dir, tick)
+                rate, compute, cpu = measure(path, args.steps, args.skip, work_dir, tick,
+                                        args.fleet)
             except (RuntimeError, ValueError, FileNotFoundError) as error:
                 print(f'| {name:26s} | failed: {error}')
                 failed = True
@@ -129,7 +150,7 @@ def main(argv=None):
             horizon = Config(path).controller['horizon']
             ctrl = '-' if compute is None else f'{compute:.3f}'
             print(f'| {name:26s} | {horizon:4d} | {rate:8.0f} | {1e3 / rate:8.3f} | '
-                  f'{ctrl:>12s} |', flush=True)
+                  f'{ctrl:>12s} | {cpu:11.3f} | {1e3 / cpu:17.0f} |', flush=True)
     return 1 if failed else 0
 
 
