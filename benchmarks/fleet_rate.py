@@ -15,11 +15,13 @@ Columns: the state rate of each robot (states received in the window / window; m
 the robots) and the largest gap between two states at this watcher; the controllers' overruns
 (ticks longer than ts, from /diagnostics, counted inside the window) and mean / p99 tick time
 (the whole tick, /diagnostics' last report); how many robots end within ``--tolerance`` of the
-goal; CPU of all the fleet's processes (100 % = one core) and their RSS, in total and per
-robot. The watcher takes ``state`` undecoded, so that it costs the fleet little.
+goal (and the largest final |x - x_d|); CPU of all the fleet's processes (100 % = one core) and
+their RSS, in total and per robot. The watcher takes ``state`` undecoded, so that it costs the
+fleet little.
 """
 
 import argparse
+import math
 import os
 import pathlib
 import random
@@ -197,10 +199,11 @@ def measure(layout, robots, processes, config, overrides, seconds, warmup, toler
             ticks.append(int(values['ticks']))
             means.append(float(values.get(_key(values, 'mean compute time, last'), 'nan')))
             p99s.append(float(values.get(_key(values, 'p99 compute time, last'), 'nan')))
-        converged = 0
+        errors = []
         for ns in namespaces:
             x = watcher.last_state(ns)
-            converged += x is not None and float(np.linalg.norm(np.asarray(x) - goal)) < tolerance
+            errors.append(math.inf if x is None else float(np.linalg.norm(np.asarray(x) - goal)))
+        converged = sum(error < tolerance for error in errors)
     finally:
         for child in children:
             child.stop()
@@ -208,7 +211,8 @@ def measure(layout, robots, processes, config, overrides, seconds, warmup, toler
             watcher.close()
     return {'rates': rates, 'gap': max(gaps), 'overruns': overruns, 'ticks': seconds * robots
             / float(Config(config).controller['ts']), 'mean': means, 'p99': p99s,
-            'converged': converged, 'cpu': 100.0 * cpu, 'rss': rss, 'robots': robots}
+            'converged': converged, 'error': max(errors), 'cpu': 100.0 * cpu, 'rss': rss,
+            'robots': robots}
 
 
 def _key(values, prefix):
@@ -244,8 +248,8 @@ def main(argv=None):
           f'{args.seconds:g} s window after {args.warmup:g} s, {os.cpu_count()} CPUs, '
           f'ROS_DOMAIN_ID={os.environ["ROS_DOMAIN_ID"]}')
     print('| robots | M | processes | state rate [Hz] | largest gap [ms] | overruns '
-          '| tick mean / p99 [ms] | converged | CPU [%] | CPU per robot [%] | RSS [MB] '
-          '| RSS per robot [MB] | RSS per process [MB] |')
+          '| tick mean / p99 [ms] | converged (largest final error) | CPU [%] | CPU per robot [%] '
+          '| RSS [MB] | RSS per robot [MB] | RSS per process [MB] |')
     print('| ---: | ---: | ---: | --- | ---: | --- | --- | ---: | ---: | ---: | ---: | ---: '
           '| --- |')
     failed = False
@@ -267,7 +271,7 @@ def main(argv=None):
                           f'| {_span(row["rates"], "{:.1f}")} | {1e3 * row["gap"]:.0f} '
                           f'| {sum(row["overruns"])} of {row["ticks"]:.0f} '
                           f'| {_span(row["mean"], "{:.2f}")} / {_span(row["p99"], "{:.2f}")} '
-                          f'| {row["converged"]}/{robots} | {row["cpu"]:.0f} '
+                          f'| {row["converged"]}/{robots} ({row["error"]:.1e}) | {row["cpu"]:.0f} '
                           f'| {row["cpu"] / robots:.1f} | {rss:.0f} | {rss / robots:.0f} '
                           f'| {_span([r for r in row["rss"] if r > 0], "{:.0f}")} |',
                           flush=True)

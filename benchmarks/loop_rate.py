@@ -142,7 +142,7 @@ def main(argv=None):
             name = pathlib.Path(path).stem
             try:
                 rate, compute, cpu = measure(path, args.steps, args.skip, work_dir, tick,
-                                        args.fleet)
+                                             args.fleet)
             except (RuntimeError, ValueError, FileNotFoundError) as error:
                 print(f'| {name:26s} | failed: {error}')
                 failed = True
