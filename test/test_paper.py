@@ -1,9 +1,14 @@
 """The paper reproduction: runs over ROS, the figures, and the table that equals the core."""
 
+import pathlib
 import subprocess
 
+from gradnmpc_ros.experiment import Config
+from gradnmpc_ros.paper import expected, verdict
 import pytest
 import ros_harness
+
+CONFIGS = pathlib.Path(__file__).resolve().parents[1] / 'config'
 
 
 @pytest.mark.slow
@@ -13,6 +18,9 @@ def test_paper_runs_grimm_over_ros_and_tabulates_what_the_core_predicts(ros_env,
                            '--runs', str(tmp_path / 'runs')], capture_output=True, text=True,
                           timeout=300)
     assert done.returncode == 0, done.stdout + done.stderr
+    assert 'grimm: converged in' in done.stdout
+    assert 'grimm_disturbed: not converged to 0.001, as expected: state noise 0.01 keeps the ' \
+        'error at the noise level' in done.stdout
     table = (tmp_path / 'docs' / 'convergence.md').read_text()
     rows = {line.split('|')[3].strip(): [cell.strip() for cell in line.split('|')]
             for line in table.splitlines() if line.startswith('| grimm')}
@@ -39,3 +47,16 @@ def test_paper_without_logs_to_replot_is_a_clear_error(ros_env, tmp_path):
                           timeout=60)
     assert done.returncode == 2
     assert done.stderr.startswith('paper: error:') and 'Traceback' not in done.stderr
+
+
+@pytest.mark.parametrize('stem, code, ok, words', [
+    ('grimm', 0, True, 'converged'),
+    ('grimm', 1, False, 'FAILED (experiment exit 1'),
+    ('grimm_disturbed', 1, True, 'not converged to 0.001, as expected: state noise 0.01'),
+    ('grimm_disturbed', 0, True, 'converged'),
+    ('grimm_disturbed', 2, False, 'FAILED (experiment exit 2'),
+])
+def test_only_the_noisy_example_may_miss_the_tolerance(stem, code, ok, words):
+    config = Config(CONFIGS / f'{stem}.yaml')
+    assert expected(config, code) == ok
+    assert verdict(config, code, 1e-3).startswith(words)

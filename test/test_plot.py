@@ -381,3 +381,22 @@ def test_cli_plots_the_complete_chunks_of_a_truncated_log_when_allowed(tmp_path)
 def test_cli_help_exits_zero():
     done = _cli('--help')
     assert done.returncode == 0 and '--format' in done.stdout
+
+
+def test_every_figure_of_a_run_spans_the_same_time_line_from_its_start(tmp_path):
+    # The controller's metrics begin later than the states (it was not ticking yet): the
+    # figures still share one origin, the run's start, and one end.
+    data = run_data()
+    path = tmp_path / 'late.mcap'
+    with LogWriter(path) as writer:
+        writer.add_channel('/state', 'sensor_msgs/msg/JointState')
+        writer.add_channel('/controller/predicted_error', 'std_msgs/msg/Float64')
+        for k in range(50):
+            writer.write('/state', START + k * TICK, _state(data['states'][k]))
+            if k >= 20:
+                writer.write('/controller/predicted_error', START + k * TICK + 1,
+                             _float(data['predicted_error'][k]))
+    runs = plot.load_runs(path)
+    limits = {name: fig.axes[0].get_xlim() for name, fig in plot.make_figures(runs).items()
+              if name != 'path'}
+    assert set(limits.values()) == {limits['states']} and limits['errors'][0] == 0.0

@@ -312,6 +312,13 @@ def panels(runs: Sequence[Run]) -> List[List[Run]]:
     return groups
 
 
+def _time_axis(ax: Any, group: Sequence[Run]) -> None:
+    """Make a panel's time axis the run's whole time line: from its start (0) to its end."""
+    end = max([_duration(run) for run in group] + [0.0])
+    ax.set_xlim(0.0, end * 1.02 if end > 0 else 1.0)
+    ax.set_xlabel('time since the run started [s]')
+
+
 def _grid(rows: int, columns: int, height: float = 2.0,
           sharex: bool = True) -> Tuple[Figure, np.ndarray]:
     width = 7.0 if columns == 1 else 5.2 * columns
@@ -399,7 +406,7 @@ def error_figure(runs: Sequence[Run]) -> Figure:
                         'drawn on it', transform=ax.transAxes, ha='right', va='top',
                         fontsize='x-small', color='0.35')
         ax.set_ylabel('error norm')
-        ax.set_xlabel('time since the run started [s]')
+        _time_axis(ax, group)
         ax.grid(True, which='major', alpha=0.3)
         if len(groups) > 1:
             ax.set_title(', '.join(run.name for run in group), fontsize='medium')
@@ -426,7 +433,9 @@ def _component_figure(runs: Sequence[Run], title: str, count: int,
             if column == 0:
                 ax.set_ylabel(ylabel(row))
             ax.grid(True, alpha=0.3)
-        axes[-1, column].set_xlabel('time since the run started [s]')
+            _time_axis(ax, group)
+            if row < count - 1:
+                ax.set_xlabel('')
     _column_titles(axes, groups)
     fig.suptitle(title)
     _legend(fig, _run_handles(runs, colors) if len(runs) > 1 else [])
