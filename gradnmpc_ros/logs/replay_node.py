@@ -420,8 +420,8 @@ def build_parser() -> argparse.ArgumentParser:
         'timing (or feed its states to a what-if controller). ROS arguments (--ros-args -r '
         '__ns:=/robot1 ...) apply to the replaying node.',
         ['ros2 run gradnmpc_ros replay runs/unicycle.mcap --rate 2 --clock',
-         'ros2 run gradnmpc_ros replay runs/unicycle.mcap --topics state '
-         '--remap state:=/robot1/state',
+         'ros2 run gradnmpc_ros replay runs/unicycle.mcap --topics /state '
+         '--remap /state:=/robot1/state',
          'ros2 run gradnmpc_ros replay runs/unicycle.mcap --what-if --set horizon:=20 '
          '-o runs/whatif.mcap',
          'ros2 run gradnmpc_ros plot runs/whatif.mcap -o figs/whatif   # original and what-if'])
