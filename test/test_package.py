@@ -17,6 +17,7 @@ SOURCE_DIRS = ('gradnmpc_ros', 'sim_nodes')
 CONTRACT = {
     'sim': 'sim_nodes.simulator_node:main',
     'controller': 'gradnmpc_ros.controller_node:main',
+    'fleet': 'sim_nodes.fleet:main',
     'experiment': 'gradnmpc_ros.experiment:main',
     'record': 'gradnmpc_ros.logs.recorder_node:main',
     'replay': 'gradnmpc_ros.logs.replay_node:main',
@@ -25,7 +26,7 @@ CONTRACT = {
     'sweep': 'gradnmpc_ros.sweep.cli:main',
 }
 # argparse tools: `--help` must work without a ROS graph
-TOOLS = ('experiment', 'plot', 'paper', 'sweep')
+TOOLS = ('fleet', 'experiment', 'plot', 'paper', 'sweep')
 
 # Top-level modules whose rosdep key differs from the module name (ROS packages: same name).
 ROSDEP_KEYS = {

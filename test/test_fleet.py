@@ -1,0 +1,65 @@
+"""The `fleet` executable: N robots side by side over DDS, each in its namespace, no crosstalk."""
+
+import math
+
+from diagnostic_msgs.msg import DiagnosticArray
+from ros_harness import NodeProcess, REPO
+from sensor_msgs.msg import JointState
+from sim_nodes.fleet import robot_namespaces
+import yaml
+
+# Robot i starts at X0[i] and is sent to GOALS[i]: if a controller read another robot's state
+# or a simulator another robot's command, that robot would not end at its own goal.
+X0 = {1: [0.0, 5.0, 0.0], 2: [2.0, -1.0, 0.5], 3: [-1.5, 0.5, -0.3]}
+GOALS = {1: [0.0, 0.0, 0.0], 2: [1.0, 1.0, 0.0], 3: [-2.0, 0.0, 0.2]}
+
+
+def _fleet_params(tmp_path):
+    """Write the shipped unicycle config plus a /robot<i> section per robot; return its path."""
+    data = yaml.safe_load((REPO / 'config' / 'unicycle.yaml').read_text())
+    data.pop('experiment', None)
+    data['/**/controller']['ros__parameters']['error_tolerance'] = 1e-9
+    for i in X0:
+        data[f'/robot{i}/sim'] = {'ros__parameters': {'x0': X0[i]}}
+        data[f'/robot{i}/controller'] = {'ros__parameters': {'goal': GOALS[i]}}
+    path = tmp_path / 'fleet.yaml'
+    path.write_text(yaml.safe_dump(data))
+    return path
+
+
+def test_robots_are_dealt_round_robin_over_the_processes():
+    assert robot_namespaces(5) == ['/robot1', '/robot2', '/robot3', '/robot4', '/robot5']
+    assert robot_namespaces(5, 'r', 2, 0) == ['/r1', '/r3', '/r5']
+    assert robot_namespaces(5, 'r', 2, 1) == ['/r2', '/r4']
+
+
+def test_three_robots_in_two_processes_each_reach_their_own_goal(probe, tmp_path):
+    states = {i: probe.collect(f'/robot{i}/state', JointState) for i in X0}
+    statuses = {}
+
+    def on_diagnostics(msg):
+        for status in msg.status:
+            statuses[status.name] = {kv.key: kv.value for kv in status.values}
+    probe.node.create_subscription(DiagnosticArray, '/diagnostics', on_diagnostics, 100)
+
+    def error(i):
+        if not states[i]:
+            return math.inf
+        return math.dist(states[i][-1].position, GOALS[i])
+
+    params = _fleet_params(tmp_path)
+    with NodeProcess('fleet', args=['--robots', '3', '--processes', '2'],
+                     ros_args=['--params-file', params]) as fleet:
+        probe.wait_for(lambda: all(error(i) < 1e-3 for i in X0), 60,
+                       'every robot at its own goal', alive=[fleet])
+        for i in X0:
+            values = probe.get_parameters(f'/robot{i}/controller', ['goal', 'horizon'])
+            assert values == {'goal': GOALS[i], 'horizon': 10}
+            assert probe.get_parameters(f'/robot{i}/sim', ['x0']) == {'x0': X0[i]}
+        names = [f'/robot{i}/controller: NMPC' for i in X0]
+        probe.wait_for(lambda: all(name in statuses for name in names), 20,
+                       "every controller's /diagnostics status", alive=[fleet])
+        code = fleet.stop()
+        output = fleet.output()
+    assert code == 0, output
+    assert 'Traceback' not in output, output
