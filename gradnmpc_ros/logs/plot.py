@@ -158,11 +158,15 @@ def load_runs(path, allow_truncated: bool = False) -> List[Run]:
     log = LogReader(path, allow_truncated=allow_truncated)
     parameters = log.parameters()
     collected: Dict[bool, Dict[str, List[Tuple[int, Any]]]] = {False: {}, True: {}}
-    for message in log.messages():
+    # Messages are placed by their publish time (the writer's send time): a recorder that
+    # joined late receives the nodes' history in a burst, so receive times bunch up and mix
+    # the topics' order, while send times keep the run's own order.
+    for raw in log.raw_messages():
         for whatif in (False, True):
-            role = _role(message.topic, whatif)
+            role = _role(raw.topic, whatif)
             if role is not None:
-                collected[whatif].setdefault(role, []).append((message.log_time_ns, message.msg))
+                collected[whatif].setdefault(role, []).append(
+                    (raw.publish_time_ns or raw.log_time_ns, log.decode(raw)))
     starts = [t for parts in collected.values() for items in parts.values() for t, _ in items]
     if not starts:
         raise PlotError(f'{path}: nothing to plot (no state, cmd or controller metric topic '
