@@ -13,9 +13,10 @@ import time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped, Twist, TwistStamped
 from gradnmpc_ros import CommandHistory, get_model, GradientNMPC
+from gradnmpc_ros.core import kernels
 from gradnmpc_ros.core.models import describe_error
 from gradnmpc_ros.core.watchdog import ClockMonitor, DivergenceMonitor, StateWatchdog, Throttle
-from gradnmpc_ros.ros import cli, conversions, OUTPUT_DEPTH
+from gradnmpc_ros.ros import cli, conversions, OUTPUT_QOS
 from gradnmpc_ros.ros.params import CONTROLLER_PARAMS, SENSIBLE_MAGNITUDE
 from gradnmpc_ros.ros.spin import run_node
 from nav_msgs.msg import Odometry, Path
@@ -90,6 +91,7 @@ class _TickStats:
         self.window_sigma = math.inf
         self.window_overruns = 0
         self.window_failed = 0
+        self.window_reseeds = 0
 
     def fail(self, reason):
         """Count a tick whose step raised."""
@@ -114,6 +116,7 @@ class _TickStats:
         self.open_loop += int(bool(diag.open_loop))
         if diag.reseeded:
             self.reseeds += 1
+            self.window_reseeds += 1
             self.last_reseed = diag.reseeded
         self.window_times.append(float(tick_time))
         if math.isfinite(diag.sigma_min):
@@ -159,6 +162,8 @@ class ControllerNode(Node):
             raise ValueError(f"interface 'diff_drive' needs the unicycle model "
                              f'(got {self._model.name!r})')
         self._ctrl = self._build(values)
+        # Compile (or load) the numba kernels now, before any tick: never in the control loop.
+        self.get_logger().info(kernels.warm_up(self._model))
         self._u_d = np.asarray(self._model.equilibrium_input, dtype=float)
         self._watchdog = StateWatchdog(self._checked_state, values['state_timeout'])
         self._tick_on_state = bool(values['tick_on_state'])
@@ -185,18 +190,18 @@ class ControllerNode(Node):
         self._measured_at = None          # when the plant measured the latest state [s]
 
         if self._interface == 'vector':
-            self._cmd_pub = self.create_publisher(Float64MultiArray, 'cmd', OUTPUT_DEPTH)
+            self._cmd_pub = self.create_publisher(Float64MultiArray, 'cmd', OUTPUT_QOS)
             self.create_subscription(JointState, 'state', self._on_state, 10)
         else:
             cmd_type = TwistStamped if values['stamped_cmd_vel'] else Twist
-            self._cmd_pub = self.create_publisher(cmd_type, 'cmd_vel', OUTPUT_DEPTH)
+            self._cmd_pub = self.create_publisher(cmd_type, 'cmd_vel', OUTPUT_QOS)
             self.create_subscription(Odometry, 'odom', self._on_odom, 10)
-        self._metric_pubs = {name: self.create_publisher(Float64, '~/' + name, OUTPUT_DEPTH)
+        self._metric_pubs = {name: self.create_publisher(Float64, '~/' + name, OUTPUT_QOS)
                              for name in METRICS}
-        self._open_loop_pub = self.create_publisher(Bool, '~/open_loop', OUTPUT_DEPTH)
+        self._open_loop_pub = self.create_publisher(Bool, '~/open_loop', OUTPUT_QOS)
         self._states_pub = self.create_publisher(Float64MultiArray, '~/predicted_states',
-                                                 OUTPUT_DEPTH)
-        self._path_pub = (self.create_publisher(Path, '~/predicted_path', OUTPUT_DEPTH)
+                                                 OUTPUT_QOS)
+        self._path_pub = (self.create_publisher(Path, '~/predicted_path', OUTPUT_QOS)
                           if self._is_unicycle else None)
         self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self.create_subscription(Float64MultiArray, 'goal', self._on_goal, 10)
@@ -528,7 +533,7 @@ class ControllerNode(Node):
             self.get_logger().info(f'acting again after: {self._hold_reason[1]}')
             self._hold_reason = None
         self._publish_outputs()
-        if self._ctrl.last.reseeded:
+        if self._ctrl.last.reseeded and self._throttle.ready('reseeded', time.monotonic()):
             self.get_logger().info(
                 f're-seeded the plan ({self._ctrl.last.reseeded}): state error '
                 f'{self._ctrl.last.state_error:.3g}, a fresh random sequence (reseed: auto)')
@@ -639,6 +644,9 @@ class ControllerNode(Node):
         if not warnings:
             warnings.append('controlling' if last is None else
                             f'controlling: predicted error {last.predicted_error:.3g}')
+        if stats.window_reseeds:          # a note, not a fault (the remark after Theorem 1)
+            warnings.append(f're-seeded the plan {stats.window_reseeds} time(s): '
+                            f'{stats.last_reseed}')
         times = stats.window_times
         recent = list(stats.recent_times)
         age = self._watchdog.age(self._now())
