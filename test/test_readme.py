@@ -115,3 +115,12 @@ def test_readme_says_what_the_demo_needs_and_how_long_it_took():
     for need in ('python3.11', 'GRADNMPC_PYTHON', 'package index', '`flock`', 'of disk for'):
         assert need in intro, need
     assert re.search(r'took \d+-\d+ s', intro), 'a measured range of the first demo'
+
+
+def test_the_demo_is_one_command_for_the_main_job():
+    # Set up (bootstrap), run the closed loop recorded (experiment), plot the log.
+    demo = (REPO / 'scripts' / 'demo').read_text()
+    steps = [demo.index(step) for step in ('scripts/bootstrap"', '/experiment" unicycle.yaml',
+                                           '/plot" "$mcap"')]
+    assert steps == sorted(steps)
+    assert 'experiment unicycle.yaml' in README.split('## Contents')[0]
