@@ -91,6 +91,7 @@ class _TickStats:
         self.window_sigma = math.inf
         self.window_overruns = 0
         self.window_failed = 0
+        self.window_reseeds = 0
 
     def fail(self, reason):
         """Count a tick whose step raised."""
@@ -115,6 +116,7 @@ class _TickStats:
         self.open_loop += int(bool(diag.open_loop))
         if diag.reseeded:
             self.reseeds += 1
+            self.window_reseeds += 1
             self.last_reseed = diag.reseeded
         self.window_times.append(float(tick_time))
         if math.isfinite(diag.sigma_min):
@@ -531,7 +533,7 @@ class ControllerNode(Node):
             self.get_logger().info(f'acting again after: {self._hold_reason[1]}')
             self._hold_reason = None
         self._publish_outputs()
-        if self._ctrl.last.reseeded:
+        if self._ctrl.last.reseeded and self._throttle.ready('reseeded', time.monotonic()):
             self.get_logger().info(
                 f're-seeded the plan ({self._ctrl.last.reseeded}): state error '
                 f'{self._ctrl.last.state_error:.3g}, a fresh random sequence (reseed: auto)')
@@ -642,6 +644,9 @@ class ControllerNode(Node):
         if not warnings:
             warnings.append('controlling' if last is None else
                             f'controlling: predicted error {last.predicted_error:.3g}')
+        if stats.window_reseeds:          # a note, not a fault (the remark after Theorem 1)
+            warnings.append(f're-seeded the plan {stats.window_reseeds} time(s): '
+                            f'{stats.last_reseed}')
         times = stats.window_times
         recent = list(stats.recent_times)
         age = self._watchdog.age(self._now())
