@@ -16,7 +16,7 @@ from gradnmpc_ros import CommandHistory, get_model, GradientNMPC
 from gradnmpc_ros.core import kernels
 from gradnmpc_ros.core.models import describe_error
 from gradnmpc_ros.core.watchdog import ClockMonitor, DivergenceMonitor, StateWatchdog, Throttle
-from gradnmpc_ros.ros import cli, conversions, OUTPUT_QOS
+from gradnmpc_ros.ros import cli, conversions, OUTPUT_DEPTH, OUTPUT_QOS
 from gradnmpc_ros.ros.params import CONTROLLER_PARAMS, SENSIBLE_MAGNITUDE
 from gradnmpc_ros.ros.spin import run_node
 from nav_msgs.msg import Odometry, Path
@@ -189,13 +189,16 @@ class ControllerNode(Node):
         self._actuation_delay = float(values['actuation_delay'])
         self._measured_at = None          # when the plant measured the latest state [s]
 
+        # tick_on_state answers every state, so a burst (a replayed lockstep log, slow first
+        # ticks) must queue, not drop; on a timer only the latest state matters.
+        state_depth = OUTPUT_DEPTH if values['tick_on_state'] else 10
         if self._interface == 'vector':
             self._cmd_pub = self.create_publisher(Float64MultiArray, 'cmd', OUTPUT_QOS)
-            self.create_subscription(JointState, 'state', self._on_state, 10)
+            self.create_subscription(JointState, 'state', self._on_state, state_depth)
         else:
             cmd_type = TwistStamped if values['stamped_cmd_vel'] else Twist
             self._cmd_pub = self.create_publisher(cmd_type, 'cmd_vel', OUTPUT_QOS)
-            self.create_subscription(Odometry, 'odom', self._on_odom, 10)
+            self.create_subscription(Odometry, 'odom', self._on_odom, state_depth)
         self._metric_pubs = {name: self.create_publisher(Float64, '~/' + name, OUTPUT_QOS)
                              for name in METRICS}
         self._open_loop_pub = self.create_publisher(Bool, '~/open_loop', OUTPUT_QOS)

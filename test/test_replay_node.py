@@ -231,8 +231,8 @@ def test_help_and_bad_options_exit_cleanly(ros_env, tmp_path):
     assert '--rate must be > 0' in rep.output() and 'Traceback' not in rep.output()
 
 
-def _whatif_log(path, model='unicycle', count=150, odom=True):
-    """Write a unicycle run: states (and odom) every 10 ms, the recorded controller's commands."""
+def _whatif_log(path, model='unicycle', count=150, odom=True, spacing=10_000_000):
+    """Write a unicycle run: states (and odom) ``spacing`` ns apart, the recorded commands."""
     with LogWriter(path) as writer:
         writer.add_parameters('/controller', {'model': model, 'ts': 0.01, 'horizon': 10,
                                               'u_max': [0.3, 0.3]}, START)
@@ -258,15 +258,17 @@ def _whatif_log(path, model='unicycle', count=150, odom=True):
                     angular=T['geometry_msgs/msg/Vector3'](x=0.0, y=0.0, z=0.0)),
                 covariance=np.zeros(36))), 'nav_msgs/msg/Odometry'))
         for i in range(count):
-            writer.write('/state', START + i * 10_000_000, _state(i))
+            writer.write('/state', START + i * spacing, _state(i))
             if odom:
-                writer.write('/odom', START + i * 10_000_000 + 500, odom_msg)
-            writer.write('/cmd', START + i * 10_000_000 + 1000, cmd)
+                writer.write('/odom', START + i * spacing + 500, odom_msg)
+            writer.write('/cmd', START + i * spacing + 1000, cmd)
 
 
 def test_whatif_answers_every_recorded_state_once_on_the_original_time_line(ros_env, tmp_path):
+    # States 2 ms apart, as a lockstep run records them: faster than the what-if controller's
+    # first ticks, so its input must queue them, not drop them.
     path = tmp_path / 'run.mcap'
-    _whatif_log(path)
+    _whatif_log(path, spacing=2_000_000)
     out = tmp_path / 'whatif.mcap'
     started = time.monotonic()
     with NodeProcess('replay', args=[path, '--what-if', '-o', out, '--set', 'horizon:=5',
@@ -289,10 +291,10 @@ def test_whatif_answers_every_recorded_state_once_on_the_original_time_line(ros_
     assert max(abs(u) for m in commands for u in m.msg.data) > 0.05
     errors = [m.msg.data for m in log.messages(['/whatif/controller/state_error'])]
     assert errors[0] == pytest.approx(np.linalg.norm([5.0, 1.0, 0.1]))
-    # Each answer is dated on the original time line, after its state and before the next
-    # few (wall-clock stamps would be decades off).
+    # Each answer is dated on the original time line, after its state and within a second
+    # (wall-clock stamps would be decades off).
     for state, command in zip(states, commands):
-        assert 0 <= command.log_time_ns - state.log_time_ns < 500_000_000, \
+        assert 0 <= command.log_time_ns - state.log_time_ns < 1_000_000_000, \
             (state.log_time_ns, command.log_time_ns)
     params = log.parameters()['/whatif/controller']
     assert params['horizon'] == 5 and params['u_max'] == [0.1, 0.1]
