@@ -26,6 +26,7 @@ import signal
 import subprocess
 import sys
 import tempfile
+import time
 
 from gradnmpc_ros.ros import cli
 
@@ -133,7 +134,12 @@ def _param_rules_to_file(argv, directory):
 
 
 def _run_processes(args, argv):
-    """Start one child per slot, forward SIGINT/SIGTERM, return the worst exit code."""
+    """
+    Start one child per slot, forward SIGINT/SIGTERM, return the worst exit code (or 0).
+
+    A child that fails (a bad configuration: exit 2) stops the others: half a fleet is not
+    what was asked for.
+    """
     own = [a for a in argv if not a.startswith('--slot')]
     children = [subprocess.Popen([sys.executable, '-m', 'sim_nodes.fleet', f'--slot={slot}',
                                   *own]) for slot in range(args.processes)]
@@ -144,8 +150,13 @@ def _run_processes(args, argv):
                 child.send_signal(signum)
     signal.signal(signal.SIGINT, forward)
     signal.signal(signal.SIGTERM, forward)
+    while any(child.poll() is None for child in children):
+        if any(child.poll() not in (None, 0) for child in children):
+            forward(signal.SIGINT, None)
+            break
+        time.sleep(0.1)
     codes = [child.wait() for child in children]
-    return max(codes, key=abs)
+    return max((code for code in codes if code > 0), default=0)  # < 0: stopped by a signal
 
 
 def main(argv=None):

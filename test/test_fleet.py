@@ -79,3 +79,18 @@ def test_three_robots_in_two_processes_each_reach_their_own_goal(probe, tmp_path
         output = fleet.output()
     assert code == 0, output
     assert 'Traceback' not in output, output
+
+
+def test_a_robot_that_fails_to_start_stops_the_whole_fleet_with_exit_2(ros_env, tmp_path):
+    # robot 2 (the second process) has a horizon out of range; robot 1 alone would run on
+    data = yaml.safe_load((REPO / 'config' / 'unicycle.yaml').read_text())
+    data.pop('experiment', None)
+    data['/robot2/controller'] = {'ros__parameters': {'horizon': -5}}
+    params = tmp_path / 'bad_robot2.yaml'
+    params.write_text(yaml.safe_dump(data))
+    with NodeProcess('fleet', args=['--robots', '2', '--processes', '2'],
+                     ros_args=['--params-file', params]) as fleet:
+        code = fleet.wait(40)
+        output = fleet.output()
+    assert code == 2, output
+    assert 'horizon' in output and 'Traceback' not in output, output
