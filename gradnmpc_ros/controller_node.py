@@ -16,7 +16,7 @@ from gradnmpc_ros import CommandHistory, get_model, GradientNMPC
 from gradnmpc_ros.core import kernels
 from gradnmpc_ros.core.models import describe_error
 from gradnmpc_ros.core.watchdog import ClockMonitor, DivergenceMonitor, StateWatchdog, Throttle
-from gradnmpc_ros.ros import cli, conversions, OUTPUT_DEPTH, OUTPUT_QOS
+from gradnmpc_ros.ros import cli, conversions, OUTPUT_DEPTH, OUTPUT_QOS, PREDICTED_QOS
 from gradnmpc_ros.ros.params import CONTROLLER_PARAMS, SENSIBLE_MAGNITUDE
 from gradnmpc_ros.ros.spin import run_node
 from nav_msgs.msg import Odometry, Path
@@ -203,8 +203,8 @@ class ControllerNode(Node):
                              for name in METRICS}
         self._open_loop_pub = self.create_publisher(Bool, '~/open_loop', OUTPUT_QOS)
         self._states_pub = self.create_publisher(Float64MultiArray, '~/predicted_states',
-                                                 OUTPUT_QOS)
-        self._path_pub = (self.create_publisher(Path, '~/predicted_path', OUTPUT_QOS)
+                                                 PREDICTED_QOS)
+        self._path_pub = (self.create_publisher(Path, '~/predicted_path', PREDICTED_QOS)
                           if self._is_unicycle else None)
         self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self.create_subscription(Float64MultiArray, 'goal', self._on_goal, 10)
@@ -569,18 +569,18 @@ class ControllerNode(Node):
 
     def _publish_outputs(self):
         """
-        Per-tick metrics and the predicted trajectory, each only if someone subscribes.
+        Per-tick metrics, and the predicted trajectory only if someone subscribes to it.
 
-        An output nobody reads is not built (a fleet's controllers mostly have no readers of
-        them); the predicted path goes out pre-serialized (:func:`conversions.serialized_path`)
-        so that it costs little at any horizon.
+        The metrics always go out: their transient-local history gives a recorder that starts
+        late the run from its first tick. The predicted trajectories (M+1 states a tick) are
+        built only for a reader, with a short volatile history (``PREDICTED_QOS``: 2000 kept
+        paths of M = 2000 would be 320 MB), and the path goes out pre-serialized
+        (:func:`conversions.serialized_path`) so that it costs little at any horizon.
         """
         diag = self._ctrl.last
         for name, pub in self._metric_pubs.items():
-            if pub.get_subscription_count():
-                pub.publish(Float64(data=float(getattr(diag, name))))
-        if self._open_loop_pub.get_subscription_count():
-            self._open_loop_pub.publish(Bool(data=bool(diag.open_loop)))
+            pub.publish(Float64(data=float(getattr(diag, name))))
+        self._open_loop_pub.publish(Bool(data=bool(diag.open_loop)))
         if not self._publish_predicted:
             return
         states = None

@@ -296,13 +296,13 @@ class Simulator(Node):
                                    'non-finite state: holding the last finite state')
 
     def _publish(self):
-        """Publish /clock (if simulated), the state and, for the unicycle, odom (each if read)."""
+        """Publish /clock (if simulated), the state and, for the unicycle, odom."""
         stamp = self._now_ns()
         x = self._plant.state
-        if self._clock_pub is not None and self._clock_pub.get_subscription_count():
+        if self._clock_pub is not None:
             self._clock_pub.publish(conversions.clock_message(stamp))
         self._state_pub.publish(conversions.to_joint_state(x, self._model.state_labels, stamp))
-        if self._odom_pub is not None and self._odom_pub.get_subscription_count():
+        if self._odom_pub is not None:
             self._odom_pub.publish(conversions.to_odometry(
                 x, stamp, self._u_applied, self._values['odom_frame'],
                 self._values['base_frame']))

@@ -72,9 +72,11 @@ KNOWN_TYPES = {
 #: Topics the run's nodes publish transient local (their per-tick outputs, see
 #: ``gradnmpc_ros.ros.OUTPUT_QOS``): subscribed transient local at start, so that a recorder
 #: started before or after the nodes is sent their history from the first sample on. The
-#: other known topics (inputs a user publishes) are subscribed volatile.
+#: other known topics (inputs a user publishes, and the predicted trajectories, which are
+#: volatile: ``gradnmpc_ros.ros.PREDICTED_QOS``) are subscribed volatile.
 NODE_OUTPUTS = frozenset(('state', 'cmd', 'odom', '/clock') + tuple(
-    t for t in KNOWN_TYPES if t.startswith('controller/')))
+    t for t in KNOWN_TYPES if t.startswith('controller/')
+    and t not in ('controller/predicted_path', 'controller/predicted_states')))
 DEFAULT_PARAMETER_NODES = ('sim', 'controller')
 DISCOVERY_PERIOD = 0.25
 QUEUE_DEPTH = 1000

@@ -16,3 +16,10 @@ OUTPUT_DEPTH = 2000
 OUTPUT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=OUTPUT_DEPTH,
                         reliability=ReliabilityPolicy.RELIABLE,
                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+#: QoS of the predicted trajectories (``~/predicted_states``, ``~/predicted_path``): M+1 states a
+#: tick, so a long transient-local history would hold hundreds of MB at M = 2000; reliable,
+#: volatile, the last second at 100 Hz. The controller builds them only while someone reads.
+PREDICTED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
+                           reliability=ReliabilityPolicy.RELIABLE,
+                           durability=DurabilityPolicy.VOLATILE)
