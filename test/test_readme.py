@@ -37,3 +37,8 @@ def test_readme_opens_with_the_two_commands_and_ci_runs_the_test_one():
 def test_readme_figures_exist():
     for target in re.findall(r'\]\((docs/[^)]+)\)', README):
         assert (REPO / target).exists(), target
+
+
+def test_readme_choosing_table_is_the_one_sweep_docs_wrote():
+    from gradnmpc_ros.sweep.figures import choosing_table
+    assert section('choosing') == choosing_table(REPO / 'docs' / 'sweeps')

@@ -121,7 +121,7 @@ def main(args=None):
 
 def publish(output, only=None, jobs=None):
     """Run (resuming) every shipped sweep into ``output``/<name>/results.csv and report it."""
-    from .figures import horizon_table, report, summary_table
+    from .figures import choosing_table, horizon_table, report, summary_table
     from .results import read_rows
     from .runner import run_sweep
     files = sorted(sweep_dir().glob('*.yaml'))
@@ -146,7 +146,13 @@ def publish(output, only=None, jobs=None):
         description = load_sweep(path).settings['description'] or path.stem
         index += [f'## [{path.stem}]({path.stem}/summary.md): {description}', '',
                   horizon_table(rows) or summary_table(rows), '']
-    pathlib.Path(output, 'index.md').write_text('\n'.join(index))
+    choosing = choosing_table(output)
+    if choosing:
+        index[4:4] = [
+            "Time to |x| < 1e-3 from the paper's starts against the horizon M, per bound; beside "
+            'it Algorithm 1 and the IPOPT NMPC on the same cases, with the mean tick time (the '
+            "README's section Choosing M and u_max):", '', choosing, '']
+    pathlib.Path(output, 'index.md').write_text('\n'.join(index) + '\n')
     print(pathlib.Path(output, 'index.md'))
     return status
 

@@ -24,12 +24,12 @@ import numpy as np
 from .results import read_rows
 from .spec import SweepError
 
-__all__ = ['group_rows', 'report']
+__all__ = ['choosing_table', 'group_rows', 'horizon_table', 'report', 'summary_table']
 
 # Columns that tell cases apart without being a condition worth a row of the summary.
 _SAMPLES = ('seed',)
 _ORDER = ('controller', 'horizon', 'u_max', 'h0', 'h_min', 'refinement', 'initial_sequence',
-          'initial_scale', 'process_noise')
+          'initial_scale', 'process_noise', 'tolerance')
 
 
 def group_rows(rows):
@@ -104,7 +104,7 @@ def _seconds(value):
 def summary_table(rows):
     """Return the per-group Markdown table of a sweep's rows."""
     varying, groups = group_rows(rows)
-    lines = ['| cases | converged | median time [s] | worst time [s] | median final |x| '
+    lines = ['| cases | converged | median time [s] | worst time [s] | median final \\|x\\| '
              '| mean tick [ms] |', '| --- | ---: | ---: | ---: | ---: | ---: |']
     for key, members in groups:
         s = _stats(members)
@@ -147,6 +147,57 @@ def horizon_table(rows):
             texts.append(text)
         lines.append(f'| {_label(others, other)} | ' + ' | '.join(texts) + ' |')
     return '\n'.join(lines)
+
+
+def choosing_table(folder, models=('unicycle', 'double_chain', 'satellite'), baseline=30):
+    """
+    Return the README's "choosing M and u_max" table from ``folder`` (docs/sweeps), or ''.
+
+    One row per model and bound of ``<model>_horizon_bound``: the median time to converge at
+    each M; beside it, from ``<model>_ipopt`` at M = ``baseline``, Algorithm 1 and the IPOPT
+    NMPC on the same cases to each tolerance, and their mean tick times.
+    """
+    folder = pathlib.Path(folder)
+    found = []
+    for model in models:
+        sweep, other = (folder / f'{model}_{kind}' / 'results.csv'
+                        for kind in ('horizon_bound', 'ipopt'))
+        if sweep.exists():
+            found.append((model, read_rows(sweep), [
+                r for r in read_rows(other) if r['horizon'] == baseline] if other.exists() else []))
+    tolerances = sorted({r['tolerance'] for _, _, base in found for r in base}, reverse=True)
+    lines = []
+    for model, rows, base in found:
+        horizons = sorted({row['horizon'] for row in rows})
+        if not lines:
+            lines = ['| example | u_max | ' + ' | '.join(f'M = {m}' for m in horizons) + ' | ' +
+                     ''.join(f'to {tol:g}, M = {baseline}: Algorithm 1 / IPOPT | '
+                             for tol in tolerances) +
+                     f'tick at M = {baseline} [ms]: Algorithm 1 / IPOPT |',
+                     '| --- | --- |' + ' ---: |' * (len(horizons) + len(tolerances) + 1)]
+        for bound in sorted({row['u_max'] for row in rows}):
+            cells = [_cell([r for r in rows if r['u_max'] == bound and r['horizon'] == m])
+                     for m in horizons]
+            pair = [[r for r in base if r['u_max'] == bound and r['controller'] == c]
+                    for c in ('gradient', 'ipopt')]
+            for tol in tolerances:
+                cells.append(' / '.join(_cell([r for r in p if r['tolerance'] == tol])
+                                        for p in pair) if all(pair) else '')
+            ticks = [_stats(p)['tick'] if p else None for p in pair]
+            cells.append(' / '.join(f'{t:.2g}' for t in ticks) if None not in ticks else '')
+            shown = 'none' if bound == math.inf else f'{bound:g}'
+            lines.append(f'| {model} | {shown} | ' + ' | '.join(cells) + ' |')
+    return '\n'.join(lines)
+
+
+def _cell(rows):
+    if not rows:
+        return ''
+    s = _stats(rows)
+    if s['converged'] == len(rows):
+        return f"{s['median']:.2f} s"
+    final = '?' if s['final'] is None else f"{s['final']:.2g}"
+    return f"> {s['cap']:g} s (\\|x\\| {final})"
 
 
 def report(paths, output, fmt='png'):

@@ -21,7 +21,7 @@ Every axis is a value (fixed), a list (a grid) or a rule: ``{linspace: [a, b, n]
 ``{uniform: [a, b], count: n}``, ``{log_uniform: [a, b], count: n}``,
 ``{choice: [...], count: n}``. The cases are the Cartesian product of the axes, in file order.
 Axes: controller (gradient, ipopt), horizon, u_max, h0, h_min, refinement, initial_sequence,
-initial_scale, x0, process_noise, seed. The initial states ``x0``: ``paper`` (the paper's
+initial_scale, x0, process_noise, seed, tolerance (default: the top-level one). The initial states ``x0``: ``paper`` (the paper's
 example), one state or a list of states, ``{grid: [axis per component]}``, ``{box: [[lo, hi], ...],
 count: n}`` (uniform) or ``{ball: {center: [...], radius: r}, count: n}`` (uniform in the ball).
 The ``ipopt`` section sets the baseline's weights (see :mod:`gradnmpc_ros.sweep.ipopt`).
@@ -50,7 +50,7 @@ CONTROLLERS = ('gradient', 'ipopt')
 AXES = {
     'controller': 'gradient', 'horizon': 10, 'u_max': None, 'h0': 1.0, 'h_min': 1e-6,
     'refinement': 'newton', 'initial_sequence': None, 'initial_scale': 0.1, 'x0': 'paper',
-    'process_noise': 0.0, 'seed': 0,
+    'process_noise': 0.0, 'seed': 0, 'tolerance': None,
 }
 # Top-level key -> default.
 SETTINGS = {
@@ -139,6 +139,8 @@ def parse_sweep(data, default_name='sweep'):
         key = f'axes.{name}'
         if name == 'x0':
             values = _states(key, spec, model, _rng(rng_seed, name))
+        elif name == 'tolerance' and spec is None:
+            values = [settings['tolerance']]
         elif name == 'initial_sequence' and spec is None:
             example = PAPER_EXAMPLES.get(settings['model'])
             values = [example.initial_sequence if example else 'zeros']
@@ -324,6 +326,11 @@ def _checked(name, key, value, model):
             if not model.in_domain(state):
                 raise ValueError(f"{state.tolist()} is outside the domain of '{model.name}'")
             return state.tolist()
+        if name == 'tolerance':
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or \
+                    not math.isfinite(value) or value <= 0:
+                raise ValueError(f'must be a finite number > 0 (got {value!r})')
+            return float(value)
         if name == 'process_noise':
             plant = Plant(model, model.default_goal, process_noise=_number(value))
             return plant.process_noise
@@ -364,8 +371,7 @@ def _bound(value, model):
 def _expand(sweep):
     """Yield the cases: the product of the axes, in file order, with index and hash."""
     fixed = {key: sweep.settings[key] for key in (
-        'model', 'ts', 'integrator', 'substeps', 'goal', 'backend', 'tolerance', 'settle_time',
-        'max_time')}
+        'model', 'ts', 'integrator', 'substeps', 'goal', 'backend', 'settle_time', 'max_time')}
     names = list(sweep.axes)
     for index, values in enumerate(itertools.product(*(sweep.axes[n] for n in names))):
         case = dict(fixed, **dict(zip(names, values)))
