@@ -12,7 +12,7 @@ import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped, Twist, TwistStamped
-from gradnmpc_ros import get_model, GradientNMPC
+from gradnmpc_ros import CommandHistory, get_model, GradientNMPC
 from gradnmpc_ros.core.models import describe_error
 from gradnmpc_ros.core.watchdog import ClockMonitor, DivergenceMonitor, StateWatchdog, Throttle
 from gradnmpc_ros.ros import cli, conversions, OUTPUT_DEPTH
@@ -28,7 +28,8 @@ from std_msgs.msg import Bool, Float64, Float64MultiArray
 from std_srvs.srv import SetBool, Trigger
 
 # Applied through the core's setters at the next tick (the others are read-only or node-level).
-CORE_PARAMETERS = ('horizon', 'u_max', 'goal', 'h0', 'h_min', 'error_tolerance', 'refinement')
+CORE_PARAMETERS = ('horizon', 'u_max', 'goal', 'h0', 'h_min', 'error_tolerance', 'refinement',
+                   'reseed', 'reseed_threshold')
 METRICS = ('predicted_error', 'predicted_error_before', 'state_error', 'step_size', 'sigma_min',
            'compute_time')
 ODOM_FRAME = 'odom'
@@ -60,6 +61,8 @@ def _core_settings(values):
         'h_min': float(values['h_min']),
         'refinement': values['refinement'],
         'error_tolerance': float(values['error_tolerance']),
+        'reseed': values['reseed'],
+        'reseed_threshold': float(values['reseed_threshold']),
     }
 
 
@@ -74,6 +77,8 @@ class _TickStats:
         self.held = 0
         self.failed = 0
         self.failure = None               # the last failed step's reason, while failing
+        self.reseeds = 0
+        self.last_reseed = None           # the reason of the last re-seed of the plan
         self.last = None
         self.max_input = 0.0
         self.recent_times = collections.deque(maxlen=RECENT_TICKS)
@@ -93,15 +98,24 @@ class _TickStats:
         self.failure = reason
 
     def add(self, diag, tick_time, period, u):
-        """Count one tick: core diagnostics, wall time of the whole tick [s], the command."""
+        """
+        Count one tick: core diagnostics, wall time of the whole tick [s], the command.
+
+        The compute times kept are those of the whole tick (state checks, Algorithm 1, the
+        command and every per-tick output), not only the core's step (``diag.compute_time``,
+        on ``~/compute_time``): that is what must fit in ts.
+        """
         self.ticks += 1
         self.failure = None
         self.last = diag
         self.max_input = max(self.max_input, float(np.max(np.abs(u))) if len(u) else 0.0)
-        self.recent_times.append(float(diag.compute_time))
+        self.recent_times.append(float(tick_time))
         self.halvings += int(diag.halvings)
         self.open_loop += int(bool(diag.open_loop))
-        self.window_times.append(float(diag.compute_time))
+        if diag.reseeded:
+            self.reseeds += 1
+            self.last_reseed = diag.reseeded
+        self.window_times.append(float(tick_time))
         if math.isfinite(diag.sigma_min):
             self.window_sigma = min(self.window_sigma, float(diag.sigma_min))
         if tick_time > period:
@@ -159,12 +173,16 @@ class ControllerNode(Node):
         self._divergence = DivergenceMonitor(values['divergence_time'])
         self._clock_watch = ClockMonitor(values['clock_timeout'])
         self._clock_stopped = 0.0         # wall seconds the node clock has stood still
-        self._due = -math.inf             # sim time: a timer tick waiting for its state
-        self._state_time = -math.inf      # latest state: max(stamp, receipt) [s, node clock]
+        self._next_due = -math.inf        # sim time: the time base of the next state tick
+        self._last_tick = -math.inf       # sim time: node-clock time of the last tick
         self._stats = _TickStats()
         self._is_unicycle = self._model.name == 'unicycle'
         self._last_yaw = None
         self._answered_key = None
+        self._history = CommandHistory(self._u_d)
+        self._delay_compensation = bool(values['delay_compensation'])
+        self._actuation_delay = float(values['actuation_delay'])
+        self._measured_at = None          # when the plant measured the latest state [s]
 
         if self._interface == 'vector':
             self._cmd_pub = self.create_publisher(Float64MultiArray, 'cmd', OUTPUT_DEPTH)
@@ -235,6 +253,10 @@ class ControllerNode(Node):
                 self._clock_watch.timeout = param.value
             elif param.name == 'publish_predicted':
                 self._publish_predicted = bool(param.value)
+            elif param.name == 'delay_compensation':
+                self._delay_compensation = bool(param.value)
+            elif param.name == 'actuation_delay':
+                self._actuation_delay = float(param.value)
 
     def _apply_pending(self):
         """Hand staged parameter changes and a requested reset to the core."""
@@ -248,8 +270,8 @@ class ControllerNode(Node):
         settings = _core_settings({**CONTROLLER_PARAMS.values(self), **self._pending})
         if 'goal' in self._pending:
             self._divergence.clear()      # the state error jumps with the goal, by design
+        self._ctrl.configure(**{name: settings[name] for name in self._pending})
         for name in list(self._pending):
-            setattr(self._ctrl, name, settings[name])
             self.get_logger().info(f'{name} is now {self._pending.pop(name)}')
 
     # -- inputs --------------------------------------------------------------------------------
@@ -278,7 +300,7 @@ class ControllerNode(Node):
         except ValueError as error:
             self._watchdog.reject(str(error))
         else:
-            self._watchdog.offer(x, self._now())
+            self._accept_state(x, msg.header.stamp)
         self._after_state(msg.header.stamp)
 
     def _skip(self, stamp, values):
@@ -326,7 +348,7 @@ class ControllerNode(Node):
             self._watchdog.reject(str(error))
         else:
             x[2] = unwrap_angle(x[2], self._last_yaw)
-            if self._watchdog.offer(x, self._now()) is None:
+            if self._accept_state(x, msg.header.stamp):
                 self._last_yaw = float(x[2])
         self._after_state(msg.header.stamp)
 
@@ -335,11 +357,44 @@ class ControllerNode(Node):
         if self._tick_on_state:
             self._tick()
             return
-        self._state_time = max(conversions.stamp_to_ns(stamp) * 1e-9, self._now())
-        if (self._due is not None and self._state_time >= self._due
-                and self.get_parameter('use_sim_time').value):
-            self._due = None
+        if not self.get_parameter('use_sim_time').value:
+            return
+        now = self._now()
+        state_time = max(conversions.stamp_to_ns(stamp) * 1e-9, now)
+        if state_time >= self._next_due - 0.5 * self._ts:
+            self._next_due = state_time + self._ts
+            self._last_tick = now
             self._tick()
+
+    def _accept_state(self, x, stamp):
+        """
+        Offer a state to the watchdog; keep when the plant measured it (for the delay).
+
+        The header stamp is taken when it is plausible on this node's clock (not ahead of now,
+        not older than a second); otherwise the receipt time stands in for it.
+        """
+        now = self._now()
+        if self._watchdog.offer(x, now) is not None:
+            return False
+        measured = conversions.stamp_to_ns(stamp) * 1e-9
+        self._measured_at = measured if now - 1.0 <= measured <= now + 1e-3 else now
+        return True
+
+    def _pending_inputs(self):
+        """
+        List the commands already sent that the plant applies before this tick's.
+
+        The command goes out after this tick's computation: the recent mean tick time stands
+        in for it, plus ``actuation_delay``.
+        """
+        if self._tick_on_state or not self._delay_compensation or self._measured_at is None:
+            return None
+        recent = self._stats.recent_times
+        # On simulated time the clock waits for the plant: wall compute time does not count.
+        sim_time = self.get_parameter('use_sim_time').value
+        compute = recent[-1] if recent and not sim_time else 0.0
+        return self._history.pending(self._measured_at, self._now(), self._ts,
+                                     compute + self._actuation_delay)
 
     def _request_goal(self, goal, source):
         """Set the ``goal`` parameter (so it is validated once and visible to ros2 param)."""
@@ -398,28 +453,24 @@ class ControllerNode(Node):
 
     def _on_timer(self):
         """
-        Run a timer tick; on simulated time, wait for the state of its time.
+        Run a timer tick; on simulated time, tick on the states instead while they come.
 
-        With ``use_sim_time`` the tick due at time t runs on the first state stamped or
-        received at or after t (at once if that state is already in), so that against the
-        lockstep simulator, which publishes /clock k ts and then state k, each state is
-        answered once with the command computed from it, whichever of the two messages is
-        taken first; the first state is answered at once (the lockstep simulator waits for
-        it). A tick that found no state by the next timer tick runs anyway (the watchdog
-        then holds on a stale state).
+        With ``use_sim_time`` a tick runs when a state arrives whose time (the later of its
+        stamp and its receipt on the node clock) has reached the next tick time, ts after
+        the time of the state ticked last (within half a period; the first state at once).
+        Against the lockstep simulator, which publishes /clock k ts and then state k, each
+        state is thus answered once with the command computed from it, whichever of the two
+        messages is taken first, and as fast as the pair can go: a timer on simulated time
+        only wakes on the wall clock. The timer still ticks when no state has ticked for one
+        and a half periods of simulated time (the watchdog then holds on a stale state).
         """
         if not self.get_parameter('use_sim_time').value:
             self._tick()
             return
         now = self._now()
-        if self._due is not None and self._due > -math.inf:
-            self._due = None
-            self._tick()              # no state since the last tick: let the watchdog judge
-        elif self._state_time >= now:
-            self._due = None
+        if now - self._last_tick >= 1.5 * self._ts:
+            self._last_tick = now
             self._tick()
-            return
-        self._due = now
 
     def _watch_clock(self):
         """Wall-clock timer: a node clock that stopped gives u_d, a log line and ERROR."""
@@ -464,7 +515,7 @@ class ControllerNode(Node):
             self._hold(self._watchdog.held_by, reason)
             return
         try:
-            u = self._ctrl.step(state)
+            u = self._ctrl.step(state, self._pending_inputs())
         except Exception as error:  # the model may be user code: any failure holds u_d
             reason = (f'the controller step failed (model {self._model.name!r}): '
                       f'{describe_error(error)}; the plan is reset')
@@ -477,6 +528,10 @@ class ControllerNode(Node):
             self.get_logger().info(f'acting again after: {self._hold_reason[1]}')
             self._hold_reason = None
         self._publish_outputs()
+        if self._ctrl.last.reseeded:
+            self.get_logger().info(
+                f're-seeded the plan ({self._ctrl.last.reseeded}): state error '
+                f'{self._ctrl.last.state_error:.3g}, a fresh random sequence (reseed: auto)')
         self._stats.add(self._ctrl.last, time.perf_counter() - started, self._ts, u)
         self._divergence.add(now, self._ctrl.last.state_error)
 
@@ -495,6 +550,7 @@ class ControllerNode(Node):
 
     def _publish_command(self, u):
         """Publish u on ``cmd`` (vector) or as a twist on ``cmd_vel`` (diff_drive)."""
+        self._history.record(self._now(), u)
         if self._interface == 'vector':
             self._cmd_pub.publish(conversions.to_float64_array(u))
         elif self._cmd_pub.msg_type is Twist:
@@ -504,17 +560,29 @@ class ControllerNode(Node):
                 u, self.get_clock().now().nanoseconds, BASE_FRAME))
 
     def _publish_outputs(self):
-        """Per-tick metrics and the predicted trajectory."""
+        """
+        Per-tick metrics and the predicted trajectory, each only if someone subscribes.
+
+        An output nobody reads is not built (a fleet's controllers mostly have no readers of
+        them); the predicted path goes out pre-serialized (:func:`conversions.serialized_path`)
+        so that it costs little at any horizon.
+        """
         diag = self._ctrl.last
         for name, pub in self._metric_pubs.items():
-            pub.publish(Float64(data=float(getattr(diag, name))))
-        self._open_loop_pub.publish(Bool(data=bool(diag.open_loop)))
+            if pub.get_subscription_count():
+                pub.publish(Float64(data=float(getattr(diag, name))))
+        if self._open_loop_pub.get_subscription_count():
+            self._open_loop_pub.publish(Bool(data=bool(diag.open_loop)))
         if not self._publish_predicted:
             return
-        states = np.asarray(self._ctrl.predicted_states, dtype=float)
-        self._states_pub.publish(conversions.to_float64_array(states))
-        if self._path_pub is not None:
-            self._path_pub.publish(conversions.trajectory_to_path(
+        states = None
+        if self._states_pub.get_subscription_count():
+            states = np.asarray(self._ctrl.predicted_states, dtype=float)
+            self._states_pub.publish(conversions.to_float64_array(states))
+        if self._path_pub is not None and self._path_pub.get_subscription_count():
+            if states is None:
+                states = np.asarray(self._ctrl.predicted_states, dtype=float)
+            self._path_pub.publish(conversions.serialized_path(
                 states, self.get_clock().now().nanoseconds, self._ts, ODOM_FRAME))
 
     # -- diagnostics ---------------------------------------------------------------------------
@@ -592,6 +660,8 @@ class ControllerNode(Node):
             'halvings': stats.halvings,
             'open-loop ticks': stats.open_loop,
             'held ticks (u_d)': stats.held,
+            're-seeds': stats.reseeds,
+            'last re-seed': stats.last_reseed,
             'failed steps': stats.failed,
             'state age [s]': age,
             'enabled': self._watchdog.enabled,

@@ -23,7 +23,8 @@ __all__ = ['columns', 'BaselineUnavailable', 'CHUNK_TICKS', 'PARAMETERS', 'RESUL
 # a noise-free case is bit for bit one closed_loop() call, a noisy one is fixed by its seed.
 CHUNK_TICKS = 1000
 PARAMETERS = ('case', 'case_id', 'model', 'controller', 'horizon', 'u_max', 'h0', 'h_min',
-              'refinement', 'initial_sequence', 'initial_scale', 'process_noise', 'seed')
+              'refinement', 'initial_sequence', 'initial_scale', 'reseed', 'process_noise',
+              'seed')
 SETTINGS = ('ts', 'integrator', 'tolerance', 'settle_time', 'max_time')
 RESULTS = ('backend', 'converged', 'convergence_tick', 'convergence_time', 'max_abs_u',
            'final_error', 'ticks', 'open_loop_ticks', 'tick_mean_ms', 'tick_p99_ms',
@@ -79,7 +80,8 @@ def _controller(case, model):
     return GradientNMPC(model, case['horizon'], u_max=case['u_max'], goal=case['goal'],
                         h0=case['h0'], h_min=case['h_min'], refinement=case['refinement'],
                         initial_sequence=case['initial_sequence'], seed=case['seed'],
-                        initial_scale=case['initial_scale'], backend=case['backend'])
+                        initial_scale=case['initial_scale'], reseed=case['reseed'],
+                        backend=case['backend'])
 
 
 @functools.lru_cache(maxsize=None)

@@ -29,7 +29,7 @@ __all__ = ['choosing_table', 'group_rows', 'horizon_table', 'report', 'summary_t
 # Columns that tell cases apart without being a condition worth a row of the summary.
 _SAMPLES = ('seed',)
 _ORDER = ('controller', 'horizon', 'u_max', 'h0', 'h_min', 'refinement', 'initial_sequence',
-          'initial_scale', 'process_noise', 'tolerance')
+          'initial_scale', 'reseed', 'process_noise', 'tolerance')
 
 
 def group_rows(rows):
@@ -163,8 +163,8 @@ def choosing_table(folder, models=('unicycle', 'double_chain', 'satellite'), bas
         sweep, other = (folder / f'{model}_{kind}' / 'results.csv'
                         for kind in ('horizon_bound', 'ipopt'))
         if sweep.exists():
-            found.append((model, read_rows(sweep), [
-                r for r in read_rows(other) if r['horizon'] == baseline] if other.exists() else []))
+            base = read_rows(other) if other.exists() else []
+            found.append((model, read_rows(sweep), [r for r in base if r['horizon'] == baseline]))
     tolerances = sorted({r['tolerance'] for _, _, base in found for r in base}, reverse=True)
     lines = []
     for model, rows, base in found:

@@ -21,7 +21,8 @@ Every axis is a value (fixed), a list (a grid) or a rule: ``{linspace: [a, b, n]
 ``{uniform: [a, b], count: n}``, ``{log_uniform: [a, b], count: n}``,
 ``{choice: [...], count: n}``. The cases are the Cartesian product of the axes, in file order.
 Axes: controller (gradient, ipopt), horizon, u_max, h0, h_min, refinement, initial_sequence,
-initial_scale, x0, process_noise, seed, tolerance (default: the top-level one). The initial states ``x0``: ``paper`` (the paper's
+initial_scale, reseed (the core's re-seeding of spent plans: auto or off), x0, process_noise,
+seed, tolerance (default: the top-level one). The initial states ``x0``: ``paper`` (the paper's
 example), one state or a list of states, ``{grid: [axis per component]}``, ``{box: [[lo, hi], ...],
 count: n}`` (uniform) or ``{ball: {center: [...], radius: r}, count: n}`` (uniform in the ball).
 The ``ipopt`` section sets the baseline's weights (see :mod:`gradnmpc_ros.sweep.ipopt`).
@@ -41,7 +42,7 @@ import numpy as np
 
 from ..core import get_model, GradientNMPC, ModelError, PAPER_EXAMPLES, Plant
 from ..core.closed_loop import INTEGRATORS
-from ..core.nmpc import BACKENDS, INITIAL_SEQUENCES, REFINEMENTS
+from ..core.nmpc import BACKENDS, INITIAL_SEQUENCES, REFINEMENTS, RESEEDS
 
 __all__ = ['AXES', 'CONTROLLERS', 'load_sweep', 'parse_sweep', 'Sweep', 'SweepError']
 
@@ -49,7 +50,8 @@ CONTROLLERS = ('gradient', 'ipopt')
 # Axis name -> default value (a case always has every axis).
 AXES = {
     'controller': 'gradient', 'horizon': 10, 'u_max': None, 'h0': 1.0, 'h_min': 1e-6,
-    'refinement': 'newton', 'initial_sequence': None, 'initial_scale': 0.1, 'x0': 'paper',
+    'refinement': 'newton', 'initial_sequence': None, 'initial_scale': 0.1, 'reseed': 'auto',
+    'x0': 'paper',
     'process_noise': 0.0, 'seed': 0, 'tolerance': None,
 }
 # Top-level key -> default.
@@ -334,8 +336,9 @@ def _checked(name, key, value, model):
         if name == 'process_noise':
             plant = Plant(model, model.default_goal, process_noise=_number(value))
             return plant.process_noise
-        if name in ('refinement', 'initial_sequence'):
-            allowed = REFINEMENTS if name == 'refinement' else INITIAL_SEQUENCES
+        if name in ('refinement', 'initial_sequence', 'reseed'):
+            allowed = {'refinement': REFINEMENTS, 'initial_sequence': INITIAL_SEQUENCES,
+                       'reseed': RESEEDS}[name]
             if value not in allowed:
                 raise ValueError(f"must be one of {', '.join(allowed)} (got {value!r})")
             return value
