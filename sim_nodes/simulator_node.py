@@ -54,7 +54,7 @@ from gradnmpc_ros import PAPER_EXAMPLES
 from gradnmpc_ros import Plant
 from gradnmpc_ros.core.models import describe_error
 from gradnmpc_ros.core.watchdog import Throttle
-from gradnmpc_ros.ros import cli, conversions, OUTPUT_DEPTH
+from gradnmpc_ros.ros import cli, conversions, OUTPUT_QOS
 from gradnmpc_ros.ros.params import SIM_PARAMS
 from gradnmpc_ros.ros.spin import run_node
 from nav_msgs.msg import Odometry
@@ -141,10 +141,10 @@ class Simulator(Node):
         self._published_wall = 0.0       # lockstep: wall time of the last state publication
         self._throttle = Throttle(WARN_PERIOD)
 
-        self._state_pub = self.create_publisher(JointState, 'state', OUTPUT_DEPTH)
-        self._odom_pub = (self.create_publisher(Odometry, 'odom', OUTPUT_DEPTH)
+        self._state_pub = self.create_publisher(JointState, 'state', OUTPUT_QOS)
+        self._odom_pub = (self.create_publisher(Odometry, 'odom', OUTPUT_QOS)
                           if self._unicycle else None)
-        self._clock_pub = (self.create_publisher(ClockMsg, '/clock', OUTPUT_DEPTH)
+        self._clock_pub = (self.create_publisher(ClockMsg, '/clock', OUTPUT_QOS)
                            if self._sim_clock else None)
         self._cmd_subs = [
             self.create_subscription(Float64MultiArray, 'cmd', self._on_cmd, 10)]

@@ -24,9 +24,10 @@ CONTRACT = {
     'plot': 'gradnmpc_ros.logs.plot:main',
     'paper': 'gradnmpc_ros.paper:main',
     'sweep': 'gradnmpc_ros.sweep.cli:main',
+    'reindex': 'gradnmpc_ros.logs.reindex:main',
 }
 # argparse tools: `--help` must work without a ROS graph
-TOOLS = ('fleet', 'experiment', 'plot', 'paper', 'sweep')
+TOOLS = ('fleet', 'experiment', 'plot', 'paper', 'sweep', 'reindex')
 
 # Top-level modules whose rosdep key differs from the module name (ROS packages: same name).
 ROSDEP_KEYS = {
