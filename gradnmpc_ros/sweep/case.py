@@ -1,10 +1,12 @@
 """
 One sweep case: the core's offline closed loop to convergence or the time cap, one row.
 
-The rule is the one of ``experiment`` and ``plot``: the state error |x_k - x_d| counts as converged
-once it has stayed below ``tolerance`` (strictly) for ``settle_time`` simulated seconds; the
-convergence tick is the first tick of that stretch and the run stops there. A case not settled by
-``max_time`` is not converged.
+The rule is the one of ``experiment`` and ``plot``: the run stops once the state error
+|x_k - x_d| has stayed below ``tolerance`` (strictly) for ``settle_time`` simulated seconds
+(experiment's stop rule, :attr:`gradnmpc_ros.experiment.Watch.converged`), and the convergence
+tick is :func:`gradnmpc_ros.logs.timeline.convergence_tick` of the errors up to there, the
+function ``experiment`` and ``plot --convergence`` share. A case not settled by ``max_time`` is not
+converged.
 """
 
 import functools
@@ -13,7 +15,8 @@ import time
 
 import numpy as np
 
-from ..core import closed_loop, get_model, GradientNMPC
+from ..core import closed_loop, get_model, GradientNMPC, kernels
+from ..logs.timeline import convergence_tick
 
 __all__ = ['columns', 'BaselineUnavailable', 'CHUNK_TICKS', 'PARAMETERS', 'RESULTS', 'run_case',
            'TIMING']
@@ -86,12 +89,9 @@ def _controller(case, model):
 
 @functools.lru_cache(maxsize=None)
 def _warm_up(model_name, ts, backend):
-    """Compile the model's kernels once per process, outside the timed ticks."""
-    model = get_model(model_name, ts=ts)
-    controller = GradientNMPC(model, 2, backend=backend, initial_sequence='random')
-    state = model.default_goal + 0.1
-    if model.in_domain(state):
-        controller.step(state)
+    """Compile (or load) the model's kernels once per process, outside the timed ticks."""
+    if backend != 'numpy':
+        kernels.warm_up(get_model(model_name, ts=ts))
 
 
 def _simulate(case, model, controller):
@@ -119,14 +119,16 @@ def _simulate(case, model, controller):
                 break
         keep = steps if settled is None else settled - done
         parts.append((part.inputs[:keep], part.open_loop[:keep], part.compute_time[:keep],
-                      part.errors()[keep]))
+                      part.errors()[1:keep + 1]))
         state = part.states[-1]
         done += steps if settled is None else keep
     ticks = done if settled is None else settled
     inputs = np.concatenate([p[0] for p in parts]) if parts else np.zeros((0, model.input_dim))
     times = np.concatenate([p[2] for p in parts]) if parts else np.zeros(0)
-    final = parts[-1][3] if parts else float(np.linalg.norm(state - goal))
-    tick = None if settled is None else below
+    errors = np.concatenate([[np.linalg.norm(np.asarray(case['x0'], dtype=float) - goal)]]
+                            + [p[3] for p in parts])
+    final = errors[-1]
+    tick = None if settled is None else convergence_tick(errors, tolerance)
     return {
         'converged': settled is not None,
         'convergence_tick': tick,

@@ -125,10 +125,18 @@ class IpoptNMPC:
             inputs = inputs + self._scale * np.linalg.norm(x - self.goal) * radii * directions
         return np.clip(inputs.ravel(), self._lower, self._upper)
 
-    def step(self, x):
-        """Solve the problem from the measured state ``x`` and return u_0; diagnostics in last."""
+    def step(self, x, pending=None):
+        """
+        Solve the problem from the measured state ``x`` and return u_0; diagnostics in last.
+
+        ``pending`` (shape (d, m)): inputs already sent that act before this one, applied to
+        ``x`` through the model first, as :meth:`GradientNMPC.step` does.
+        """
         start = time.perf_counter()
         x = self.model.check_state(x)
+        delay = 0 if pending is None else len(pending)
+        for u in ([] if pending is None else pending):
+            x = np.asarray(self.model.f(x, self.model.check_input(u)), dtype=float)
         if self._guess is None:
             self._guess = self._first_guess(x)
         before = float(self._terminal(x, self._guess))
@@ -145,5 +153,5 @@ class IpoptNMPC:
             predicted_error_before=before, predicted_error=float(self._terminal(x, plan)),
             state_error=float(np.linalg.norm(x - self.goal)), step_size=float('nan'),
             halvings=0, sigma_min=float('nan'), open_loop=not success, skipped=False,
-            compute_time=time.perf_counter() - start)
+            compute_time=time.perf_counter() - start, delay_steps=delay)
         return plan[:m].copy()
