@@ -178,6 +178,7 @@ class ControllerNode(Node):
         self._divergence = DivergenceMonitor(values['divergence_time'])
         self._clock_watch = ClockMonitor(values['clock_timeout'])
         self._clock_stopped = 0.0         # wall seconds the node clock has stood still
+        self._diagnostics_wall = -math.inf  # when the clock watch last published /diagnostics
         self._next_due = -math.inf        # sim time: the time base of the next state tick
         self._last_tick = -math.inf       # sim time: node-clock time of the last tick
         self._stats = _TickStats()
@@ -499,7 +500,7 @@ class ControllerNode(Node):
     def _diagnostics_due(self, wall):
         """Whether the clock watch publishes /diagnostics now (the node-clock timer is dead)."""
         period = float(self.get_parameter('diagnostics_period').value)
-        if period <= 0.0 or wall - getattr(self, '_diagnostics_wall', -math.inf) < period:
+        if period <= 0.0 or wall - self._diagnostics_wall < period:
             return False
         self._diagnostics_wall = wall
         return True

@@ -151,9 +151,10 @@ def test_a_new_goal_after_parking_converges_within_the_fresh_envelope(life, topi
     life.park(NEW_GOAL, f'parking at the goal from {topic}')
     assert life.largest_command_since(index) <= ENVELOPE * fresh_envelope((0.0, 0.0, 0.0),
                                                                           tuple(NEW_GOAL))
-    # and back home: a second new goal converges too
-    life.goal_pub.publish(Float64MultiArray(data=[0.0, 0.0, 0.0]))
-    life.park([0.0, 0.0, 0.0], 'parking at home again')
+    # a second and a third new goal converge too
+    for goal in ([0.0, 0.0, 0.0], [-1.0, 2.0, -0.5]):
+        life.goal_pub.publish(Float64MultiArray(data=goal))
+        life.park(goal, f'parking at the next goal {goal}')
 
 
 def test_enable_after_a_pause_in_which_the_robot_moved_converges_again(life):
