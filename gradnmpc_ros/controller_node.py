@@ -16,7 +16,7 @@ from gradnmpc_ros import CommandHistory, get_model, GradientNMPC
 from gradnmpc_ros.core import kernels
 from gradnmpc_ros.core.models import describe_error
 from gradnmpc_ros.core.watchdog import ClockMonitor, DivergenceMonitor, StateWatchdog, Throttle
-from gradnmpc_ros.ros import cli, conversions, OUTPUT_QOS
+from gradnmpc_ros.ros import cli, conversions, OUTPUT_DEPTH, OUTPUT_QOS
 from gradnmpc_ros.ros.params import CONTROLLER_PARAMS, SENSIBLE_MAGNITUDE
 from gradnmpc_ros.ros.spin import run_node
 from nav_msgs.msg import Odometry, Path
@@ -91,6 +91,7 @@ class _TickStats:
         self.window_sigma = math.inf
         self.window_overruns = 0
         self.window_failed = 0
+        self.window_reseeds = 0
 
     def fail(self, reason):
         """Count a tick whose step raised."""
@@ -115,6 +116,7 @@ class _TickStats:
         self.open_loop += int(bool(diag.open_loop))
         if diag.reseeded:
             self.reseeds += 1
+            self.window_reseeds += 1
             self.last_reseed = diag.reseeded
         self.window_times.append(float(tick_time))
         if math.isfinite(diag.sigma_min):
@@ -176,6 +178,7 @@ class ControllerNode(Node):
         self._divergence = DivergenceMonitor(values['divergence_time'])
         self._clock_watch = ClockMonitor(values['clock_timeout'])
         self._clock_stopped = 0.0         # wall seconds the node clock has stood still
+        self._diagnostics_wall = -math.inf  # when the clock watch last published /diagnostics
         self._next_due = -math.inf        # sim time: the time base of the next state tick
         self._last_tick = -math.inf       # sim time: node-clock time of the last tick
         self._stats = _TickStats()
@@ -187,13 +190,16 @@ class ControllerNode(Node):
         self._actuation_delay = float(values['actuation_delay'])
         self._measured_at = None          # when the plant measured the latest state [s]
 
+        # tick_on_state answers every state, so a burst (a replayed lockstep log, slow first
+        # ticks) must queue, not drop; on a timer only the latest state matters.
+        state_depth = OUTPUT_DEPTH if values['tick_on_state'] else 10
         if self._interface == 'vector':
             self._cmd_pub = self.create_publisher(Float64MultiArray, 'cmd', OUTPUT_QOS)
-            self.create_subscription(JointState, 'state', self._on_state, 10)
+            self.create_subscription(JointState, 'state', self._on_state, state_depth)
         else:
             cmd_type = TwistStamped if values['stamped_cmd_vel'] else Twist
             self._cmd_pub = self.create_publisher(cmd_type, 'cmd_vel', OUTPUT_QOS)
-            self.create_subscription(Odometry, 'odom', self._on_odom, 10)
+            self.create_subscription(Odometry, 'odom', self._on_odom, state_depth)
         self._metric_pubs = {name: self.create_publisher(Float64, '~/' + name, OUTPUT_QOS)
                              for name in METRICS}
         self._open_loop_pub = self.create_publisher(Bool, '~/open_loop', OUTPUT_QOS)
@@ -497,7 +503,7 @@ class ControllerNode(Node):
     def _diagnostics_due(self, wall):
         """Whether the clock watch publishes /diagnostics now (the node-clock timer is dead)."""
         period = float(self.get_parameter('diagnostics_period').value)
-        if period <= 0.0 or wall - getattr(self, '_diagnostics_wall', -math.inf) < period:
+        if period <= 0.0 or wall - self._diagnostics_wall < period:
             return False
         self._diagnostics_wall = wall
         return True
@@ -531,7 +537,7 @@ class ControllerNode(Node):
             self.get_logger().info(f'acting again after: {self._hold_reason[1]}')
             self._hold_reason = None
         self._publish_outputs()
-        if self._ctrl.last.reseeded:
+        if self._ctrl.last.reseeded and self._throttle.ready('reseeded', time.monotonic()):
             self.get_logger().info(
                 f're-seeded the plan ({self._ctrl.last.reseeded}): state error '
                 f'{self._ctrl.last.state_error:.3g}, a fresh random sequence (reseed: auto)')
@@ -642,6 +648,9 @@ class ControllerNode(Node):
         if not warnings:
             warnings.append('controlling' if last is None else
                             f'controlling: predicted error {last.predicted_error:.3g}')
+        if stats.window_reseeds:          # a note, not a fault (the remark after Theorem 1)
+            warnings.append(f're-seeded the plan {stats.window_reseeds} time(s): '
+                            f'{stats.last_reseed}')
         times = stats.window_times
         recent = list(stats.recent_times)
         age = self._watchdog.age(self._now())

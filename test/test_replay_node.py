@@ -75,10 +75,11 @@ def make_log(path, ns, count=50, spacing=SPACING, jitter=False):
 
 
 def _timed(probe, topic, msg_type, qos=10):
-    """Subscribe and return a list of (monotonic time, message)."""
+    """Subscribe and return a list of (receive time [s], message): the middleware's stamp."""
     got = []
-    probe.node.create_subscription(msg_type, topic, lambda m: got.append((time.monotonic(), m)),
-                                   qos)
+    probe.node.create_subscription(
+        msg_type, topic, lambda m, info: got.append((info['received_timestamp'] * 1e-9, m)),
+        qos)
     return got
 
 
@@ -100,7 +101,7 @@ def test_remap_parsing_and_qos_follow_the_recording():
 def test_replay_reproduces_the_messages_and_their_spacing(probe, tmp_path, ns, rate):
     path = tmp_path / 'run.mcap'
     times = make_log(path, ns, jitter=True)
-    states = _timed(probe, f'{ns}/state', JointState)
+    states = _timed(probe, f'{ns}/state', JointState, 1000)
     # Recorded as offered best effort: a reliable subscriber would not match the replay.
     errors = _timed(probe, f'{ns}/controller/predicted_error', Float64,
                     QoSProfile(depth=1000, reliability=ReliabilityPolicy.BEST_EFFORT))
@@ -113,7 +114,8 @@ def test_replay_reproduces_the_messages_and_their_spacing(probe, tmp_path, ns, r
             probe.wait_for(lambda: len(states) == 50 and len(errors) >= 45, 10,
                            '50 replayed states')
         except AssertionError as exc:
-            raise AssertionError(f'{exc} (got {len(states)}): {rep.output()}') from None
+            stamps = [m.header.stamp.sec for _t, m in states]
+            raise AssertionError(f'{exc} (got {stamps}): {rep.output()}') from None
     assert [list(m.position) for _t, m in states] == \
         [[5.0 - 0.01 * i, 1.0, 0.1] for i in range(50)]
     assert [m.header.stamp.sec for _t, m in states] == list(range(50))
@@ -229,8 +231,8 @@ def test_help_and_bad_options_exit_cleanly(ros_env, tmp_path):
     assert '--rate must be > 0' in rep.output() and 'Traceback' not in rep.output()
 
 
-def _whatif_log(path, model='unicycle', count=150, odom=True):
-    """Write a unicycle run: states (and odom) every 10 ms, the recorded controller's commands."""
+def _whatif_log(path, model='unicycle', count=150, odom=True, spacing=10_000_000):
+    """Write a unicycle run: states (and odom) ``spacing`` ns apart, the recorded commands."""
     with LogWriter(path) as writer:
         writer.add_parameters('/controller', {'model': model, 'ts': 0.01, 'horizon': 10,
                                               'u_max': [0.3, 0.3]}, START)
@@ -256,15 +258,17 @@ def _whatif_log(path, model='unicycle', count=150, odom=True):
                     angular=T['geometry_msgs/msg/Vector3'](x=0.0, y=0.0, z=0.0)),
                 covariance=np.zeros(36))), 'nav_msgs/msg/Odometry'))
         for i in range(count):
-            writer.write('/state', START + i * 10_000_000, _state(i))
+            writer.write('/state', START + i * spacing, _state(i))
             if odom:
-                writer.write('/odom', START + i * 10_000_000 + 500, odom_msg)
-            writer.write('/cmd', START + i * 10_000_000 + 1000, cmd)
+                writer.write('/odom', START + i * spacing + 500, odom_msg)
+            writer.write('/cmd', START + i * spacing + 1000, cmd)
 
 
 def test_whatif_answers_every_recorded_state_once_on_the_original_time_line(ros_env, tmp_path):
+    # States 2 ms apart, as a lockstep run records them: faster than the what-if controller's
+    # first ticks, so its input must queue them, not drop them.
     path = tmp_path / 'run.mcap'
-    _whatif_log(path)
+    _whatif_log(path, spacing=2_000_000)
     out = tmp_path / 'whatif.mcap'
     started = time.monotonic()
     with NodeProcess('replay', args=[path, '--what-if', '-o', out, '--set', 'horizon:=5',
@@ -287,10 +291,10 @@ def test_whatif_answers_every_recorded_state_once_on_the_original_time_line(ros_
     assert max(abs(u) for m in commands for u in m.msg.data) > 0.05
     errors = [m.msg.data for m in log.messages(['/whatif/controller/state_error'])]
     assert errors[0] == pytest.approx(np.linalg.norm([5.0, 1.0, 0.1]))
-    # Each answer is dated on the original time line, after its state and before the next
-    # few (wall-clock stamps would be decades off).
+    # Each answer is dated on the original time line, after its state and within a second
+    # (wall-clock stamps would be decades off).
     for state, command in zip(states, commands):
-        assert 0 <= command.log_time_ns - state.log_time_ns < 500_000_000, \
+        assert 0 <= command.log_time_ns - state.log_time_ns < 1_000_000_000, \
             (state.log_time_ns, command.log_time_ns)
     params = log.parameters()['/whatif/controller']
     assert params['horizon'] == 5 and params['u_max'] == [0.1, 0.1]
@@ -315,7 +319,7 @@ def test_whatif_refuses_a_bad_set_in_one_line_and_leaves_no_file(
     assert not out.exists()
 
 
-def test_a_log_naming_an_import_string_is_not_imported(ros_env, tmp_path):
+def test_a_log_naming_an_import_string_is_not_imported(ros_env, tmp_path, monkeypatch):
     # A crafted log names a module of its choosing as the model: it must never be imported.
     marker = tmp_path / 'imported'
     (tmp_path / 'evil_model.py').write_text(
@@ -331,3 +335,8 @@ def test_a_log_naming_an_import_string_is_not_imported(ros_env, tmp_path):
     assert "the log names model 'evil_model:make', which is not built in" in rep.output()
     assert '--set model:=evil_model:make' in rep.output()
     assert not marker.exists() and not out.exists()
+    # plot reads the same log (its goal falls back to 0) without importing the module either
+    from gradnmpc_ros.logs import plot
+    monkeypatch.syspath_prepend(str(tmp_path))
+    (run,) = plot.load_runs(path)
+    assert run.goal is None and not marker.exists()
