@@ -569,18 +569,18 @@ class ControllerNode(Node):
 
     def _publish_outputs(self):
         """
-        Per-tick metrics and the predicted trajectory, each only if someone subscribes.
+        Per-tick metrics always; the predicted trajectory only if someone subscribes.
 
-        An output nobody reads is not built (a fleet's controllers mostly have no readers of
-        them); the predicted path goes out pre-serialized (:func:`conversions.serialized_path`)
-        so that it costs little at any horizon.
+        The scalar metrics are cheap and go into the writers' transient-local history, so a
+        recorder that joins late (or whose discovery took seconds) still gets them from the
+        first tick on. The predicted trajectory nobody reads is not built (a fleet's
+        controllers mostly have no readers of it); the predicted path goes out pre-serialized
+        (:func:`conversions.serialized_path`) so that it costs little at any horizon.
         """
         diag = self._ctrl.last
         for name, pub in self._metric_pubs.items():
-            if pub.get_subscription_count():
-                pub.publish(Float64(data=float(getattr(diag, name))))
-        if self._open_loop_pub.get_subscription_count():
-            self._open_loop_pub.publish(Bool(data=bool(diag.open_loop)))
+            pub.publish(Float64(data=float(getattr(diag, name))))
+        self._open_loop_pub.publish(Bool(data=bool(diag.open_loop)))
         if not self._publish_predicted:
             return
         states = None

@@ -298,7 +298,7 @@ def test_whatif_answers_every_recorded_state_once_on_the_original_time_line(ros_
             (state.log_time_ns, command.log_time_ns)
     params = log.parameters()['/whatif/controller']
     assert params['horizon'] == 5 and params['u_max'] == [0.1, 0.1]
-    assert took < 45, f'{took:.1f} s'
+    assert took < 25, f'{took:.1f} s (the old what-if waited 30 s for /odom)'
 
 
 @pytest.mark.parametrize('option, message', [
