@@ -292,6 +292,32 @@ def test_a_killed_sweep_resumes_without_running_a_finished_case_twice(tmp_path):
     assert rows[:len(before)] == before
 
 
+@pytest.mark.parametrize('jobs', ['1', '2'])
+def test_ctrl_c_exits_130_keeping_every_finished_row(tmp_path, jobs):
+    spec = {'model': 'satellite', 'max_time': 2.0,
+            'axes': {'horizon': [10, 30], 'u_max': 20.0, 'seed': {'range': [0, 12]}}}
+    out = tmp_path / 'r.csv'
+    argv = [sys.executable, '-m', 'gradnmpc_ros.sweep.cli', 'run', str(_write(tmp_path, spec)),
+            '-o', str(out), '-j', jobs, '--progress', 'none']
+    child = subprocess.Popen(argv, start_new_session=True, stdout=subprocess.PIPE,
+                             stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and (not out.exists() or len(_csv(out)) < 2):
+        assert child.poll() is None, child.communicate()
+        time.sleep(0.05)
+    os.killpg(child.pid, signal.SIGINT)  # the terminal sends it to the whole group
+    try:
+        _, err = child.communicate(timeout=60)
+    finally:
+        if child.poll() is None:
+            os.killpg(child.pid, signal.SIGKILL)
+    assert child.returncode == 130, err
+    assert 'sweep: interrupted; the rows written so far are kept' in err
+    assert out.read_text().endswith('\n')
+    rows = _csv(out)
+    assert len(rows) >= 2 and len({row['case_id'] for row in rows}) == len(rows)
+
+
 def test_two_local_processes_give_the_rows_of_one(tmp_path):
     sweep = parse_sweep(SMALL)
     run_sweep(sweep, tmp_path / 'one.csv', jobs=1, progress='none')
