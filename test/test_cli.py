@@ -33,6 +33,8 @@ HELP_WORDS = {
     'replay': ['--rate', '--what-if', '--set', '--remap'],
     'plot': ['--output', '--format', '--convergence'],
     'paper': ['--only', '--no-run', 'grimm_disturbed'],
+    'sweep': ['run', 'report', 'shipped sweeps'],
+    'reindex': ['--output', '--overwrite'],
 }
 
 

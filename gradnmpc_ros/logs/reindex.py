@@ -74,7 +74,11 @@ def main(args: Optional[List[str]] = None) -> int:
     """Run ``reindex``; 0 when the copy is written, 2 with one error line otherwise."""
     parser = argparse.ArgumentParser(
         prog='reindex', description='Write a finalized copy (indexes, statistics, summary) of '
-        'a gradnmpc_ros MCAP log whose recorder was killed.')
+        'a gradnmpc_ros MCAP log whose recorder was killed.',
+        formatter_class=argparse.RawDescriptionHelpFormatter, epilog='examples:\n'
+        '  ros2 run gradnmpc_ros reindex runs/killed.mcap     # -> runs/killed-reindexed.mcap\n'
+        '  ros2 run gradnmpc_ros reindex runs/killed.mcap -o runs/fixed.mcap --overwrite\n'
+        '  ros2 run gradnmpc_ros plot runs/killed-reindexed.mcap -o figs')
     parser.add_argument('log', metavar='FILE.mcap', help='the cut-off (or any) log')
     parser.add_argument('-o', '--output', metavar='NEW.mcap',
                         help='copy to write (default: <stem>-reindexed.mcap next to the log)')

@@ -14,6 +14,7 @@ Exit status: 0 every case has a row, 1 some cases were refused or failed, 2 a ba
 CSV or option (one line naming it), 130 interrupted (the rows written so far are kept).
 """
 
+import argparse
 import pathlib
 import sys
 import textwrap
@@ -46,20 +47,22 @@ def _resolve(name):
 
 def build_parser():
     """Return the command line of ``sweep``."""
-    from gradnmpc_ros.ros.cli import help_parser
+    # The help text is built here, not with gradnmpc_ros.ros.cli: importing gradnmpc_ros.ros
+    # would import rclpy, which a sweep never needs.
     folder = sweep_dir()
     shipped = sorted(p.stem for p in folder.glob('*.yaml')) if folder.is_dir() else []
-    parser = help_parser(
-        'sweep', 'Sweep horizon, saturation, start, noise and seeds over the '
+    epilog = (f'shipped sweeps ({folder}):\n' + textwrap.fill(
+        ', '.join(shipped), 92, initial_indent='  ', subsequent_indent='  ') + '\n\n'
+        if shipped else '') + (
+        'examples:\n'
+        '  ros2 run gradnmpc_ros sweep run unicycle_horizon_bound -o unicycle.csv\n'
+        '  ros2 run gradnmpc_ros sweep run my_sweep.yaml --jobs 2\n'
+        '  ros2 run gradnmpc_ros sweep report unicycle.csv -o docs/sweeps/unicycle')
+    parser = argparse.ArgumentParser(
+        prog='sweep', description='Sweep horizon, saturation, start, noise and seeds over the '
         "core's offline closed loop; one CSV row per case; figures and tables. No ROS graph. "
         '`sweep run -h`, `sweep report -h` give the options of each command.',
-        ['ros2 run gradnmpc_ros sweep run unicycle_horizon_bound -o unicycle.csv',
-         'ros2 run gradnmpc_ros sweep run my_sweep.yaml --jobs 2',
-         'ros2 run gradnmpc_ros sweep report unicycle.csv -o docs/sweeps/unicycle',
-         'ros2 run gradnmpc_ros sweep docs --output docs/sweeps'],
-        [(f'shipped sweeps ({folder})', textwrap.fill(
-            ', '.join(shipped), 92, initial_indent='  ', subsequent_indent='  '))]
-        if shipped else [])
+        formatter_class=argparse.RawDescriptionHelpFormatter, epilog=epilog)
     sub = parser.add_subparsers(dest='command', required=True)
     run = sub.add_parser('run', help='run the cases of a sweep file (resumes an existing CSV)')
     run.add_argument('sweep', help='sweep file (YAML), or the name of a shipped sweep')
