@@ -16,7 +16,7 @@ from gradnmpc_ros import CommandHistory, get_model, GradientNMPC
 from gradnmpc_ros.core import kernels
 from gradnmpc_ros.core.models import describe_error
 from gradnmpc_ros.core.watchdog import ClockMonitor, DivergenceMonitor, StateWatchdog, Throttle
-from gradnmpc_ros.ros import cli, conversions, OUTPUT_QOS
+from gradnmpc_ros.ros import cli, conversions, OUTPUT_DEPTH, OUTPUT_QOS
 from gradnmpc_ros.ros.params import CONTROLLER_PARAMS, SENSIBLE_MAGNITUDE
 from gradnmpc_ros.ros.spin import run_node
 from nav_msgs.msg import Odometry, Path
@@ -178,6 +178,7 @@ class ControllerNode(Node):
         self._divergence = DivergenceMonitor(values['divergence_time'])
         self._clock_watch = ClockMonitor(values['clock_timeout'])
         self._clock_stopped = 0.0         # wall seconds the node clock has stood still
+        self._diagnostics_wall = -math.inf  # when the clock watch last published /diagnostics
         self._next_due = -math.inf        # sim time: the time base of the next state tick
         self._last_tick = -math.inf       # sim time: node-clock time of the last tick
         self._stats = _TickStats()
@@ -189,13 +190,16 @@ class ControllerNode(Node):
         self._actuation_delay = float(values['actuation_delay'])
         self._measured_at = None          # when the plant measured the latest state [s]
 
+        # tick_on_state answers every state, so a burst (a replayed lockstep log, slow first
+        # ticks) must queue, not drop; on a timer only the latest state matters.
+        state_depth = OUTPUT_DEPTH if values['tick_on_state'] else 10
         if self._interface == 'vector':
             self._cmd_pub = self.create_publisher(Float64MultiArray, 'cmd', OUTPUT_QOS)
-            self.create_subscription(JointState, 'state', self._on_state, 10)
+            self.create_subscription(JointState, 'state', self._on_state, state_depth)
         else:
             cmd_type = TwistStamped if values['stamped_cmd_vel'] else Twist
             self._cmd_pub = self.create_publisher(cmd_type, 'cmd_vel', OUTPUT_QOS)
-            self.create_subscription(Odometry, 'odom', self._on_odom, 10)
+            self.create_subscription(Odometry, 'odom', self._on_odom, state_depth)
         self._metric_pubs = {name: self.create_publisher(Float64, '~/' + name, OUTPUT_QOS)
                              for name in METRICS}
         self._open_loop_pub = self.create_publisher(Bool, '~/open_loop', OUTPUT_QOS)
@@ -499,7 +503,7 @@ class ControllerNode(Node):
     def _diagnostics_due(self, wall):
         """Whether the clock watch publishes /diagnostics now (the node-clock timer is dead)."""
         period = float(self.get_parameter('diagnostics_period').value)
-        if period <= 0.0 or wall - getattr(self, '_diagnostics_wall', -math.inf) < period:
+        if period <= 0.0 or wall - self._diagnostics_wall < period:
             return False
         self._diagnostics_wall = wall
         return True
@@ -566,18 +570,18 @@ class ControllerNode(Node):
 
     def _publish_outputs(self):
         """
-        Per-tick metrics and the predicted trajectory, each only if someone subscribes.
+        Per-tick metrics always; the predicted trajectory only if someone subscribes.
 
-        An output nobody reads is not built (a fleet's controllers mostly have no readers of
-        them); the predicted path goes out pre-serialized (:func:`conversions.serialized_path`)
-        so that it costs little at any horizon.
+        The scalar metrics are cheap and go into the writers' transient-local history, so a
+        recorder that joins late (or whose discovery took seconds) still gets them from the
+        first tick on. The predicted trajectory nobody reads is not built (a fleet's
+        controllers mostly have no readers of it); the predicted path goes out pre-serialized
+        (:func:`conversions.serialized_path`) so that it costs little at any horizon.
         """
         diag = self._ctrl.last
         for name, pub in self._metric_pubs.items():
-            if pub.get_subscription_count():
-                pub.publish(Float64(data=float(getattr(diag, name))))
-        if self._open_loop_pub.get_subscription_count():
-            self._open_loop_pub.publish(Bool(data=bool(diag.open_loop)))
+            pub.publish(Float64(data=float(getattr(diag, name))))
+        self._open_loop_pub.publish(Bool(data=bool(diag.open_loop)))
         if not self._publish_predicted:
             return
         states = None

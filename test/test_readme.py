@@ -117,6 +117,11 @@ def test_readme_says_what_the_demo_needs_and_how_long_it_took():
     assert re.search(r'took \d+-\d+ s', intro), 'a measured range of the first demo'
 
 
+def test_readme_choosing_table_is_the_one_sweep_docs_wrote():
+    from gradnmpc_ros.sweep.figures import choosing_table
+    assert section('choosing') == choosing_table(REPO / 'docs' / 'sweeps')
+
+
 def test_the_demo_is_one_command_for_the_main_job():
     # Set up (bootstrap), run the closed loop recorded (experiment), plot the log.
     demo = (REPO / 'scripts' / 'demo').read_text()
