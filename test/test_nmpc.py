@@ -533,3 +533,39 @@ def test_a_push_or_a_new_goal_re_seeds_the_spent_plan_at_once(push):
     ctrl.goal = [1.0, 1.0, 0.5]
     ctrl.step(x)
     assert ctrl.last.reseeded == 'spent plan'
+
+
+@pytest.mark.parametrize('refinement', ['newton', 'steepest_descent', 'levenberg_marquardt'])
+def test_sigma_min_is_zero_when_d_has_more_rows_than_columns_and_not_when_square(refinement):
+    ctrl = GradientNMPC(get_model('grimm'), 1, refinement=refinement)
+    ctrl.step([5.0, 10.0])
+    assert ctrl.last.sigma_min == 0.0                       # n = 2 > mM = 1
+    model, x1, v0, _, ctrl, _ = second_tick('grimm', 2, refinement)   # n = mM = 2
+    singular = np.linalg.svd(fd_sensitivity(model, x1, v0), compute_uv=False)
+    assert ctrl.last.sigma_min == pytest.approx(singular[-1], rel=1e-5) and singular[-1] > 0.0
+
+
+@pytest.mark.parametrize('refinement', ['newton', 'steepest_descent', 'levenberg_marquardt'])
+def test_at_the_goal_every_refinement_runs_open_loop_without_error(refinement):
+    ctrl = GradientNMPC(get_model('unicycle'), 5, refinement=refinement, h_min=2.0 ** -3)
+    np.testing.assert_array_equal(ctrl.step([0.0, 0.0, 0.0]), [0.0, 0.0])
+    # h = 1, 1/2, 1/4, 1/8: h_min itself is tried when h0 / h_min is a power of two
+    assert ctrl.last.open_loop and ctrl.last.halvings == 4
+
+
+@pytest.mark.parametrize('h_min, halvings', [(3.0, 0), (1.5, 1)])
+def test_the_smallest_step_tried_is_h_min_itself(h_min, halvings):
+    # Grimm from (5, 10) with h0 = 3: the full step fails, h = 1.5 decreases the error
+    ctrl = GradientNMPC(get_model('grimm'), 1, h0=3.0, h_min=h_min)
+    ctrl.step([5.0, 10.0])
+    if halvings == 0:
+        assert ctrl.last.open_loop and ctrl.last.step_size == 0.0 and ctrl.last.halvings == 1
+    else:
+        assert not ctrl.last.open_loop and ctrl.last.step_size == 1.5
+        assert ctrl.last.halvings == halvings
+
+
+def test_a_single_candidate_h0_equal_to_h_min_is_tried():
+    ctrl = GradientNMPC(get_model('grimm'), 1, h0=1.5, h_min=1.5)
+    ctrl.step([5.0, 10.0])
+    assert not ctrl.last.open_loop and ctrl.last.step_size == 1.5 and ctrl.last.halvings == 0
