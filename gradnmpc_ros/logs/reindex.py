@@ -17,7 +17,6 @@ copy is written to a temporary file and renamed into place only when it is compl
 Exit status: 0 written, 2 with one error line (unreadable input, existing output).
 """
 
-import argparse
 import os
 from pathlib import Path
 import sys
@@ -72,9 +71,14 @@ def reindex(source, output, overwrite: bool = False) -> LogReader:
 
 def main(args: Optional[List[str]] = None) -> int:
     """Run ``reindex``; 0 when the copy is written, 2 with one error line otherwise."""
-    parser = argparse.ArgumentParser(
-        prog='reindex', description='Write a finalized copy (indexes, statistics, summary) of '
-        'a gradnmpc_ros MCAP log whose recorder was killed.')
+    from gradnmpc_ros.ros import cli
+    parser = cli.help_parser(
+        'reindex', 'Write a finalized copy (indexes, statistics, summary) of a gradnmpc_ros '
+        'MCAP log whose recorder was killed, which every MCAP reader opens in full (as '
+        '`ros2 bag reindex` does for a bag). Exit 0 written, 2 unreadable log or existing '
+        'output.',
+        ['ros2 run gradnmpc_ros reindex runs/killed.mcap          # -> runs/killed-reindexed.mcap',
+         'ros2 run gradnmpc_ros reindex runs/killed.mcap -o runs/fixed.mcap --overwrite'])
     parser.add_argument('log', metavar='FILE.mcap', help='the cut-off (or any) log')
     parser.add_argument('-o', '--output', metavar='NEW.mcap',
                         help='copy to write (default: <stem>-reindexed.mcap next to the log)')

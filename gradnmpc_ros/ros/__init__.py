@@ -1,7 +1,5 @@
 """rclpy glue shared by the nodes: the parameter table, the message conversions, main()."""
 
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-
 # History depth of the per-tick output topics (state, odom, /clock, commands, metrics). The
 # writers are transient local, so a reader that matches late (a recorder started after the
 # nodes, or one whose discovery took a few seconds) is sent the last OUTPUT_DEPTH samples
@@ -11,8 +9,20 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 # writer also keeps them for a reader that falls behind in a burst.
 OUTPUT_DEPTH = 2000
 
-#: QoS of every per-tick output: reliable, transient local, keep last OUTPUT_DEPTH. Volatile
-#: subscribers (the default of ``ros2 topic echo`` and of the nodes) match it as well.
-OUTPUT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=OUTPUT_DEPTH,
-                        reliability=ReliabilityPolicy.RELIABLE,
-                        durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+def __getattr__(name):
+    """
+    Build ``OUTPUT_QOS`` on first use, so that importing the parameter table needs no rclpy.
+
+    ``OUTPUT_QOS`` is the QoS of every per-tick output: reliable, transient local, keep last
+    OUTPUT_DEPTH. Volatile subscribers (the default of ``ros2 topic echo`` and of the nodes)
+    match it as well.
+    """
+    if name != 'OUTPUT_QOS':
+        raise AttributeError(f'module {__name__!r} has no attribute {name!r}')
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+    qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=OUTPUT_DEPTH,
+                     reliability=ReliabilityPolicy.RELIABLE,
+                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    globals()['OUTPUT_QOS'] = qos
+    return qos
