@@ -220,10 +220,13 @@ def closed_loop(model, controller, x0, steps, process_noise=0.0, seed=0, integra
     ticks = {name: [] for name in _TICK_FIELDS + ('reseeded',)}
     states[0] = plant.state
     for k in range(steps):
-        pending = np.array(in_flight) if delay and compensate else None
-        commands[k] = controller.step(states[k], pending)
-        for name in ticks:
+        if delay and compensate:
+            commands[k] = controller.step(states[k], np.array(in_flight))
+        else:  # any object with step(x) and last will do (e.g. a baseline controller)
+            commands[k] = controller.step(states[k])
+        for name in _TICK_FIELDS:
             ticks[name].append(getattr(controller.last, name))
+        ticks['reseeded'].append(getattr(controller.last, 'reseeded', ''))
         in_flight.append(commands[k])
         inputs[k] = in_flight.pop(0)
         states[k + 1] = plant.step(inputs[k])
