@@ -39,10 +39,10 @@ def _nodes(context):
     if robots:
         # One `fleet` process (or `processes` of them) for robots /<namespace>/robot<i>; no
         # namespace on the Node action, which would move every robot into the same one.
+        processes = _count(context, 'processes', 0)
+        spread = ['--processes', str(min(robots, processes))] if processes else []
         return [Node(package='gradnmpc_ros', executable='fleet', output='screen',
-                     arguments=['--robots', str(robots), '--processes',
-                                str(min(robots, _count(context, 'processes', 1))),
-                                '--namespace', namespace],
+                     arguments=['--robots', str(robots), '--namespace', namespace] + spread,
                      parameters=[config])]
     return [
         Node(package='gradnmpc_ros', executable='sim', name='sim', namespace=namespace,
@@ -77,8 +77,9 @@ def example_launch_description(example):
         DeclareLaunchArgument('robots', default_value='0',
                               description='N > 0: a fleet of N robots /<namespace>/robot<i> '
                               '(the fleet executable) instead of one'),
-        DeclareLaunchArgument('processes', default_value='1',
-                              description='with robots:=N, spread them over this many processes'),
+        DeclareLaunchArgument('processes', default_value='0',
+                              description='with robots:=N, spread them over this many processes '
+                              "(0: the fleet's default, one per 5 robots up to one per core)"),
         DeclareLaunchArgument('record', default_value='false',
                               description='also run the MCAP recorder'),
         DeclareLaunchArgument('output', default_value='runs/' + example + '.mcap',

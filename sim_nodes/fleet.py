@@ -18,10 +18,11 @@ Why: one rclpy process per node costs about 130 MB and a share of a core in the 
 alone, so ten robots as twenty processes saturate a 2-core machine. Here the nodes of a
 process share one EventsExecutor (see :mod:`gradnmpc_ros.ros.spin`), and with ``--processes
 P`` the robots are dealt round-robin over P processes, so a fleet can use every core (one
-Python process runs on one core at a time).
+Python process runs on one core at a time; by default one process per ROBOTS_PER_PROCESS robots).
 """
 
 import argparse
+import os
 import signal
 import subprocess
 import sys
@@ -31,6 +32,15 @@ import time
 from gradnmpc_ros.ros import cli
 
 NODE_KINDS = ('sim', 'controller')
+# Robots one process is given by default: one process kept five unicycles at 100 Hz with room
+# to spare and fell behind near ten on a 2-core machine (README, Measured).
+ROBOTS_PER_PROCESS = 5
+
+
+def default_processes(robots, cpus=None):
+    """Return the default number of processes: one per ROBOTS_PER_PROCESS robots, one per core."""
+    cpus = cpus or os.cpu_count() or 1
+    return max(1, min(robots, cpus, -(-robots // ROBOTS_PER_PROCESS)))
 
 
 def robot_namespaces(robots, prefix='robot', processes=1, slot=0, namespace=''):
@@ -82,12 +92,15 @@ def parse_args(argv):
                         help='namespace above the robots: /<namespace>/<prefix><i>')
     parser.add_argument('--nodes', choices=('both',) + NODE_KINDS, default='both',
                         help='which nodes each robot runs here (default both)')
-    parser.add_argument('--processes', type=int, default=1,
-                        help='spread the robots over this many processes (default 1)')
+    parser.add_argument('--processes', type=int, default=None,
+                        help='spread the robots over this many processes (default: one per '
+                        f'{ROBOTS_PER_PROCESS} robots, at most one per core)')
     parser.add_argument('--slot', type=int, default=None, help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     if args.robots < 1:
         parser.error(f'--robots must be >= 1 (got {args.robots})')
+    if args.processes is None:
+        args.processes = default_processes(args.robots)
     if not 1 <= args.processes <= args.robots:
         parser.error(f'--processes must be in 1..{args.robots} (got {args.processes})')
     if not args.prefix.isidentifier():
@@ -140,9 +153,10 @@ def _run_processes(args, argv):
     A child that fails (a bad configuration: exit 2) stops the others: half a fleet is not
     what was asked for.
     """
-    own = [a for a in argv if not a.startswith('--slot')]
+    own = [a for a in argv if not a.startswith('--slot')]  # a later --processes wins
     children = [subprocess.Popen([sys.executable, '-m', 'sim_nodes.fleet', f'--slot={slot}',
-                                  *own]) for slot in range(args.processes)]
+                                  f'--processes={args.processes}', *own])
+                for slot in range(args.processes)]
 
     def forward(signum, frame):
         for child in children:

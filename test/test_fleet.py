@@ -5,7 +5,7 @@ import math
 from diagnostic_msgs.msg import DiagnosticArray
 from ros_harness import NodeProcess, REPO
 from sensor_msgs.msg import JointState
-from sim_nodes.fleet import _param_rules_to_file, robot_namespaces
+from sim_nodes.fleet import _param_rules_to_file, default_processes, robot_namespaces
 import yaml
 
 # Robot i starts at X0[i] and is sent to GOALS[i]: if a controller read another robot's state
@@ -31,6 +31,11 @@ def test_robots_are_dealt_round_robin_over_the_processes():
     assert robot_namespaces(5, 'r', 2, 0) == ['/r1', '/r3', '/r5']
     assert robot_namespaces(5, 'r', 2, 1) == ['/r2', '/r4']
     assert robot_namespaces(2, namespace='/site/a/') == ['/site/a/robot1', '/site/a/robot2']
+
+
+def test_the_default_is_a_process_per_five_robots_and_at_most_one_per_core():
+    assert [default_processes(n, cpus=2) for n in (1, 5, 6, 10, 20)] == [1, 1, 2, 2, 2]
+    assert [default_processes(n, cpus=16) for n in (1, 10, 11, 100)] == [1, 2, 3, 16]
 
 
 def test_a_command_line_parameter_reaches_the_nodes_that_have_it(tmp_path):
