@@ -16,7 +16,7 @@ from gradnmpc_ros import CommandHistory, get_model, GradientNMPC
 from gradnmpc_ros.core import kernels
 from gradnmpc_ros.core.models import describe_error
 from gradnmpc_ros.core.watchdog import ClockMonitor, DivergenceMonitor, StateWatchdog, Throttle
-from gradnmpc_ros.ros import cli, conversions, OUTPUT_DEPTH, OUTPUT_QOS
+from gradnmpc_ros.ros import cli, conversions, OUTPUT_DEPTH, OUTPUT_QOS, PREDICTED_QOS
 from gradnmpc_ros.ros.params import CONTROLLER_PARAMS, SENSIBLE_MAGNITUDE
 from gradnmpc_ros.ros.spin import run_node
 from nav_msgs.msg import Odometry, Path
@@ -204,8 +204,8 @@ class ControllerNode(Node):
                              for name in METRICS}
         self._open_loop_pub = self.create_publisher(Bool, '~/open_loop', OUTPUT_QOS)
         self._states_pub = self.create_publisher(Float64MultiArray, '~/predicted_states',
-                                                 OUTPUT_QOS)
-        self._path_pub = (self.create_publisher(Path, '~/predicted_path', OUTPUT_QOS)
+                                                 PREDICTED_QOS)
+        self._path_pub = (self.create_publisher(Path, '~/predicted_path', PREDICTED_QOS)
                           if self._is_unicycle else None)
         self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self.create_subscription(Float64MultiArray, 'goal', self._on_goal, 10)
@@ -570,12 +570,12 @@ class ControllerNode(Node):
 
     def _publish_outputs(self):
         """
-        Per-tick metrics always; the predicted trajectory only if someone subscribes.
+        Per-tick metrics, and the predicted trajectory only if someone subscribes to it.
 
-        The scalar metrics are cheap and go into the writers' transient-local history, so a
-        recorder that joins late (or whose discovery took seconds) still gets them from the
-        first tick on. The predicted trajectory nobody reads is not built (a fleet's
-        controllers mostly have no readers of it); the predicted path goes out pre-serialized
+        The metrics always go out: their transient-local history gives a recorder that starts
+        late the run from its first tick. The predicted trajectories (M+1 states a tick) are
+        built only for a reader, with a short volatile history (``PREDICTED_QOS``: 2000 kept
+        paths of M = 2000 would be 320 MB), and the path goes out pre-serialized
         (:func:`conversions.serialized_path`) so that it costs little at any horizon.
         """
         diag = self._ctrl.last
