@@ -5,7 +5,7 @@ import math
 from diagnostic_msgs.msg import DiagnosticArray
 from ros_harness import NodeProcess, REPO
 from sensor_msgs.msg import JointState
-from sim_nodes.fleet import _param_rules_to_file, robot_namespaces
+from sim_nodes.fleet import _param_rules_to_file, default_processes, robot_namespaces
 import yaml
 
 # Robot i starts at X0[i] and is sent to GOALS[i]: if a controller read another robot's state
@@ -31,6 +31,11 @@ def test_robots_are_dealt_round_robin_over_the_processes():
     assert robot_namespaces(5, 'r', 2, 0) == ['/r1', '/r3', '/r5']
     assert robot_namespaces(5, 'r', 2, 1) == ['/r2', '/r4']
     assert robot_namespaces(2, namespace='/site/a/') == ['/site/a/robot1', '/site/a/robot2']
+
+
+def test_the_default_is_a_process_per_five_robots_and_at_most_one_per_core():
+    assert [default_processes(n, cpus=2) for n in (1, 5, 6, 10, 20)] == [1, 1, 2, 2, 2]
+    assert [default_processes(n, cpus=16) for n in (1, 10, 11, 100)] == [1, 2, 3, 16]
 
 
 def test_a_command_line_parameter_reaches_the_nodes_that_have_it(tmp_path):
@@ -79,3 +84,18 @@ def test_three_robots_in_two_processes_each_reach_their_own_goal(probe, tmp_path
         output = fleet.output()
     assert code == 0, output
     assert 'Traceback' not in output, output
+
+
+def test_a_robot_that_fails_to_start_stops_the_whole_fleet_with_exit_2(ros_env, tmp_path):
+    # robot 2 (the second process) has a horizon out of range; robot 1 alone would run on
+    data = yaml.safe_load((REPO / 'config' / 'unicycle.yaml').read_text())
+    data.pop('experiment', None)
+    data['/robot2/controller'] = {'ros__parameters': {'horizon': -5}}
+    params = tmp_path / 'bad_robot2.yaml'
+    params.write_text(yaml.safe_dump(data))
+    with NodeProcess('fleet', args=['--robots', '2', '--processes', '2'],
+                     ros_args=['--params-file', params]) as fleet:
+        code = fleet.wait(40)
+        output = fleet.output()
+    assert code == 2, output
+    assert 'horizon' in output and 'Traceback' not in output, output

@@ -17,6 +17,7 @@ copy is written to a temporary file and renamed into place only when it is compl
 Exit status: 0 written, 2 with one error line (unreadable input, existing output).
 """
 
+import argparse
 import os
 from pathlib import Path
 import sys
@@ -71,14 +72,13 @@ def reindex(source, output, overwrite: bool = False) -> LogReader:
 
 def main(args: Optional[List[str]] = None) -> int:
     """Run ``reindex``; 0 when the copy is written, 2 with one error line otherwise."""
-    from gradnmpc_ros.ros import cli
-    parser = cli.help_parser(
-        'reindex', 'Write a finalized copy (indexes, statistics, summary) of a gradnmpc_ros '
-        'MCAP log whose recorder was killed, which every MCAP reader opens in full (as '
-        '`ros2 bag reindex` does for a bag). Exit 0 written, 2 unreadable log or existing '
-        'output.',
-        ['ros2 run gradnmpc_ros reindex runs/killed.mcap          # -> runs/killed-reindexed.mcap',
-         'ros2 run gradnmpc_ros reindex runs/killed.mcap -o runs/fixed.mcap --overwrite'])
+    parser = argparse.ArgumentParser(
+        prog='reindex', description='Write a finalized copy (indexes, statistics, summary) of '
+        'a gradnmpc_ros MCAP log whose recorder was killed.',
+        formatter_class=argparse.RawDescriptionHelpFormatter, epilog='examples:\n'
+        '  ros2 run gradnmpc_ros reindex runs/killed.mcap     # -> runs/killed-reindexed.mcap\n'
+        '  ros2 run gradnmpc_ros reindex runs/killed.mcap -o runs/fixed.mcap --overwrite\n'
+        '  ros2 run gradnmpc_ros plot runs/killed-reindexed.mcap -o figs')
     parser.add_argument('log', metavar='FILE.mcap', help='the cut-off (or any) log')
     parser.add_argument('-o', '--output', metavar='NEW.mcap',
                         help='copy to write (default: <stem>-reindexed.mcap next to the log)')
