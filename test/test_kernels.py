@@ -68,3 +68,26 @@ def test_user_models_and_explicit_numpy_take_the_reference_path():
         GradientNMPC(Shifted(), 5, backend='numba')
     with pytest.raises(ValueError, match='backend must be one of'):
         GradientNMPC(get_model('unicycle'), 5, backend='cuda')
+
+
+def test_warm_up_makes_the_kernels_ready_and_says_how(capsys):
+    # the built-ins: compiled or loaded from the disk cache (an earlier test compiled them)
+    for name in NAMES:
+        said = kernels.warm_up(get_model(name))
+        assert said.startswith(f'numba kernels for {name} ')
+        assert 'loaded from the disk cache in ' in said or 'compiled in ' in said
+    shifted = type('Shifted', (type(get_model('unicycle')),), {'name': 'shifted'})()
+    assert kernels.warm_up(shifted) == ('numpy path for shifted (not a built-in model): '
+                                        'nothing to compile')
+    assert kernels.main() == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert [line.split()[3] for line in lines] == ['unicycle', 'double_chain', 'satellite',
+                                                   'grimm']
+
+
+def test_warm_up_without_numba_says_the_numpy_path_is_used(monkeypatch, capsys):
+    monkeypatch.setattr(kernels, 'available', lambda: False)
+    assert kernels.warm_up(get_model('grimm')) == ('numpy path for grimm (numba not installed): '
+                                                   'nothing to compile')
+    assert kernels.main() == 0
+    assert 'numba is not installed' in capsys.readouterr().out
