@@ -36,7 +36,7 @@ def measure(config_path, offset, run_time, work_dir):
 
     from gradnmpc_ros.experiment import Child, Config, executable
     from gradnmpc_ros.logs.mcap_io import LogReader
-    from gradnmpc_ros.ros import OUTPUT_QOS
+    from gradnmpc_ros.ros import COMMAND_QOS, OUTPUT_QOS
 
     config = Config(config_path)
     x0 = np.asarray(config.sim['x0'], dtype=float)
@@ -47,7 +47,8 @@ def measure(config_path, offset, run_time, work_dir):
     rclpy.init(context=context, args=[])
     node = rclpy.create_node('recording_reference', context=context)
     for topic, kind in topics.items():
-        node.create_subscription(kind, topic, lambda m, t=topic: seen[t].append(m), OUTPUT_QOS)
+        qos = COMMAND_QOS if topic == '/cmd' else OUTPUT_QOS
+        node.create_subscription(kind, topic, lambda m, t=topic: seen[t].append(m), qos)
     executor = SingleThreadedExecutor(context=context)
     executor.add_node(node)
     thread = threading.Thread(target=executor.spin, daemon=True)

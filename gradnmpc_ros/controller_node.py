@@ -16,7 +16,8 @@ from gradnmpc_ros import CommandHistory, get_model, GradientNMPC
 from gradnmpc_ros.core import kernels
 from gradnmpc_ros.core.models import describe_error
 from gradnmpc_ros.core.watchdog import ClockMonitor, DivergenceMonitor, StateWatchdog, Throttle
-from gradnmpc_ros.ros import cli, conversions, OUTPUT_DEPTH, OUTPUT_QOS, PREDICTED_QOS
+from gradnmpc_ros.ros import cli, COMMAND_QOS, conversions, OUTPUT_DEPTH, OUTPUT_QOS
+from gradnmpc_ros.ros import PREDICTED_QOS
 from gradnmpc_ros.ros.params import CONTROLLER_PARAMS, SENSIBLE_MAGNITUDE
 from gradnmpc_ros.ros.spin import run_node
 from nav_msgs.msg import Odometry, Path
@@ -194,11 +195,11 @@ class ControllerNode(Node):
         # ticks) must queue, not drop; on a timer only the latest state matters.
         state_depth = OUTPUT_DEPTH if values['tick_on_state'] else 10
         if self._interface == 'vector':
-            self._cmd_pub = self.create_publisher(Float64MultiArray, 'cmd', OUTPUT_QOS)
+            self._cmd_pub = self.create_publisher(Float64MultiArray, 'cmd', COMMAND_QOS)
             self.create_subscription(JointState, 'state', self._on_state, state_depth)
         else:
             cmd_type = TwistStamped if values['stamped_cmd_vel'] else Twist
-            self._cmd_pub = self.create_publisher(cmd_type, 'cmd_vel', OUTPUT_QOS)
+            self._cmd_pub = self.create_publisher(cmd_type, 'cmd_vel', COMMAND_QOS)
             self.create_subscription(Odometry, 'odom', self._on_odom, state_depth)
         self._metric_pubs = {name: self.create_publisher(Float64, '~/' + name, OUTPUT_QOS)
                              for name in METRICS}

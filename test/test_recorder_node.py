@@ -9,7 +9,7 @@ from geometry_msgs.msg import TwistStamped
 from gradnmpc_ros.logs import mcap_io
 from gradnmpc_ros.logs import recorder_node
 from gradnmpc_ros.logs.mcap_io import LogReader, LogTruncatedError
-from gradnmpc_ros.ros import OUTPUT_QOS
+from gradnmpc_ros.ros import COMMAND_QOS, OUTPUT_QOS
 from mcap.reader import make_reader
 import numpy as np
 import pytest
@@ -378,7 +378,9 @@ def test_a_recorder_keeps_the_whole_run_with_default_parameters(probe, tmp_path,
     path = tmp_path / 'run.mcap'
     streams = {'state': JointState, 'cmd': Float64MultiArray,
                'controller/state_error': Float64, 'controller/predicted_error': Float64}
-    seen = {name: probe.collect(f'{ns}/{name}', kind, OUTPUT_QOS)
+    # Commands are volatile (COMMAND_QOS): a late recorder gets them from when it joined.
+    seen = {name: probe.collect(f'{ns}/{name}', kind,
+                                COMMAND_QOS if name == 'cmd' else OUTPUT_QOS)
             for name, kind in streams.items()}
     recorder = NodeProcess('record', args=['-o', str(path)], namespace=ns)
     nodes = [NodeProcess(exe, namespace=ns, ros_args=['--params-file', CONFIG])
@@ -397,7 +399,7 @@ def test_a_recorder_keeps_the_whole_run_with_default_parameters(probe, tmp_path,
                    alive=nodes + [recorder])
     # What the reference has seen by now must reach the log while the nodes still run (what
     # a writer sends as it is destroyed may reach only one of two readers).
-    expected = {name: len(items) for name, items in seen.items()}
+    expected = {name: len(items) for name, items in seen.items() if not (late and name == 'cmd')}
 
     def counts():
         try:
@@ -422,7 +424,17 @@ def test_a_recorder_keeps_the_whole_run_with_default_parameters(probe, tmp_path,
     x0 = [0.0, 5.0, 0.0]
     assert list(got['state'][0].position) == x0 == list(want['state'][0].position)
     assert [list(m.position) for m in got['state']] == [list(m.position) for m in want['state']]
-    assert [list(m.data) for m in got['cmd']] == [list(m.data) for m in want['cmd']]
+    logged = [list(m.msg.data) for m in log.messages([f'{ns}/cmd'])]
+    reference = [list(m.data) for m in seen['cmd']]
+    # Volatile: each reader gets the commands from its own match on; compare from the later one.
+    if logged[0] in reference:
+        logged_from, reference_from = 0, reference.index(logged[0])
+    else:
+        logged_from, reference_from = logged.index(reference[0]), 0
+    common = min(len(logged) - logged_from, len(reference) - reference_from)
+    assert common >= 100
+    assert (logged[logged_from:logged_from + common]
+            == reference[reference_from:reference_from + common])
     assert got['controller/state_error'][0].data == pytest.approx(np.linalg.norm(x0))
     for name in ('controller/state_error', 'controller/predicted_error'):
         assert [m.data for m in got[name]] == [m.data for m in want[name]], name

@@ -2,7 +2,7 @@
 
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-# History depth of the per-tick output topics (state, odom, /clock, commands, metrics). The
+# History depth of the per-tick output topics (state, odom, /clock, metrics). The
 # writers are transient local, so a reader that matches late (a recorder started after the
 # nodes, or one whose discovery took a few seconds) is sent the last OUTPUT_DEPTH samples
 # first, the late-joiner history rosbag2 records when every publisher of a topic offers it:
@@ -16,6 +16,16 @@ OUTPUT_DEPTH = 2000
 OUTPUT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=OUTPUT_DEPTH,
                         reliability=ReliabilityPolicy.RELIABLE,
                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+#: QoS of the commands (``cmd``, ``cmd_vel``): reliable, volatile, keep last 10, the ROS
+#: default for actuation. A transient-local history is wrong here: a plant that (re)joins late
+#: (a simulator restarted, a driver started after the controller) made Fast DDS hold back the new
+#: commands for seconds behind the hundreds of old ones (measured: the unicycle stood still 3 s
+#: after state 0, 305 ticks to converge instead of 14), and old commands are never to be acted
+#: on. A late recorder therefore gets the commands from when it joined on.
+COMMAND_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+                         reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.VOLATILE)
 
 #: QoS of the predicted trajectories (``~/predicted_states``, ``~/predicted_path``): M+1 states a
 #: tick, so a long transient-local history would hold hundreds of MB at M = 2000; reliable,
