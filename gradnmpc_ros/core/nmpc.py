@@ -325,9 +325,7 @@ class GradientNMPC:
 
     @reseed.setter
     def reseed(self, value):
-        if value not in RESEEDS:
-            raise ValueError(f"reseed must be one of {', '.join(RESEEDS)} (got {value!r})")
-        self._reseed = value
+        self._reseed = _choice('reseed', value, RESEEDS)
 
     @property
     def reseed_threshold(self):
@@ -375,10 +373,7 @@ class GradientNMPC:
 
     @refinement.setter
     def refinement(self, value):
-        if value not in REFINEMENTS:
-            raise ValueError(f"refinement must be one of {', '.join(REFINEMENTS)} "
-                             f'(got {value!r})')
-        self._refinement = value
+        self._refinement = _choice('refinement', value, REFINEMENTS)
 
     @property
     def initial_sequence(self):
@@ -387,10 +382,7 @@ class GradientNMPC:
 
     @initial_sequence.setter
     def initial_sequence(self, value):
-        if value not in INITIAL_SEQUENCES:
-            raise ValueError(f"initial_sequence must be one of {', '.join(INITIAL_SEQUENCES)} "
-                             f'(got {value!r})')
-        self._initial_sequence = value
+        self._initial_sequence = _choice('initial_sequence', value, INITIAL_SEQUENCES)
 
     @property
     def error_tolerance(self):
@@ -430,8 +422,7 @@ class GradientNMPC:
         return self._backend
 
     def _use_backend(self, backend):
-        if backend not in BACKENDS:
-            raise ValueError(f"backend must be one of {', '.join(BACKENDS)} (got {backend!r})")
+        _choice('backend', backend, BACKENDS)
         fast = None if backend == 'numpy' else kernels.kernels_for(self.model)
         if backend == 'numba' and fast is None:
             raise ValueError(f"backend 'numba' needs numba installed and a built-in model "
@@ -652,6 +643,12 @@ def _check_steps(h0, h_min):
     if h0 is not None and h_min is not None and h_min > h0:
         raise ValueError(f'h_min ({h_min:g}) must not exceed h0 ({h0:g}): the Armijo search '
                          'would never try a step')
+
+
+def _choice(name, value, choices):
+    if value not in choices:
+        raise ValueError(f"{name} must be one of {', '.join(choices)} (got {value!r})")
+    return value
 
 
 def _positive(name, value):
