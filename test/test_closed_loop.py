@@ -1,10 +1,13 @@
 """The paper's claims in closed loop (Section III) and the Plant the simulator shares."""
 
+import collections
 import functools
 import pathlib
 import re
 
 from gradnmpc_ros import closed_loop, get_model, GradientNMPC, PAPER_EXAMPLES, Plant, Trajectory
+from gradnmpc_ros.core.closed_loop import rk4
+from gradnmpc_ros.core.models import Model
 import numpy as np
 import pytest
 
@@ -336,3 +339,155 @@ def test_re_seeding_changes_only_the_constrained_chain_of_the_shipped_examples(s
     else:
         assert np.all(auto.reseeded == '')
         np.testing.assert_array_equal(auto.states, paper.states)
+
+
+class Growth(Model):
+    """xdot = u x in one state: the exact motion is x exp(u t), one RK4 step its Taylor part."""
+
+    name = 'growth'
+    state_labels = ('x',)
+    input_labels = ('u',)
+
+    def continuous(self, x, u):
+        return np.asarray(u) * np.asarray(x)
+
+    def continuous_jacobians(self, x, u):
+        return np.asarray(u)[..., None], np.asarray(x)[..., None]
+
+
+def rk4_of_growth(x, a, steps):
+    """RK4 on xdot = a x in ``steps`` equal steps: each multiplies by 1 + z + ... + z^4/24."""
+    z = a / steps
+    return x * (1.0 + z + z ** 2 / 2.0 + z ** 3 / 6.0 + z ** 4 / 24.0) ** steps
+
+
+def test_one_rk4_step_is_the_fourth_order_taylor_polynomial_and_substeps_split_it():
+    model = Growth(ts=0.5)
+    for substeps in (1, 3):
+        np.testing.assert_allclose(rk4(model.continuous, np.array([2.0]), np.array([1.5]), 0.5,
+                                       substeps), rk4_of_growth(2.0, 0.75, substeps), rtol=1e-14)
+    # the default is one step, for the function and for the plant
+    np.testing.assert_allclose(rk4(model.continuous, np.array([2.0]), np.array([1.5]), 0.5),
+                               rk4_of_growth(2.0, 0.75, 1), rtol=1e-14)
+    plant = Plant(model, [2.0], integrator='rk4')
+    np.testing.assert_allclose(plant.step([1.5]), rk4_of_growth(2.0, 0.75, 1), rtol=1e-14)
+    assert rk4_of_growth(2.0, 0.75, 1) != pytest.approx(rk4_of_growth(2.0, 0.75, 2), rel=1e-6)
+
+
+def test_the_plant_noise_is_sigma_times_the_seeded_standard_normal_draws():
+    # x_{k+1} = f(x_k, u_k) + sigma w_k, w_k ~ N(0, I) from default_rng(seed); seed 0 by default
+    model = get_model('double_chain')
+    x0, u = np.array([1.0, -2.0, 0.5, 3.0, -1.0]), np.array([0.7, -1.3, 2.1])
+    for kwargs, seed in (({}, 0), ({'seed': 5}, 5)):
+        draws = np.random.default_rng(seed).standard_normal((2, 5))
+        plant = Plant(model, x0, process_noise=0.2, **kwargs)
+        first = model.f(x0, u) + 0.2 * draws[0]
+        np.testing.assert_allclose(plant.step(u), first, rtol=1e-14)
+        np.testing.assert_allclose(plant.step(u), model.f(first, u) + 0.2 * draws[1], rtol=1e-14)
+    # noise-free steps draw nothing: switched on later, the noise starts at the stream's start
+    plant = Plant(model, x0)
+    plant.step(u)
+    plant.process_noise = 0.2
+    first_draw = np.random.default_rng(0).standard_normal(5)
+    np.testing.assert_allclose(plant.step(u), model.f(model.f(x0, u), u) + 0.2 * first_draw,
+                               rtol=1e-14)
+
+
+@pytest.mark.parametrize('kwargs, message', [
+    ({'integrator': 'midpoint'}, "integrator must be one of euler, rk4 (got 'midpoint')"),
+    ({'substeps': 0}, 'substeps must be an integer >= 1 (got 0)'),
+    ({'substeps': 2.5}, 'substeps must be an integer >= 1 (got 2.5)'),
+    ({'substeps': True}, 'substeps must be an integer >= 1 (got True)'),
+    ({'process_noise': -1.0}, 'process_noise must be a finite number >= 0 (got -1.0)'),
+    ({'process_noise': np.nan}, 'process_noise must be a finite number >= 0 (got nan)'),
+    ({'x0': [0.0, 5.0]}, "x0 has shape (2,), model 'unicycle' expects (3,): x, y, theta"),
+])
+def test_plant_refuses_bad_settings_with_a_message_naming_the_setting(kwargs, message):
+    kwargs = {'x0': np.zeros(3), **kwargs}
+    with pytest.raises(ValueError) as caught:
+        Plant(get_model('unicycle'), **kwargs)
+    assert str(caught.value) == message
+
+
+def test_rk4_for_a_discrete_time_model_is_refused_saying_why():
+    with pytest.raises(ValueError) as caught:
+        Plant(get_model('grimm'), (5.0, 10.0), integrator='rk4')
+    assert str(caught.value) == ("model 'grimm' is discrete-time: only the 'euler' integrator "
+                                 '(its own map) applies')
+    Plant(get_model('unicycle'), (5.0, 10.0, 0.0), integrator='rk4')   # continuous: accepted
+
+
+def test_plant_reset_names_a_bad_initial_state_x0():
+    plant = Plant(get_model('unicycle'), (0.0, 5.0, 0.0))
+    with pytest.raises(ValueError) as caught:
+        plant.reset([1.0, np.nan, 3.0])
+    assert str(caught.value) == 'x0 is not finite in y: [1.0, nan, 3.0]'
+
+
+@pytest.mark.parametrize('setting, value, message', [
+    ('steps', True, 'steps must be an integer >= 0 (got True)'),
+    ('steps', 2.5, 'steps must be an integer >= 0 (got 2.5)'),
+    ('steps', -1, 'steps must be an integer >= 0 (got -1)'),
+    ('delay', True, 'delay must be an integer >= 0 (got True)'),
+    ('delay', 1.5, 'delay must be an integer >= 0 (got 1.5)'),
+    ('delay', -1, 'delay must be an integer >= 0 (got -1)'),
+])
+def test_closed_loop_refuses_a_bad_step_count_or_delay_naming_it(setting, value, message):
+    model = get_model('grimm')
+    settings = {'steps': 3, 'delay': 0, setting: value}
+    with pytest.raises(ValueError) as caught:
+        closed_loop(model, GradientNMPC(model, 1), (5.0, 10.0), **settings)
+    assert str(caught.value) == message
+
+
+class Baseline:
+    """A double-chain controller that is not a GradientNMPC: step(x), no 'reseeded' in last."""
+
+    Last = collections.namedtuple('Last', 'predicted_error predicted_error_before state_error '
+                                  'step_size halvings sigma_min open_loop skipped compute_time')
+
+    def __init__(self, gain, goal):
+        self.gain, self.goal, self.last = gain, np.asarray(goal, dtype=float), None
+
+    def step(self, x):
+        error = int(np.linalg.norm(x - self.goal) > 1.0)   # ints where the fields are floats
+        self.last = self.Last(error, error, error, 1, 0, 0, False, False, 0)
+        return -self.gain * (x - self.goal)[[0, 1, 3]]
+
+
+@pytest.mark.parametrize('delay', [0, 2])
+def test_any_controller_with_step_and_last_closes_the_loop(delay):
+    # a constant-gain baseline on the double chain (u = -10 (x1, x2, x4)), stepped by hand;
+    # it takes no pending inputs, so the delayed run does not compensate
+    model = get_model('double_chain')
+    traj = closed_loop(model, Baseline(10.0, np.zeros(5)), np.full(5, 0.5), 4, delay=delay,
+                       compensate=delay == 0)
+    x, in_flight = np.full(5, 0.5), [np.zeros(3)] * delay
+    for k in range(4):
+        np.testing.assert_array_equal(traj.states[k], x)
+        in_flight.append(-10.0 * x[[0, 1, 3]])
+        x = model.f(x, in_flight.pop(0))
+    np.testing.assert_array_equal(traj.states[-1], x)
+    np.testing.assert_array_equal(traj.inputs[:delay], np.zeros((delay, 3)))
+    np.testing.assert_array_equal(traj.commands[0], -5.0 * np.ones(3))
+    assert traj.reseeded.tolist() == [''] * 4
+    for name in ('predicted_error', 'step_size', 'sigma_min', 'compute_time'):
+        assert getattr(traj, name).dtype == float, name
+    assert traj.halvings.dtype.kind == 'i' and traj.skipped.dtype == bool
+
+
+def test_a_run_of_zero_ticks_keeps_the_field_types():
+    model = get_model('grimm')
+    traj = closed_loop(model, GradientNMPC(model, 1), (5.0, 10.0), 0)
+    assert traj.halvings.dtype.kind == 'i' and traj.reseeded.dtype.kind == 'U'
+    assert traj.open_loop.dtype == bool and traj.skipped.dtype == bool
+    assert traj.commands.shape == (0, 1) and traj.times.tolist() == [0.0]
+
+
+def test_closed_loop_records_why_the_plan_was_re_seeded():
+    # u = 0 is the unicycle's singular control: from (0, 1, 0) with a zero plan e is outside
+    # the range of D_k = [B .. B] (B = ts g(x) has no y-row at theta = 0), so tick 0 stalls
+    model = get_model('unicycle')
+    traj = closed_loop(model, GradientNMPC(model, 10), (0.0, 1.0, 0.0), 5)
+    assert traj.reseeded.tolist() == ['stall', '', '', '', '']
+    np.testing.assert_array_equal(traj.commands, traj.inputs)

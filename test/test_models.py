@@ -5,6 +5,7 @@ import types
 
 from gradnmpc_ros import (closed_loop, get_model, GradientNMPC, model_names, ModelError, Plant,
                           register_model, UserModel)
+from gradnmpc_ros.core.models import central_difference_jacobians, Model, validate_model
 import numpy as np
 import pytest
 
@@ -382,3 +383,103 @@ def test_a_user_f_returning_text_is_a_model_error_saying_so():
     with pytest.raises(ModelError, match=r"model 'texty': f returned a non-numeric value "
                                          r'\(ValueError: could not convert'):
         model.f([0.0], [0.0])
+
+
+class Scalar(Model):
+    """x+ = x + ts u in one state and one input; each class attribute below breaks one part."""
+
+    name = 'scalar'
+    state_labels = ('x',)
+    input_labels = ('u',)
+    has_continuous = False
+    goal = (0.0,)
+    hold = (0.0,)
+    next_state = None
+    jacobian_shapes = ((1, 1), (1, 1))
+
+    @property
+    def default_goal(self):
+        return np.array(self.goal)
+
+    @property
+    def equilibrium_input(self):
+        return np.array(self.hold)
+
+    def f(self, x, u):
+        return x + self.ts * u if self.next_state is None else np.array(self.next_state)
+
+    def jacobians(self, x, u):
+        return tuple(np.ones(shape) for shape in self.jacobian_shapes)
+
+
+def scalar(**broken):
+    """Return a Scalar model with the given class attributes replaced."""
+    return type('Broken', (Scalar,), broken)()
+
+
+@pytest.mark.parametrize('broken, message', [
+    ({'goal': (0.0, 0.0)}, 'default_goal gave shape (2,) [0.0, 0.0], expected (1,) finite values'),
+    ({'goal': (np.nan,)}, 'default_goal gave shape (1,) [nan], expected (1,) finite values'),
+    ({'hold': ()}, 'equilibrium_input gave shape (0,) [], expected (1,) finite values'),
+    ({'hold': (np.inf,)}, 'equilibrium_input gave shape (1,) [inf], expected (1,) finite values'),
+    ({'next_state': (1.0, 2.0)},
+     'f(x_d, u_d) gave shape (2,) [1.0, 2.0], expected (1,) finite values'),
+    ({'next_state': (np.nan,)}, 'f(x_d, u_d) gave shape (1,) [nan], expected (1,) finite values'),
+    ({'jacobian_shapes': ((1, 2), (1, 1))},
+     'jacobians gave shapes (1, 2), (1, 1), expected (1, 1), (1, 1)'),
+    ({'jacobian_shapes': ((1, 1), (2, 1))},
+     'jacobians gave shapes (1, 1), (2, 1), expected (1, 1), (1, 1)'),
+])
+def test_validate_model_names_the_part_that_is_wrong(broken, message):
+    with pytest.raises(ModelError) as caught:
+        validate_model(scalar(**broken))
+    assert str(caught.value) == f"model 'scalar': {message}"
+
+
+def test_validate_model_returns_a_good_model_and_get_model_checks_a_user_model_instance():
+    model = Scalar()
+    assert validate_model(model) is model
+    with pytest.raises(ModelError, match=r"model 'scalar': f\(x_d, u_d\) gave shape \(2,\)"):
+        register_model_and_get(scalar(next_state=(1.0, 2.0)))
+
+
+def register_model_and_get(model):
+    """Build ``model`` through the registry, as a factory would (the registry is restored)."""
+    from gradnmpc_ros.core import models
+    saved = dict(models._REGISTRY)
+    try:
+        register_model('broken_for_test', lambda: model)
+        return get_model('broken_for_test')
+    finally:
+        models._REGISTRY.clear()
+        models._REGISTRY.update(saved)
+
+
+@pytest.mark.parametrize('x, u', [([0.5, -3.0], [2.0]), ([1e-3, 40.0], [-0.25])])
+def test_central_differences_probe_each_coordinate_at_the_documented_step(x, u):
+    # h_i = eps^(1/3) max(1, |value_i|), written here from the docstring
+    probes = []
+
+    def func(x_, u_):
+        probes.append((np.array(x_), np.array(u_)))
+        return np.array([x_[0] ** 2 + x_[1] * u_[0], np.sin(x_[1]) - u_[0] ** 3])
+
+    jac_x, jac_u = central_difference_jacobians(func, x, u)
+    base = np.finfo(float).eps ** (1.0 / 3.0)
+    expected = []
+    x, u = np.array(x), np.array(u)
+    for point, other, is_x in ((x, u, True), (u, x, False)):
+        for i in range(point.size):
+            h = base * max(1.0, abs(point[i]))
+            for sign in (1.0, -1.0):
+                moved = point.copy()
+                moved[i] += sign * h
+                expected.append((moved, other) if is_x else (other, moved))
+    assert len(probes) == len(expected)
+    for (px, pu), (ex, eu) in zip(probes, expected):
+        np.testing.assert_allclose(px, ex, rtol=1e-15, atol=0)
+        np.testing.assert_allclose(pu, eu, rtol=1e-15, atol=0)
+    # and the quotients are the analytic derivatives to O(h^2)
+    np.testing.assert_allclose(jac_x, [[2 * x[0], u[0]], [0.0, np.cos(x[1])]], atol=1e-8)
+    np.testing.assert_allclose(jac_u, [[x[1]], [-3 * u[0] ** 2]], rtol=1e-8, atol=1e-8)
+    assert jac_x.shape == (2, 2) and jac_u.shape == (2, 1)
