@@ -1,8 +1,8 @@
 # Double chain (30), Fig. 4: u_max = [1, 1, 1], M = 10.
 #   ros2 launch gradnmpc_ros double_chain.launch.py config:=double_chain_constrained.yaml
 #   ros2 run gradnmpc_ros experiment config/double_chain_constrained.yaml [--lockstep]
-# Measured with `experiment` (2-core machine), to the tolerance below: real time 133 s;
-#   lockstep 137 s.
+# Measured with `experiment` (2-core machine), to the tolerance below: real time 133 s (before
+#   reseed: auto); lockstep 130 s (the offline core's tick 12983).
 /**/sim:
   ros__parameters:
     model: double_chain

@@ -4,6 +4,7 @@ import pathlib
 import re
 
 from gradnmpc_ros.ros.params import markdown_table
+import numpy as np
 import pytest
 
 REPO = pathlib.Path(__file__).resolve().parents[1]
@@ -129,3 +130,188 @@ def test_the_demo_is_one_command_for_the_main_job():
                                            '/plot" "$mcap"')]
     assert steps == sorted(steps)
     assert 'experiment unicycle.yaml' in README.split('## Contents')[0]
+
+
+# -- the figures of the README, recomputed from the core ---------------------------------------
+
+def first_tick_below(errors, tolerance):
+    """Return the first k with errors[j] < tolerance for every j >= k (None if the last is not)."""
+    above = [k for k, e in enumerate(errors) if not e < tolerance]
+    if not above:
+        return 0
+    return None if above[-1] == len(errors) - 1 else above[-1] + 1
+
+
+def convergence_rows():
+    """Return the README's convergence table as dicts of its cells, by column name."""
+    lines = section('convergence').splitlines()
+    names = [cell.strip() for cell in lines[0].strip('|').split('|')]
+    return [dict(zip(names, (cell.strip() for cell in line.strip('|').split('|'))))
+            for line in lines[2:]]
+
+
+def core_run(stem, ticks=None, as_shipped=False):
+    """
+    Run the offline core on a shipped config; return the config, |x_k - x_d| and the inputs.
+
+    As `paper` does (the printed algorithm, reseed off), or ``as_shipped`` (the config's own
+    settings, reseed auto); ``ticks`` defaults to the config's max_time.
+    """
+    from gradnmpc_ros import closed_loop, get_model, GradientNMPC
+    from gradnmpc_ros.experiment import Config
+    config = Config(REPO / 'config' / f'{stem}.yaml')
+    sim, ctrl = config.sim, config.controller
+    model = get_model(ctrl['model'], ts=ctrl['ts'])
+    extra = ({'reseed': ctrl['reseed'], 'reseed_threshold': ctrl['reseed_threshold'],
+              'error_tolerance': ctrl['error_tolerance']} if as_shipped else {'reseed': 'off'})
+    controller = GradientNMPC(model, ctrl['horizon'], u_max=ctrl['u_max'] or None,
+                              h0=ctrl['h0'], h_min=ctrl['h_min'], refinement=ctrl['refinement'],
+                              initial_sequence=ctrl['initial_sequence'], seed=ctrl['seed'],
+                              **extra)
+    if ticks is None:
+        ticks = int(round(config.experiment['max_time'] / ctrl['ts']))
+    traj = closed_loop(model, controller, sim['x0'], ticks, process_noise=sim['process_noise'],
+                       seed=sim['seed'])
+    errors = np.linalg.norm(traj.states - np.asarray(model.default_goal), axis=1)
+    return config, errors, traj.inputs
+
+
+CONVERGENCE_STEMS = ['unicycle', 'unicycle_constrained', 'double_chain',
+                     'double_chain_constrained', 'satellite', 'satellite_constrained', 'grimm',
+                     'grimm_disturbed']
+
+
+def test_the_convergence_table_has_a_row_for_every_shipped_config():
+    assert [row['run'] for row in convergence_rows()] == CONVERGENCE_STEMS
+    assert sorted(CONVERGENCE_STEMS) == sorted(p.stem for p in (REPO / 'config').glob('*.yaml'))
+
+
+@pytest.mark.parametrize('stem', CONVERGENCE_STEMS)
+def test_every_convergence_row_is_what_the_core_computes(stem):
+    # The core's closed loop on the config's settings (as `paper`: reseed off), to 1e-3: its
+    # convergence tick, max |u| (3 digits), and a final error (2 digits) that the run's error
+    # takes once it has settled (the ROS run stops at some tick after settle_time).
+    row, = [r for r in convergence_rows() if r['run'] == stem]
+    claimed = None if row['core: tick'] == '-' else int(row['core: tick'])
+    from gradnmpc_ros.experiment import Config
+    config = Config(REPO / 'config' / f'{stem}.yaml')
+    ts, settle = config.controller['ts'], config.experiment['settle_time']
+    limit = int(round(config.experiment['max_time'] / ts))
+    ticks = limit if claimed is None else min(limit, claimed + 1000)
+    config, errors, inputs = core_run(stem, ticks)
+    tick = first_tick_below(errors, 1e-3)
+    assert tick == claimed, f'{stem}: the core converges at tick {tick}, the README says {claimed}'
+    assert row['ROS: tick'] == row['core: tick']      # lockstep reproduces the core
+    if claimed is not None:
+        assert row['ROS: time [s]'] == f'{claimed * ts:.2f}'
+    assert row['M'] == str(config.controller['horizon'])
+    assert row['max abs u'] == f'{np.abs(inputs).max():.3g}'
+    settled = errors[(claimed or 0) + int(round(settle / ts)):]
+    finals = {f'{e:.2g}' for e in settled}
+    assert row['final error'] in finals, (
+        f'{stem}: no settled error of the core is {row["final error"]} '
+        f'(from {settled[0]:.2g} to {settled[-1]:.2g})')
+
+
+def delay_rows():
+    """Return the README's offline delay table: example -> (no delay, late, compensated)."""
+    part = README.split('| example | no delay | 1-tick delay | 1-tick delay, compensated |')[1]
+    rows = {}
+    for line in part.strip().splitlines()[1:]:
+        if not line.strip().startswith('|'):
+            break
+        name, *cells = [cell.strip() for cell in line.strip().strip('|').split('|')]
+        rows[name] = [None if cell == 'not in 2000' else int(cell) for cell in cells]
+    return rows
+
+
+def delayed_run(name, delay, compensate, ticks=2000):
+    """
+    Run a paper example with the command of tick k acting at step k + delay, to 1e-3.
+
+    Written out here (not ``closed_loop(delay=...)``): the plant holds u_d until the first
+    command arrives, and the compensating controller is told the inputs the plant applies
+    before its command, in order.
+    """
+    from gradnmpc_ros import get_model, GradientNMPC, PAPER_EXAMPLES
+    example = PAPER_EXAMPLES[name]
+    model = get_model(name)
+    ctrl = GradientNMPC(model, example.horizon, initial_sequence=example.initial_sequence,
+                        seed=1)
+    applied = [np.asarray(model.equilibrium_input, dtype=float)] * delay
+    x, errors = np.asarray(example.x0, dtype=float), []
+    for k in range(ticks):
+        errors.append(np.linalg.norm(x - ctrl.goal))
+        pending = np.array(applied[k:k + delay]) if compensate and delay else None
+        applied.append(ctrl.step(x, pending))
+        x = model.f(x, applied[k])
+    errors.append(np.linalg.norm(x - ctrl.goal))
+    return first_tick_below(errors, 1e-3)
+
+
+def test_the_delay_table_names_the_paper_examples():
+    assert list(delay_rows()) == ['unicycle (M = 10)', 'double_chain (M = 10)',
+                                  'satellite (M = 10)', 'grimm (M = 1)']
+
+
+@pytest.mark.parametrize('name', ['unicycle', 'double_chain', 'satellite', 'grimm'])
+def test_every_delay_row_is_what_a_delayed_plant_gives(name):
+    from gradnmpc_ros import PAPER_EXAMPLES
+    label = f'{name} (M = {PAPER_EXAMPLES[name].horizon})'
+    got = [delayed_run(name, 0, False), delayed_run(name, 1, False), delayed_run(name, 1, True)]
+    assert got == delay_rows()[label], f'{label}: {got}'
+
+
+@pytest.mark.slow
+def test_the_constrained_unicycle_at_the_papers_horizon_parks_when_the_readme_says():
+    # "parks only after 2137 s of simulated time (tick N of the offline core; |x| is a at
+    # 100 s, b at 1000 s, c at 2000 s)": the unicycle_constrained config at M = 10 (~40 s).
+    found = re.search(r'parks only after (\d+) s of simulated time\s+\(tick (\d+) of the offline'
+                      r' core; \|x\| is ([\d.]+) at 100 s, ([\d.]+) at 1000 s, ([\d.]+) at'
+                      r'\s+2000 s\)', README)
+    assert found, 'the README no longer states the M = 10 figures'
+    seconds, tick = int(found.group(1)), int(found.group(2))
+    from gradnmpc_ros import closed_loop, get_model, GradientNMPC
+    model = get_model('unicycle', ts=0.01)
+    ctrl = GradientNMPC(model, 10, u_max=(0.3, 0.3), initial_sequence='random', seed=0,
+                        reseed='off')
+    traj = closed_loop(model, ctrl, (0.0, 5.0, 0.0), tick + 200)
+    errors = np.linalg.norm(traj.states, axis=1)
+    assert first_tick_below(errors, 1e-3) == tick and seconds == int(tick * 0.01)
+    for text, at in zip(found.groups()[2:], (100, 1000, 2000)):
+        assert f'{errors[at * 100]:.2g}' == text, f'|x| at {at} s is {errors[at * 100]:.3g}'
+
+
+def lockstep_rows():
+    """Return the README's real time vs lockstep table: stem -> (label, lockstep cell)."""
+    part = README.split('| config | real time | lockstep |')[1]
+    rows = {}
+    for line in part.strip().splitlines()[1:]:
+        if not line.startswith('|'):
+            break
+        label, _, lockstep = [cell.strip() for cell in line.strip('|').split('|')]
+        rows[re.match(r'\w+', label).group(0)] = (label, lockstep)
+    return rows
+
+
+@pytest.mark.parametrize('stem', CONVERGENCE_STEMS)
+def test_the_lockstep_times_of_readme_and_configs_are_the_shipped_configs_runs(stem):
+    # Lockstep equals the core's closed loop (test_controller_node), so the README's lockstep
+    # column and each config's "lockstep ... s" comment are the core's tick x ts, to the
+    # config's tolerance, with the config as shipped (reseed auto).
+    config, errors, _ = core_run(stem, as_shipped=True)
+    tick = first_tick_below(errors, config.experiment['tolerance'])
+    seconds = f'{tick * config.controller["ts"]:.3g} s'
+    label, cell = lockstep_rows()[stem]
+    assert cell == seconds, f'{stem}: lockstep converges in {seconds}, the README says {cell}'
+    tolerance = re.search(r'\(to ([\d.e-]+)\)', label)
+    assert tolerance and float(tolerance.group(1)) == config.experiment['tolerance'], label
+    horizon = re.search(r'M = (\d+)', label)
+    assert not horizon or int(horizon.group(1)) == config.controller['horizon']
+    comment = (REPO / 'config' / f'{stem}.yaml').read_text().split('/**/sim')[0]
+    assert re.search(r'lockstep ' + re.escape(seconds), comment), (
+        f'{stem}.yaml says {re.search(r"lockstep [^;.,]*", comment).group(0)!r}, the run '
+        f'takes {seconds}')
+    if stem == 'unicycle':  # the delay section's real-time paragraph
+        said = re.search(r'converges at tick\s+\d+\s+\(lockstep (\d+),', README).group(1)
+        assert int(said) == tick
