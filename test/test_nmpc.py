@@ -1,5 +1,7 @@
 """Algorithm 1: sensitivity matrix, update (12), Armijo rule, shift, settings and bad input."""
 
+import time
+
 from gradnmpc_ros import (closed_loop, get_model, GradientNMPC, PAPER_EXAMPLES, Saturation,
                           sensitivity_matrix, UserModel)
 from gradnmpc_ros.core.models import Model
@@ -569,3 +571,50 @@ def test_a_single_candidate_h0_equal_to_h_min_is_tried():
     ctrl = GradientNMPC(get_model('grimm'), 1, h0=1.5, h_min=1.5)
     ctrl.step([5.0, 10.0])
     assert not ctrl.last.open_loop and ctrl.last.step_size == 1.5 and ctrl.last.halvings == 0
+
+
+@pytest.mark.parametrize('pending', [[[None, 0.0]], [[np.nan, 0.0]], [[0.0, np.inf]]])
+def test_pending_inputs_that_are_missing_or_not_finite_are_refused_saying_so(pending):
+    ctrl = GradientNMPC(get_model('unicycle'), 10, initial_sequence='random')
+    with pytest.raises(ValueError) as caught:
+        ctrl.step([0.0, 5.0, 0.0], pending)
+    assert str(caught.value) == 'pending inputs must be finite'
+    assert ctrl.plan is None
+
+
+def test_pending_inputs_that_drive_the_model_out_of_range_are_refused_naming_the_model():
+    # double chain: x2 = 1 + ts 1e308 = 1e306 after the first, then x3 += ts u1 x2 = inf
+    ctrl = GradientNMPC(get_model('double_chain'), 10)
+    with np.errstate(over='ignore'), pytest.raises(ValueError) as caught:
+        ctrl.step(np.ones(5), [[1e308] * 3] * 2)
+    assert str(caught.value) == ("model 'double_chain' predicted a non-finite state from "
+                                 '[1.0, 1.0, 1.0, 1.0, 1.0] under the pending inputs')
+    assert ctrl.plan is None
+
+
+def test_a_single_pending_input_is_applied_once_through_the_model():
+    model = get_model('grimm')
+    ctrl, twin = GradientNMPC(model, 1), GradientNMPC(model, 1)
+    ahead = model.f(np.array([5.0, 10.0]), [0.2])   # eq. (32): (x1 (1 - u), |x| u)
+    np.testing.assert_allclose(ahead, [4.0, 0.2 * np.sqrt(125.0)], rtol=1e-15)
+    np.testing.assert_array_equal(ctrl.step([5.0, 10.0], [0.2]), twin.step(ahead))
+    assert ctrl.last.delay_steps == 1
+    np.testing.assert_array_equal(ctrl.predicted_states[0], ahead)
+
+
+def test_the_state_error_is_the_distance_to_the_goal_and_the_tick_time_is_measured():
+    model = get_model('double_chain')
+    goal = np.array([1.0, -2.0, 0.5, 0.0, 3.0])
+    ctrl = GradientNMPC(model, 10, goal=goal)
+    x = np.array([0.5, 1.0, -1.0, 2.0, 0.0])
+    before = time.perf_counter()
+    ctrl.step(x)
+    elapsed = time.perf_counter() - before
+    assert ctrl.last.state_error == pytest.approx(np.sqrt(0.25 + 9.0 + 2.25 + 4.0 + 9.0))
+    assert 0.0 < ctrl.last.compute_time <= elapsed
+
+
+def test_the_re_seeding_defaults_are_the_documented_ones():
+    # README: reseed 'auto', threshold 0.001, a plan is spent within 1e-3 a of u_d
+    ctrl = GradientNMPC(get_model('unicycle'), 10)
+    assert (ctrl.reseed, ctrl.reseed_threshold, ctrl.reseed_spent) == ('auto', 1e-3, 1e-3)
