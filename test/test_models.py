@@ -1,5 +1,6 @@
 """The model registry, import-string user models and their checks."""
 
+import sys
 import textwrap
 import types
 
@@ -483,3 +484,98 @@ def test_central_differences_probe_each_coordinate_at_the_documented_step(x, u):
     np.testing.assert_allclose(jac_x, [[2 * x[0], u[0]], [0.0, np.cos(x[1])]], atol=1e-8)
     np.testing.assert_allclose(jac_u, [[x[1]], [-3 * u[0] ** 2]], rtol=1e-8, atol=1e-8)
     assert jac_x.shape == (2, 2) and jac_u.shape == (2, 1)
+
+
+@pytest.mark.parametrize('u, message', [
+    (['a', 'b'], "input for model 'unicycle' is not numeric: ['a', 'b']"),
+    ([1.0, 2.0, 3.0], "input has shape (3,), model 'unicycle' expects (2,): v, omega"),
+    ([np.nan, 1.0], 'input is not finite: [nan, 1.0]'),
+])
+def test_check_input_says_what_is_wrong_with_the_input(u, message):
+    with pytest.raises(ValueError) as caught:
+        get_model('unicycle').check_input(u)
+    assert str(caught.value) == message
+
+
+def test_check_input_and_check_state_return_floats():
+    model = get_model('unicycle')
+    assert model.check_input([1, 2]).dtype == float
+    assert model.check_state([1, 2, 3]).dtype == float
+
+
+def test_central_differences_at_an_integer_point_are_not_truncated():
+    jac_x, jac_u = central_difference_jacobians(
+        lambda x, u: np.array([x[0] ** 2 * u[0]]), [3, 0], [2])
+    np.testing.assert_allclose(jac_x, [[12.0, 0.0]], rtol=1e-8)
+    np.testing.assert_allclose(jac_u, [[9.0]], rtol=1e-8)
+
+
+def test_user_code_is_called_with_float_arrays_whatever_the_caller_passes():
+    seen = []
+
+    class Recorder:
+        n = 2
+        m = 1
+
+        def f(self, x, u):
+            seen.append(('f', x.dtype, u.dtype))
+            return x + u
+
+        def continuous(self, x, u):
+            seen.append(('continuous', x.dtype, u.dtype))
+            return x * u
+
+        def in_domain(self, x):
+            seen.append(('in_domain', x.dtype))
+            return True
+
+    model = UserModel(Recorder(), 'recorder')
+    model.f([1, 2], [3])
+    model.continuous([1, 2], [3])
+    model.in_domain([1, 2])
+    model.jacobians([1, 2], [3])     # finite differences of f
+    assert seen and all(kind == float for entry in seen for kind in entry[1:]), seen
+
+
+def test_finite_differences_that_overflow_are_a_model_error_naming_them():
+    # f stays below 1e308, but its differences over h ~ 6e-6 do not: the quotient overflows
+    model = UserModel(types.SimpleNamespace(n=1, m=1, f=lambda x, u: 1e308 * np.sin(1e10 * x)),
+                      'steep')
+    with np.errstate(over='ignore'), pytest.raises(ModelError) as caught:
+        model.jacobians([0.3], [0.0])
+    assert str(caught.value).startswith("model 'steep': finite-difference jacobians returned "
+                                        'non-finite values')
+
+
+def test_an_import_string_with_two_colons_names_the_missing_attribute():
+    with pytest.raises(ModelError) as caught:
+        get_model('os:path:sep')
+    assert str(caught.value) == "model 'os:path:sep': os has no attribute path:sep"
+
+
+def test_a_module_whose_attribute_lookup_raises_is_one_model_error_line(tmp_path, monkeypatch):
+    (tmp_path / 'user_lazy.py').write_text(
+        'def __getattr__(name):\n    raise RuntimeError(f"no {name} yet")\n')
+    monkeypatch.syspath_prepend(str(tmp_path))
+    with pytest.raises(ModelError) as caught:
+        get_model('user_lazy:factory')
+    assert str(caught.value) == ("model 'user_lazy:factory': looking up factory raised "
+                                 'RuntimeError: no factory yet')
+
+
+def test_a_callable_object_that_cannot_take_ts_is_named_by_its_repr(monkeypatch):
+    class Builder:
+
+        def __call__(self):
+            return get_model('unicycle')
+
+        def __repr__(self):
+            return '<Builder>'
+
+    module = types.ModuleType('user_builder')
+    module.build = Builder()
+    monkeypatch.setitem(sys.modules, 'user_builder', module)
+    with pytest.raises(ModelError) as caught:
+        get_model('user_builder:build', ts=0.01)
+    assert str(caught.value).startswith("model 'user_builder:build': the factory <Builder>() "
+                                        'cannot be called as factory(ts=0.01)')
