@@ -195,6 +195,7 @@ class ControllerNode(Node):
         # ticks) must queue, not drop; on a timer only the latest state matters.
         state_depth = OUTPUT_DEPTH if values['tick_on_state'] else 10
         if self._interface == 'vector':
+            self._cmd_bytes = conversions.VectorWriter(self._model.input_dim)
             self._cmd_pub = self.create_publisher(Float64MultiArray, 'cmd', COMMAND_QOS)
             self.create_subscription(JointState, 'state', self._on_state, state_depth)
         else:
@@ -562,7 +563,7 @@ class ControllerNode(Node):
         """Publish u on ``cmd`` (vector) or as a twist on ``cmd_vel`` (diff_drive)."""
         self._history.record(self._now(), u)
         if self._interface == 'vector':
-            self._cmd_pub.publish(conversions.to_float64_array(u))
+            self._cmd_pub.publish(self._cmd_bytes(u))
         elif self._cmd_pub.msg_type is Twist:
             self._cmd_pub.publish(conversions.input_to_twist(u))
         else:
@@ -581,8 +582,8 @@ class ControllerNode(Node):
         """
         diag = self._ctrl.last
         for name, pub in self._metric_pubs.items():
-            pub.publish(Float64(data=float(getattr(diag, name))))
-        self._open_loop_pub.publish(Bool(data=bool(diag.open_loop)))
+            pub.publish(conversions.serialized_float64(getattr(diag, name)))
+        self._open_loop_pub.publish(conversions.serialized_bool(diag.open_loop))
         if not self._publish_predicted:
             return
         states = None

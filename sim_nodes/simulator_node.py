@@ -141,6 +141,8 @@ class Simulator(Node):
         self._published_wall = 0.0       # lockstep: wall time of the last state publication
         self._throttle = Throttle(WARN_PERIOD)
 
+        self._state_bytes = conversions.JointStateWriter(model.state_labels)
+        self._odom_bytes = None          # (frames, OdometryWriter) for the frames in use
         self._state_pub = self.create_publisher(JointState, 'state', OUTPUT_QOS)
         self._odom_pub = (self.create_publisher(Odometry, 'odom', OUTPUT_QOS)
                           if self._unicycle else None)
@@ -296,16 +298,24 @@ class Simulator(Node):
                                    'non-finite state: holding the last finite state')
 
     def _publish(self):
-        """Publish /clock (if simulated), the state and, for the unicycle, odom."""
+        """
+        Publish the state, then /clock (if simulated) and, for the unicycle, odom.
+
+        The state goes first: in lockstep the controller waits for it, and works on its answer
+        while the rest goes out; a controller on simulated time takes the state's own stamp, so
+        either order of state and /clock ticks it once. The messages go out pre-serialized
+        (:class:`~gradnmpc_ros.ros.conversions.JointStateWriter`, ...).
+        """
         stamp = self._now_ns()
         x = self._plant.state
+        self._state_pub.publish(self._state_bytes(x, stamp))
         if self._clock_pub is not None:
-            self._clock_pub.publish(conversions.clock_message(stamp))
-        self._state_pub.publish(conversions.to_joint_state(x, self._model.state_labels, stamp))
+            self._clock_pub.publish(conversions.serialized_clock(stamp))
         if self._odom_pub is not None:
-            self._odom_pub.publish(conversions.to_odometry(
-                x, stamp, self._u_applied, self._values['odom_frame'],
-                self._values['base_frame']))
+            frames = (self._values['odom_frame'], self._values['base_frame'])
+            if self._odom_bytes is None or self._odom_bytes[0] != frames:
+                self._odom_bytes = (frames, conversions.OdometryWriter(*frames))
+            self._odom_pub.publish(self._odom_bytes[1](x, stamp, self._u_applied))
         self._published_wall = time.monotonic()
 
     def _step_and_publish(self, u):

@@ -202,6 +202,49 @@ def test_serialized_path_refuses_what_the_message_refuses():
         cv.serialized_path(np.zeros((5, 3)), -1, 0.01)
 
 
+@pytest.mark.parametrize('labels, frame', [(LABELS, ''), (('a',), 'odom'),
+                                           (('x1', 'x2', 'x3', 'x4', 'x5'), 'abc'),
+                                           (('q1', 'q2', 'q3', 'q4'), 'robot1/base_link')])
+def test_joint_state_writer_is_the_joint_state_message(labels, frame):
+    rng = np.random.default_rng(len(labels))
+    write = cv.JointStateWriter(labels, frame)
+    for stamp in (0, 999_999_999, 12_345_678_901_234):
+        x = rng.normal(scale=10.0, size=len(labels))
+        assert (deserialize_message(write(x, stamp), JointState)
+                == cv.to_joint_state(x, labels, stamp, frame))
+    with pytest.raises(ValueError, match='labels'):
+        write(np.zeros(len(labels) + 1), 0)
+    with pytest.raises(ValueError, match='>= 0'):
+        write(np.zeros(len(labels)), -1)
+
+
+@pytest.mark.parametrize('frames', [('odom', 'base_link'), ('', ''), ('robot1/odom', 'b')])
+def test_odometry_writer_is_the_odometry_message(frames):
+    rng = np.random.default_rng(3)
+    write = cv.OdometryWriter(*frames)
+    for _ in range(5):
+        x, u = rng.normal(scale=4.0, size=3), rng.normal(size=2)
+        assert deserialize_message(write(x, 77_000_000_123, u), Odometry) == cv.to_odometry(
+            x, 77_000_000_123, u, *frames)
+        assert deserialize_message(write(x, 5), Odometry) == cv.to_odometry(x, 5, None, *frames)
+    with pytest.raises(ValueError, match='finite'):
+        write([0.0, math.nan, 0.0], 0)
+
+
+@pytest.mark.parametrize('size', [1, 2, 3, 6])
+def test_vector_writer_and_scalars_are_their_messages(size):
+    from rosgraph_msgs.msg import Clock
+    from std_msgs.msg import Bool, Float64
+    values = np.random.default_rng(size).normal(size=size)
+    assert (deserialize_message(cv.VectorWriter(size)(values), Float64MultiArray)
+            == cv.to_float64_array(values))
+    assert deserialize_message(cv.serialized_float64(values[0]), Float64).data == values[0]
+    for flag in (True, False):
+        assert deserialize_message(cv.serialized_bool(flag), Bool).data is flag
+    ns = 10**10 * size + 7
+    assert deserialize_message(cv.serialized_clock(ns), Clock) == cv.clock_message(ns)
+
+
 def test_path_needs_three_columns():
     with pytest.raises(ValueError, match=r'\(M\+1, 3\)'):
         cv.trajectory_to_path(np.zeros((5, 2)), 0, 0.01)

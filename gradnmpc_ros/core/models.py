@@ -139,7 +139,7 @@ class Model:
             raise ValueError(
                 f"{what} has shape {arr.shape}, model '{self.name}' expects "
                 f"({self.state_dim},): {', '.join(self.state_labels)}")
-        if not np.all(np.isfinite(arr)):
+        if not np.isfinite(arr).all():
             bad = [lab for lab, v in zip(self.state_labels, arr) if not np.isfinite(v)]
             raise ValueError(f"{what} is not finite in {', '.join(bad)}: {arr.tolist()}")
         return arr
@@ -154,7 +154,7 @@ class Model:
             raise ValueError(
                 f"{what} has shape {arr.shape}, model '{self.name}' expects "
                 f"({self.input_dim},): {', '.join(self.input_labels)}")
-        if not np.all(np.isfinite(arr)):
+        if not np.isfinite(arr).all():
             raise ValueError(f'{what} is not finite: {arr.tolist()}')
         return arr
 
@@ -270,7 +270,7 @@ class UserModel(Model):
         if arr.shape != shape:
             raise ModelError(f"model '{self.name}': {what} returned shape {arr.shape}, "
                              f'expected {shape}')
-        if not np.all(np.isfinite(arr)):
+        if not np.isfinite(arr).all():
             raise ModelError(f"model '{self.name}': {what} returned non-finite values "
                              f'{arr.tolist()}')
         return arr
@@ -385,7 +385,7 @@ def validate_model(model):
     for value, shape, what in ((x, (n,), 'default_goal'), (u, (m,), 'equilibrium_input'),
                                (model.f(x, u), (n,), 'f(x_d, u_d)')):
         arr = np.asarray(value, dtype=float)
-        if arr.shape != shape or not np.all(np.isfinite(arr)):
+        if arr.shape != shape or not np.isfinite(arr).all():
             raise ModelError(f"model '{model.name}': {what} gave shape {arr.shape} "
                              f'{arr.tolist()}, expected {shape} finite values')
     jac_a, jac_b = model.jacobians(x, u)

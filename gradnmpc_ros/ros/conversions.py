@@ -69,9 +69,10 @@ def _finite_vector(values, what: str, size: Optional[int] = None) -> np.ndarray:
         raise ValueError(f'{what}: expected a vector, got shape {vec.shape}')
     if size is not None and vec.shape[0] != size:
         raise ValueError(f'{what}: expected {size} values, got {vec.shape[0]}')
-    bad = np.flatnonzero(~np.isfinite(vec))
-    if bad.size:
-        raise ValueError(f'{what}: non-finite value {vec[bad[0]]} at index {bad[0]}')
+    finite = np.isfinite(vec)
+    if not finite.all():
+        bad = int(np.flatnonzero(~finite)[0])
+        raise ValueError(f'{what}: non-finite value {vec[bad]} at index {bad}')
     return vec
 
 
@@ -414,3 +415,148 @@ def serialized_path(states, stamp_ns: int, ts: float, frame_id: str = 'odom') ->
             records['frame'] = np.frombuffer(frame, dtype=np.uint8)
             records['pose'] = pose[rows]
     return b'\x00\x01\x00\x00' + body.tobytes()
+
+
+# -- pre-serialized per-step messages ------------------------------------------------------------
+#
+# Publisher.publish takes the CDR bytes of a message as the message. The messages the nodes send
+# on every step have a fixed layout once their names and frames are known, so each is built once
+# as a template and only its numbers are written per step: a few microseconds, where building the
+# Python message and converting it in rclpy costs 10-60 (the lockstep loop's critical path). The
+# bytes deserialize to the message that the functions above build (the tests check it with
+# rclpy's deserialize_message); alignment counts from the body, after the 4-byte CDR_LE header,
+# and padding is zeros.
+
+_CDR_LE = b'\x00\x01\x00\x00'
+
+
+class _Body:
+    """A CDR body under construction: each field aligned to its size from the body's start."""
+
+    def __init__(self):
+        self.data = bytearray()
+
+    def _pad(self, size):
+        self.data += bytes(_align(len(self.data), size) - len(self.data))
+
+    def u32(self, value=0):
+        """Append a uint32 (or int32) and return its offset in the message (header included)."""
+        self._pad(4)
+        self.data += struct.pack('<I', value)
+        return len(_CDR_LE) + len(self.data) - 4
+
+    def string(self, text):
+        """Append a string: its length with the NUL, the bytes, the NUL."""
+        encoded = text.encode() + b'\0'
+        self.u32(len(encoded))
+        self.data += encoded
+
+    def f64(self, count):
+        """Append ``count`` float64 zeros; return the offset of the first in the message."""
+        self._pad(8)
+        self.data += bytes(8 * count)
+        return len(_CDR_LE) + len(self.data) - 8 * count
+
+    def message(self):
+        """Return the whole message: the CDR_LE header and the body padded to 4 bytes."""
+        self._pad(4)
+        return _CDR_LE + bytes(self.data)
+
+
+def _stamp_parts(stamp_ns):
+    ns = int(stamp_ns)
+    if ns < 0:
+        raise ValueError(f'stamp must be >= 0 ns (got {ns})')
+    return divmod(ns, _NS)
+
+
+class JointStateWriter:
+    """:func:`to_joint_state` for fixed labels and frame, as bytes: ``writer(x, stamp_ns)``."""
+
+    def __init__(self, labels: Sequence[str], frame_id: str = ''):
+        body = _Body()
+        self._stamp = body.u32()
+        body.u32()
+        body.string(frame_id)
+        body.u32(len(labels))
+        for label in labels:
+            body.string(label)
+        body.u32(len(labels))
+        self._position = body.f64(len(labels))
+        body.u32()                        # velocity: empty
+        body.u32()                        # effort: empty
+        self._template = body.message()
+        self._values = struct.Struct(f'<{len(labels)}d')
+
+    def __call__(self, x, stamp_ns: int) -> bytes:
+        """Return the serialized JointState of state ``x`` at ``stamp_ns``."""
+        data = bytearray(self._template)
+        struct.pack_into('<iI', data, self._stamp, *_stamp_parts(stamp_ns))
+        try:
+            self._values.pack_into(data, self._position, *x)
+        except struct.error:
+            raise ValueError(f'state has {len(x)} values but {self._values.size // 8} '
+                             'labels') from None
+        return bytes(data)
+
+
+class OdometryWriter:
+    """:func:`to_odometry` for fixed frames, as bytes: ``writer(x, stamp_ns, u)``."""
+
+    def __init__(self, frame_id: str = 'odom', child_frame_id: str = 'base_link'):
+        body = _Body()
+        self._stamp = body.u32()
+        body.u32()
+        body.string(frame_id)
+        body.string(child_frame_id)
+        self._pose = body.f64(7 + 36)     # position, orientation, covariance
+        self._twist = body.f64(6 + 36)    # linear, angular, covariance
+        self._template = body.message()
+
+    def __call__(self, x, stamp_ns: int, u=None) -> bytes:
+        """Return the serialized Odometry of unicycle state ``x`` (and input ``u``)."""
+        pose = _finite_vector(np.asarray(x, dtype=float).reshape(-1), 'unicycle state', 3)
+        data = bytearray(self._template)
+        struct.pack_into('<iI', data, self._stamp, *_stamp_parts(stamp_ns))
+        half = 0.5 * float(pose[2])
+        struct.pack_into('<7d', data, self._pose, float(pose[0]), float(pose[1]), 0.0,
+                         0.0, 0.0, math.sin(half), math.cos(half))
+        if u is not None:
+            vel = _finite_vector(np.asarray(u, dtype=float).reshape(-1), 'unicycle input', 2)
+            struct.pack_into('<6d', data, self._twist, float(vel[0]), 0.0, 0.0,
+                             0.0, 0.0, float(vel[1]))
+        return bytes(data)
+
+
+class VectorWriter:
+    """:func:`to_float64_array` of a vector of fixed size, as bytes: ``writer(values)``."""
+
+    def __init__(self, size: int):
+        body = _Body()
+        body.u32()                        # layout.dim: empty
+        body.u32()                        # layout.data_offset
+        body.u32(size)
+        self._data = body.f64(size)
+        self._template = body.message()
+        self._values = struct.Struct(f'<{size}d')
+
+    def __call__(self, values) -> bytes:
+        """Return the serialized Float64MultiArray of ``values``."""
+        data = bytearray(self._template)
+        self._values.pack_into(data, self._data, *values)
+        return bytes(data)
+
+
+def serialized_clock(stamp_ns: int) -> bytes:
+    """:func:`clock_message` as bytes."""
+    return _CDR_LE + struct.pack('<iI', *_stamp_parts(stamp_ns))
+
+
+def serialized_float64(value: float) -> bytes:
+    """``std_msgs/Float64`` as bytes."""
+    return _CDR_LE + struct.pack('<d', value)
+
+
+def serialized_bool(value: bool) -> bytes:
+    """``std_msgs/Bool`` as bytes."""
+    return _CDR_LE + struct.pack('<?3x', bool(value))
