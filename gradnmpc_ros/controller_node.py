@@ -31,7 +31,7 @@ from std_srvs.srv import SetBool, Trigger
 
 # Applied through the core's setters at the next tick (the others are read-only or node-level).
 CORE_PARAMETERS = ('horizon', 'u_max', 'goal', 'h0', 'h_min', 'error_tolerance', 'refinement',
-                   'reseed', 'reseed_threshold')
+                   'reseed', 'reseed_threshold', 'reseed_candidates')
 METRICS = ('predicted_error', 'predicted_error_before', 'state_error', 'step_size', 'sigma_min',
            'compute_time')
 ODOM_FRAME = 'odom'
@@ -65,6 +65,7 @@ def _core_settings(values):
         'error_tolerance': float(values['error_tolerance']),
         'reseed': values['reseed'],
         'reseed_threshold': float(values['reseed_threshold']),
+        'reseed_candidates': int(values['reseed_candidates']),
     }
 
 

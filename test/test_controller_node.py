@@ -136,7 +136,7 @@ def core_closed_loop(stem, ctrl_params, ticks):
         h0=ctrl['h0'], h_min=ctrl['h_min'], refinement=ctrl['refinement'],
         initial_sequence=ctrl['initial_sequence'], seed=ctrl['seed'],
         error_tolerance=ctrl['error_tolerance'], reseed=ctrl['reseed'],
-        reseed_threshold=ctrl['reseed_threshold'])
+        reseed_threshold=ctrl['reseed_threshold'], reseed_candidates=ctrl['reseed_candidates'])
     return closed_loop(model, controller, sim['x0'], ticks, process_noise=sim['process_noise'],
                        seed=sim['seed'])
 

@@ -5,6 +5,8 @@ The references are independent runs of the same core: a fresh controller started
 pushed state (what "converge again as from a fresh start" means), and the undelayed loop.
 """
 
+import copy
+
 from gradnmpc_ros import closed_loop, get_model, GradientNMPC, PAPER_EXAMPLES, Plant
 from gradnmpc_ros.core.nmpc import MAGNITUDE_LIMIT
 import numpy as np
@@ -23,8 +25,8 @@ TOLERANCE = 1e-3
 
 def controller(name, seed=0, **kwargs):
     example = PAPER_EXAMPLES[name]
-    return GradientNMPC(get_model(name), example.horizon,
-                        initial_sequence=example.initial_sequence, seed=seed, **kwargs)
+    kwargs.setdefault('initial_sequence', example.initial_sequence)
+    return GradientNMPC(get_model(name), example.horizon, seed=seed, **kwargs)
 
 
 def park(ctrl, steps=600):
@@ -96,6 +98,86 @@ def test_a_new_goal_after_parking_converges_as_from_a_fresh_start(name, goal):
     fresh = closed_loop(reference.model, reference, plant.model.default_goal, 600)
     assert tick is not None and tick <= fresh.converged_tick(TOLERANCE) + 5
     assert largest <= 2.0 * np.max(np.abs(fresh.inputs)) + 1e-9
+
+
+def tail_runs(name, seeds=range(20)):
+    """
+    Max |u| and convergence tick per push of ``PUSHES[name]`` and per seed.
+
+    Two dicts push -> (peaks, ticks): fresh random starts from the push, and random-start
+    controllers parked and then pushed (re-seeded).
+    """
+    fresh = {push: ([], []) for push in PUSHES[name]}
+    pushed = {push: ([], []) for push in PUSHES[name]}
+    for seed in seeds:
+        parked = controller(name, seed=seed, initial_sequence='random')
+        closed_loop(parked.model, parked, PAPER_EXAMPLES[name].x0, 600)
+        for push in PUSHES[name]:
+            ctrl = copy.deepcopy(parked)
+            traj = closed_loop(ctrl.model, ctrl, push, 200)
+            assert traj.reseeded[0] == 'spent plan'
+            for runs, run in ((pushed, traj), (fresh, None)):
+                if run is None:
+                    start = controller(name, seed=seed, initial_sequence='random')
+                    run = closed_loop(start.model, start, push, 200)
+                runs[push][0].append(np.max(np.abs(run.inputs)))
+                runs[push][1].append(run.converged_tick(TOLERANCE))
+    return fresh, pushed
+
+
+@pytest.mark.parametrize('name', ['unicycle', 'double_chain', 'satellite'])
+def test_the_worst_re_seeded_command_stays_within_twice_a_median_fresh_start(name):
+    # The commands after a random sequence are heavy-tailed over the seed (the unicycle from
+    # (3, -2, 0.3): max |u| median 190, largest of 20 seeds 872). A single re-seed draw
+    # inherits that tail (1772 there, 4.7 times the bound below); the best of
+    # reseed_candidates = 4 draws (the default) by the predicted loop keeps the worst of 20
+    # pushes within twice the fresh starts' median (at most 0.83 times the bound).
+    fresh, pushed = tail_runs(name)
+    for push in PUSHES[name]:
+        (fresh_peaks, fresh_ticks), (peaks, ticks) = fresh[push], pushed[push]
+        assert max(peaks) <= 2.0 * np.median(fresh_peaks), push
+        assert None not in ticks and max(ticks) <= max(fresh_ticks) + 2, push
+
+
+def test_re_seed_candidates_pick_the_mildest_predicted_loop_deterministically():
+    # The plant is the model, so the first M ticks are the predicted loop of the chosen
+    # candidate; the single draw is the first candidate, so the choice can only lower them.
+    name, push, horizon = 'unicycle', (3.0, -2.0, 0.3), PAPER_EXAMPLES['unicycle'].horizon
+    lowered = 0
+    for seed in range(10):
+        first_ticks = {}
+        for candidates in (1, 4, 4):
+            ctrl = controller(name, seed=seed, reseed_candidates=candidates)
+            closed_loop(ctrl.model, ctrl, PAPER_EXAMPLES[name].x0, 600)
+            traj = closed_loop(ctrl.model, ctrl, push, horizon)
+            first_ticks.setdefault(candidates, []).append(traj.inputs)
+        single, (chosen, again) = first_ticks[1][0], first_ticks[4]
+        np.testing.assert_array_equal(chosen, again)
+        assert np.max(np.abs(chosen)) <= np.max(np.abs(single))
+        lowered += np.max(np.abs(chosen)) < np.max(np.abs(single))
+    assert lowered >= 5
+
+
+def test_re_seed_candidates_are_not_drawn_when_every_input_is_bounded():
+    # |u| < u_max already; the predicted loops would cost K M ticks for nothing.
+    runs = []
+    for candidates in (1, 8):
+        ctrl = controller('satellite', seed=2, initial_sequence='random', u_max=(20.0, 20.0),
+                          reseed_candidates=candidates)
+        closed_loop(ctrl.model, ctrl, PAPER_EXAMPLES['satellite'].x0, 300)
+        runs.append(closed_loop(ctrl.model, ctrl, (-0.3, 0.2, 0.0), 300))
+    assert runs[0].reseeded[0] == runs[1].reseeded[0] == 'spent plan'
+    np.testing.assert_array_equal(runs[0].inputs, runs[1].inputs)
+
+
+@pytest.mark.parametrize('value', [0, 65, 2.5, True, 'four', None])
+def test_bad_re_seed_candidates_are_refused(value):
+    ctrl = GradientNMPC(get_model('unicycle'), 10, reseed_candidates=64)
+    with pytest.raises(ValueError, match='reseed_candidates'):
+        ctrl.reseed_candidates = value
+    assert ctrl.reseed_candidates == 64
+    ctrl.configure(reseed_candidates=1)
+    assert ctrl.reseed_candidates == 1
 
 
 def test_the_stuck_unicycle_is_re_seeded_once_and_says_why():

@@ -18,8 +18,8 @@ CONTROLLER_NAMES = {'model', 'ts', 'horizon', 'u_max', 'goal', 'h0', 'h_min', 'r
                     'error_tolerance', 'initial_sequence', 'seed', 'state_timeout', 'interface',
                     'stamped_cmd_vel', 'publish_predicted', 'diagnostics_period',
                     'tick_on_state', 'wait_for_readers', 'sigma_min_warn', 'reseed',
-                    'reseed_threshold', 'delay_compensation', 'actuation_delay',
-                    'divergence_time', 'clock_timeout'}
+                    'reseed_threshold', 'reseed_candidates', 'delay_compensation',
+                    'actuation_delay', 'divergence_time', 'clock_timeout'}
 _names = itertools.count()
 
 

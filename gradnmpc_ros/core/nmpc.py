@@ -36,7 +36,8 @@ import numpy as np
 from . import kernels
 from .saturation import Saturation
 
-__all__ = ['BACKENDS', 'GradientNMPC', 'MAGNITUDE_LIMIT', 'REFINEMENTS', 'RESEEDS',
+__all__ = ['BACKENDS', 'GradientNMPC', 'MAGNITUDE_LIMIT', 'MAX_RESEED_CANDIDATES',
+           'REFINEMENTS', 'RESEEDS',
            'TickDiagnostics', 'sensitivity_matrix']
 
 REFINEMENTS = ('newton', 'steepest_descent', 'levenberg_marquardt')
@@ -46,6 +47,8 @@ RESEEDS = ('auto', 'off')
 # Largest |value| accepted for a goal component or an input bound: beyond it the squares in
 # D_k D_k^T and |e|^2 leave double precision (1e308), and no robot's units need more.
 MAGNITUDE_LIMIT = 1e12
+# Most random sequences one re-seed may try (each costs M ticks of computation).
+MAX_RESEED_CANDIDATES = 64
 
 
 class TickDiagnostics(NamedTuple):
@@ -197,6 +200,17 @@ class GradientNMPC:
         |x - x_d| above which a spent plan is re-seeded.
     reseed_spent : float
         Max |u_j - u_d| of a spent plan, as a fraction of the fresh amplitude a.
+    reseed_candidates : int
+        K, how many random sequences u_d + a n_j a re-seed draws from the seeded stream. The
+        remark after Theorem 1 asks only for a random bounded n_j, and the commands that follow
+        one are heavy-tailed (the unconstrained unicycle's max |u| over the seed reaches 30
+        times its median), so each candidate is run through the predicted closed loop, M ticks
+        of this algorithm with the model as the plant from the state the plan starts at, and
+        the one whose loop drives the predicted error to rounding level with the smallest peak
+        |u - u_d| is used (the first drawn on a tie). Deterministic for a seed; costs K M ticks
+        of computation on the tick that re-seeds. 1 draws one sequence and uses it (the
+        behaviour before). Skipped when every input channel is bounded by ``u_max`` (the
+        commands are within it anyway). Fresh starts draw one sequence, as the paper does.
 
     The step sizes must satisfy h_min <= h0 (else the search would never run), and goals and
     input bounds must stay within MAGNITUDE_LIMIT; :meth:`configure` changes several settings
@@ -207,7 +221,8 @@ class GradientNMPC:
     def __init__(self, model, horizon, u_max=None, goal=None, h0=1.0, h_min=1e-6,
                  refinement='newton', initial_sequence='zeros', seed=0, error_tolerance=0.0,
                  initial_scale=0.1, lm_damping=1e-3, rcond=1e-10, backend='auto',
-                 reseed='auto', reseed_threshold=1e-3, reseed_spent=1e-3):
+                 reseed='auto', reseed_threshold=1e-3, reseed_spent=1e-3,
+                 reseed_candidates=4):
         self.model = model
         self._expected = None
         self._use_backend(backend)
@@ -223,6 +238,7 @@ class GradientNMPC:
         self.reseed = reseed
         self.reseed_threshold = reseed_threshold
         self.reseed_spent = reseed_spent
+        self.reseed_candidates = reseed_candidates
         self.refinement = refinement
         self.initial_sequence = initial_sequence
         self.error_tolerance = error_tolerance
@@ -344,6 +360,19 @@ class GradientNMPC:
     @reseed_spent.setter
     def reseed_spent(self, value):
         self._reseed_spent = _non_negative('reseed_spent', value)
+
+    @property
+    def reseed_candidates(self):
+        """K, the random sequences a re-seed draws (the mildest predicted loop is used)."""
+        return self._reseed_candidates
+
+    @reseed_candidates.setter
+    def reseed_candidates(self, value):
+        if isinstance(value, bool) or not _number('reseed_candidates', value).is_integer() \
+                or not 1 <= value <= MAX_RESEED_CANDIDATES:
+            raise ValueError(f'reseed_candidates must be an integer from 1 to '
+                             f'{MAX_RESEED_CANDIDATES} (got {value!r})')
+        self._reseed_candidates = int(value)
 
     def configure(self, **settings):
         """
@@ -484,11 +513,11 @@ class GradientNMPC:
             sequence = self._sequence
             if self._initial_sequence == 'random' and self._may_reseed(origin) \
                     and self._moved(origin) and self._spent(sequence, origin):
-                sequence, reseeded = self._initial(origin, 'random'), 'spent plan'
+                sequence, reseeded = self._reseeded(origin), 'spent plan'
         result = self._refine(origin, sequence)
         if result[0] and not reseeded and self._may_reseed(origin) \
                 and self._spent(sequence, origin):
-            sequence, reseeded = self._initial(origin, 'random'), 'stall'
+            sequence, reseeded = self._reseeded(origin), 'stall'
             result = self._refine(origin, sequence)
         open_loop, refined, states, error_norm, refined_norm, step_size, halvings, sigma_min, \
             skipped = result
@@ -551,6 +580,48 @@ class GradientNMPC:
         amplitude = self._initial_scale * _norm(origin - self._goal)
         deviation = np.max(np.abs(self._inputs(sequence) - self.model.equilibrium_input))
         return bool(deviation <= self._reseed_spent * amplitude)
+
+    def _reseeded(self, origin):
+        """
+        Draw ``reseed_candidates`` random sequences; return the one with the mildest loop.
+
+        Each is ranked by :meth:`_predicted_loop`; ties keep the first drawn, so the choice is
+        deterministic for a seed.
+        """
+        count = self._reseed_candidates
+        if self._sat is not None and np.all(np.isfinite(self._sat.u_max)):
+            count = 1
+        candidates = [self._initial(origin, 'random') for _ in range(count)]
+        if count == 1:
+            return candidates[0]
+        scores = [self._predicted_loop(origin, candidate) for candidate in candidates]
+        return candidates[min(range(count), key=scores.__getitem__)]
+
+    def _predicted_loop(self, origin, sequence):
+        """
+        Run Algorithm 1 for M ticks on the model as the plant, from ``origin`` and ``sequence``.
+
+        Returns the candidate's rank, smaller is better: (0, peak) when the last tick's
+        predicted error (21) is at rounding level, 1e-9 |origin - x_d|, with peak the largest
+        |u_k - u_d| the loop commanded; else (1, that predicted error) (inf when the prediction
+        left the finite numbers), so a plan that stalls is never preferred for its small inputs.
+        """
+        x, peak, u_d = origin, 0.0, self.model.equilibrium_input
+        tolerance = 1e-9 * _norm(origin - self._goal)
+        refined_norm = math.inf
+        for _ in range(self._horizon):
+            try:
+                result = self._refine(x, sequence)
+            except ValueError:  # a non-finite prediction
+                return 1, math.inf
+            refined, refined_norm = result[1], result[4]
+            u_now = self._inputs(refined[0])
+            peak = max(peak, float(np.max(np.abs(u_now - u_d))))
+            x = np.asarray(self.model.f(x, u_now), dtype=float)
+            sequence = np.concatenate([refined[1:], self._hold[None, :]])
+        if refined_norm <= tolerance and np.isfinite(peak):
+            return 0, peak
+        return 1, refined_norm if np.isfinite(peak) else math.inf
 
     def _inputs(self, sequence):
         return sequence if self._sat is None else self._sat(sequence)

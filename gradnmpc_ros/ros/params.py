@@ -565,6 +565,11 @@ CONTROLLER_PARAMS = ParamTable('controller', (
           choices=('auto', 'off')),
     Param('reseed_threshold', 'double', 1e-3,
           'state error |x - x_d| above which a spent plan is re-seeded', min=0.0),
+    Param('reseed_candidates', 'integer', 4,
+          'random sequences a re-seed draws; each runs M predicted ticks on the model and the '
+          'one that converges with the smallest peak |u - u_d| is used (cuts the heavy tail '
+          'of commands after a push; M ticks of work each, on the re-seeding tick only); 1 = one '
+          'draw; not used when every input is bounded by u_max', min=1, max=64),
     Param('delay_compensation', 'bool', True,
           'timer ticks: apply the commands already sent that act before this one (from the '
           "state's stamp, the time now and actuation_delay) to the state through the model, and "
