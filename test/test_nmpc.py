@@ -618,3 +618,19 @@ def test_the_re_seeding_defaults_are_the_documented_ones():
     # README: reseed 'auto', threshold 0.001, a plan is spent within 1e-3 a of u_d
     ctrl = GradientNMPC(get_model('unicycle'), 10)
     assert (ctrl.reseed, ctrl.reseed_threshold, ctrl.reseed_spent) == ('auto', 1e-3, 1e-3)
+
+
+@pytest.mark.parametrize('rcond, shown', [(0.0, '0.0'), (-1e-10, '-1e-10'), (np.inf, 'inf')])
+def test_a_bad_rcond_is_refused_naming_it(rcond, shown):
+    with pytest.raises(ValueError) as caught:
+        GradientNMPC(get_model('unicycle'), 10, rcond=rcond)
+    assert str(caught.value) == f'rcond must be a positive finite number (got {shown})'
+
+
+def test_before_the_first_tick_and_after_a_reset_there_is_no_plan_and_no_diagnostics():
+    ctrl = GradientNMPC(get_model('unicycle'), 10, initial_sequence='random')
+    assert ctrl.last is None and ctrl.predicted_states is None and ctrl.plan is None
+    ctrl.step([0.0, 5.0, 0.0])
+    assert ctrl.last is not None and ctrl.predicted_states.shape == (11, 3)
+    ctrl.reset()
+    assert ctrl.last is None and ctrl.predicted_states is None and ctrl.plan is None
