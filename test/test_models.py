@@ -579,3 +579,21 @@ def test_a_callable_object_that_cannot_take_ts_is_named_by_its_repr(monkeypatch)
         get_model('user_builder:build', ts=0.01)
     assert str(caught.value).startswith("model 'user_builder:build': the factory <Builder>() "
                                         'cannot be called as factory(ts=0.01)')
+
+
+def test_an_unknown_model_lists_every_known_one():
+    with pytest.raises(ModelError) as caught:
+        get_model('bicycle')
+    assert str(caught.value) == ("unknown model 'bicycle': known models are double_chain, grimm, "
+                                 "satellite, unicycle, or give 'package.module:factory'")
+
+
+@pytest.mark.parametrize('x, message', [
+    ([0.0, 5.0], "state has shape (2,), model 'unicycle' expects (3,): x, y, theta"),
+    ([np.nan, 0.0, np.inf], 'state is not finite in x, theta: [nan, 0.0, inf]'),
+    (['a', 'b', 'c'], "state for model 'unicycle' is not numeric: ['a', 'b', 'c']"),
+])
+def test_check_state_says_what_is_wrong_with_the_state(x, message):
+    with pytest.raises(ValueError) as caught:
+        get_model('unicycle').check_state(x)
+    assert str(caught.value) == message
