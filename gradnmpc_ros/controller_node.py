@@ -198,7 +198,8 @@ class ControllerNode(Node):
         if self._interface == 'vector':
             self._cmd_bytes = conversions.VectorWriter(self._model.input_dim)
             self._cmd_pub = self.create_publisher(Float64MultiArray, 'cmd', COMMAND_QOS)
-            self.create_subscription(JointState, 'state', self._on_state, state_depth)
+            self._state_reader = conversions.JointStateReader(self._model.state_labels)
+            self.create_subscription(JointState, 'state', self._on_state, state_depth, raw=True)
         else:
             cmd_type = TwistStamped if values['stamped_cmd_vel'] else Twist
             self._cmd_pub = self.create_publisher(cmd_type, 'cmd_vel', COMMAND_QOS)
@@ -303,19 +304,29 @@ class ControllerNode(Node):
                              f'the domain of model {self._model.name!r}')
         return x
 
-    def _on_state(self, msg):
-        """Take a sensor_msgs/JointState (position = x, names = the model's state labels)."""
-        if self._tick_on_state and self._skip(msg.header.stamp, msg.position):
+    def _on_state(self, raw):
+        """
+        Take a sensor_msgs/JointState (position = x, names = the model's state labels).
+
+        The subscription is raw: the simulator's layout is read in place, any other is
+        deserialized (:class:`~gradnmpc_ros.ros.conversions.JointStateReader`).
+        """
+        try:
+            stamp_ns, position, msg = self._state_reader.read(raw)
+        except Exception as error:  # bytes that do not deserialize
+            self._watchdog.reject(f'state: cannot read the message: {describe_error(error)}')
+            return
+        if self._tick_on_state and self._skip(stamp_ns, position):
             return
         try:
-            x = conversions.from_joint_state(msg, self._model.state_labels)
+            x = self._state_reader.state(position, msg)
         except ValueError as error:
             self._watchdog.reject(str(error))
         else:
-            self._accept_state(x, msg.header.stamp)
-        self._after_state(msg.header.stamp)
+            self._accept_state(x, stamp_ns)
+        self._after_state(stamp_ns)
 
-    def _skip(self, stamp, values):
+    def _skip(self, stamp_ns, values):
         """
         tick_on_state: whether not to answer this state (rules in the class docstring).
 
@@ -335,7 +346,7 @@ class ControllerNode(Node):
             self._hold_log('readers', f'waiting for {self._wait_for_readers} subscriber(s) on '
                            'every output topic before the first answer (wait_for_readers)')
             return True
-        key = (conversions.stamp_to_ns(stamp), tuple(values))
+        key = (stamp_ns, tuple(values))
         if key == self._answered_key:
             return True
         self._answered_key = key
@@ -352,7 +363,8 @@ class ControllerNode(Node):
         pose = msg.pose.pose
         raw = (pose.position.x, pose.position.y, pose.orientation.x, pose.orientation.y,
                pose.orientation.z, pose.orientation.w)
-        if self._tick_on_state and self._skip(msg.header.stamp, raw):
+        stamp_ns = conversions.stamp_to_ns(msg.header.stamp)
+        if self._tick_on_state and self._skip(stamp_ns, raw):
             return
         try:
             x = conversions.from_odometry(msg)
@@ -360,11 +372,11 @@ class ControllerNode(Node):
             self._watchdog.reject(str(error))
         else:
             x[2] = unwrap_angle(x[2], self._last_yaw)
-            if self._accept_state(x, msg.header.stamp):
+            if self._accept_state(x, stamp_ns):
                 self._last_yaw = float(x[2])
-        self._after_state(msg.header.stamp)
+        self._after_state(stamp_ns)
 
-    def _after_state(self, stamp):
+    def _after_state(self, stamp_ns):
         """Tick now if this state is awaited: tick_on_state, or a sim-time tick waiting."""
         if self._tick_on_state:
             self._tick()
@@ -372,13 +384,13 @@ class ControllerNode(Node):
         if not self.get_parameter('use_sim_time').value:
             return
         now = self._now()
-        state_time = max(conversions.stamp_to_ns(stamp) * 1e-9, now)
+        state_time = max(stamp_ns * 1e-9, now)
         if state_time >= self._next_due - 0.5 * self._ts:
             self._next_due = state_time + self._ts
             self._last_tick = now
             self._tick()
 
-    def _accept_state(self, x, stamp):
+    def _accept_state(self, x, stamp_ns):
         """
         Offer a state to the watchdog; keep when the plant measured it (for the delay).
 
@@ -388,7 +400,7 @@ class ControllerNode(Node):
         now = self._now()
         if self._watchdog.offer(x, now) is not None:
             return False
-        measured = conversions.stamp_to_ns(stamp) * 1e-9
+        measured = stamp_ns * 1e-9
         self._measured_at = measured if now - 1.0 <= measured <= now + 1e-3 else now
         return True
 

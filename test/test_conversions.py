@@ -245,6 +245,43 @@ def test_vector_writer_and_scalars_are_their_messages(size):
     assert deserialize_message(cv.serialized_clock(ns), Clock) == cv.clock_message(ns)
 
 
+def _read(reader, raw):
+    stamp, position, msg = reader.read(raw)
+    try:
+        return stamp, reader.state(position, msg), msg is None
+    except ValueError as error:
+        return stamp, str(error), msg is None
+
+
+@pytest.mark.parametrize('labels', [LABELS, ('q1', 'q2', 'q3', 'q4', 'q5', 'q6')])
+def test_joint_state_reader_reads_any_layout_as_from_joint_state(labels):
+    from rclpy.serialization import serialize_message
+    reader = cv.JointStateReader(labels)
+    rng = np.random.default_rng(7)
+    x = rng.normal(size=len(labels))
+    built = cv.to_joint_state(x, labels, 3_000_000_007)
+    others = [cv.to_joint_state(x, labels, 5, frame_id='odom'),
+              cv.to_joint_state(x[::-1], labels[::-1], 5),        # names in another order
+              cv.to_joint_state(x[:-1], labels[:-1], 5),          # one value short
+              cv.to_joint_state(np.where(x > 0, np.nan, x), labels, 5),
+              JointState(position=list(x))]                       # no names
+    others[0].velocity = list(x)
+    fast = _read(reader, cv.JointStateWriter(labels)(x, 3_000_000_007))
+    assert fast[2] and fast[0] == 3_000_000_007
+    np.testing.assert_array_equal(fast[1], cv.from_joint_state(built, labels))
+    for msg in others:
+        stamp, state, _ = _read(reader, serialize_message(msg))
+        assert stamp == cv.stamp_to_ns(msg.header.stamp)
+        try:
+            expected = cv.from_joint_state(msg, labels)
+        except ValueError as error:
+            assert state == str(error)
+        else:
+            np.testing.assert_array_equal(state, expected)
+    bad = _read(reader, cv.JointStateWriter(labels)(np.full(len(labels), np.inf), 0))
+    assert bad[2] and bad[1] == 'state: non-finite value inf at index 0'
+
+
 def test_path_needs_three_columns():
     with pytest.raises(ValueError, match=r'\(M\+1, 3\)'):
         cv.trajectory_to_path(np.zeros((5, 2)), 0, 0.01)

@@ -560,3 +560,45 @@ def serialized_float64(value: float) -> bytes:
 def serialized_bool(value: bool) -> bytes:
     """``std_msgs/Bool`` as bytes."""
     return _CDR_LE + struct.pack('<?3x', bool(value))
+
+
+class JointStateReader:
+    """
+    Read states from ``sensor_msgs/JointState`` bytes (a raw subscription), for fixed labels.
+
+    Bytes in the layout :class:`JointStateWriter` gives for these labels (the simulator's: names
+    in label order, empty frame, velocity and effort) are read in place; any other layout (other
+    names or order, a frame, velocities, another encoding) is deserialized and read by
+    :func:`from_joint_state`. Either way the state and its errors are those of
+    :func:`from_joint_state` for the message the bytes hold.
+    """
+
+    def __init__(self, labels: Sequence[str]):
+        writer = JointStateWriter(labels)
+        self._labels = tuple(labels)
+        self._start = writer._position            # noqa: SLF001 (the layout is shared)
+        self._values = writer._values             # noqa: SLF001
+        self._end = self._start + self._values.size
+        self._middle = writer._template[12:self._start]  # frame, names, count  # noqa: SLF001
+        self._tail = writer._template[self._end:self._end + 8]  # noqa: SLF001
+
+    def read(self, raw: bytes):
+        """
+        Return ``(stamp_ns, position, msg)`` of the serialized message ``raw``.
+
+        ``position`` is the tuple of positions as sent; ``msg`` is the deserialized message, or
+        None when the bytes were read in place. Pass both to :meth:`state`.
+        """
+        if (raw[:4] == _CDR_LE and raw[12:self._start] == self._middle
+                and raw[self._end:self._end + 8] == self._tail):
+            sec, nanosec = struct.unpack_from('<iI', raw, 4)
+            return sec * _NS + nanosec, self._values.unpack_from(raw, self._start), None
+        from rclpy.serialization import deserialize_message
+        msg = deserialize_message(raw, JointState)
+        return stamp_to_ns(msg.header.stamp), tuple(msg.position), msg
+
+    def state(self, position, msg=None) -> np.ndarray:
+        """Return the state of what :meth:`read` returned (ValueError as from_joint_state)."""
+        if msg is None:
+            return _finite_vector(position, 'state', len(self._labels))
+        return from_joint_state(msg, self._labels)
