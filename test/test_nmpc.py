@@ -634,3 +634,29 @@ def test_before_the_first_tick_and_after_a_reset_there_is_no_plan_and_no_diagnos
     assert ctrl.last is not None and ctrl.predicted_states.shape == (11, 3)
     ctrl.reset()
     assert ctrl.last is None and ctrl.predicted_states is None and ctrl.plan is None
+
+
+def test_a_plan_whose_prediction_overflows_is_refused_naming_the_model_and_state():
+    # double chain from x2 = 1e150 with a random plan of amplitude a = 1e149: x3 reaches ~1e297
+    # and |e|^2 leaves double precision
+    ctrl = GradientNMPC(get_model('double_chain'), 10, initial_sequence='random')
+    with np.errstate(over='ignore'), pytest.raises(ValueError) as caught:
+        ctrl.step([0.0, 1e150, 0.0, 0.0, 0.0])
+    assert str(caught.value) == ("model 'double_chain' predicted a non-finite state from "
+                                 '[0.0, 1e+150, 0.0, 0.0, 0.0] under the current sequence')
+    assert ctrl.plan is None and ctrl.last is None
+
+
+@pytest.mark.parametrize('tolerance, skipped', [(5.0, True), (4.999, False)])
+def test_the_search_is_skipped_when_the_predicted_error_is_at_or_below_the_tolerance(
+        tolerance, skipped):
+    # driftless: u = u_d = 0 holds the state, so |e_{k,M}| of the zero plan is |x - x_d| = 5
+    ctrl = GradientNMPC(get_model('double_chain'), 10, error_tolerance=tolerance)
+    ctrl.step([3.0, 4.0, 0.0, 0.0, 0.0])
+    assert ctrl.last.predicted_error_before == 5.0
+    assert ctrl.last.skipped is skipped and not ctrl.last.open_loop
+    if skipped:
+        assert (ctrl.last.step_size, ctrl.last.halvings) == (0.0, 0)
+        assert ctrl.last.predicted_error == 5.0
+    else:
+        assert ctrl.last.step_size == 1.0 and ctrl.last.predicted_error < 5.0
