@@ -1,5 +1,8 @@
 """The compiled fast path agrees with the numpy reference."""
 
+import re
+import time
+
 from gradnmpc_ros import closed_loop, get_model, GradientNMPC, PAPER_EXAMPLES, sensitivity_matrix
 from gradnmpc_ros.core import kernels
 import numpy as np
@@ -91,3 +94,31 @@ def test_warm_up_without_numba_says_the_numpy_path_is_used(monkeypatch, capsys):
                                                    'nothing to compile')
     assert kernels.main() == 0
     assert 'numba is not installed' in capsys.readouterr().out
+
+
+@pytest.mark.parametrize('name', NAMES)
+def test_warm_up_compiles_every_signature_a_tick_then_uses(fresh, name):
+    # fresh dispatchers: after warm_up, ticks of Algorithm 1 (halvings included) need no more
+    model = get_model(name)
+    started = time.perf_counter()
+    said = kernels.warm_up(model)
+    elapsed = time.perf_counter() - started
+    seconds = float(re.search(r' in ([0-9.]+) s', said).group(1))
+    assert 0.0 <= seconds <= elapsed + 0.01, said
+    fast = kernels.kernels_for(model)
+    dispatchers = (fast._rollout, fast._jacobians, fast.sensitivity)
+    ready = [list(dispatcher.signatures) for dispatcher in dispatchers]
+    assert all(ready)
+    example = PAPER_EXAMPLES[name]
+    ctrl = GradientNMPC(model, example.horizon, initial_sequence=example.initial_sequence,
+                        h0=8.0, backend='numba')
+    traj = closed_loop(model, ctrl, example.x0, 5)
+    assert traj.halvings.max() >= 1                # the batched candidates were rolled out
+    assert [list(dispatcher.signatures) for dispatcher in dispatchers] == ready
+
+
+def test_main_without_numba_prints_one_line_saying_so(monkeypatch, capsys):
+    monkeypatch.setattr(kernels, 'available', lambda: False)
+    assert kernels.main() == 0
+    assert capsys.readouterr().out == ('numba is not installed: the numpy path is used, '
+                                       'nothing to compile\n')
