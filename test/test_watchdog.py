@@ -259,3 +259,29 @@ def test_eight_samples_with_one_at_the_start_of_the_window_are_enough():
 
 def test_a_short_window_sees_growth_too():
     assert quarters((1.0, 2.0, 3.0, 4.0), window=0.5).growth(10.0) is not None
+
+
+def fed(samples, window=2.0):
+    """Return a DivergenceMonitor fed (time, error) ``samples`` in order."""
+    monitor = DivergenceMonitor(window)
+    for t, e in samples:
+        monitor.add(t, e)
+    return monitor
+
+
+# every 0.25 s over [8, 10]: quarters [8, 8.5) .. [9.5, 10] hold (0, 2), (3, 3), (4, 4), (6, 6, 6)
+EDGE = list(zip(np.arange(8.0, 10.01, 0.25), (0.0, 2.0, 3.0, 3.0, 4.0, 4.0, 6.0, 6.0, 6.0)))
+
+
+def test_the_sample_at_the_window_start_belongs_to_the_first_quarter():
+    # first quarter mean (0 + 2) / 2 = 1, last 6: by hand
+    assert fed(EDGE).growth(10.0) == (6.0, 1.0, 6.0)
+
+
+def test_a_repeated_time_is_not_a_clock_going_back():
+    assert fed(EDGE + [(10.0, 6.0)]).growth(10.0) == (6.0, 1.0, 6.0)
+    assert fed(EDGE + [(9.9, 6.0)]).growth(10.0) is None     # back in time: start again
+
+
+def test_a_zero_window_is_off_even_with_many_samples_at_one_time():
+    assert fed([(1.0, float(k)) for k in range(10)], window=0.0).growth(1.0) is None
