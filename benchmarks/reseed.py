@@ -16,10 +16,12 @@ Each run lasts ``--ticks`` ticks of the offline core (:func:`gradnmpc_ros.closed
 model as plant, deterministic). The table gives, per model, initial sequence, start kind and
 ``reseed_candidates`` K: the runs, the share that converged (|x - x_d| < 1e-3 from then on),
 the convergence tick (median, p90, max over the converged runs), max |u| of each run (median,
-p99, max) and the share of runs in which a re-seed happened. K = 1 is a single random draw per
-re-seed; larger K draws K and keeps the one with the mildest predicted loop. Models whose paper
-initial sequence is 'zeros' are also run with 'random' (``--initial``), where the push is
-re-seeded as for the unicycle. Take figures under ``flock /work/wt/bench.lock``.
+p99, max), the share of runs in which a re-seed happened and the median compute time of tick
+0 (the re-seeding tick of a push; wall time, so noisy on a shared machine). K = 1 is a single
+random draw per re-seed; larger K draws K and keeps the one with the mildest predicted loop.
+Models whose paper initial sequence is 'zeros' are also run with 'random' (``--initial``),
+where the push is re-seeded as for the unicycle; with 'zeros' only a stalled search re-seeds.
+Take figures under ``flock /work/wt/bench.lock``.
 """
 
 import argparse
@@ -40,7 +42,7 @@ TOLERANCE = 1e-3
 
 
 def runs(name, initial, seed, candidates, ticks, park):
-    """Yield (kind, convergence tick or None, max |u|, re-seeded) for one seed."""
+    """Yield (kind, convergence tick or None, max |u|, re-seeded, tick 0 [s]) for one seed."""
     from gradnmpc_ros import closed_loop, get_model, GradientNMPC, PAPER_EXAMPLES
     example = PAPER_EXAMPLES[name]
     model = get_model(name)
@@ -55,22 +57,23 @@ def runs(name, initial, seed, candidates, ticks, park):
         for kind, ctrl in (('fresh', make()), ('push', copy.deepcopy(parked))):
             traj = closed_loop(model, ctrl, state, ticks)
             yield (kind, traj.converged_tick(TOLERANCE), float(np.max(np.abs(traj.inputs))),
-                   bool(np.any(traj.reseeded != '')))
+                   bool(np.any(traj.reseeded != '')), float(traj.compute_time[0]))
 
 
 def row(label, results):
-    """Format one table row from a list of (tick, max |u|, re-seeded)."""
-    ticks = np.array([t for t, _, _ in results if t is not None], dtype=float)
-    peaks = np.array([u for _, u, _ in results])
+    """Format one table row from a list of (tick, max |u|, re-seeded, tick 0 [s])."""
+    ticks = np.array([r[0] for r in results if r[0] is not None], dtype=float)
+    peaks = np.array([r[1] for r in results])
     share = len(ticks) / len(results)
     tick_cells = (['-'] * 3 if not len(ticks) else
                   [f'{np.median(ticks):.0f}', f'{np.percentile(ticks, 90):.0f}',
                    f'{ticks.max():.0f}'])
     peak_cells = [f'{np.median(peaks):.3g}', f'{np.percentile(peaks, 99):.3g}',
                   f'{peaks.max():.3g}']
-    reseeded = sum(r for _, _, r in results) / len(results)
+    reseeded = sum(r[2] for r in results) / len(results)
+    first = 1e3 * np.median([r[3] for r in results])
     return (f'| {label} | {len(results)} | {100 * share:.0f} % | ' + ' | '.join(tick_cells)
-            + ' | ' + ' | '.join(peak_cells) + f' | {100 * reseeded:.0f} % |')
+            + ' | ' + ' | '.join(peak_cells) + f' | {100 * reseeded:.0f} % | {first:.2f} |')
 
 
 def main(argv=None):
@@ -84,13 +87,14 @@ def main(argv=None):
                         choices=list(PAPER_EXAMPLES))
     parser.add_argument('--initial', choices=('paper', 'random', 'both'), default='both',
                         help="initial sequence: the paper's, random, or both (default)")
-    parser.add_argument('--ticks', type=int, default=300, help='ticks per run (default 300)')
+    parser.add_argument('--ticks', type=int, default=200, help='ticks per run (default 200)')
     parser.add_argument('--park', type=int, default=600,
                         help='ticks from the paper x0 before the push (default 600)')
     args = parser.parse_args(argv)
     print('| model (initial sequence) start, K | runs | converged | tick median | tick p90 | '
-          'tick max | max abs u median | p99 | max | re-seeded |')
-    print('| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |', flush=True)
+          'tick max | max abs u median | p99 | max | re-seeded | tick 0 [ms] |')
+    print('| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |',
+          flush=True)
     started = time.monotonic()
     for name in args.models:
         paper = PAPER_EXAMPLES[name].initial_sequence
