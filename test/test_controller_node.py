@@ -345,7 +345,9 @@ def test_parameters_set_through_the_service_change_behaviour_and_bad_ones_are_re
         refusals = [({'horizon': 0}, 'horizon'), ({'u_max': [0.3]}, 'u_max'),
                     ({'u_max': [0.3, -1.0]}, 'u_max'), ({'goal': [0.0, 0.0]}, 'goal'),
                     ({'h0': 0.0}, 'h0'), ({'refinement': 'bfgs'}, 'refinement'),
-                    ({'model': 'grimm'}, 'model'), ({'state_timeout': -1.0}, 'state_timeout')]
+                    ({'model': 'grimm'}, 'model'), ({'state_timeout': -1.0}, 'state_timeout'),
+                    ({'reseed_candidates': 0}, 'reseed_candidates'),
+                    ({'reseed_candidates': 65}, 'reseed_candidates')]
         for values, name in refusals:
             result, = probe.set_parameters('/controller', values)
             assert not result.successful, f'{values} was accepted'
