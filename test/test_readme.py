@@ -155,7 +155,7 @@ def core_run(stem, ticks=None, as_shipped=False):
     Run the offline core on a shipped config; return the config, |x_k - x_d| and the inputs.
 
     As `paper` does (the printed algorithm, reseed off), or ``as_shipped`` (the config's own
-    settings, reseed auto); ``ticks`` defaults to the config's max_time.
+    settings, reseed auto), for ``ticks`` up to the config's max_time.
     """
     from gradnmpc_ros import closed_loop, get_model, GradientNMPC
     from gradnmpc_ros.experiment import Config
@@ -168,8 +168,8 @@ def core_run(stem, ticks=None, as_shipped=False):
                               h0=ctrl['h0'], h_min=ctrl['h_min'], refinement=ctrl['refinement'],
                               initial_sequence=ctrl['initial_sequence'], seed=ctrl['seed'],
                               **extra)
-    if ticks is None:
-        ticks = int(round(config.experiment['max_time'] / ctrl['ts']))
+    limit = int(round(config.experiment['max_time'] / ctrl['ts']))
+    ticks = limit if ticks is None else min(ticks, limit)
     traj = closed_loop(model, controller, sim['x0'], ticks, process_noise=sim['process_noise'],
                        seed=sim['seed'])
     errors = np.linalg.norm(traj.states - np.asarray(model.default_goal), axis=1)
@@ -179,6 +179,9 @@ def core_run(stem, ticks=None, as_shipped=False):
 CONVERGENCE_STEMS = ['unicycle', 'unicycle_constrained', 'double_chain',
                      'double_chain_constrained', 'satellite', 'satellite_constrained', 'grimm',
                      'grimm_disturbed']
+# The long runs (3000 and 14000 ticks) are slow: the mutation runs leave them out.
+STEM_PARAMS = [pytest.param(stem, marks=[pytest.mark.slow] if 'constrained' in stem and
+                            'satellite' not in stem else []) for stem in CONVERGENCE_STEMS]
 
 
 def test_the_convergence_table_has_a_row_for_every_shipped_config():
@@ -186,26 +189,22 @@ def test_the_convergence_table_has_a_row_for_every_shipped_config():
     assert sorted(CONVERGENCE_STEMS) == sorted(p.stem for p in (REPO / 'config').glob('*.yaml'))
 
 
-@pytest.mark.parametrize('stem', CONVERGENCE_STEMS)
+@pytest.mark.parametrize('stem', STEM_PARAMS)
 def test_every_convergence_row_is_what_the_core_computes(stem):
     # The core's closed loop on the config's settings (as `paper`: reseed off), to 1e-3: its
-    # convergence tick, max |u| (3 digits), and a final error (2 digits) that the run's error
-    # takes once it has settled (the ROS run stops at some tick after settle_time).
+    # convergence tick, and a final error (2 digits) that the run's error takes once it has
+    # settled (the ROS run stops at some tick after settle_time); max |u| is
+    # test_closed_loop's.
     row, = [r for r in convergence_rows() if r['run'] == stem]
     claimed = None if row['core: tick'] == '-' else int(row['core: tick'])
-    from gradnmpc_ros.experiment import Config
-    config = Config(REPO / 'config' / f'{stem}.yaml')
+    config, errors, _ = core_run(stem, None if claimed is None else claimed + 1000)
     ts, settle = config.controller['ts'], config.experiment['settle_time']
-    limit = int(round(config.experiment['max_time'] / ts))
-    ticks = limit if claimed is None else min(limit, claimed + 1000)
-    config, errors, inputs = core_run(stem, ticks)
     tick = first_tick_below(errors, 1e-3)
     assert tick == claimed, f'{stem}: the core converges at tick {tick}, the README says {claimed}'
     assert row['ROS: tick'] == row['core: tick']      # lockstep reproduces the core
     if claimed is not None:
         assert row['ROS: time [s]'] == f'{claimed * ts:.2f}'
     assert row['M'] == str(config.controller['horizon'])
-    assert row['max abs u'] == f'{np.abs(inputs).max():.3g}'
     settled = errors[(claimed or 0) + int(round(settle / ts)):]
     finals = {f'{e:.2g}' for e in settled}
     assert row['final error'] in finals, (
@@ -294,15 +293,17 @@ def lockstep_rows():
     return rows
 
 
-@pytest.mark.parametrize('stem', CONVERGENCE_STEMS)
+@pytest.mark.parametrize('stem', STEM_PARAMS)
 def test_the_lockstep_times_of_readme_and_configs_are_the_shipped_configs_runs(stem):
     # Lockstep equals the core's closed loop (test_controller_node), so the README's lockstep
     # column and each config's "lockstep ... s" comment are the core's tick x ts, to the
     # config's tolerance, with the config as shipped (reseed auto).
-    config, errors, _ = core_run(stem, as_shipped=True)
-    tick = first_tick_below(errors, config.experiment['tolerance'])
-    seconds = f'{tick * config.controller["ts"]:.3g} s'
     label, cell = lockstep_rows()[stem]
+    # run past the claimed time (to max_time at most): a later convergence shows as one
+    config, errors, _ = core_run(stem, int(float(cell.split()[0]) * 110) + 200, as_shipped=True)
+    tick = first_tick_below(errors, config.experiment['tolerance'])
+    assert tick is not None, f'{stem}: not converged by {len(errors) - 1} ticks'
+    seconds = f'{tick * config.controller["ts"]:.3g} s'
     assert cell == seconds, f'{stem}: lockstep converges in {seconds}, the README says {cell}'
     tolerance = re.search(r'\(to ([\d.e-]+)\)', label)
     assert tolerance and float(tolerance.group(1)) == config.experiment['tolerance'], label
