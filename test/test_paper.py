@@ -1,10 +1,11 @@
 """The paper reproduction: runs over ROS, the figures, and the table that equals the core."""
 
 import pathlib
+import re
 import subprocess
 
 from gradnmpc_ros.experiment import Config
-from gradnmpc_ros.paper import expected, verdict
+from gradnmpc_ros.paper import expected, paper_exact, verdict
 import pytest
 import ros_harness
 
@@ -60,3 +61,33 @@ def test_only_the_noisy_example_may_miss_the_tolerance(stem, code, ok, words):
     config = Config(CONFIGS / f'{stem}.yaml')
     assert expected(config, code) == ok
     assert verdict(config, code, 1e-3).startswith(words)
+
+
+def readme_convergence_row(stem):
+    """Return the README's convergence-table row of a run, by column name."""
+    readme = (CONFIGS.parent / 'README.md').read_text()
+    lines = readme.split('<!-- convergence -->\n')[1].split('<!-- end')[0].strip().splitlines()
+    names = [cell.strip() for cell in lines[0].strip('|').split('|')]
+    for line in lines[2:]:
+        row = dict(zip(names, (cell.strip() for cell in line.strip('|').split('|'))))
+        if row['run'] == stem:
+            return row
+    raise AssertionError(f'no README row {stem}')
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize('stem', ['unicycle_constrained', 'double_chain_constrained'])
+def test_the_long_rows_ros_tick_is_what_experiment_gives_in_lockstep(ros_env, tmp_path, stem):
+    # The README's ROS tick of the long runs (2931, 13755 ticks): the lockstep test compares
+    # only their first 150 states, so run them whole, as `paper` does (reseed off, to 1e-3).
+    row = readme_convergence_row(stem)
+    done = subprocess.run([str(ros_harness.executable('experiment')),
+                           str(paper_exact(CONFIGS / f'{stem}.yaml', tmp_path)), '--lockstep',
+                           '--tolerance', '1e-3', '--no-record'], capture_output=True,
+                          text=True, timeout=600)
+    assert done.returncode == 0, done.stdout + done.stderr
+    tick = re.search(r'convergence\s+tick (\d+)', done.stdout)
+    assert tick and tick.group(1) == row['ROS: tick'], done.stdout
+    # both runs are at their constant floor by the end of the settle time
+    final = re.search(r'final error\s+(\S+)', done.stdout).group(1)
+    assert f'{float(final):.2g}' == row['final error'], done.stdout

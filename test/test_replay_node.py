@@ -7,6 +7,7 @@ import re
 import sys
 import time
 
+from gradnmpc_ros import get_model, GradientNMPC
 from gradnmpc_ros.logs import replay_node
 from gradnmpc_ros.logs.mcap_io import LogReader, LogWriter, MAGIC, QosProfile
 from mcap.reader import make_reader
@@ -298,6 +299,14 @@ def test_whatif_answers_every_recorded_state_once_on_the_original_time_line(ros_
             (state.log_time_ns, command.log_time_ns)
     params = log.parameters()['/whatif/controller']
     assert params['horizon'] == 5 and params['u_max'] == [0.1, 0.1]
+    # Each answer is the core's: the recorded parameters with the --set overrides (the rest
+    # the defaults), stepped on the recorded states in their order; a state dropped or
+    # answered twice, or an override not applied, changes every later command.
+    core = GradientNMPC(get_model('unicycle', ts=0.01), 5, u_max=[0.1, 0.1],
+                        initial_sequence='zeros', seed=0, reseed='auto')
+    for k, (state, command) in enumerate(zip(states, commands)):
+        np.testing.assert_allclose(command.msg.data, core.step(state.msg.position), rtol=0,
+                                   atol=1e-9, err_msg=f'what-if command {k}')
     assert took < 25, f'{took:.1f} s (the old what-if waited 30 s for /odom)'
 
 

@@ -234,13 +234,17 @@ def test_unicycle_follows_cmd_vel_and_publishes_odom(probe, stamped):
     states = probe.collect('state', JointState)
     kind = TwistStamped if stamped else Twist
     cmd_vel = probe.publisher('cmd_vel', kind)
+    # REP 105's frame names by default; odom_frame and base_frame rename them
+    frames = ('odom', 'base_link') if stamped else ('world', 'chassis')
     params = {'model': 'unicycle', 'x0': [1.0, 2.0, 0.5], 'stamped_cmd_vel': stamped,
               'publish_clock': True}
+    if not stamped:
+        params.update(odom_frame=frames[0], base_frame=frames[1])
     msg = cv.input_to_twist_stamped([0.8, -0.4], 0) if stamped else cv.input_to_twist([0.8, -0.4])
     with NodeProcess('sim', params=params) as sim:
         probe.wait_for(lambda: odom, 20, 'a first odom', alive=[sim])
         first = odom[0]
-        assert (first.header.frame_id, first.child_frame_id) == ('odom', 'base_link')
+        assert (first.header.frame_id, first.child_frame_id) == frames
         np.testing.assert_allclose(cv.from_odometry(first), [1.0, 2.0, 0.5], atol=1e-12)
         publish_until(probe, cmd_vel, msg,
                       lambda: any(m.twist.twist.linear.x == 0.8 for m in list(odom)),
