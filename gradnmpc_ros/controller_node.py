@@ -31,7 +31,7 @@ from std_srvs.srv import SetBool, Trigger
 
 # Applied through the core's setters at the next tick (the others are read-only or node-level).
 CORE_PARAMETERS = ('horizon', 'u_max', 'goal', 'h0', 'h_min', 'error_tolerance', 'refinement',
-                   'reseed', 'reseed_threshold')
+                   'reseed', 'reseed_threshold', 'reseed_candidates')
 METRICS = ('predicted_error', 'predicted_error_before', 'state_error', 'step_size', 'sigma_min',
            'compute_time')
 ODOM_FRAME = 'odom'
@@ -65,6 +65,7 @@ def _core_settings(values):
         'error_tolerance': float(values['error_tolerance']),
         'reseed': values['reseed'],
         'reseed_threshold': float(values['reseed_threshold']),
+        'reseed_candidates': int(values['reseed_candidates']),
     }
 
 
@@ -195,6 +196,7 @@ class ControllerNode(Node):
         # ticks) must queue, not drop; on a timer only the latest state matters.
         state_depth = OUTPUT_DEPTH if values['tick_on_state'] else 10
         if self._interface == 'vector':
+            self._cmd_bytes = conversions.VectorWriter(self._model.input_dim)
             self._cmd_pub = self.create_publisher(Float64MultiArray, 'cmd', COMMAND_QOS)
             self.create_subscription(JointState, 'state', self._on_state, state_depth)
         else:
@@ -562,7 +564,7 @@ class ControllerNode(Node):
         """Publish u on ``cmd`` (vector) or as a twist on ``cmd_vel`` (diff_drive)."""
         self._history.record(self._now(), u)
         if self._interface == 'vector':
-            self._cmd_pub.publish(conversions.to_float64_array(u))
+            self._cmd_pub.publish(self._cmd_bytes(u))
         elif self._cmd_pub.msg_type is Twist:
             self._cmd_pub.publish(conversions.input_to_twist(u))
         else:
@@ -581,8 +583,8 @@ class ControllerNode(Node):
         """
         diag = self._ctrl.last
         for name, pub in self._metric_pubs.items():
-            pub.publish(Float64(data=float(getattr(diag, name))))
-        self._open_loop_pub.publish(Bool(data=bool(diag.open_loop)))
+            pub.publish(conversions.serialized_float64(getattr(diag, name)))
+        self._open_loop_pub.publish(conversions.serialized_bool(diag.open_loop))
         if not self._publish_predicted:
             return
         states = None

@@ -1,10 +1,12 @@
 """The model registry, import-string user models and their checks."""
 
+import sys
 import textwrap
 import types
 
 from gradnmpc_ros import (closed_loop, get_model, GradientNMPC, model_names, ModelError, Plant,
                           register_model, UserModel)
+from gradnmpc_ros.core.models import central_difference_jacobians, Model, validate_model
 import numpy as np
 import pytest
 
@@ -382,3 +384,198 @@ def test_a_user_f_returning_text_is_a_model_error_saying_so():
     with pytest.raises(ModelError, match=r"model 'texty': f returned a non-numeric value "
                                          r'\(ValueError: could not convert'):
         model.f([0.0], [0.0])
+
+
+class Scalar(Model):
+    """x+ = x + ts u in one state and one input; each class attribute below breaks one part."""
+
+    name = 'scalar'
+    state_labels = ('x',)
+    input_labels = ('u',)
+    has_continuous = False
+    goal = (0.0,)
+    hold = (0.0,)
+    next_state = None
+    jacobian_shapes = ((1, 1), (1, 1))
+
+    @property
+    def default_goal(self):
+        return np.array(self.goal)
+
+    @property
+    def equilibrium_input(self):
+        return np.array(self.hold)
+
+    def f(self, x, u):
+        return x + self.ts * u if self.next_state is None else np.array(self.next_state)
+
+    def jacobians(self, x, u):
+        return tuple(np.ones(shape) for shape in self.jacobian_shapes)
+
+
+def scalar(**broken):
+    """Return a Scalar model with the given class attributes replaced."""
+    return type('Broken', (Scalar,), broken)()
+
+
+@pytest.mark.parametrize('broken, message', [
+    ({'goal': (0.0, 0.0)}, 'default_goal gave shape (2,) [0.0, 0.0], expected (1,) finite values'),
+    ({'goal': (np.nan,)}, 'default_goal gave shape (1,) [nan], expected (1,) finite values'),
+    ({'hold': ()}, 'equilibrium_input gave shape (0,) [], expected (1,) finite values'),
+    ({'hold': (np.inf,)}, 'equilibrium_input gave shape (1,) [inf], expected (1,) finite values'),
+    ({'next_state': (1.0, 2.0)},
+     'f(x_d, u_d) gave shape (2,) [1.0, 2.0], expected (1,) finite values'),
+    ({'next_state': (np.nan,)}, 'f(x_d, u_d) gave shape (1,) [nan], expected (1,) finite values'),
+    ({'jacobian_shapes': ((1, 2), (1, 1))},
+     'jacobians gave shapes (1, 2), (1, 1), expected (1, 1), (1, 1)'),
+    ({'jacobian_shapes': ((1, 1), (2, 1))},
+     'jacobians gave shapes (1, 1), (2, 1), expected (1, 1), (1, 1)'),
+])
+def test_validate_model_names_the_part_that_is_wrong(broken, message):
+    with pytest.raises(ModelError) as caught:
+        validate_model(scalar(**broken))
+    assert str(caught.value) == f"model 'scalar': {message}"
+
+
+def test_validate_model_returns_a_good_model_and_get_model_checks_a_user_model_instance():
+    model = Scalar()
+    assert validate_model(model) is model
+    with pytest.raises(ModelError, match=r"model 'scalar': f\(x_d, u_d\) gave shape \(2,\)"):
+        register_model_and_get(scalar(next_state=(1.0, 2.0)))
+
+
+def register_model_and_get(model):
+    """Build ``model`` through the registry, as a factory would (the registry is restored)."""
+    from gradnmpc_ros.core import models
+    saved = dict(models._REGISTRY)
+    try:
+        register_model('broken_for_test', lambda: model)
+        return get_model('broken_for_test')
+    finally:
+        models._REGISTRY.clear()
+        models._REGISTRY.update(saved)
+
+
+@pytest.mark.parametrize('x, u', [([0.5, -3.0], [2.0]), ([1e-3, 40.0], [-0.25])])
+def test_central_differences_probe_each_coordinate_at_the_documented_step(x, u):
+    # h_i = eps^(1/3) max(1, |value_i|), written here from the docstring
+    probes = []
+
+    def func(x_, u_):
+        probes.append((np.array(x_), np.array(u_)))
+        return np.array([x_[0] ** 2 + x_[1] * u_[0], np.sin(x_[1]) - u_[0] ** 3])
+
+    jac_x, jac_u = central_difference_jacobians(func, x, u)
+    base = np.finfo(float).eps ** (1.0 / 3.0)
+    expected = []
+    x, u = np.array(x), np.array(u)
+    for point, other, is_x in ((x, u, True), (u, x, False)):
+        for i in range(point.size):
+            h = base * max(1.0, abs(point[i]))
+            for sign in (1.0, -1.0):
+                moved = point.copy()
+                moved[i] += sign * h
+                expected.append((moved, other) if is_x else (other, moved))
+    assert len(probes) == len(expected)
+    for (px, pu), (ex, eu) in zip(probes, expected):
+        np.testing.assert_allclose(px, ex, rtol=1e-15, atol=0)
+        np.testing.assert_allclose(pu, eu, rtol=1e-15, atol=0)
+    # and the quotients are the analytic derivatives to O(h^2)
+    np.testing.assert_allclose(jac_x, [[2 * x[0], u[0]], [0.0, np.cos(x[1])]], atol=1e-8)
+    np.testing.assert_allclose(jac_u, [[x[1]], [-3 * u[0] ** 2]], rtol=1e-8, atol=1e-8)
+    assert jac_x.shape == (2, 2) and jac_u.shape == (2, 1)
+
+
+@pytest.mark.parametrize('u, message', [
+    (['a', 'b'], "input for model 'unicycle' is not numeric: ['a', 'b']"),
+    ([1.0, 2.0, 3.0], "input has shape (3,), model 'unicycle' expects (2,): v, omega"),
+    ([np.nan, 1.0], 'input is not finite: [nan, 1.0]'),
+])
+def test_check_input_says_what_is_wrong_with_the_input(u, message):
+    with pytest.raises(ValueError) as caught:
+        get_model('unicycle').check_input(u)
+    assert str(caught.value) == message
+
+
+def test_check_input_and_check_state_return_floats():
+    model = get_model('unicycle')
+    assert model.check_input([1, 2]).dtype == float
+    assert model.check_state([1, 2, 3]).dtype == float
+
+
+def test_central_differences_at_an_integer_point_are_not_truncated():
+    jac_x, jac_u = central_difference_jacobians(
+        lambda x, u: np.array([x[0] ** 2 * u[0]]), [3, 0], [2])
+    np.testing.assert_allclose(jac_x, [[12.0, 0.0]], rtol=1e-8)
+    np.testing.assert_allclose(jac_u, [[9.0]], rtol=1e-8)
+
+
+def test_user_code_is_called_with_float_arrays_whatever_the_caller_passes():
+    seen = []
+
+    class Recorder:
+        n = 2
+        m = 1
+
+        def f(self, x, u):
+            seen.append(('f', x.dtype, u.dtype))
+            return x + u
+
+        def continuous(self, x, u):
+            seen.append(('continuous', x.dtype, u.dtype))
+            return x * u
+
+        def in_domain(self, x):
+            seen.append(('in_domain', x.dtype))
+            return True
+
+    model = UserModel(Recorder(), 'recorder')
+    model.f([1, 2], [3])
+    model.continuous([1, 2], [3])
+    model.in_domain([1, 2])
+    model.jacobians([1, 2], [3])     # finite differences of f
+    assert seen and all(kind == float for entry in seen for kind in entry[1:]), seen
+
+
+def test_finite_differences_that_overflow_are_a_model_error_naming_them():
+    # f stays below 1e308, but its differences over h ~ 6e-6 do not: the quotient overflows
+    model = UserModel(types.SimpleNamespace(n=1, m=1, f=lambda x, u: 1e308 * np.sin(1e10 * x)),
+                      'steep')
+    with np.errstate(over='ignore'), pytest.raises(ModelError) as caught:
+        model.jacobians([0.3], [0.0])
+    assert str(caught.value).startswith("model 'steep': finite-difference jacobians returned "
+                                        'non-finite values')
+
+
+def test_an_import_string_with_two_colons_names_the_missing_attribute():
+    with pytest.raises(ModelError) as caught:
+        get_model('os:path:sep')
+    assert str(caught.value) == "model 'os:path:sep': os has no attribute path:sep"
+
+
+def test_a_module_whose_attribute_lookup_raises_is_one_model_error_line(tmp_path, monkeypatch):
+    (tmp_path / 'user_lazy.py').write_text(
+        'def __getattr__(name):\n    raise RuntimeError(f"no {name} yet")\n')
+    monkeypatch.syspath_prepend(str(tmp_path))
+    with pytest.raises(ModelError) as caught:
+        get_model('user_lazy:factory')
+    assert str(caught.value) == ("model 'user_lazy:factory': looking up factory raised "
+                                 'RuntimeError: no factory yet')
+
+
+def test_a_callable_object_that_cannot_take_ts_is_named_by_its_repr(monkeypatch):
+    class Builder:
+
+        def __call__(self):
+            return get_model('unicycle')
+
+        def __repr__(self):
+            return '<Builder>'
+
+    module = types.ModuleType('user_builder')
+    module.build = Builder()
+    monkeypatch.setitem(sys.modules, 'user_builder', module)
+    with pytest.raises(ModelError) as caught:
+        get_model('user_builder:build', ts=0.01)
+    assert str(caught.value).startswith("model 'user_builder:build': the factory <Builder>() "
+                                        'cannot be called as factory(ts=0.01)')
