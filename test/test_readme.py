@@ -313,6 +313,7 @@ def test_the_lockstep_times_of_readme_and_configs_are_the_shipped_configs_runs(s
     assert re.search(r'lockstep ' + re.escape(seconds), comment), (
         f'{stem}.yaml says {re.search(r"lockstep [^;.,]*", comment).group(0)!r}, the run '
         f'takes {seconds}')
-    if stem == 'unicycle':  # the delay section's real-time paragraph
-        said = re.search(r'converges at tick\s+\d+\s+\(lockstep (\d+),', README).group(1)
-        assert int(said) == tick
+    # the delay section's table of real-time runs: its lockstep tick
+    delay_table = README.split('| config | lockstep tick |')[1].split('\n\n')[0]
+    said = re.search(rf'^\s*\| {stem} \| (\d+) \|', delay_table, re.M)
+    assert said and int(said.group(1)) == tick, f'{stem}: lockstep tick {tick}'
