@@ -151,8 +151,13 @@ def _start(layout, robots, processes, config, overrides, work_dir):
     children = []
     for ns in namespaces:
         for exe in ('controller', 'sim'):
+            args = list(ros)
+            if exe == 'sim':  # the horizon is the controller's alone (a sim refuses it)
+                for index in range(len(args) - 1, 0, -1):
+                    if index < len(args) and args[index].startswith('horizon:='):
+                        del args[index - 1:index + 1]
             children.append(Child(f'{exe}{ns.replace("/", "_")}',
-                                  [executable(exe)] + ros + ['-r', f'__ns:={ns}'], work_dir))
+                                  [executable(exe)] + args + ['-r', f'__ns:={ns}'], work_dir))
     return children, namespaces
 
 
