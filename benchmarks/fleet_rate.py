@@ -148,16 +148,21 @@ def _start(layout, robots, processes, config, overrides, work_dir):
     if layout == 'fleet':
         return [Child('fleet', [executable('fleet'), '--robots', robots, '--processes',
                                 processes] + ros, work_dir)], namespaces
-    children = []
-    for ns in namespaces:
-        for exe in ('controller', 'sim'):
-            args = list(ros)
-            if exe == 'sim':  # the horizon is the controller's alone (a sim refuses it)
-                for index in range(len(args) - 1, 0, -1):
-                    if index < len(args) and args[index].startswith('horizon:='):
-                        del args[index - 1:index + 1]
-            children.append(Child(f'{exe}{ns.replace("/", "_")}',
-                                  [executable(exe)] + args + ['-r', f'__ns:={ns}'], work_dir))
+    # the horizon is the controller's alone (a sim refuses it)
+    sim_ros = [arg for arg, after in zip(ros, ros[1:] + [''])
+               if not arg.startswith('horizon:=') and not after.startswith('horizon:=')]
+    children, started = [], False
+    try:
+        for ns in namespaces:
+            for exe, args in (('controller', ros), ('sim', sim_ros)):
+                children.append(Child(f'{exe}{ns.replace("/", "_")}',
+                                      [executable(exe)] + args + ['-r', f'__ns:={ns}'],
+                                      work_dir))
+        started = True
+    finally:
+        if not started:  # none is left running when a later one cannot start
+            for child in children:
+                child.stop()
     return children, namespaces
 
 
