@@ -328,3 +328,38 @@ def test_sigma_min_warn_makes_diagnostics_warn_and_0_disables_it(probe):
         assert not any('near-singular' in s.message for s in later), later[0].message
         ticks = [int({kv.key: kv.value for kv in s.values}['ticks']) for s in later]
         assert all(b > a for a, b in zip(ticks, ticks[1:])), f'windows without ticks: {ticks}'
+
+
+def test_a_re_seed_after_a_push_is_logged_and_counted_on_diagnostics(probe):
+    # Parked after 30 ticks (the plan decayed to u_d), pushed back to the start: the spent plan
+    # is re-seeded (remark after Theorem 1), as the core does on the same states.
+    diagnostics = probe.collect('/diagnostics', DiagnosticArray, 100)
+    plant = ProbePlant(probe, UNICYCLE, X0)
+
+    def statuses():
+        return [s for a in list(diagnostics) for s in a.status
+                if s.name.startswith('/controller:')]
+
+    with NodeProcess('controller', params={**LOCKSTEP, 'diagnostics_period': 0.3}) as ctrl:
+        plant.wait_matched(ctrl)
+        for _ in range(30):
+            plant.answer(ctrl)
+        plant.states[-1] = np.array(X0)
+        for _ in range(12):
+            plant.answer(ctrl)
+
+        def counted():
+            last = statuses() and {kv.key: kv.value for kv in statuses()[-1].values}
+            return last and last['ticks'] == '42' and last
+
+        values = probe.wait_for(counted, 10, '/diagnostics after the 42 ticks', alive=[ctrl])
+        assert 're-seeded the plan (spent plan)' in ctrl.output()
+    core = GradientNMPC(UNICYCLE, 10, initial_sequence='random', seed=0)
+    reasons = []
+    for k, x in enumerate(plant.states[:-1]):
+        np.testing.assert_allclose(plant.sent[k], core.step(x), rtol=0, atol=1e-9,
+                                   err_msg=f'command {k}')
+        reasons.append(core.last.reseeded)
+    assert [(k, r) for k, r in enumerate(reasons) if r] == [(30, 'spent plan')]
+    assert (values['re-seeds'], values['last re-seed']) == ('1', 'spent plan')
+    assert any('re-seeded the plan 1 time(s): spent plan' in s.message for s in statuses())
