@@ -313,7 +313,22 @@ def test_the_lockstep_times_of_readme_and_configs_are_the_shipped_configs_runs(s
     assert re.search(r'lockstep ' + re.escape(seconds), comment), (
         f'{stem}.yaml says {re.search(r"lockstep [^;.,]*", comment).group(0)!r}, the run '
         f'takes {seconds}')
+    if stem == 'double_chain_constrained':  # the lockstep paragraph of Measured
+        found = re.search(r'--lockstep --no-record`\s+converged at tick (\d+)', README)
+        assert found and int(found.group(1)) == tick
     # the delay section's table of real-time runs: its lockstep tick
     delay_table = README.split('| config | lockstep tick |')[1].split('\n\n')[0]
     said = re.search(rf'^\s*\| {stem} \| (\d+) \|', delay_table, re.M)
     assert said and int(said.group(1)) == tick, f'{stem}: lockstep tick {tick}'
+
+
+def test_the_disagreement_notes_quote_the_convergence_table():
+    rows = {row['run']: row for row in convergence_rows()}
+    prose = ' '.join(README.split())
+    parked = float(rows['unicycle_constrained']['ROS: time [s]'])
+    assert f'uses M = 100, which parks in {parked:.1f} s' in prose
+    assert (f"The constrained chain takes {rows['double_chain_constrained']['ROS: time [s]']} s "
+            'at M = 10') in prose
+    assert f"unconstrained, which takes {rows['double_chain']['ROS: time [s]']} s here" in prose
+    peaks = [round(float(rows[stem]['max abs u']), -1) for stem in ('unicycle', 'double_chain')]
+    assert f'(|u| up to {peaks[0]:.0f} for the unicycle, {peaks[1]:.0f} for the chain)' in prose
