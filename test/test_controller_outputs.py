@@ -8,6 +8,7 @@ states, the inputs the plant used), and compared with what the node published.
 """
 
 import math
+import time
 
 from diagnostic_msgs.msg import DiagnosticArray
 from gradnmpc_ros import get_model, GradientNMPC
@@ -276,13 +277,21 @@ def test_wait_for_readers_holds_a_state_tick_until_every_output_is_followed(prob
         probe.wait_for(lambda: 'waiting for 1 subscriber(s)' in ctrl.output(), 10,
                        'the controller to say it waits for its readers', alive=[ctrl])
         assert not plant.commands, 'a tick_on_state controller answered before its readers'
-        subs = follow_outputs(probe)
-        for sub in subs:
-            probe.wait_for(lambda: sub.get_publisher_count() >= 1, 15, sub.topic_name,
-                           alive=[ctrl])
-        first = plant.answer(ctrl)   # the same state again: now answered, once
+        follow_outputs(probe)
+        sent = [0.0]
+
+        def answered():
+            # the same state again until the controller sees its readers (its side of the
+            # match may come after ours); a repeated state is answered once at most
+            if time.monotonic() - sent[0] > 0.25:
+                plant.pub.publish(state)
+                sent[0] = time.monotonic()
+            return plant.commands
+
+        probe.wait_for(answered, 15, 'the answer once every output is followed', alive=[ctrl])
     core = GradientNMPC(UNICYCLE, 10, initial_sequence='random', seed=0)
-    np.testing.assert_allclose(first, core.step(X0), rtol=0, atol=1e-12)
+    assert len(plant.commands) == 1
+    np.testing.assert_allclose(plant.commands[0].data, core.step(X0), rtol=0, atol=1e-12)
 
 
 def test_wait_for_readers_makes_a_timer_controller_hold_u_d_until_followed(probe):
