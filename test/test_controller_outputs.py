@@ -339,9 +339,17 @@ def test_sigma_min_warn_makes_diagnostics_warn_and_0_disables_it(probe):
         assert all(b > a for a, b in zip(ticks, ticks[1:])), f'windows without ticks: {ticks}'
 
 
-def test_a_re_seed_after_a_push_is_logged_and_counted_on_diagnostics(probe):
-    # Parked after 30 ticks (the plan decayed to u_d), pushed back to the start: the spent plan
-    # is re-seeded (remark after Theorem 1), as the core does on the same states.
+RESEEDS = [({}, True), ({'reseed_candidates': 1}, True), ({'reseed': 'off'}, False),
+           ({'reseed_threshold': 5.0}, False)]
+
+
+@pytest.mark.parametrize('settings, reseeded', RESEEDS, ids=[str(c[0]) for c in RESEEDS])
+def test_a_re_seed_after_a_push_is_the_cores_logged_and_counted_on_diagnostics(
+        probe, settings, reseeded):
+    # Parked after 30 ticks (the plan decayed to u_d), pushed back to the start, |x - x_d| = 1:
+    # the spent plan is re-seeded (remark after Theorem 1), from the best of reseed_candidates
+    # draws, unless reseed is off or the push is within reseed_threshold; every command is the
+    # core's on the same states with the same settings.
     diagnostics = probe.collect('/diagnostics', DiagnosticArray, 100)
     plant = ProbePlant(probe, UNICYCLE, X0)
 
@@ -349,7 +357,8 @@ def test_a_re_seed_after_a_push_is_logged_and_counted_on_diagnostics(probe):
         return [s for a in list(diagnostics) for s in a.status
                 if s.name.startswith('/controller:')]
 
-    with NodeProcess('controller', params={**LOCKSTEP, 'diagnostics_period': 0.3}) as ctrl:
+    params = {**LOCKSTEP, 'diagnostics_period': 0.3, **settings}
+    with NodeProcess('controller', params=params) as ctrl:
         plant.wait_matched(ctrl)
         for _ in range(30):
             plant.answer(ctrl)
@@ -362,13 +371,18 @@ def test_a_re_seed_after_a_push_is_logged_and_counted_on_diagnostics(probe):
             return last and last['ticks'] == '42' and last
 
         values = probe.wait_for(counted, 10, '/diagnostics after the 42 ticks', alive=[ctrl])
-        assert 're-seeded the plan (spent plan)' in ctrl.output()
-    core = GradientNMPC(UNICYCLE, 10, initial_sequence='random', seed=0)
+        logged = 're-seeded the plan (spent plan)' in ctrl.output()
+    core = GradientNMPC(UNICYCLE, 10, initial_sequence='random', seed=0, **settings)
     reasons = []
     for k, x in enumerate(plant.states[:-1]):
         np.testing.assert_allclose(plant.sent[k], core.step(x), rtol=0, atol=1e-9,
                                    err_msg=f'command {k}')
         reasons.append(core.last.reseeded)
-    assert [(k, r) for k, r in enumerate(reasons) if r] == [(30, 'spent plan')]
-    assert (values['re-seeds'], values['last re-seed']) == ('1', 'spent plan')
-    assert any('re-seeded the plan 1 time(s): spent plan' in s.message for s in statuses())
+    noted = any('re-seeded the plan 1 time(s): spent plan' in s.message for s in statuses())
+    if reseeded:
+        assert [(k, r) for k, r in enumerate(reasons) if r] == [(30, 'spent plan')]
+        assert (values['re-seeds'], values['last re-seed']) == ('1', 'spent plan')
+        assert logged and noted
+    else:   # the printed algorithm's standstill: u_d on, the error stays 1
+        assert not any(reasons) and np.array_equal(plant.sent[-1], [0.0, 0.0])
+        assert values['re-seeds'] == '0' and not logged and not noted
