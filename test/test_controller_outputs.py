@@ -386,3 +386,40 @@ def test_a_re_seed_after_a_push_is_the_cores_logged_and_counted_on_diagnostics(
     else:   # the printed algorithm's standstill: u_d on, the error stays 1
         assert not any(reasons) and np.array_equal(plant.sent[-1], [0.0, 0.0])
         assert values['re-seeds'] == '0' and not logged and not noted
+
+
+def test_diagnostics_period_0_publishes_no_status_and_a_period_one_per_period(probe):
+    # A timer controller ticking at 1/TS: with diagnostics_period 0.25 a status every 0.25 s of
+    # node time (about one per 12.5 commands), with 0 none at all.
+    commands = probe.collect('cmd', Float64MultiArray, 1000)
+    diagnostics = probe.collect('/diagnostics', DiagnosticArray, 1000)
+    pub = probe.publisher('state', JointState, 10)
+
+    def statuses():
+        return [(cv_stamp(a.header.stamp), s) for a in list(diagnostics) for s in a.status
+                if s.name.startswith('/controller:')]
+
+    for period in (0.25, 0.0):
+        params = {'model': 'unicycle', 'ts': TS, 'initial_sequence': 'random',
+                  'state_timeout': 0.0, 'diagnostics_period': period}
+        diagnostics.clear()
+        commands.clear()
+        with NodeProcess('controller', params=params) as ctrl:
+            probe.wait_for_subscription(pub)
+            pub.publish(JointState(name=list(UNICYCLE.state_labels), position=list(X0)))
+            probe.wait_for(lambda: len(commands) >= 100, 20, '100 timer ticks', alive=[ctrl])
+            probe.wait_for(lambda: probe.node.count_publishers('/diagnostics') >= 1, 10,
+                           'the /diagnostics publisher', alive=[ctrl])
+            found = statuses()
+        if period:
+            stamps = [t for t, _ in found]
+            assert len(stamps) >= 4, f'{len(stamps)} statuses in 100 ticks'
+            gaps = np.diff(stamps)   # a timer on a shared machine: late by some ms at times
+            assert abs(np.median(gaps) - period) < 0.02 and np.all(np.abs(gaps - period) < 0.12)
+        else:
+            assert not found, f'{len(found)} statuses with diagnostics_period 0'
+
+
+def cv_stamp(stamp):
+    """Return a builtin_interfaces/Time in seconds."""
+    return stamp.sec + 1e-9 * stamp.nanosec

@@ -4,8 +4,9 @@ import math
 
 from geometry_msgs.msg import Twist
 from geometry_msgs.msg import TwistStamped
-from gradnmpc_ros import get_model
+from gradnmpc_ros import get_model, Plant
 from gradnmpc_ros.ros import conversions as cv
+from gradnmpc_ros.ros import OUTPUT_QOS
 from nav_msgs.msg import Odometry
 import numpy as np
 import pytest
@@ -315,3 +316,33 @@ def test_a_bad_start_up_configuration_exits_with_the_reason(ros_env, params, rea
     with NodeProcess('sim', params=params) as sim:
         assert sim.wait(30) == 2
     assert reason in sim.output()
+
+
+def test_the_noise_seed_takes_effect_at_the_next_reset(probe):
+    # Real time, no command (u_d = 0): each state is the previous plus the seeded noise, so the
+    # run is the core Plant's stream for seed 0, the new seed changing nothing until ~/reset,
+    # which starts the stream of seed 5 from x0.
+    model = get_model('unicycle', ts=TS)
+    x0 = [0.0, 5.0, 0.0]
+    states = probe.collect('state', JointState, OUTPUT_QOS)   # its history from state 0
+    params = {'model': 'unicycle', 'x0': x0, 'process_noise': 0.01, 'seed': 0}
+    with NodeProcess('sim', params=params) as sim:
+        probe.wait_for(lambda: len(states) >= 10, 20, 'ten noisy states', alive=[sim])
+        assert probe.set_parameters('/sim', {'seed': 5})[0].successful
+        count = len(states)
+        probe.wait_for(lambda: len(states) >= count + 10, 10, 'ten more states', alive=[sim])
+        probe.call(Trigger, '/sim/reset', Trigger.Request())
+        count = len(states)
+        probe.wait_for(lambda: len(states) >= count + 20, 10, 'states after the reset',
+                       alive=[sim])
+    positions = [list(m.position) for m in states]
+    starts = [k for k, x in enumerate(positions) if x == x0]
+    assert starts[0] == 0 and len(starts) == 2, 'x0 exactly at the start and after the reset'
+
+    def stream(seed, count):
+        plant = Plant(model, x0, process_noise=0.01, seed=seed)
+        return [x0] + [plant.step([0.0, 0.0]).tolist() for _ in range(count - 1)]
+
+    reset = starts[1]
+    assert positions[:reset] == stream(0, reset)
+    assert positions[reset:] == stream(5, len(positions) - reset)
