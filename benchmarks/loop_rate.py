@@ -26,6 +26,7 @@ import tempfile
 import time
 
 from fleet_rate import cpu_seconds, descendants
+import yaml
 
 
 def measure(config_path, steps, skip, work_dir, tick=('-p', 'tick_on_state:=true'),
@@ -82,6 +83,15 @@ def measure(config_path, steps, skip, work_dir, tick=('-p', 'tick_on_state:=true
     children, pids = [], []
     try:
         if fleet:
+            # One process starts both nodes: the simulator waits for the watcher too, or a fast
+            # run would be past the marks before the watcher matched.
+            data = yaml.safe_load(pathlib.Path(config_path).read_text())
+            for key, section in data.items():
+                if key.endswith('sim'):
+                    section['ros__parameters']['wait_for_readers'] = 2
+            waiting = pathlib.Path(work_dir) / f'fleet-{pathlib.Path(config_path).name}'
+            waiting.write_text(yaml.safe_dump(data, sort_keys=False))
+            params = ['--ros-args', '--params-file', str(waiting)]
             children.append(Child('fleet', [executable('fleet'), '--robots', '1'] + params
                                   + ['-p', 'lockstep:=true'] + list(tick), work_dir))
         else:

@@ -374,8 +374,24 @@ def summary(config, mode, watch, converged, log_path, reason):
     return '\n'.join(lines)
 
 
-def run(config, mode, record_path, work_dir, out=sys.stdout):
-    """Bring the nodes up, watch to convergence or the limit, stop them; return the exit code."""
+def _pair_parameters(work_dir, lockstep, sim_readers, controller_readers):
+    """Write the per-node settings of a one-process run to a params file; return its path."""
+    path = pathlib.Path(work_dir, 'pair.yaml')
+    path.write_text(yaml.safe_dump({
+        '/sim': {'ros__parameters': {'lockstep': lockstep, 'wait_for_readers': sim_readers}},
+        '/controller': {'ros__parameters': {'tick_on_state': lockstep,
+                                            'wait_for_readers': controller_readers}}}))
+    return str(path)
+
+
+def run(config, mode, record_path, work_dir, out=sys.stdout, one_process=False):
+    """
+    Bring the nodes up, watch to convergence or the limit, stop them; return the exit code.
+
+    ``one_process`` runs the simulator and the controller in one ``fleet --robots 1 --prefix
+    ''`` process (same node names, topics and parameters; still over DDS, without the hop
+    between processes, which makes lockstep about twice as fast).
+    """
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.signals import SignalHandlerOptions
@@ -386,7 +402,7 @@ def run(config, mode, record_path, work_dir, out=sys.stdout):
     sim_args = params + ['-p', f'lockstep:={str(lockstep).lower()}']
     ctrl_args = params + ['-p', f'tick_on_state:={str(lockstep).lower()}']
     exes = {name: executable(name) for name in ('sim', 'controller')
-            + (('record',) if record_path else ())}
+            + (('fleet',) if one_process else ()) + (('record',) if record_path else ())}
     watch = Watch(config.goal, config.controller['ts'], exp['tolerance'], exp['settle_time'],
                   exp['max_time'])
     # Our own handlers: Ctrl-C (or SIGTERM) interrupts the main thread, which stops the
@@ -427,11 +443,16 @@ def run(config, mode, record_path, work_dir, out=sys.stdout):
         # stepping) only once the controller, the watcher and the recorder all follow `state`,
         # so state 0 = x0 is the first state of the log and of the summary: one time line.
         readers = 2 + bool(record_path)
-        start('controller', [exes['controller']] + ctrl_args
-              + ['-p', f'wait_for_readers:={int(bool(record_path))}'])
-        wait(lambda: node.count_subscribers('state') >= readers, exp['startup_timeout'],
-             'the controller')
-        start('sim', [exes['sim']] + sim_args + ['-p', f'wait_for_readers:={readers}'])
+        if one_process:
+            start('fleet', [exes['fleet'], '--robots', '1', '--prefix', ''] + params
+                  + ['--params-file', _pair_parameters(work_dir, lockstep, readers,
+                                                       int(bool(record_path)))])
+        else:
+            start('controller', [exes['controller']] + ctrl_args
+                  + ['-p', f'wait_for_readers:={int(bool(record_path))}'])
+            wait(lambda: node.count_subscribers('state') >= readers, exp['startup_timeout'],
+                 'the controller')
+            start('sim', [exes['sim']] + sim_args + ['-p', f'wait_for_readers:={readers}'])
         wait(lambda: watch.states > 0, exp['startup_timeout'], 'the first state of the run')
         while True:
             time.sleep(0.02)
@@ -460,7 +481,7 @@ def run(config, mode, record_path, work_dir, out=sys.stdout):
         # first, then the recorder, so it stores what they sent last.
         for sig in (signal.SIGINT, signal.SIGTERM):
             signal.signal(sig, signal.SIG_IGN)
-        nodes = [children[n] for n in ('sim', 'controller') if n in children]
+        nodes = [children[n] for n in ('sim', 'controller', 'fleet') if n in children]
         recorder = [children['recorder']] if 'recorder' in children else []
         if reason == 'interrupted':
             stop_children(nodes + recorder, INTERRUPT_TIMEOUT)
@@ -520,6 +541,9 @@ def main(argv=None):
     mode.add_argument('--realtime', dest='mode', action='store_const', const='real time',
                       help='simulator steps on a timer at 1/ts (default unless the config '
                       'sets lockstep)')
+    parser.add_argument('--one-process', action='store_true',
+                        help='run sim and controller in one `fleet` process (same topics; '
+                        'lockstep about twice as fast; with --no-record)')
     args = parser.parse_args(argv)
     try:
         config = Config(cli.resolve_config(args.config))
@@ -529,12 +553,19 @@ def main(argv=None):
                 if not math.isfinite(value) or value <= 0:
                     raise ConfigError(f'{option} must be a number > 0 (got {value})')
                 config.experiment[key] = value
-        for name in ('sim', 'controller') + (() if args.no_record else ('record',)):
+        for name in ('sim', 'controller') + (('fleet',) if args.one_process else ()) \
+                + (() if args.no_record else ('record',)):
             executable(name)
     except (ConfigError, FileNotFoundError, cli.StartupError) as error:
         print(f'experiment: {error}', file=sys.stderr)
         return EXIT_BAD_CONFIG
     mode = args.mode or ('lockstep' if config.sim['lockstep'] else 'real time')
+    if args.one_process and not args.no_record:
+        # measured: a one-process lockstep loop of the satellite ran 847 steps while the
+        # recorder kept 688 commands and 450 of the per-tick outputs
+        print('experiment: --one-process runs faster than the recorder keeps up (it would lose '
+              'messages); add --no-record, or run without --one-process', file=sys.stderr)
+        return EXIT_BAD_CONFIG
     record_path = None if args.no_record else default_output(config.path, args.output)
     if record_path is not None and record_path.exists():
         if not args.overwrite or not record_path.is_file():
@@ -543,7 +574,7 @@ def main(argv=None):
             return EXIT_BAD_CONFIG
         record_path.unlink()
     with tempfile.TemporaryDirectory(prefix='experiment-') as work_dir:
-        return run(config, mode, record_path, work_dir)
+        return run(config, mode, record_path, work_dir, one_process=args.one_process)
 
 
 if __name__ == '__main__':

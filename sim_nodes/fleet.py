@@ -47,6 +47,8 @@ def robot_namespaces(robots, prefix='robot', processes=1, slot=0, namespace=''):
     """Return the namespaces of the robots that process ``slot`` of ``processes`` hosts."""
     base = '/'.join(part for part in namespace.split('/') if part)
     base = f'/{base}' if base else ''
+    if not prefix:  # one robot at the namespace itself, as `sim` and `controller` run alone
+        return [base] if slot == 0 else []
     return [f'{base}/{prefix}{i}' for i in range(1 + slot, robots + 1, processes)]
 
 
@@ -87,7 +89,8 @@ def parse_args(argv):
               f'[--prefix PREFIX] {cli.ROS_USAGE}')
     parser.add_argument('--robots', type=int, default=1, help='number of robots N (>= 1)')
     parser.add_argument('--prefix', default='robot',
-                        help='namespace prefix: robot i lives in /<prefix><i> (default robot)')
+                        help='namespace prefix: robot i lives in /<prefix><i> (default robot); '
+                        "'' with --robots 1: the robot's nodes at the namespace itself")
     parser.add_argument('--namespace', default='',
                         help='namespace above the robots: /<namespace>/<prefix><i>')
     parser.add_argument('--nodes', choices=('both',) + NODE_KINDS, default='both',
@@ -103,8 +106,10 @@ def parse_args(argv):
         args.processes = default_processes(args.robots)
     if not 1 <= args.processes <= args.robots:
         parser.error(f'--processes must be in 1..{args.robots} (got {args.processes})')
-    if not args.prefix.isidentifier():
+    if args.prefix and not args.prefix.isidentifier():
         parser.error(f'--prefix must be a valid name token (got {args.prefix!r})')
+    if not args.prefix and args.robots != 1:
+        parser.error(f"--prefix '' needs --robots 1 (got {args.robots})")
     return args
 
 

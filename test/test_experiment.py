@@ -13,6 +13,7 @@ from gradnmpc_ros import closed_loop, get_model, GradientNMPC
 from gradnmpc_ros.experiment import Config, ConfigError, default_output, main, Watch
 from gradnmpc_ros.logs.mcap_io import LogReader
 from gradnmpc_ros.logs.plot import convergence_table
+import numpy as np
 import pytest
 import ros_harness
 
@@ -124,6 +125,33 @@ def test_experiment_end_to_end_converges_records_and_prints_its_summary(ros_env,
     reference = closed_loop(model, GradientNMPC(model, 10, initial_sequence='random', seed=0),
                             (0.0, 5.0, 0.0), 50)
     assert convergence_table(output, 1e-3)[0].converged_tick == reference.converged_tick(1e-3)
+
+
+def test_one_process_runs_the_same_lockstep_run(ros_env, tmp_path):
+    # sim and controller in one fleet process, with their own names and topics: the run is
+    # still the core's closed loop (convergence tick and final error of the summary).
+    done = run_experiment([str(_config('satellite')), '--lockstep', '--one-process',
+                           '--no-record'])
+    assert done.returncode == 0, done.stdout + done.stderr
+    config = Config(_config('satellite'))
+    ctrl = config.controller
+    model = get_model('satellite', ts=ctrl['ts'])
+    match = re.search(r'final error +(\S+) at t = \S+ s \((\d+) states seen\)', done.stdout)
+    assert match, done.stdout
+    reference = closed_loop(model, GradientNMPC(model, ctrl['horizon'], seed=ctrl['seed'],
+                                                initial_sequence=ctrl['initial_sequence']),
+                            config.sim['x0'], int(match.group(2)) - 1)
+    assert _summary_convergence(done.stdout)[0] == reference.converged_tick(
+        config.experiment['tolerance'])
+    final = np.linalg.norm(reference.states[-1] - model.default_goal)
+    assert float(match.group(1)) == pytest.approx(final, rel=1e-2)
+
+
+def test_one_process_with_a_recorder_is_refused(ros_env, tmp_path):
+    done = run_experiment([str(_config()), '--lockstep', '--one-process',
+                           '--output', str(tmp_path / 'run.mcap')])
+    assert done.returncode == 2 and done.stdout == '' and done.stderr.count('\n') == 1
+    assert '--no-record' in done.stderr and not (tmp_path / 'run.mcap').exists()
 
 
 def test_experiment_exits_1_when_the_time_limit_comes_first(ros_env, tmp_path):

@@ -6,6 +6,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from ros_harness import NodeProcess, REPO
 from sensor_msgs.msg import JointState
 from sim_nodes.fleet import _param_rules_to_file, default_processes, robot_namespaces
+import pytest
 import yaml
 
 # Robot i starts at X0[i] and is sent to GOALS[i]: if a controller read another robot's state
@@ -31,6 +32,15 @@ def test_robots_are_dealt_round_robin_over_the_processes():
     assert robot_namespaces(5, 'r', 2, 0) == ['/r1', '/r3', '/r5']
     assert robot_namespaces(5, 'r', 2, 1) == ['/r2', '/r4']
     assert robot_namespaces(2, namespace='/site/a/') == ['/site/a/robot1', '/site/a/robot2']
+
+
+def test_an_empty_prefix_puts_one_robot_at_the_namespace_itself():
+    from sim_nodes.fleet import parse_args
+    assert robot_namespaces(1, '') == ['']
+    assert robot_namespaces(1, '', namespace='/site') == ['/site']
+    assert parse_args(['--prefix', '']).prefix == ''
+    with pytest.raises(SystemExit):
+        parse_args(['--robots', '2', '--prefix', ''])
 
 
 def test_the_default_is_a_process_per_five_robots_and_at_most_one_per_core():
