@@ -3,10 +3,10 @@
 import math
 
 from diagnostic_msgs.msg import DiagnosticArray
+import pytest
 from ros_harness import NodeProcess, REPO
 from sensor_msgs.msg import JointState
 from sim_nodes.fleet import _param_rules_to_file, default_processes, robot_namespaces
-import pytest
 import yaml
 
 # Robot i starts at X0[i] and is sent to GOALS[i]: if a controller read another robot's state
