@@ -262,7 +262,7 @@ def test_a_short_window_sees_growth_too():
 
 
 def fed(samples, window=2.0):
-    """Return a DivergenceMonitor fed (time, error) ``samples`` in order."""
+    """Return a DivergenceMonitor that was given the (time, error) ``samples`` in order."""
     monitor = DivergenceMonitor(window)
     for t, e in samples:
         monitor.add(t, e)
