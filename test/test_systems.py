@@ -1,5 +1,7 @@
 """The paper's four systems: analytic Jacobians, vectorized rollouts, domains, labels."""
 
+import warnings
+
 from gradnmpc_ros import get_model, PAPER_EXAMPLES
 from gradnmpc_ros.core.models import central_difference_jacobians
 import numpy as np
@@ -179,3 +181,14 @@ def test_grimm_jacobians_near_and_at_the_origin():
 def test_models_describe_themselves():
     assert repr(get_model('double_chain', ts=0.05)) == \
         "<DoubleChain 'double_chain' n=5 m=3 ts=0.05>"
+
+
+def test_grimm_jacobians_at_the_origin_warn_of_nothing():
+    # a tick at the goal divides 0 / |x| = 0 / 0 where the row is taken as zero: no warning
+    # (the controller would print one every tick while parked)
+    model = get_model('grimm')
+    with warnings.catch_warnings():
+        warnings.simplefilter('error')
+        jac_a, _ = model.jacobians(np.array([[0.0, 0.0], [3.0, 4.0]]), [0.5])
+    np.testing.assert_array_equal(jac_a[0], [[0.5, 0.0], [0.0, 0.0]])
+    np.testing.assert_allclose(jac_a[1], [[0.5, 0.0], [0.3, 0.4]], rtol=1e-15)
