@@ -192,3 +192,18 @@ def test_grimm_jacobians_at_the_origin_warn_of_nothing():
         jac_a, _ = model.jacobians(np.array([[0.0, 0.0], [3.0, 4.0]]), [0.5])
     np.testing.assert_array_equal(jac_a[0], [[0.5, 0.0], [0.0, 0.0]])
     np.testing.assert_allclose(jac_a[1], [[0.5, 0.0], [0.3, 0.4]], rtol=1e-15)
+
+
+def test_satellite_jacobians_on_the_boundary_drop_the_unbounded_term_without_warning():
+    # |x| = 1: c = sqrt(1 - |x|^2) = 0 and the term w x^T / c of d(g u)/dx is unbounded; it is
+    # dropped there, leaving 1/2 [w]x, and no division warning reaches the log
+    model = get_model('satellite')
+    x, u = np.array([0.0, 0.6, 0.8]), np.array([0.5, -0.3])
+    with warnings.catch_warnings():
+        warnings.simplefilter('error')
+        jx, g = model.continuous_jacobians(x, u)
+    w = np.array([0.5, -0.3, 0.0])
+    cross_w = np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
+    np.testing.assert_allclose(jx, 0.5 * cross_w, atol=1e-15)
+    np.testing.assert_allclose(g, 0.5 * np.array([[0.0, 0.8], [-0.8, 0.0], [0.6, 0.0]]),
+                               atol=1e-15)
