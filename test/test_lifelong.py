@@ -170,6 +170,21 @@ def test_re_seed_candidates_are_not_drawn_when_every_input_is_bounded():
     np.testing.assert_array_equal(runs[0].inputs, runs[1].inputs)
 
 
+def test_a_candidate_whose_predicted_loop_stalls_is_never_chosen_for_its_small_inputs(
+        monkeypatch):
+    # u = 0 is the unicycle's singular control: from (0, 1, 0) its predicted loop never moves
+    # (peak 0, every tick open loop); a moving candidate with a larger peak must win.
+    ctrl = GradientNMPC(get_model('unicycle'), 10, initial_sequence='random',
+                        reseed_candidates=2)
+    x = np.array([0.0, 1.0, 0.0])
+    stalled, moving = np.zeros((10, 2)), ctrl._initial(x, 'random')
+    assert ctrl._predicted_loop(x, stalled)[0] == 1
+    assert ctrl._predicted_loop(x, moving)[0] == 0 and ctrl._predicted_loop(x, moving)[1] > 0
+    draws = iter([stalled, moving])
+    monkeypatch.setattr(ctrl, '_initial', lambda origin, kind=None: next(draws))
+    np.testing.assert_array_equal(ctrl._reseeded(x), moving)
+
+
 @pytest.mark.parametrize('value', [0, 65, 2.5, True, 'four', None])
 def test_bad_re_seed_candidates_are_refused(value):
     ctrl = GradientNMPC(get_model('unicycle'), 10, reseed_candidates=64)
