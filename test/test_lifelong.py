@@ -6,9 +6,10 @@ pushed state (what "converge again as from a fresh start" means), and the undela
 """
 
 import copy
+import math
 
 from gradnmpc_ros import closed_loop, get_model, GradientNMPC, PAPER_EXAMPLES, Plant
-from gradnmpc_ros.core.nmpc import MAGNITUDE_LIMIT
+from gradnmpc_ros.core.nmpc import MAGNITUDE_LIMIT, RESEED_LOOP_BUDGET
 import numpy as np
 import pytest
 
@@ -168,6 +169,22 @@ def test_re_seed_candidates_are_not_drawn_when_every_input_is_bounded():
         runs.append(closed_loop(ctrl.model, ctrl, (-0.3, 0.2, 0.0), 300))
     assert runs[0].reseeded[0] == runs[1].reseeded[0] == 'spent plan'
     np.testing.assert_array_equal(runs[0].inputs, runs[1].inputs)
+
+
+def test_re_seed_candidates_beyond_the_loop_budget_draw_one_sequence():
+    # K M^2 > RESEED_LOOP_BUDGET: the choice would cost many ticks' time on the pushed tick (K =
+    # 4 at M = 100 took 120 ms), so one sequence is drawn as with K = 1; within it K counts.
+    model = get_model('unicycle')
+    for horizon, same in ((int(math.isqrt(RESEED_LOOP_BUDGET // 4)), False),
+                          (int(math.isqrt(RESEED_LOOP_BUDGET // 4)) + 1, True)):
+        runs = []
+        for candidates in (1, 4):
+            ctrl = GradientNMPC(model, horizon, seed=3, initial_sequence='random',
+                                reseed_candidates=candidates)
+            closed_loop(model, ctrl, PAPER_EXAMPLES['unicycle'].x0, 600)
+            runs.append(closed_loop(model, ctrl, (3.0, -2.0, 0.3), horizon))
+        assert runs[0].reseeded[0] == runs[1].reseeded[0] == 'spent plan', horizon
+        assert np.array_equal(runs[0].inputs, runs[1].inputs) == same, horizon
 
 
 @pytest.mark.parametrize('value', [0, 65, 2.5, True, 'four', None])

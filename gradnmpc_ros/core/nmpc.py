@@ -37,7 +37,7 @@ from . import kernels
 from .saturation import Saturation
 
 __all__ = ['BACKENDS', 'GradientNMPC', 'MAGNITUDE_LIMIT', 'MAX_RESEED_CANDIDATES',
-           'REFINEMENTS', 'RESEEDS',
+           'REFINEMENTS', 'RESEED_LOOP_BUDGET', 'RESEEDS',
            'TickDiagnostics', 'sensitivity_matrix']
 
 REFINEMENTS = ('newton', 'steepest_descent', 'levenberg_marquardt')
@@ -49,6 +49,11 @@ RESEEDS = ('auto', 'off')
 MAGNITUDE_LIMIT = 1e12
 # Most random sequences one re-seed may try (each costs M ticks of computation).
 MAX_RESEED_CANDIDATES = 64
+# Most horizon steps the predicted loops of one re-seed may roll out, K candidates x M ticks x
+# M steps: the choice costs K M ticks on one tick (a push), growing as M^2 (K = 4 at M = 100
+# took 120 ms, at M = 500 0.8 s). Within the budget (K = 4 up to M = 10: 3-8 ms) the mildest
+# candidate is chosen; beyond it one sequence is drawn, as for K = 1.
+RESEED_LOOP_BUDGET = 400
 
 
 class TickDiagnostics(NamedTuple):
@@ -210,7 +215,9 @@ class GradientNMPC:
         |u - u_d| is used (the first drawn on a tie). Deterministic for a seed; costs K M ticks
         of computation on the tick that re-seeds. 1 draws one sequence and uses it (the
         behaviour before). Skipped when every input channel is bounded by ``u_max`` (the
-        commands are within it anyway). Fresh starts draw one sequence, as the paper does.
+        commands are within it anyway) and when K M^2 exceeds RESEED_LOOP_BUDGET (K = 4: M
+        above 10), where the choice would take many ticks' time. Fresh starts draw one
+        sequence, as the paper does.
 
     The step sizes must satisfy h_min <= h0 (else the search would never run), and goals and
     input bounds must stay within MAGNITUDE_LIMIT; :meth:`configure` changes several settings
@@ -590,6 +597,8 @@ class GradientNMPC:
         """
         count = self._reseed_candidates
         if self._sat is not None and np.all(np.isfinite(self._sat.u_max)):
+            count = 1
+        if count * self._horizon ** 2 > RESEED_LOOP_BUDGET:  # a real-time tick's worth at most
             count = 1
         candidates = [self._initial(origin, 'random') for _ in range(count)]
         if count == 1:

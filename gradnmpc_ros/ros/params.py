@@ -569,7 +569,8 @@ CONTROLLER_PARAMS = ParamTable('controller', (
           'random sequences a re-seed draws; each runs M predicted ticks on the model and the '
           'one that converges with the smallest peak |u - u_d| is used (cuts the heavy tail '
           'of commands after a push; M ticks of work each, on the re-seeding tick only); 1 = one '
-          'draw; not used when every input is bounded by u_max', min=1, max=64),
+          'draw; not used when every input is bounded by u_max, nor when K M^2 > 400 (K = 4: '
+          'M > 10), where it would take many ticks', min=1, max=64),
     Param('delay_compensation', 'bool', True,
           'timer ticks: apply the commands already sent that act before this one (from the '
           "state's stamp, the time now and actuation_delay) to the state through the model, and "
