@@ -170,7 +170,9 @@ def test_the_predicted_trajectories_and_the_diagnostics_values_are_the_cores(pro
                  for status in array.status if status.name.startswith('/controller:')]
         return found and found[-1]['ticks'] == str(TICKS) and found[-1]
 
-    with NodeProcess('controller', params=LOCKSTEP) as ctrl:
+    # delay compensation is for timer ticks: a state tick plans from the state it answers,
+    # whatever actuation_delay says
+    with NodeProcess('controller', params={**LOCKSTEP, 'actuation_delay': 0.05}) as ctrl:
         plant.wait_matched(ctrl, readers=[states_sub, path_sub])
         for _ in range(TICKS):
             plant.answer(ctrl)
