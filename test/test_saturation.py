@@ -1,5 +1,7 @@
 """The bounded saturation transform, the corrected form of eq. (28)."""
 
+import warnings
+
 from gradnmpc_ros import Saturation
 import numpy as np
 import pytest
@@ -75,3 +77,12 @@ def test_bounds_given_as_integers_work_like_floats():
     np.testing.assert_array_equal(Saturation([1, 3], 2).u_max, [1.0, 3.0])
     assert Saturation(2, 1)(np.array([1e9]))[0] == pytest.approx(2.0)
     assert repr(Saturation([1, 3], 2)) == 'Saturation(u_max=[1.0, 3.0])'
+
+
+def test_an_infinite_value_in_a_free_channel_passes_through_without_warning():
+    # the free channel's scale is 0 and 0 * inf is NaN inside the masked branch: no warning
+    sat = Saturation([np.inf, 2.0], 2)
+    with warnings.catch_warnings():
+        warnings.simplefilter('error')
+        np.testing.assert_array_equal(sat(np.array([np.inf, np.inf])), [np.inf, 2.0])
+        np.testing.assert_array_equal(sat.inverse(np.array([-np.inf, 0.0])), [-np.inf, 0.0])
