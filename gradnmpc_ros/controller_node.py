@@ -395,18 +395,31 @@ class ControllerNode(Node):
         Offer a state to the watchdog; keep when the plant measured it (for the delay).
 
         The header stamp is taken when it is plausible on this node's clock (not ahead of now,
-        not older than a second); otherwise the receipt time stands in for it.
+        not older than a second; on simulated time up to a tick ahead, as when the simulator's
+        /clock for it is still on its way); otherwise the receipt time stands in for it.
         """
         now = self._now()
         if self._watchdog.offer(x, now) is not None:
             return False
         measured = stamp_ns * 1e-9
-        self._measured_at = measured if now - 1.0 <= measured <= now + 1e-3 else now
+        ahead = 1e-3 + (self._ts if self.get_parameter('use_sim_time').value else 0.0)
+        self._measured_at = measured if now - 1.0 <= measured <= now + ahead else now
         return True
 
-    def _pending_inputs(self):
+    def _tick_time(self, now):
         """
-        List the commands already sent that the plant applies before this tick's.
+        Return the time of this tick's command: now, on simulated time no earlier than the state.
+
+        A sim-time tick runs on the state's arrival, which can come before the /clock of its
+        time (the simulator sends the state first): the command answers that time.
+        """
+        if self._measured_at is not None and self.get_parameter('use_sim_time').value:
+            return max(now, self._measured_at)
+        return now
+
+    def _pending_inputs(self, now):
+        """
+        List the commands already sent that the plant applies before this tick's (sent ``now``).
 
         The command goes out after this tick's computation: the recent mean tick time stands
         in for it, plus ``actuation_delay``.
@@ -417,7 +430,7 @@ class ControllerNode(Node):
         # On simulated time the clock waits for the plant: wall compute time does not count.
         sim_time = self.get_parameter('use_sim_time').value
         compute = recent[-1] if recent and not sim_time else 0.0
-        return self._history.pending(self._measured_at, self._now(), self._ts,
+        return self._history.pending(self._measured_at, now, self._ts,
                                      compute + self._actuation_delay)
 
     def _request_goal(self, goal, source):
@@ -538,8 +551,9 @@ class ControllerNode(Node):
         if state is None:
             self._hold(self._watchdog.held_by, reason)
             return
+        sent = self._tick_time(now)
         try:
-            u = self._ctrl.step(state, self._pending_inputs())
+            u = self._ctrl.step(state, self._pending_inputs(sent))
         except Exception as error:  # the model may be user code: any failure holds u_d
             reason = (f'the controller step failed (model {self._model.name!r}): '
                       f'{describe_error(error)}; the plan is reset')
@@ -547,7 +561,7 @@ class ControllerNode(Node):
             self._stats.fail(reason)
             self._hold('step_failed', reason)
             return
-        self._publish_command(u)
+        self._publish_command(u, sent)
         if self._hold_reason is not None:
             self.get_logger().info(f'acting again after: {self._hold_reason[1]}')
             self._hold_reason = None
@@ -572,9 +586,9 @@ class ControllerNode(Node):
             self.get_logger().warning(reason)
         self._hold_reason = (rule, reason)
 
-    def _publish_command(self, u):
+    def _publish_command(self, u, sent=None):
         """Publish u on ``cmd`` (vector) or as a twist on ``cmd_vel`` (diff_drive)."""
-        self._history.record(self._now(), u)
+        self._history.record(self._now() if sent is None else sent, u)
         if self._interface == 'vector':
             self._cmd_pub.publish(self._cmd_bytes(u))
         elif self._cmd_pub.msg_type is Twist:

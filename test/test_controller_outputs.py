@@ -35,8 +35,9 @@ class ProbePlant:
     simulated clock too: /clock k ts goes out before state k, as the lockstep simulator does.
     """
 
-    def __init__(self, probe, model, x0, delay=0, clock=False):
+    def __init__(self, probe, model, x0, delay=0, clock=False, state_first=False):
         self.probe, self.model, self.delay = probe, model, delay
+        self.state_first = state_first
         self.pub = probe.publisher('state', JointState, 1000)
         self.clock = probe.publisher('/clock', Clock, 10) if clock else None
         self.commands = probe.collect('cmd', Float64MultiArray, 1000)
@@ -60,14 +61,16 @@ class ProbePlant:
         k = len(self.sent)
         count = len(self.commands)
         sec, nanosec = divmod(k * int(round(TS * 1e9)), 1_000_000_000)
-        if self.clock is not None:
-            msg = Clock()
-            msg.clock.sec, msg.clock.nanosec = sec, nanosec
-            self.clock.publish(msg)
+        clock = Clock()
+        clock.clock.sec, clock.clock.nanosec = sec, nanosec
+        if self.clock is not None and not self.state_first:
+            self.clock.publish(clock)
         msg = JointState(name=list(self.model.state_labels),
                          position=[float(v) for v in self.states[-1]])
         msg.header.stamp.sec, msg.header.stamp.nanosec = sec, nanosec
         self.pub.publish(msg)
+        if self.clock is not None and self.state_first:
+            self.clock.publish(clock)
         self.probe.wait_for(lambda: len(self.commands) > count, 10,
                             f'the command of tick {k}', alive=[ctrl])
         assert len(self.commands) == count + 1, f'tick {k} was answered more than once'
@@ -105,16 +108,19 @@ SIM_TIME = {'model': 'unicycle', 'ts': TS, 'horizon': 10, 'initial_sequence': 'r
             'seed': 0, 'use_sim_time': True, 'state_timeout': 0.0, 'clock_timeout': 0.0}
 
 
-@pytest.mark.parametrize('delay, compensate', [(1, True), (2, True), (2, False)])
+@pytest.mark.parametrize('delay, compensate, state_first', [
+    (1, True, False), (2, True, False), (2, False, False), (2, True, True)])
 def test_a_timer_controller_plans_from_where_its_late_command_will_act(
-        probe, delay, compensate):
+        probe, delay, compensate, state_first):
     # actuation_delay (d + 1/2) ts: the command of tick k misses the steps from x_k .. x_{k+d-1}
     # (they run on the d commands before it), so the node must plan from
     # x^ = phi_d(x_k, u_{k-d} .. u_{k-1}), as the core's step(x, pending) does.
     expected = offline(UNICYCLE, X0, delay, lambda k: delay if compensate else None)
     for other in (lambda k: None if compensate else delay, lambda k: delay - 1 or None):
         assert np.max(np.abs(expected - offline(UNICYCLE, X0, delay, other))) > 1e-4
-    plant = ProbePlant(probe, UNICYCLE, X0, delay=delay, clock=True)
+    # state_first: the state goes out before /clock, as the simulator sends them, so the
+    # controller may read a state stamped a tick ahead of its clock
+    plant = ProbePlant(probe, UNICYCLE, X0, delay=delay, clock=True, state_first=state_first)
     params = {**SIM_TIME, 'actuation_delay': (delay + 0.5) * TS,
               'delay_compensation': compensate}
     with NodeProcess('controller', params=params) as ctrl:
