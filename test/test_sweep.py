@@ -292,6 +292,30 @@ def test_a_killed_sweep_resumes_without_running_a_finished_case_twice(tmp_path):
     assert rows[:len(before)] == before
 
 
+def test_ctrl_c_inside_a_compiled_kernel_still_exits_130(tmp_path, monkeypatch, capsys):
+    # numba's dispatcher turns a KeyboardInterrupt raised while it loads a kernel into a
+    # SystemError caused by it (seen in CI: exit 1 with a traceback instead of 130).
+    import gradnmpc_ros.sweep.runner as runner
+    spec = _write(tmp_path, {'model': 'satellite', 'axes': {'seed': [0]}})
+
+    def interrupted(*args, **kwargs):
+        try:
+            raise KeyboardInterrupt
+        except KeyboardInterrupt as cause:
+            raise SystemError('CPUDispatcher returned a result with an exception set') from cause
+
+    monkeypatch.setattr(runner, 'run_sweep', interrupted)
+    assert cli.main(['run', str(spec), '-o', str(tmp_path / 'r.csv')]) == 130
+    assert 'interrupted' in capsys.readouterr().err
+
+    def broken(*args, **kwargs):
+        raise SystemError('a real one')
+
+    monkeypatch.setattr(runner, 'run_sweep', broken)
+    with pytest.raises(SystemError, match='a real one'):
+        cli.main(['run', str(spec), '-o', str(tmp_path / 'r.csv')])
+
+
 @pytest.mark.parametrize('jobs', ['1', '2'])
 def test_ctrl_c_exits_130_keeping_every_finished_row(tmp_path, jobs):
     spec = {'model': 'satellite', 'max_time': 2.0,

@@ -89,6 +89,20 @@ def build_parser():
     return parser
 
 
+def _interrupted(error):
+    """
+    Whether ``error`` is a Ctrl-C or was caused by one.
+
+    A KeyboardInterrupt raised while numba's dispatcher runs (loading a compiled kernel)
+    comes out as a SystemError caused by it.
+    """
+    while error is not None:
+        if isinstance(error, KeyboardInterrupt):
+            return True
+        error = error.__cause__ or error.__context__
+    return False
+
+
 def main(args=None):
     """Run ``sweep``; see the module docstring for the exit status."""
     options = build_parser().parse_args(sys.argv[1:] if args is None else args)
@@ -113,7 +127,9 @@ def main(args=None):
     except SweepError as exc:
         print(f'sweep: error: {exc}', file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
+    except (KeyboardInterrupt, SystemError) as exc:
+        if not _interrupted(exc):
+            raise
         print('sweep: interrupted; the rows written so far are kept (run again to resume)',
               file=sys.stderr)
         return 130
