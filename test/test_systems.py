@@ -1,5 +1,7 @@
 """The paper's four systems: analytic Jacobians, vectorized rollouts, domains, labels."""
 
+import warnings
+
 from gradnmpc_ros import get_model, PAPER_EXAMPLES
 from gradnmpc_ros.core.models import central_difference_jacobians
 import numpy as np
@@ -179,3 +181,29 @@ def test_grimm_jacobians_near_and_at_the_origin():
 def test_models_describe_themselves():
     assert repr(get_model('double_chain', ts=0.05)) == \
         "<DoubleChain 'double_chain' n=5 m=3 ts=0.05>"
+
+
+def test_grimm_jacobians_at_the_origin_warn_of_nothing():
+    # a tick at the goal divides 0 / |x| = 0 / 0 where the row is taken as zero: no warning
+    # (the controller would print one every tick while parked)
+    model = get_model('grimm')
+    with warnings.catch_warnings():
+        warnings.simplefilter('error')
+        jac_a, _ = model.jacobians(np.array([[0.0, 0.0], [3.0, 4.0]]), [0.5])
+    np.testing.assert_array_equal(jac_a[0], [[0.5, 0.0], [0.0, 0.0]])
+    np.testing.assert_allclose(jac_a[1], [[0.5, 0.0], [0.3, 0.4]], rtol=1e-15)
+
+
+def test_satellite_jacobians_on_the_boundary_drop_the_unbounded_term_without_warning():
+    # |x| = 1: c = sqrt(1 - |x|^2) = 0 and the term w x^T / c of d(g u)/dx is unbounded; it is
+    # dropped there, leaving 1/2 [w]x, and no division warning reaches the log
+    model = get_model('satellite')
+    x, u = np.array([0.0, 0.6, 0.8]), np.array([0.5, -0.3])
+    with warnings.catch_warnings():
+        warnings.simplefilter('error')
+        jx, g = model.continuous_jacobians(x, u)
+    w = np.array([0.5, -0.3, 0.0])
+    cross_w = np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
+    np.testing.assert_allclose(jx, 0.5 * cross_w, atol=1e-15)
+    np.testing.assert_allclose(g, 0.5 * np.array([[0.0, 0.8], [-0.8, 0.0], [0.6, 0.0]]),
+                               atol=1e-15)
