@@ -1,6 +1,7 @@
 """Algorithm 1: sensitivity matrix, update (12), Armijo rule, shift, settings and bad input."""
 
 import time
+import warnings
 
 from gradnmpc_ros import (closed_loop, get_model, GradientNMPC, PAPER_EXAMPLES, Saturation,
                           sensitivity_matrix, UserModel)
@@ -660,3 +661,15 @@ def test_the_search_is_skipped_when_the_predicted_error_is_at_or_below_the_toler
         assert ctrl.last.predicted_error == 5.0
     else:
         assert ctrl.last.step_size == 1.0 and ctrl.last.predicted_error < 5.0
+
+
+@pytest.mark.parametrize('backend', ['numpy', 'numba'])
+def test_candidates_whose_error_overflows_are_refused_without_warning(backend):
+    # h0 = 1e100 on the double chain: the first candidates reach x3 ~ 1e198 (finite), whose
+    # |e|^2 leaves double precision; they are refused and the halving goes on, silently
+    ctrl = GradientNMPC(get_model('double_chain'), 10, h0=1e100, backend=backend)
+    with warnings.catch_warnings():
+        warnings.simplefilter('error')
+        ctrl.step([1.0, 1.0, 1.0, 1.0, 1.0])
+    assert ctrl.last.halvings > 300 and not ctrl.last.open_loop
+    assert ctrl.last.predicted_error < ctrl.last.predicted_error_before
