@@ -104,7 +104,7 @@ def test_warm_up_compiles_every_signature_a_tick_then_uses(fresh, name):
     said = kernels.warm_up(model)
     elapsed = time.perf_counter() - started
     seconds = float(re.search(r' in ([0-9.]+) s', said).group(1))
-    assert 0.0 <= seconds <= elapsed + 0.01, said
+    assert 0.0 <= seconds <= elapsed + 0.05, said   # printed to 0.1 s when compiling
     fast = kernels.kernels_for(model)
     dispatchers = (fast._rollout, fast._jacobians, fast.sensitivity)
     ready = [list(dispatcher.signatures) for dispatcher in dispatchers]
