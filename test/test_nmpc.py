@@ -673,3 +673,34 @@ def test_candidates_whose_error_overflows_are_refused_without_warning(backend):
         ctrl.step([1.0, 1.0, 1.0, 1.0, 1.0])
     assert ctrl.last.halvings > 300 and not ctrl.last.open_loop
     assert ctrl.last.predicted_error < ctrl.last.predicted_error_before
+
+
+class Drift(Model):
+    """x+ = x + ts (u - 1): u_d = 1 holds the state (a model whose u_d is not zero)."""
+
+    name = 'drift'
+    state_labels = ('x',)
+    input_labels = ('u',)
+    has_continuous = False
+
+    @property
+    def equilibrium_input(self):
+        return np.ones(1)
+
+    def f(self, x, u):
+        return np.asarray(x, dtype=float) + self.ts * (np.asarray(u, dtype=float) - 1.0)
+
+    def jacobians(self, x, u):
+        batch = np.broadcast_shapes(np.shape(x)[:-1], np.shape(u)[:-1])
+        return np.ones(batch + (1, 1)), np.full(batch + (1, 1), self.ts)
+
+
+def test_a_plan_spent_onto_a_non_zero_u_d_is_re_seeded_after_a_push():
+    model = Drift(ts=0.1)
+    ctrl = GradientNMPC(model, 5, initial_sequence='random', seed=0)
+    x = np.array([2.0])
+    for _ in range(100):
+        x = model.f(x, ctrl.step(x))
+    assert abs(x[0]) < 1e-12 and np.max(np.abs(ctrl.plan - 1.0)) < 1e-9   # parked on u_d
+    ctrl.step(x + 1.0)
+    assert ctrl.last.reseeded == 'spent plan'
