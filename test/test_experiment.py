@@ -242,9 +242,15 @@ def test_ctrl_c_stops_every_child_within_2_s_and_exits_130(probe, tmp_path):
                              '--realtime', '--duration', '60', '--tolerance', '1e-30',
                              '--output', str(output)], env=env, stdout=subprocess.PIPE,
                             stderr=subprocess.STDOUT, text=True, start_new_session=True)
+
+    def running():
+        # an experiment that ended early fails the wait at once, with what it printed
+        assert proc.poll() is None, proc.communicate()[0]
+        return (probe.node.count_publishers('/state') >= 1
+                and probe.node.count_publishers('/cmd') >= 1)
+
     try:
-        probe.wait_for(lambda: probe.node.count_publishers('/state') >= 1 and
-                       probe.node.count_publishers('/cmd') >= 1, 60, 'the run')
+        probe.wait_for(running, 60, 'the run')
         children = _children(proc.pid)
         assert len(children) == 3, children
         started = time.monotonic()
