@@ -43,10 +43,8 @@ _NS = 1_000_000_000
 
 def ns_to_stamp(ns: int) -> Time:
     """Convert integer nanoseconds (>= 0) to ``builtin_interfaces/Time``."""
-    ns = int(ns)
-    if ns < 0:
-        raise ValueError(f'stamp must be >= 0 ns (got {ns})')
-    return Time(sec=ns // _NS, nanosec=ns % _NS)
+    sec, nanosec = _stamp_parts(ns)
+    return Time(sec=sec, nanosec=nanosec)
 
 
 def stamp_to_ns(stamp: Time) -> int:
@@ -464,6 +462,7 @@ class _Body:
 
 
 def _stamp_parts(stamp_ns):
+    """Return (sec, nanosec) of integer nanoseconds >= 0 (ValueError otherwise)."""
     ns = int(stamp_ns)
     if ns < 0:
         raise ValueError(f'stamp must be >= 0 ns (got {ns})')
