@@ -704,3 +704,62 @@ def test_a_plan_spent_onto_a_non_zero_u_d_is_re_seeded_after_a_push():
     assert abs(x[0]) < 1e-12 and np.max(np.abs(ctrl.plan - 1.0)) < 1e-9   # parked on u_d
     ctrl.step(x + 1.0)
     assert ctrl.last.reseeded == 'spent plan'
+
+
+class Recomputing(GradientNMPC):
+    """The same controller without the repeat shortcut: every tick runs Algorithm 1 in full."""
+
+    def _tick_inputs(self, x, origin, delay):
+        return None
+
+
+def _life(ctrl, model, events, pending=None):
+    """Run a scripted life; return every tick's (x, u, diagnostics without the time)."""
+    x, rows = np.array([0.0, 5.0, 0.0]), []
+    for k in range(events['ticks']):
+        if k in events:
+            kind, value = events[k]
+            if kind == 'state':
+                x = np.asarray(value, dtype=float)
+            else:
+                setattr(ctrl, kind, value)
+        u = ctrl.step(x, pending)
+        rows.append((x.tobytes(), u.tobytes(), ctrl.last._replace(compute_time=0.0),
+                     ctrl.predicted_states.tobytes()))
+        x = model.rollout(x, np.vstack([pending, u[None]]))[-1] if pending is not None \
+            else model.f(x, u)
+    return rows
+
+
+LIFE = {'ticks': 260, 40: ('goal', [0.0, 1.0, 0.0]), 80: ('error_tolerance', 1e-6),
+        100: ('error_tolerance', 0.0), 120: ('state', [0.5, 0.0, 0.2]),
+        170: ('h0', 0.5), 190: ('u_max', [0.8, 0.8]), 230: ('goal', [0.0, 0.0, 0.0])}
+
+
+@pytest.mark.parametrize('pending', [None, [[0.0, 0.0]]])
+def test_a_repeated_tick_gives_exactly_what_recomputing_it_gives(pending):
+    # A parked unicycle repeats its tick; goals, settings and a push then change the inputs.
+    model = get_model('unicycle', ts=0.01)
+    settings = {'initial_sequence': 'random', 'seed': 3}
+    fast = _life(GradientNMPC(model, 10, **settings), model, LIFE, pending)
+    full = _life(Recomputing(model, 10, **settings), model, LIFE, pending)
+    assert [row[0] for row in fast] == [row[0] for row in full]   # the states
+    for k, (a, b) in enumerate(zip(fast, full)):
+        assert a == b, f'tick {k} differs'
+
+
+def test_a_parked_robot_whose_inputs_repeat_is_not_recomputed(monkeypatch):
+    model = get_model('unicycle', ts=0.01)
+    ctrl = GradientNMPC(model, 10, initial_sequence='random', seed=0)
+    x = np.array([0.0, 5.0, 0.0])
+    for _ in range(60):  # parks at tick ~16: the state and plan then stand still
+        x = model.f(x, ctrl.step(x))
+    refines = []
+    real = GradientNMPC._refine
+    monkeypatch.setattr(GradientNMPC, '_refine', lambda *a: refines.append(1) or real(*a))
+    for _ in range(20):
+        x = model.f(x, ctrl.step(x))
+    assert not refines and ctrl.last.open_loop and ctrl.last.halvings == 20
+    ctrl.goal = [0.0, 0.1, 0.0]           # any setting changed: computed again
+    ctrl.step(x)
+    assert refines

@@ -56,6 +56,11 @@ MAX_RESEED_CANDIDATES = 64
 RESEED_LOOP_BUDGET = 400
 
 
+#: The attributes a tick changes; setting any other one is a change of settings.
+_TICK_STATE = frozenset({'_sequence', '_expected', '_repeat', '_rng', 'last', 'predicted_states',
+                         '_settings_version'})
+
+
 class TickDiagnostics(NamedTuple):
     """
     What one pass of Algorithm 1 did.
@@ -232,6 +237,7 @@ class GradientNMPC:
                  reseed_candidates=4):
         self.model = model
         self._expected = None
+        self._repeat = None
         self._use_backend(backend)
         self._sat = None
         self._sequence = None
@@ -469,6 +475,13 @@ class GradientNMPC:
         self._jacobians = self.model.jacobians if fast is None else fast.jacobians
         self._sensitivity = sensitivity_matrix if fast is None else fast.sensitivity
 
+    def __setattr__(self, name, value):
+        """Set an attribute; any but the plan's own state counts as a change of settings."""
+        if name not in _TICK_STATE:
+            object.__setattr__(self, '_settings_version',
+                               self.__dict__.get('_settings_version', 0) + 1)
+        object.__setattr__(self, name, value)
+
     def reset(self):
         """Forget the sequence (it is chosen afresh at the next step) and restart the seed."""
         self._sequence = None
@@ -476,6 +489,7 @@ class GradientNMPC:
         self.last = None
         self.predicted_states = None
         self._expected = None
+        self._repeat = None
 
     # -- Algorithm 1 -----------------------------------------------------------------------
 
@@ -513,6 +527,9 @@ class GradientNMPC:
             if not np.all(np.isfinite(origin)):
                 raise ValueError(f"model '{model.name}' predicted a non-finite state from "
                                  f'{x.tolist()} under the pending inputs')
+        inputs = self._tick_inputs(x, origin, delay)
+        if inputs is not None and self._repeat is not None and self._repeat[0] == inputs:
+            return self._repeated(start)
         reseeded = ''
         if self._sequence is None:
             sequence = self._initial(origin)
@@ -538,7 +555,34 @@ class GradientNMPC:
             halvings=int(halvings), sigma_min=float(sigma_min), open_loop=open_loop,
             skipped=skipped, compute_time=time.perf_counter() - start, reseeded=reseeded,
             delay_steps=delay)
+        # A tick that drew no random numbers is a function of its inputs: keep it for a repeat.
+        self._repeat = None if reseeded or inputs is None else (
+            inputs, u_now.copy(), self._sequence, states, self._expected, self.last)
         return u_now
+
+    def _tick_inputs(self, x, origin, delay):
+        """
+        Everything a tick's result depends on, or None before the first tick.
+
+        A tick that re-seeds none is a deterministic function of the measured state, the state
+        it plans from, the sequence, the state the last tick predicted, the goal and the
+        settings (counted by ``_settings_version``); the random stream is only drawn from by a
+        re-seed. So when all of these repeat exactly, bit for bit, as at a parked robot whose
+        state stands still (a lockstep simulation, an odometry at rest), the tick's result is
+        the last one's (:meth:`_repeated`): the paper's rule then runs its whole futile search
+        again for the same answer.
+        """
+        if self._sequence is None or self._expected is None:
+            return None
+        return (x.tobytes(), origin.tobytes(), delay, self._sequence.tobytes(),
+                self._expected[0].tobytes(), self._settings_version)
+
+    def _repeated(self, start):
+        """Give the result of the last tick again, as its inputs repeat (:meth:`_tick_inputs`)."""
+        _, u_now, sequence, states, expected, last = self._repeat
+        self._sequence, self.predicted_states, self._expected = sequence, states, expected
+        self.last = last._replace(compute_time=time.perf_counter() - start)
+        return u_now.copy()
 
     def _refine(self, origin, sequence):
         """Run steps 1-2 of Algorithm 1 from ``origin``: the predicted error, D_k, the search."""
