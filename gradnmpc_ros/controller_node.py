@@ -722,6 +722,17 @@ class ControllerNode(Node):
         self._diag_pub.publish(array)
         self._stats.new_window()
 
+    def final_report(self):
+        """
+        On stopping: publish /diagnostics once more, the whole run's totals up to the last tick.
+
+        Its readers (an experiment, a recorder stopped after the node) take it while the node
+        flushes its publishers (:func:`gradnmpc_ros.ros.spin.run_nodes`); nothing is published
+        with ``diagnostics_period`` 0.
+        """
+        if self.get_parameter('diagnostics_period').value > 0.0:
+            self._publish_diagnostics()
+
 
 def build_parser():
     """Return the command line of `controller` (its ``--help``: usage, parameters, examples)."""

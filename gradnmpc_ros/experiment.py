@@ -233,7 +233,6 @@ class Watch:
         self.restart()
         self.last_state_wall = None
         self.diagnostics = {}
-        self.diagnostics_count = 0
 
     def restart(self):
         """Start the run afresh: the next state is tick 0."""
@@ -272,7 +271,6 @@ class Watch:
     def on_diagnostics(self, values):
         """Record the controller's latest /diagnostics key-values."""
         self.diagnostics = values
-        self.diagnostics_count += 1
 
     def stat(self, prefix):
         """Return the controller's diagnostics value whose key starts with ``prefix``."""
@@ -457,10 +455,9 @@ def run(config, mode, record_path, work_dir, out=sys.stdout, one_process=False):
         while True:
             time.sleep(0.02)
             if watch.converged:
+                # the controller's statistics of the whole run: its final /diagnostics report,
+                # published as it stops (ControllerNode.final_report), while this spins on
                 converged, reason = True, ''
-                # one more /diagnostics report (about 1 s) for the controller's statistics
-                count = watch.diagnostics_count
-                wait(lambda: watch.diagnostics_count > count, 5.0, 'the final diagnostics')
                 break
             if watch.time is not None and watch.time >= exp['max_time']:
                 reason = f'time limit {exp["max_time"]:g} s reached'

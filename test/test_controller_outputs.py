@@ -8,6 +8,7 @@ states, the inputs the plant used), and compared with what the node published.
 """
 
 import math
+import signal
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray
@@ -431,3 +432,30 @@ def test_diagnostics_period_0_publishes_no_status_and_a_period_one_per_period(pr
 def cv_stamp(stamp):
     """Return a builtin_interfaces/Time in seconds."""
     return stamp.sec + 1e-9 * stamp.nanosec
+
+
+@pytest.mark.parametrize('period', [600.0, 0.0], ids=['periodic', 'off'])
+def test_a_stopping_controller_reports_the_whole_run_once_more(probe, period):
+    # The period is far beyond the test: only the report made on stopping can arrive, and it
+    # counts every tick. With diagnostics_period 0 (off) nothing is published, at stop either.
+    diagnostics = probe.collect('/diagnostics', DiagnosticArray, 100)
+    plant = ProbePlant(probe, UNICYCLE, X0)
+    params = {**LOCKSTEP, 'diagnostics_period': period}
+    with NodeProcess('controller', params=params) as ctrl:
+        plant.wait_matched(ctrl)
+        probe.wait_for(lambda: probe.node.count_subscribers('/diagnostics') >= 1 and
+                       probe.node.count_publishers('/diagnostics') >= 1, 15,
+                       'the /diagnostics match', alive=[ctrl])
+        for _ in range(5):
+            plant.answer(ctrl)
+        assert ctrl.stop(signal.SIGINT) == 0, ctrl.output()
+
+    def reports():
+        return [{kv.key: kv.value for kv in status.values} for array in list(diagnostics)
+                for status in array.status if status.name.startswith('/controller:')]
+    if period == 0.0:
+        time.sleep(0.5)  # what would have been sent has been taken (the stop waits for it)
+        assert reports() == []
+    else:
+        probe.wait_for(reports, 5, 'the final report')
+        assert [report['ticks'] for report in reports()] == ['5']

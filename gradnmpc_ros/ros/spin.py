@@ -26,16 +26,19 @@ import re
 import signal
 import sys
 import tempfile
+import time
 
 from gradnmpc_ros.ros import cli
 from gradnmpc_ros.ros.params import ParameterError
 import rclpy
+from rclpy.duration import Duration
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.signals import SignalHandlerOptions
 
 RCLError = _rclpy.RCLError
+FLUSH_TIMEOUT = 0.5  # [s, wall] a stopping node's wait for readers to take its last messages
 SPIN_POLL = 0.1  # [s, wall] longest wait in the executor before the stop flag is looked at
 
 
@@ -135,6 +138,31 @@ def check_declared(nodes, argv, prog):
                     f'{", ".join(others)}): none of its parameters apply to this node')
 
 
+def _final_reports(nodes, timeout=FLUSH_TIMEOUT):
+    """
+    Let each node say its last word, then give the readers what was sent: lose nothing at stop.
+
+    A node with a ``final_report()`` makes it first (the controller publishes /diagnostics once
+    more, the whole run's totals). Then every publisher waits, within ``timeout`` seconds for
+    all together, until its reliable readers have acknowledged what it sent: a recorder still
+    running takes the last commands and states, which a node destroyed at once would drop. A
+    failure there (the context already shut down) does not stop the shutdown.
+    """
+    deadline = time.monotonic() + timeout
+    for node in nodes:
+        try:
+            report = getattr(node, 'final_report', None)
+            if report is not None:
+                report()
+            for publisher in node.publishers:
+                left = deadline - time.monotonic()
+                if left <= 0.0:
+                    return
+                publisher.wait_for_all_acked(Duration(seconds=left))
+        except Exception as error:  # shutting down: say it, and go on
+            print(f'{node.get_name()}: not flushed at stop: {error}', file=sys.stderr)
+
+
 def run_node(factory, args=None, name='node', config_errors=(ValueError,), parser=None):
     """Build one node with ``factory()`` and spin it (see :func:`run_nodes`)."""
     return run_nodes(lambda nodes: nodes.append(factory()), args, name, config_errors, parser)
@@ -199,6 +227,7 @@ def run_nodes(factory, args=None, name='node', config_errors=(ValueError,), pars
     finally:
         stop.phase = 'stopping'
         if executor is not None:
+            _final_reports(nodes)
             executor.shutdown(timeout_sec=1.0)
         for node in nodes:
             node.destroy_node()
