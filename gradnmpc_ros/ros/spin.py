@@ -38,7 +38,7 @@ from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.signals import SignalHandlerOptions
 
 RCLError = _rclpy.RCLError
-FLUSH_TIMEOUT = 0.5  # [s, wall] a stopping node's wait for readers to take its last messages
+FLUSH_TIMEOUT = 0.2  # [s, wall] a stopping node's wait for readers to take its last messages
 SPIN_POLL = 0.1  # [s, wall] longest wait in the executor before the stop flag is looked at
 
 
@@ -146,7 +146,10 @@ def _final_reports(nodes, timeout=FLUSH_TIMEOUT):
     more, the whole run's totals). Then every publisher waits, within ``timeout`` seconds for
     all together, until its reliable readers have acknowledged what it sent: a recorder still
     running takes the last commands and states, which a node destroyed at once would drop. A
-    failure there (the context already shut down) does not stop the shutdown.
+    failure there (the context already shut down) does not stop the shutdown. The wait is
+    short: a reader that took a message acknowledges it at the writer's next heartbeat, which
+    for a topic sent once a second (/diagnostics) can be seconds away, and a reliable local
+    reader has a stream's last messages within milliseconds (measured: /state 5 ms).
     """
     deadline = time.monotonic() + timeout
     for node in nodes:
