@@ -148,8 +148,9 @@ class Simulator(Node):
                           if self._unicycle else None)
         self._clock_pub = (self.create_publisher(ClockMsg, '/clock', OUTPUT_QOS)
                            if self._sim_clock else None)
+        self._cmd_reader = conversions.VectorReader(model.input_dim, 'cmd')
         self._cmd_subs = [
-            self.create_subscription(Float64MultiArray, 'cmd', self._on_cmd, 10)]
+            self.create_subscription(Float64MultiArray, 'cmd', self._on_cmd, 10, raw=True)]
         if self._unicycle:
             twist = TwistStamped if values['stamped_cmd_vel'] else Twist
             self._cmd_subs.append(
@@ -252,11 +253,15 @@ class Simulator(Node):
             self._started = True
             self._step_and_publish(u)
 
-    def _on_cmd(self, msg):
-        """Take u from std_msgs/Float64MultiArray (dropped with a warning if malformed)."""
+    def _on_cmd(self, raw):
+        """
+        Take u from std_msgs/Float64MultiArray (dropped with a warning if malformed).
+
+        The subscription is raw: the controller's layout is read in place, any other is
+        deserialized (:class:`~gradnmpc_ros.ros.conversions.VectorReader`).
+        """
         try:
-            u = conversions.from_float64_array(msg, self._model.input_dim, 'cmd')
-            u = self._model.check_input(u, what='cmd')
+            u = self._model.check_input(self._cmd_reader(raw), what='cmd')
         except ValueError as error:
             self._warn('cmd', f'dropped a malformed command: {error}')
             return

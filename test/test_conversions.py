@@ -285,3 +285,35 @@ def test_joint_state_reader_reads_any_layout_as_from_joint_state(labels):
 def test_path_needs_three_columns():
     with pytest.raises(ValueError, match=r'\(M\+1, 3\)'):
         cv.trajectory_to_path(np.zeros((5, 2)), 0, 0.01)
+
+
+def _vector_or_error(read, *args):
+    try:
+        return read(*args)
+    except ValueError as error:
+        return str(error)
+
+
+@pytest.mark.parametrize('size', [1, 2, 3])
+def test_vector_reader_reads_any_layout_as_from_float64_array(size, monkeypatch):
+    from rclpy.serialization import serialize_message
+    reader = cv.VectorReader(size, 'cmd')
+    values = np.random.default_rng(3).normal(size=size)
+    grid = cv.to_float64_array(np.tile(values, (2, 1)))      # a 2 x size layout
+    messages = [cv.to_float64_array(values), grid, cv.to_float64_array(values[:-1]),
+                cv.to_float64_array(np.append(values, 1.0)),
+                cv.to_float64_array(np.where(values > 0, np.nan, values))]
+    for msg in messages:
+        got = _vector_or_error(reader, serialize_message(msg))
+        expected = _vector_or_error(cv.from_float64_array, msg, size, 'cmd')
+        if isinstance(expected, str):
+            assert got == expected
+        else:
+            np.testing.assert_array_equal(got, expected)
+    assert _vector_or_error(reader, b'\x00\x01\x00\x00\x07').startswith(
+        'cmd: cannot read the message')
+    # The controller's bytes are read in place, without deserializing them.
+    monkeypatch.setattr('rclpy.serialization.deserialize_message', None)
+    np.testing.assert_array_equal(reader(cv.VectorWriter(size)(values)), values)
+    assert _vector_or_error(reader, cv.VectorWriter(size)([math.inf] * size)) == \
+        'cmd: non-finite value inf at index 0'

@@ -470,7 +470,12 @@ def _stamp_parts(stamp_ns):
 
 
 class JointStateWriter:
-    """:func:`to_joint_state` for fixed labels and frame, as bytes: ``writer(x, stamp_ns)``."""
+    """
+    :func:`to_joint_state` for fixed labels and frame, as bytes: ``writer(x, stamp_ns)``.
+
+    Its layout is public for :class:`JointStateReader`: ``template`` (the message with zeros),
+    ``position`` (the offset of the first position) and ``values`` (their struct).
+    """
 
     def __init__(self, labels: Sequence[str], frame_id: str = ''):
         body = _Body()
@@ -481,20 +486,20 @@ class JointStateWriter:
         for label in labels:
             body.string(label)
         body.u32(len(labels))
-        self._position = body.f64(len(labels))
+        self.position = body.f64(len(labels))
         body.u32()                        # velocity: empty
         body.u32()                        # effort: empty
-        self._template = body.message()
-        self._values = struct.Struct(f'<{len(labels)}d')
+        self.template = body.message()
+        self.values = struct.Struct(f'<{len(labels)}d')
 
     def __call__(self, x, stamp_ns: int) -> bytes:
         """Return the serialized JointState of state ``x`` at ``stamp_ns``."""
-        data = bytearray(self._template)
+        data = bytearray(self.template)
         struct.pack_into('<iI', data, self._stamp, *_stamp_parts(stamp_ns))
         try:
-            self._values.pack_into(data, self._position, *x)
+            self.values.pack_into(data, self.position, *x)
         except struct.error:
-            raise ValueError(f'state has {len(x)} values but {self._values.size // 8} '
+            raise ValueError(f'state has {len(x)} values but {self.values.size // 8} '
                              'labels') from None
         return bytes(data)
 
@@ -535,15 +540,46 @@ class VectorWriter:
         body.u32()                        # layout.dim: empty
         body.u32()                        # layout.data_offset
         body.u32(size)
-        self._data = body.f64(size)
-        self._template = body.message()
-        self._values = struct.Struct(f'<{size}d')
+        self.data = body.f64(size)
+        self.template = body.message()
+        self.values = struct.Struct(f'<{size}d')
 
     def __call__(self, values) -> bytes:
         """Return the serialized Float64MultiArray of ``values``."""
-        data = bytearray(self._template)
-        self._values.pack_into(data, self._data, *values)
+        data = bytearray(self.template)
+        self.values.pack_into(data, self.data, *values)
         return bytes(data)
+
+
+class VectorReader:
+    """
+    Read a vector of ``size`` values from ``std_msgs/Float64MultiArray`` bytes (raw subscription).
+
+    Bytes in :class:`VectorWriter`'s layout (the controller's commands: no layout dims, the
+    values) are read in place; any other (a 2-D layout, another size or encoding) is
+    deserialized and read by :func:`from_float64_array`, with its errors: ``reader(raw)``
+    returns what ``from_float64_array(msg, size, what)`` does for the message the bytes hold.
+    """
+
+    def __init__(self, size: int, what: str):
+        writer = VectorWriter(size)
+        self._head = writer.template[:writer.data]
+        self._length = len(writer.template)
+        self._start = writer.data
+        self._values = writer.values
+        self._size, self._what = size, what
+
+    def __call__(self, raw: bytes) -> np.ndarray:
+        """Return the checked vector of the serialized message ``raw`` (ValueError if bad)."""
+        if len(raw) == self._length and raw[:self._start] == self._head:
+            return _finite_vector(self._values.unpack_from(raw, self._start), self._what,
+                                  self._size)
+        from rclpy.serialization import deserialize_message
+        try:
+            msg = deserialize_message(raw, Float64MultiArray)
+        except Exception as error:  # bytes that are no Float64MultiArray
+            raise ValueError(f'{self._what}: cannot read the message ({error})') from None
+        return from_float64_array(msg, self._size, self._what)
 
 
 def serialized_clock(stamp_ns: int) -> bytes:
@@ -575,11 +611,11 @@ class JointStateReader:
     def __init__(self, labels: Sequence[str]):
         writer = JointStateWriter(labels)
         self._labels = tuple(labels)
-        self._start = writer._position            # noqa: SLF001 (the layout is shared)
-        self._values = writer._values             # noqa: SLF001
+        self._start = writer.position
+        self._values = writer.values
         self._end = self._start + self._values.size
-        self._middle = writer._template[12:self._start]  # frame, names, count  # noqa: SLF001
-        self._tail = writer._template[self._end:self._end + 8]  # noqa: SLF001
+        self._middle = writer.template[12:self._start]  # frame, names, count
+        self._tail = writer.template[self._end:self._end + 8]  # velocity and effort: empty
 
     def read(self, raw: bytes):
         """
