@@ -297,13 +297,14 @@ class Watch:
         return None if tick is None else (tick, self.times[tick])
 
 
-def _watcher(watch, controller_name='/controller'):
+def _watcher(watch, labels, controller_name='/controller'):
     """
     Make the rclpy node that feeds ``watch`` (imported lazily: no rclpy at import).
 
-    It subscribes to ``state`` (every message: the convergence test) and to ``/diagnostics``
-    (about 1 Hz: the controller's own compute-time and input statistics), and to nothing at
-    the tick rate besides, so that it keeps up with a lockstep run on a small machine.
+    It subscribes to ``state`` (every message: the convergence test; raw, the simulator's
+    layout for the model's state ``labels`` read in place) and to ``/diagnostics`` (about 1 Hz:
+    the controller's own compute-time and input statistics), and to nothing at the tick rate
+    besides, so that it keeps up with a lockstep run on a small machine.
     """
     from diagnostic_msgs.msg import DiagnosticArray
     from rclpy.node import Node
@@ -312,9 +313,14 @@ def _watcher(watch, controller_name='/controller'):
     from gradnmpc_ros.ros import conversions, OUTPUT_QOS
 
     node = Node('experiment', start_parameter_services=False)
+    reader = conversions.JointStateReader(labels)
 
-    def on_state(msg):
-        watch.on_state(conversions.stamp_to_ns(msg.header.stamp) * 1e-9, msg.position)
+    def on_state(raw):
+        try:
+            stamp_ns, position, _ = reader.read(raw)
+        except Exception:  # bytes that do not deserialize: not a state of this run
+            return
+        watch.on_state(stamp_ns * 1e-9, position)
 
     def on_diagnostics(msg):
         for status in msg.status:
@@ -322,16 +328,22 @@ def _watcher(watch, controller_name='/controller'):
                 watch.on_diagnostics({kv.key: kv.value for kv in status.values})
 
     # Transient local: state 0 arrives even if this reader's side of the match completes late.
-    node.create_subscription(JointState, 'state', on_state, OUTPUT_QOS)
+    node.create_subscription(JointState, 'state', on_state, OUTPUT_QOS, raw=True)
     node.create_subscription(DiagnosticArray, '/diagnostics', on_diagnostics, 10)
     return node
 
 
-def _spin(executor):
-    """Spin the watcher in its own thread until the executor shuts down."""
+def _spin(executor, stop):
+    """
+    Spin the watcher in its own thread until ``stop`` (a threading.Event) is set.
+
+    Short spins, so that the thread ends by itself: the events executor's shutdown from
+    another thread would wait for a spin() that never returns.
+    """
     from rclpy.executors import ExternalShutdownException
     try:
-        executor.spin()
+        while not stop.is_set():
+            executor.spin_once(timeout_sec=0.05)
     except ExternalShutdownException:
         pass
 
@@ -391,8 +403,9 @@ def run(config, mode, record_path, work_dir, out=sys.stdout, one_process=False):
     between processes, which makes lockstep about twice as fast).
     """
     import rclpy
-    from rclpy.executors import SingleThreadedExecutor
     from rclpy.signals import SignalHandlerOptions
+
+    from gradnmpc_ros.ros.spin import make_executor
 
     lockstep = mode == 'lockstep'
     exp = config.experiment
@@ -407,10 +420,11 @@ def run(config, mode, record_path, work_dir, out=sys.stdout, one_process=False):
     # children; rclpy's handler would only shut the watcher down and leave them running.
     rclpy.init(args=[], signal_handler_options=SignalHandlerOptions.NO)
     previous = {sig: signal.signal(sig, _interrupt) for sig in (signal.SIGINT, signal.SIGTERM)}
-    node = _watcher(watch)
-    executor = SingleThreadedExecutor()
+    node = _watcher(watch, config.model.state_labels)
+    executor = make_executor()  # the nodes' executor: a lockstep run's state stream costs little
     executor.add_node(node)
-    spinner = threading.Thread(target=_spin, args=(executor,), daemon=True)
+    stop_spinning = threading.Event()
+    spinner = threading.Thread(target=_spin, args=(executor, stop_spinning), daemon=True)
     spinner.start()
     children = {}
     reason = 'time limit'
@@ -485,8 +499,9 @@ def run(config, mode, record_path, work_dir, out=sys.stdout, one_process=False):
         else:
             stop_children(nodes)
             stop_children(recorder)
-        executor.shutdown()
+        stop_spinning.set()
         spinner.join(5.0)
+        executor.shutdown()
         node.destroy_node()
         rclpy.try_shutdown()
         for sig, handler in previous.items():
