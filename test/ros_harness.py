@@ -439,7 +439,7 @@ class Probe:
         except ExternalShutdownException:
             pass
 
-    def collect(self, topic, msg_type, qos=1000):
+    def collect(self, topic, msg_type, qos=1000, with_info=False):
         """
         Subscribe to ``topic`` and return the list that received messages are appended to.
 
@@ -451,6 +451,9 @@ class Probe:
             Message class, e.g. ``sensor_msgs.msg.JointState``.
         qos : int or rclpy.qos.QoSProfile
             History depth or a full profile (use a matching durability for latched topics).
+        with_info : bool
+            Append ``(message, info)`` pairs, ``info`` being rmw's message info as a dict
+            (``source_timestamp``: the writer's send time, ``publication_sequence_number``...).
 
         Returns
         -------
@@ -459,7 +462,9 @@ class Probe:
 
         """
         received = []
-        sub = self.node.create_subscription(msg_type, topic, received.append, qos)
+        callback = (lambda msg, info: received.append((msg, info))) if with_info else \
+            received.append
+        sub = self.node.create_subscription(msg_type, topic, callback, qos)
         with self._lock:
             self._subscriptions.append(sub)
         return received

@@ -1,7 +1,9 @@
 """Tests of the recorder node (``record``): what it writes, how it ends, how it fails."""
 
 import itertools
+import os
 from pathlib import Path
+import re
 import signal
 import time
 
@@ -273,23 +275,22 @@ def _publish_until_recorded(probe, path, rec, pubs, what):
 
 
 def test_recorder_resubscribes_to_the_qos_the_publishers_offer(probe, tmp_path, ns):
-    # state and cmd are subscribed reliable and transient local at start (the nodes' output
-    # QoS); a best-effort or a volatile publisher matches neither, so the recorder must
+    # state and the metrics are subscribed reliable and transient local at start (the nodes'
+    # output QoS); a best-effort or a volatile publisher matches neither, so the recorder must
     # resubscribe with what they offer, as rosbag2 adapts its request to the offers.
     path = tmp_path / 'run.mcap'
     best_effort = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
     volatile = QoSProfile(depth=10, durability=DurabilityPolicy.VOLATILE)
     with NodeProcess('record', args=['-o', str(path)], namespace=ns) as rec:
         state = probe.publisher(f'{ns}/state', JointState, best_effort)
-        cmd = probe.publisher(f'{ns}/cmd', Float64MultiArray, volatile)
-        _publish_until_recorded(probe, path, rec, [(state, _state(1)),
-                                                   (cmd, Float64MultiArray(data=[1.0]))],
-                                'the best-effort state and the volatile cmd in the log')
+        error = probe.publisher(f'{ns}/controller/state_error', Float64, volatile)
+        _publish_until_recorded(probe, path, rec, [(state, _state(1)), (error, Float64())],
+                                'the best-effort state and the volatile state_error in the log')
         assert rec.stop(signal.SIGINT) == 0
     assert rec.output().count('resubscribing with the QoS its publishers offer') == 2
     channels = LogReader(path).channels
     assert [q.reliability for q in channels[f'{ns}/state'].qos] == ['best_effort']
-    assert [q.durability for q in channels[f'{ns}/cmd'].qos] == ['volatile']
+    assert [q.durability for q in channels[f'{ns}/controller/state_error'].qos] == ['volatile']
 
 
 def test_recorder_follows_the_published_type_and_refuses_a_type_conflict(probe, tmp_path, ns):
@@ -320,6 +321,46 @@ def test_recorder_follows_the_published_type_and_refuses_a_type_conflict(probe, 
     log = LogReader(path)
     assert log.channels[f'{ns}/goal'].type_name == 'std_msgs/msg/String'
     assert [m.msg.data for m in log.messages([f'{ns}/goal'])][0] == 'home'
+
+
+def _lost(output, topic):
+    """Return how many messages of ``topic`` the recorder said at its end the middleware lost."""
+    found = re.findall(rf'{re.escape(topic)}: (\d+) messages lost before the recorder', output)
+    return int(found[-1]) if found else 0
+
+
+def test_messages_the_middleware_loses_are_counted_and_said(probe, tmp_path, ns):
+    # The recorder is stopped (SIGSTOP) while 2000 commands are sent: the writer keeps the last
+    # 10 (COMMAND_QOS), so the middleware loses most of them and no recorder could store them.
+    # It must say how many, and store every one it received, once and in order.
+    path = tmp_path / 'run.mcap'
+    cmd = probe.publisher(f'{ns}/cmd', Float64MultiArray, COMMAND_QOS)
+    sent = []
+
+    def publish():
+        sent.append(len(sent))
+        cmd.publish(Float64MultiArray(data=[float(sent[-1])] * 100))
+
+    def stored():
+        return [int(m.msg.data[0]) for m in LogReader(path, allow_truncated=True).messages()]
+    with NodeProcess('record', args=['-o', str(path), '--topics', 'cmd'], namespace=ns) as rec:
+        probe.wait_for_subscription(cmd, timeout=20)
+        probe.wait_for(lambda: publish() or _count(path) > 0, 20, 'a first command in the log',
+                       alive=[rec])
+        os.killpg(rec.pid, signal.SIGSTOP)
+        for _ in range(2000):
+            publish()
+        os.killpg(rec.pid, signal.SIGCONT)
+        resumed = len(sent)
+        probe.wait_for(lambda: publish() or stored()[-1] >= resumed, 20,
+                       'a command sent after the recorder resumed in the log', alive=[rec])
+        probe.wait_for(lambda: stored()[-1] == sent[-1], 20, 'the last command in the log',
+                       alive=[rec])
+        assert rec.stop(signal.SIGINT) == 0
+    values = stored()
+    lost = _lost(rec.output(), f'{ns}/cmd')
+    assert values == sorted(set(values)) and lost > 0
+    assert len(values) + lost == len(sent), rec.output()
 
 
 def test_log_time_is_the_receive_time_whatever_the_callback_latency(probe, tmp_path, ns):
@@ -378,9 +419,13 @@ def test_a_recorder_keeps_the_whole_run_with_default_parameters(probe, tmp_path,
     path = tmp_path / 'run.mcap'
     streams = {'state': JointState, 'cmd': Float64MultiArray,
                'controller/state_error': Float64, 'controller/predicted_error': Float64}
-    # Commands are volatile (COMMAND_QOS): a late recorder gets them from when it joined.
-    seen = {name: probe.collect(f'{ns}/{name}', kind,
-                                COMMAND_QOS if name == 'cmd' else OUTPUT_QOS)
+    # Commands are volatile (COMMAND_QOS): each reader gets them from its own match on. The
+    # reference keeps each one's send time (the log's publish time) and sequence number, in a
+    # deep history (a depth of 10 loses commands while this thread holds the GIL).
+    volatile = QoSProfile(depth=OUTPUT_QOS.depth, reliability=ReliabilityPolicy.RELIABLE,
+                          durability=DurabilityPolicy.VOLATILE)
+    seen = {name: probe.collect(f'{ns}/{name}', kind, volatile if name == 'cmd' else OUTPUT_QOS,
+                                with_info=name == 'cmd')
             for name, kind in streams.items()}
     recorder = NodeProcess('record', args=['-o', str(path)], namespace=ns)
     nodes = [NodeProcess(exe, namespace=ns, ros_args=['--params-file', CONFIG])
@@ -399,7 +444,8 @@ def test_a_recorder_keeps_the_whole_run_with_default_parameters(probe, tmp_path,
                    alive=nodes + [recorder])
     # What the reference has seen by now must reach the log while the nodes still run (what
     # a writer sends as it is destroyed may reach only one of two readers).
-    expected = {name: len(items) for name, items in seen.items() if not (late and name == 'cmd')}
+    expected = {name: len(items) for name, items in seen.items() if name != 'cmd'}
+    commands_seen = len(seen['cmd'])
 
     def counts():
         try:
@@ -417,6 +463,10 @@ def test_a_recorder_keeps_the_whole_run_with_default_parameters(probe, tmp_path,
     for node in nodes:
         assert node.stop() == 0
     assert recorder.stop() == 0
+    # Every node output is subscribed at start with what its node offers: a resubscription
+    # would lose what the writer sent before it (a recorder started first lost the manoeuvre).
+    assert 'resubscribing' not in recorder.output()
+    assert 'incompatible QoS' not in recorder.output()
     log = LogReader(path)
     got = {name: [m.msg for m in log.messages([f'{ns}/{name}'])][:count]
            for name, count in expected.items()}
@@ -424,17 +474,27 @@ def test_a_recorder_keeps_the_whole_run_with_default_parameters(probe, tmp_path,
     x0 = [0.0, 5.0, 0.0]
     assert list(got['state'][0].position) == x0 == list(want['state'][0].position)
     assert [list(m.position) for m in got['state']] == [list(m.position) for m in want['state']]
-    logged = [list(m.msg.data) for m in log.messages([f'{ns}/cmd'])]
-    reference = [list(m.data) for m in seen['cmd']]
-    # Volatile: each reader gets the commands from its own match on; compare from the later one.
-    if logged[0] in reference:
-        logged_from, reference_from = 0, reference.index(logged[0])
-    else:
-        logged_from, reference_from = logged.index(reference[0]), 0
-    common = min(len(logged) - logged_from, len(reference) - reference_from)
-    assert common >= 100
-    assert (logged[logged_from:logged_from + common]
-            == reference[reference_from:reference_from + common])
+    # Each reader has the commands from its own match on, less what the middleware lost for it
+    # (the writer keeps 10). Compare them as (send time, values): the send time tells commands
+    # apart where the values do not (every held tick and the run after the manoeuvre send
+    # u_d = 0), from the later reader's first to the earlier one's last.
+    logged = [(m.publish_time_ns, list(log.decode(m).data))
+              for m in log.raw_messages([f'{ns}/cmd'])]
+    sent = [t for t, _u in logged]
+    assert sent == sorted(set(sent)), 'commands stored twice or out of order'
+    reference = [(info['source_timestamp'], info['publication_sequence_number'], list(m.data))
+                 for m, info in seen['cmd']]
+    first, last = max(sent[0], reference[0][0]), min(sent[-1], reference[-1][0])
+    assert last >= reference[commands_seen - 1][0], 'the log ends before the nodes stopped'
+    window = [(t, u) for t, u in logged if first <= t <= last]
+    known = [(t, n, u) for t, n, u in reference if first <= t <= last]
+    values = {t: u for t, _n, u in known}
+    checked = [(t, u) for t, u in window if t in values]
+    assert len(known) >= 100 and checked == [(t, values[t]) for t, _u in checked]
+    # A logged command the reference has not seen must be one it lost (a gap in its numbers),
+    # and one the log lacks one the recorder said the middleware lost.
+    assert len(window) - len(checked) <= sum(b[1] - a[1] - 1 for a, b in zip(known, known[1:]))
+    assert len(known) - len(checked) <= _lost(recorder.output(), f'{ns}/cmd')
     assert got['controller/state_error'][0].data == pytest.approx(np.linalg.norm(x0))
     for name in ('controller/state_error', 'controller/predicted_error'):
         assert [m.data for m in got[name]] == [m.data for m in want[name]], name

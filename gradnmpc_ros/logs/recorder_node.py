@@ -12,7 +12,8 @@ Subscription callbacks only put the received bytes on a queue; a writer thread w
 recorded from then on. SIGINT, SIGTERM and a normal exit finalize the file; after a SIGKILL the
 chunks written so far (at least one per second) stay readable. An unwritable output is an error
 at start (exit 1, one line); a write failure during the run is logged and ends the process with
-exit code 1.
+exit code 1. Messages the middleware reports lost (a keep-last writer overwrote them before the
+recorder took them in) are counted per topic and said: at once, and per topic at the end.
 """
 
 import argparse
@@ -27,6 +28,7 @@ import threading
 import time
 from typing import Any, Dict, List, Optional, Sequence
 
+from gradnmpc_ros.core.watchdog import Throttle
 from gradnmpc_ros.logs import mcap_io
 from gradnmpc_ros.logs.mcap_io import LogWriteError, LogWriter
 from gradnmpc_ros.ros import cli
@@ -35,6 +37,7 @@ from gradnmpc_ros.ros.spin import init_ros
 from rcl_interfaces.msg import ParameterDescriptor, ParameterEvent, ParameterType
 from rcl_interfaces.srv import GetParameters, ListParameters
 import rclpy
+from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.exceptions import ParameterException, ParameterUninitializedException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
@@ -72,12 +75,17 @@ KNOWN_TYPES = {
 #: Topics the run's nodes publish transient local (their per-tick outputs, see
 #: ``gradnmpc_ros.ros.OUTPUT_QOS``): subscribed transient local at start, so that a recorder
 #: started before or after the nodes is sent their history from the first sample on. The
-#: other known topics (inputs a user publishes, and the predicted trajectories, which are
-#: volatile: ``gradnmpc_ros.ros.PREDICTED_QOS``) are subscribed volatile.
-NODE_OUTPUTS = frozenset(('state', 'cmd', 'odom', '/clock') + tuple(
+#: other known topics (inputs a user publishes, the commands and the predicted trajectories,
+#: which are volatile: ``COMMAND_QOS``, ``PREDICTED_QOS``) are subscribed volatile: a
+#: transient-local reader does not match a volatile writer, and what it sends before the
+#: recorder resubscribes is lost.
+NODE_OUTPUTS = frozenset(('state', 'odom', '/clock') + tuple(
     t for t in KNOWN_TYPES if t.startswith('controller/')
     and t not in ('controller/predicted_path', 'controller/predicted_states')))
 DEFAULT_PARAMETER_NODES = ('sim', 'controller')
+#: Why the middleware loses a message of a reliable writer: its keep-last history (10 commands,
+#: ``COMMAND_QOS``) dropped it before this reader, busy or starved of CPU, took it in.
+LOST_CAUSE = "the writer's history overwrote them while the recorder fell behind"
 DISCOVERY_PERIOD = 0.25
 QUEUE_DEPTH = 1000
 
@@ -357,6 +365,9 @@ class Recorder(Node):
         self._qos: Dict[str, QoSProfile] = {}
         self._recorded_type: Dict[str, str] = {}
         self._conflicts: set = set()
+        #: Messages the middleware reported lost (never received), by topic.
+        self.lost: Dict[str, int] = {}
+        self._lost_throttle = Throttle(1.0)
         for name, type_name in KNOWN_TYPES.items():
             topic = self.resolve_topic_name(name)
             if topic in self.wanted:
@@ -486,9 +497,18 @@ class Recorder(Node):
             DurabilityPolicy.VOLATILE)
         self._qos[topic] = qos
         self._recorded_type[topic] = mcap_io.normalize_type(type_name)
-        self._recording[topic] = self.create_subscription(cls, topic, on_message, qos, raw=True)
+        self._recording[topic] = self.create_subscription(
+            cls, topic, on_message, qos, raw=True, event_callbacks=SubscriptionEventCallbacks(
+                message_lost=lambda info: self._on_lost(topic, info.total_count_change)))
         if offered is None:
             self._types[topic] = type_name
+
+    def _on_lost(self, topic: str, count: int) -> None:
+        """Count and say (once a second per topic) messages the middleware lost for us."""
+        self.lost[topic] = self.lost.get(topic, 0) + int(count)
+        if self._lost_throttle.ready(topic, time.monotonic()):
+            self.get_logger().warning(f'{topic}: {self.lost[topic]} messages lost so far before '
+                                      f'the recorder received them ({LOST_CAUSE})')
 
     def _fetch(self, target: str) -> None:
         list_client, get_client = self._param_clients[target]
@@ -534,6 +554,9 @@ class Recorder(Node):
     def close(self) -> bool:
         """Stop recording and finalize the file; return True if nothing was lost."""
         ok = self.sink.close()
+        for topic, count in sorted(self.lost.items()):
+            self.get_logger().warning(f'{topic}: {count} messages lost before the recorder '
+                                      f'received them ({LOST_CAUSE})')
         if self.sink.dropped:
             self.get_logger().error(f'{self.sink.dropped} messages were not stored after the '
                                     f'write failure')
