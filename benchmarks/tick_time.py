@@ -4,10 +4,12 @@ Print the tick time of Algorithm 1 for each paper example and for the unicycle o
 Run: ``python benchmarks/tick_time.py [--ticks N] [--repeat R]``. Each row runs the closed loop
 from the paper's initial state; the times are those GradientNMPC measures per tick
 (``TickDiagnostics.compute_time``). "converging" is the ticks until the state error is below 1e-3;
-"all" adds the ticks after it, where the paper's rule runs its futile 20-step search unless
-``error_tolerance`` is set (the last column sets it to 1e-9). "steady" repeats one tick of the
-converging phase (the fourth, from the same state and plan) and takes the best mean of five
-rounds: the number least disturbed by other load on the machine. The backend column says whether
+"all" adds the ticks after it: once the robot is parked its tick repeats bit for bit and is
+replayed (a few µs), and where the state still creeps the paper's rule runs its futile 20-step
+search unless ``error_tolerance`` is set (the last column sets it to 1e-9). "steady" computes one
+tick of the converging phase again and again (the fourth, from the same state and plan, never
+replayed) and takes the best mean of five rounds: the number least disturbed by other load on
+the machine. The backend column says whether
 the compiled kernels (numba) or the numpy reference ran; ``--backend numpy`` forces the latter.
 """
 
@@ -50,6 +52,7 @@ def steady_tick(name, horizon, u_max=None, backend='auto', rounds=5, number=500)
 
     def tick():
         ctrl._sequence = plan.copy()
+        ctrl._repeat = None  # computed, not the replay of a repeated tick
         ctrl.step(x)
     return min(timeit.repeat(tick, number=number, repeat=rounds)) / number * 1e6
 
