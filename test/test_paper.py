@@ -88,6 +88,11 @@ def test_the_long_rows_ros_tick_is_what_experiment_gives_in_lockstep(ros_env, tm
     assert done.returncode == 0, done.stdout + done.stderr
     tick = re.search(r'convergence\s+tick (\d+)', done.stdout)
     assert tick and tick.group(1) == row['ROS: tick'], done.stdout
-    # both runs are at their constant floor by the end of the settle time
+    # The run stops soon after the settle time (however soon the watcher sees it): its final
+    # error is one the core's closed loop takes from then on.
+    from test_readme import core_run
+    config, errors, _ = core_run(stem, int(row['core: tick']) + 1000)
+    settled = errors[int(row['core: tick']) + int(round(
+        config.experiment['settle_time'] / config.controller['ts'])):]
     final = re.search(r'final error\s+(\S+)', done.stdout).group(1)
-    assert f'{float(final):.2g}' == row['final error'], done.stdout
+    assert f'{float(final):.2g}' in {f'{e:.2g}' for e in settled}, done.stdout
