@@ -109,3 +109,23 @@ def test_a_robot_that_fails_to_start_stops_the_whole_fleet_with_exit_2(ros_env, 
         output = fleet.output()
     assert code == 2, output
     assert 'horizon' in output and 'Traceback' not in output, output
+
+
+def test_every_controller_of_a_fleet_process_reports_its_run_as_it_stops(probe, tmp_path):
+    # diagnostics_period far beyond the test: only the reports made on stopping can arrive, one
+    # per controller, although the first controller's flush may use the whole flush time.
+    reports = probe.collect('/diagnostics', DiagnosticArray, 100)
+    states = {i: probe.collect(f'/robot{i}/state', JointState) for i in X0}
+    params = _fleet_params(tmp_path)
+    with NodeProcess('fleet', args=['--robots', '3', '--processes', '1'],
+                     ros_args=['--params-file', params,
+                               '-p', 'diagnostics_period:=600.0']) as fleet:
+        probe.wait_for(lambda: probe.node.count_publishers('/diagnostics') >= 3 and
+                       all(len(states[i]) >= 50 for i in X0), 30,
+                       'every robot running half a second', alive=[fleet])
+        assert fleet.stop() == 0, fleet.output()
+
+    def names():
+        return sorted(status.name for array in list(reports) for status in array.status)
+    expected = [f'/robot{i}/controller: NMPC' for i in sorted(X0)]
+    probe.wait_for(lambda: names() == expected, 5, 'one final report per controller')

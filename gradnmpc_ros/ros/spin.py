@@ -142,8 +142,9 @@ def _final_reports(nodes, timeout=FLUSH_TIMEOUT):
     """
     Let each node say its last word, then give the readers what was sent: lose nothing at stop.
 
-    A node with a ``final_report()`` makes it first (the controller publishes /diagnostics once
-    more, the whole run's totals). Then every publisher waits, within ``timeout`` seconds for
+    Every node with a ``final_report()`` makes it first (the controller publishes /diagnostics
+    once more, the whole run's totals), all of them before any waiting, so that each report is
+    made whatever the flush takes. Then every publisher waits, within ``timeout`` seconds for
     all together, until its reliable readers have acknowledged what it sent: a recorder still
     running takes the last commands and states, which a node destroyed at once would drop. A
     failure there (the context already shut down) does not stop the shutdown. The wait is
@@ -151,19 +152,26 @@ def _final_reports(nodes, timeout=FLUSH_TIMEOUT):
     for a topic sent once a second (/diagnostics) can be seconds away, and a reliable local
     reader has a stream's last messages within milliseconds (measured: /state 5 ms).
     """
+    def failed(node, error):  # shutting down: say it, and go on
+        print(f'{node.get_name()}: not flushed at stop: {error}', file=sys.stderr)
+
+    for node in nodes:
+        report = getattr(node, 'final_report', None)
+        try:
+            if report is not None:
+                report()
+        except Exception as error:
+            failed(node, error)
     deadline = time.monotonic() + timeout
     for node in nodes:
         try:
-            report = getattr(node, 'final_report', None)
-            if report is not None:
-                report()
             for publisher in node.publishers:
                 left = deadline - time.monotonic()
                 if left <= 0.0:
                     return
                 publisher.wait_for_all_acked(Duration(seconds=left))
-        except Exception as error:  # shutting down: say it, and go on
-            print(f'{node.get_name()}: not flushed at stop: {error}', file=sys.stderr)
+        except Exception as error:
+            failed(node, error)
 
 
 def run_node(factory, args=None, name='node', config_errors=(ValueError,), parser=None):
