@@ -360,7 +360,11 @@ def test_messages_the_middleware_loses_are_counted_and_said(probe, tmp_path, ns)
     values = stored()
     lost = _lost(rec.output(), f'{ns}/cmd')
     assert values == sorted(set(values)) and lost > 0
-    assert len(values) + lost == len(sent), rec.output()
+    # Every command from the first one stored on is stored or counted lost. Those sent before
+    # it went out while the recorder was still matching: never received, or (a CI run: 1 of
+    # the first 28) counted lost too.
+    first = values[0]
+    assert len(sent) - first <= len(values) + lost <= len(sent), (first, rec.output())
 
 
 def test_log_time_is_the_receive_time_whatever_the_callback_latency(probe, tmp_path, ns):
