@@ -16,6 +16,7 @@ from gradnmpc_ros.logs.plot import convergence_table
 import numpy as np
 import pytest
 import ros_harness
+from std_msgs.msg import Float64
 
 REPO = pathlib.Path(__file__).resolve().parents[1]
 GOOD = (REPO / 'config' / 'unicycle.yaml').read_text()
@@ -243,11 +244,15 @@ def test_ctrl_c_stops_every_child_within_2_s_and_exits_130(probe, tmp_path):
                              '--output', str(output)], env=env, stdout=subprocess.PIPE,
                             stderr=subprocess.STDOUT, text=True, start_new_session=True)
 
+    # The run has begun once the controller has a state error: the simulator publishes its first
+    # state only when its three readers (controller, watcher, recorder) match, so from then on
+    # the log cannot stay empty. (A reader of `state` here could stand in for the recorder.)
+    errors = probe.collect('/controller/state_error', Float64)
+
     def running():
         # an experiment that ended early fails the wait at once, with what it printed
         assert proc.poll() is None, proc.communicate()[0]
-        return (probe.node.count_publishers('/state') >= 1
-                and probe.node.count_publishers('/cmd') >= 1)
+        return len(errors) > 0 and probe.node.count_publishers('/cmd') >= 1
 
     try:
         probe.wait_for(running, 60, 'the run')

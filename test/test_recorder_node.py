@@ -443,8 +443,11 @@ def test_a_recorder_keeps_the_whole_run_with_default_parameters(probe, tmp_path,
     if late:
         probe.wait_for(lambda: len(seen['state']) >= 500, 60, '5 s of states', alive=nodes)
         recorder.start()
-    probe.wait_for(lambda: len(seen['cmd']) >= (700 if late else 200), 90,
-                   'a few seconds of commands after the recorder started',
+    # Every stream, not the commands alone: the reference may discover the simulator seconds
+    # after the controller (a missed first announcement waits for the next one).
+    probe.wait_for(lambda: len(seen['cmd']) >= (700 if late else 200)
+                   and all(len(items) >= 200 for items in seen.values()), 90,
+                   'a few seconds of every stream after the recorder started',
                    alive=nodes + [recorder])
     # What the reference has seen by now must reach the log while the nodes still run (what
     # a writer sends as it is destroyed may reach only one of two readers).
