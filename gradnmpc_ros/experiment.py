@@ -28,7 +28,6 @@ import subprocess
 import sys
 import tempfile
 import textwrap
-import threading
 import time
 
 from gradnmpc_ros import get_model
@@ -38,6 +37,7 @@ import yaml
 PACKAGE = 'gradnmpc_ros'
 EXIT_CONVERGED, EXIT_NOT_CONVERGED, EXIT_BAD_CONFIG, EXIT_INTERRUPTED = 0, 1, 2, 130
 INTERRUPT_TIMEOUT = 1.5  # [s] for every child to stop after Ctrl-C (then SIGKILL)
+WATCH_DEPTH = 10000  # states the watcher's reader holds between two drains
 EXPERIMENT_DEFAULTS = {'tolerance': 0.01, 'settle_time': 0.5, 'max_time': 30.0,
                        'startup_timeout': 30.0, 'stall_timeout': 10.0}
 EXPERIMENT_HELP = {
@@ -301,51 +301,60 @@ def _watcher(watch, labels, controller_name='/controller'):
     """
     Make the rclpy node that feeds ``watch`` (imported lazily: no rclpy at import).
 
-    It subscribes to ``state`` (every message: the convergence test; raw, the simulator's
-    layout for the model's state ``labels`` read in place) and to ``/diagnostics`` (about 1 Hz:
-    the controller's own compute-time and input statistics), and to nothing at the tick rate
-    besides, so that it keeps up with a lockstep run on a small machine.
+    Returns ``(node, drain)``. The node subscribes to ``state`` (every message: the convergence
+    test; raw, the simulator's layout for the model's state ``labels`` read in place) and to
+    ``/diagnostics`` (about 1 Hz: the controller's own compute-time and input statistics), and
+    to nothing at the tick rate besides. No executor spins it: ``drain()`` takes what has
+    arrived (the middleware's threads receive and acknowledge meanwhile), a batch at a time,
+    so that the watcher costs a lockstep run on a small machine no wake-up per step: as a
+    callback per state it took 0.3 ms of the two cores for every step of the loop.
     """
     from diagnostic_msgs.msg import DiagnosticArray
     from rclpy.node import Node
+    from rclpy.qos import QoSProfile
     from sensor_msgs.msg import JointState
 
     from gradnmpc_ros.ros import conversions, OUTPUT_QOS
 
     node = Node('experiment', start_parameter_services=False)
     reader = conversions.JointStateReader(labels)
-
-    def on_state(raw):
-        try:
-            stamp_ns, position, _ = reader.read(raw)
-        except Exception:  # bytes that do not deserialize: not a state of this run
-            return
-        watch.on_state(stamp_ns * 1e-9, position)
-
-    def on_diagnostics(msg):
-        for status in msg.status:
-            if status.name.startswith(controller_name + ':'):
-                watch.on_diagnostics({kv.key: kv.value for kv in status.values})
-
     # Transient local: state 0 arrives even if this reader's side of the match completes late.
-    node.create_subscription(JointState, 'state', on_state, OUTPUT_QOS, raw=True)
-    node.create_subscription(DiagnosticArray, '/diagnostics', on_diagnostics, 10)
-    return node
+    # The history holds what arrives between two drains (WATCH_DEPTH states; a drain every
+    # 20 ms, or after a stop, while lockstep runs up to a few thousand steps a second).
+    state_qos = QoSProfile(depth=WATCH_DEPTH, reliability=OUTPUT_QOS.reliability,
+                           durability=OUTPUT_QOS.durability)
+    states = node.create_subscription(JointState, 'state', _taken_only, state_qos, raw=True)
+    diagnostics = node.create_subscription(DiagnosticArray, '/diagnostics', _taken_only, 100)
+
+    def drain():
+        for raw in _take_all(states):
+            try:
+                stamp_ns, position, _ = reader.read(raw)
+            except Exception:  # bytes that do not deserialize: not a state of this run
+                continue
+            watch.on_state(stamp_ns * 1e-9, position)
+        for msg in _take_all(diagnostics):
+            for status in msg.status:
+                if status.name.startswith(controller_name + ':'):
+                    watch.on_diagnostics({kv.key: kv.value for kv in status.values})
+
+    return node, drain
 
 
-def _spin(executor, stop):
-    """
-    Spin the watcher in its own thread until ``stop`` (a threading.Event) is set.
+def _taken_only(msg):
+    """Refuse a callback: the watcher's subscriptions are taken from by ``drain`` alone."""
+    raise AssertionError('the watcher is not spun')
 
-    Short spins, so that the thread ends by itself: the events executor's shutdown from
-    another thread would wait for a spin() that never returns.
-    """
-    from rclpy.executors import ExternalShutdownException
-    try:
-        while not stop.is_set():
-            executor.spin_once(timeout_sec=0.05)
-    except ExternalShutdownException:
-        pass
+
+def _take_all(subscription):
+    """Return every message waiting in ``subscription`` (raw bytes for a raw one), in order."""
+    taken = []
+    with subscription.handle:
+        while True:
+            item = subscription.handle.take_message(subscription.msg_type, subscription.raw)
+            if item is None:
+                return taken
+            taken.append(item[0])
 
 
 def default_output(config_path, output=None, now=None):
@@ -405,8 +414,6 @@ def run(config, mode, record_path, work_dir, out=sys.stdout, one_process=False):
     import rclpy
     from rclpy.signals import SignalHandlerOptions
 
-    from gradnmpc_ros.ros.spin import make_executor
-
     lockstep = mode == 'lockstep'
     exp = config.experiment
     params = ['--ros-args', '--params-file', config.path.resolve()]
@@ -420,19 +427,17 @@ def run(config, mode, record_path, work_dir, out=sys.stdout, one_process=False):
     # children; rclpy's handler would only shut the watcher down and leave them running.
     rclpy.init(args=[], signal_handler_options=SignalHandlerOptions.NO)
     previous = {sig: signal.signal(sig, _interrupt) for sig in (signal.SIGINT, signal.SIGTERM)}
-    node = _watcher(watch, config.model.state_labels)
-    executor = make_executor()  # the nodes' executor: a lockstep run's state stream costs little
-    executor.add_node(node)
-    stop_spinning = threading.Event()
-    spinner = threading.Thread(target=_spin, args=(executor, stop_spinning), daemon=True)
-    spinner.start()
+    node, drain = _watcher(watch, config.model.state_labels)
     children = {}
     reason = 'time limit'
     converged = False
     try:
         def wait(predicate, timeout, what):
             deadline = time.monotonic() + timeout
-            while not predicate():
+            while True:
+                drain()
+                if predicate():
+                    return
                 for child in children.values():
                     if not child.alive():
                         raise RuntimeError(f'{child.name} exited ({child.process.returncode}): '
@@ -468,6 +473,7 @@ def run(config, mode, record_path, work_dir, out=sys.stdout, one_process=False):
         wait(lambda: watch.states > 0, exp['startup_timeout'], 'the first state of the run')
         while True:
             time.sleep(0.02)
+            drain()
             if watch.converged:
                 # the controller's statistics of the whole run: its final /diagnostics report,
                 # published as it stops (ControllerNode.final_report), while this spins on
@@ -499,9 +505,7 @@ def run(config, mode, record_path, work_dir, out=sys.stdout, one_process=False):
         else:
             stop_children(nodes)
             stop_children(recorder)
-        stop_spinning.set()
-        spinner.join(5.0)
-        executor.shutdown()
+        drain()  # what came before and as the nodes stopped (the controller's final report)
         node.destroy_node()
         rclpy.try_shutdown()
         for sig, handler in previous.items():

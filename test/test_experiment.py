@@ -146,6 +146,11 @@ def test_one_process_runs_the_same_lockstep_run(ros_env, tmp_path):
         config.experiment['tolerance'])
     final = np.linalg.norm(reference.states[-1] - model.default_goal)
     assert float(match.group(1)) == pytest.approx(final, rel=1e-2)
+    # The tick statistics are the whole run's: the controller's final report, taken after it
+    # stopped (the run is over long before a periodic report would come).
+    ticks = re.search(r'over (\d+) ticks', done.stdout)
+    assert ticks and int(ticks.group(1)) in (int(match.group(2)) - 1, int(match.group(2))), \
+        done.stdout
 
 
 def test_one_process_with_a_recorder_is_refused(ros_env, tmp_path):
