@@ -318,8 +318,9 @@ def test_converged_tick_is_the_first_tick_from_which_the_error_stays_inside(erro
 @pytest.mark.slow
 def test_truncating_the_pseudo_inverse_at_1e_6_doubles_the_constrained_chain(monkeypatch):
     # README: numpy's machine-precision cut-off, not 1e-6 (about 296 s instead of 138 s)
-    lstsq = np.linalg.lstsq
-    monkeypatch.setattr(np.linalg, 'lstsq', lambda a, b, rcond=None: lstsq(a, b, rcond=1e-6))
+    from gradnmpc_ros.core import small_linalg
+    monkeypatch.setattr(small_linalg, 'lstsq',
+                        lambda a, b: np.linalg.lstsq(a, b, rcond=1e-6)[0])
     traj = run('double_chain', u_max=(1.0, 1.0, 1.0), steps=32000)
     assert 290.0 < traj.converged_tick(1e-3) * 0.01 < 300.0
 

@@ -763,3 +763,39 @@ def test_a_parked_robot_whose_inputs_repeat_is_not_recomputed(monkeypatch):
     ctrl.goal = [0.0, 0.1, 0.0]           # any setting changed: computed again
     ctrl.step(x)
     assert refines
+
+
+@pytest.mark.parametrize('rows, cols, rank', [(5, 30, 5), (5, 30, 3), (3, 2, 2), (4, 4, 1),
+                                              (6, 100, 6)])
+def test_the_tick_solvers_give_numpys_bits(rows, cols, rank):
+    # small_linalg calls numpy's LAPACK gufuncs without the wrappers: same bits, also for the
+    # rank-deficient D_k deep in saturation, and the same LinAlgError for a non-finite matrix.
+    from gradnmpc_ros.core import small_linalg
+    assert small_linalg.eigh is not small_linalg._public_eigh, 'the fast path is not in use'
+    rng = np.random.default_rng(rows * cols + rank)
+    for _ in range(20):
+        matrix = rng.standard_normal((rows, rank)) @ rng.standard_normal((rank, cols))
+        rhs = rng.standard_normal(rows) * 10.0 ** rng.integers(-12, 12)
+        gram = matrix @ matrix.T
+        values, vectors = small_linalg.eigh(gram)
+        reference = np.linalg.eigh(gram)
+        assert values.tobytes() == reference[0].tobytes()
+        assert vectors.tobytes() == reference[1].tobytes()
+        assert small_linalg.lstsq(matrix, rhs).tobytes() == \
+            np.linalg.lstsq(matrix, rhs, rcond=None)[0].tobytes()
+    # A singular value between the cut-offs eps min(rows, cols) and eps max(rows, cols) (numpy's
+    # rcond=None) is dropped: the solution depends on the cut-off.
+    left = np.linalg.qr(rng.standard_normal((rows, rows)))[0]
+    right = np.linalg.qr(rng.standard_normal((cols, cols)))[0]
+    sigma = np.zeros((rows, cols))
+    np.fill_diagonal(sigma, [1.0] * (min(rows, cols) - 1) + [
+        0.5 * (min(rows, cols) + max(rows, cols)) * np.finfo(float).eps])
+    matrix = left @ sigma @ right.T
+    rhs = rng.standard_normal(rows)
+    assert small_linalg.lstsq(matrix, rhs).tobytes() == \
+        np.linalg.lstsq(matrix, rhs, rcond=None)[0].tobytes()
+    bad = np.full((rows, rows), np.nan)
+    with pytest.raises(np.linalg.LinAlgError):
+        small_linalg.eigh(bad)
+    with pytest.raises(np.linalg.LinAlgError):
+        small_linalg.lstsq(np.full((rows, cols), np.nan), np.ones(rows))

@@ -33,7 +33,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from . import kernels
+from . import kernels, small_linalg
 from .saturation import Saturation
 
 __all__ = ['BACKENDS', 'GradientNMPC', 'MAGNITUDE_LIMIT', 'MAX_RESEED_CANDIDATES',
@@ -148,12 +148,12 @@ def _solve_min_norm(jac, error, gram, rcond):
     (11)); otherwise falls back to the SVD least-squares solution with numpy's machine-precision
     cut-off, which is D^+ e of (10) also when D is rank deficient or n > mM.
     """
-    eigvals, eigvecs = np.linalg.eigh(gram)
+    eigvals, eigvecs = small_linalg.eigh(gram)
     top = eigvals[-1]
     sigma_min = math.sqrt(max(eigvals[0], 0.0)) if jac.shape[0] <= jac.shape[1] else 0.0
     if top > 0.0 and eigvals[0] > rcond * top:
         return -(jac.T @ (eigvecs @ ((eigvecs.T @ error) / eigvals))), sigma_min
-    step = np.linalg.lstsq(jac, -error, rcond=None)[0]
+    step = small_linalg.lstsq(jac, -error)
     return step, sigma_min
 
 
@@ -586,7 +586,8 @@ class GradientNMPC:
 
     def _refine(self, origin, sequence):
         """Run steps 1-2 of Algorithm 1 from ``origin``: the predicted error, D_k, the search."""
-        states = self._rollout(origin, self._inputs(sequence))
+        inputs = self._inputs(sequence)
+        states = self._rollout(origin, inputs)
         error = states[-1] - self._goal
         error_norm = _norm(error)
         if not np.isfinite(error_norm):
@@ -596,7 +597,7 @@ class GradientNMPC:
         refined_norm, refined, skipped = error_norm, sequence, True
         if self._error_tolerance == 0.0 or error_norm > self._error_tolerance:
             skipped = False
-            direction, sigma_min = self._direction(states, sequence, error)
+            direction, sigma_min = self._direction(states, sequence, inputs, error)
             found = None
             if np.all(np.isfinite(direction)):
                 found = self._line_search(origin, sequence, direction, error_norm)
@@ -690,9 +691,9 @@ class GradientNMPC:
             inputs = inputs + self._initial_scale * _norm(x - self._goal) * radii * directions
         return inputs if self._sat is None else self._sat.inverse(inputs)
 
-    def _direction(self, states, sequence, error):
-        """Delta u for h = 1 by the chosen refinement, and sigma_min(D_k)."""
-        jac_a, jac_b = self._jacobians(states[:-1], self._inputs(sequence))
+    def _direction(self, states, sequence, inputs, error):
+        """Delta u for h = 1 by the chosen refinement, and sigma_min(D_k) (inputs: s(sequence))."""
+        jac_a, jac_b = self._jacobians(states[:-1], inputs)
         if self._sat is not None:
             jac_b = jac_b * self._sat.derivative(sequence)[:, None, :]
         jac = self._sensitivity(jac_a, jac_b)
