@@ -325,7 +325,7 @@ def test_recorder_follows_the_published_type_and_refuses_a_type_conflict(probe, 
 
 def _lost(output, topic):
     """Return how many messages of ``topic`` the recorder said at its end the middleware lost."""
-    found = re.findall(rf'{re.escape(topic)}: (\d+) messages lost before the recorder', output)
+    found = re.findall(rf'{re.escape(topic)}: (\d+) messages? lost before the recorder', output)
     return int(found[-1]) if found else 0
 
 
@@ -365,6 +365,10 @@ def test_messages_the_middleware_loses_are_counted_and_said(probe, tmp_path, ns)
     # the first 28) counted lost too.
     first = values[0]
     assert len(sent) - first <= len(values) + lost <= len(sent), (first, rec.output())
+    # The count is in the log too, as a metadata record any MCAP reader lists.
+    with open(path, 'rb') as stream:
+        records = {m.name: dict(m.metadata) for m in make_reader(stream).iter_metadata()}
+    assert records[mcap_io.LOST_METADATA] == {f'{ns}/cmd': str(lost)}
 
 
 def test_log_time_is_the_receive_time_whatever_the_callback_latency(probe, tmp_path, ns):

@@ -40,6 +40,8 @@ PROFILE = 'ros2'
 SCHEMA_ENCODING = 'ros2msg'
 MESSAGE_ENCODING = 'cdr'
 PARAMETERS_METADATA = 'gradnmpc_ros/parameters'
+#: Metadata record of the messages the middleware lost for the recorder: {topic: count}.
+LOST_METADATA = 'gradnmpc_ros/lost_messages'
 DEFINITION_SEPARATOR = '=' * 80
 INFINITE_NS = 2 ** 63 - 1
 DEFAULT_CHUNK_SIZE = 256 * 1024

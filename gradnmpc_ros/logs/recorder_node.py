@@ -248,6 +248,10 @@ class LogSink:
         """Queue a parameter snapshot of a node."""
         self._queue.put(('parameters', node, dict(values), log_time_ns))
 
+    def metadata(self, name: str, data: Dict[str, str]) -> None:
+        """Queue a metadata record."""
+        self._queue.put(('metadata', name, dict(data)))
+
     def _handle(self, item) -> None:
         kind = item[0]
         if kind == 'message':
@@ -256,6 +260,8 @@ class LogSink:
             self.writer.add_channel(item[1], item[2], item[3])
         elif kind == 'parameters':
             self.writer.add_parameters(item[1], item[2], item[3])
+        elif kind == 'metadata':
+            self.writer.add_metadata(item[1], item[2])
 
     def _run(self) -> None:
         while True:
@@ -507,8 +513,8 @@ class Recorder(Node):
         """Count and say (once a second per topic) messages the middleware lost for us."""
         self.lost[topic] = self.lost.get(topic, 0) + int(count)
         if self._lost_throttle.ready(topic, time.monotonic()):
-            self.get_logger().warning(f'{topic}: {self.lost[topic]} messages lost so far before '
-                                      f'the recorder received them ({LOST_CAUSE})')
+            self.get_logger().warning(f'{topic}: {_messages(self.lost[topic])} lost so far '
+                                      f'before the recorder received them ({LOST_CAUSE})')
 
     def _fetch(self, target: str) -> None:
         list_client, get_client = self._param_clients[target]
@@ -552,17 +558,30 @@ class Recorder(Node):
         self.sink.parameters(target, cache, time.time_ns())
 
     def close(self) -> bool:
-        """Stop recording and finalize the file; return True if nothing was lost."""
+        """
+        Stop recording and finalize the file; return True if nothing was lost.
+
+        What the middleware lost is said per topic and stored in the log too, as the metadata
+        record :data:`~gradnmpc_ros.logs.mcap_io.LOST_METADATA` ({topic: count}).
+        """
+        if self.lost:
+            self.sink.metadata(mcap_io.LOST_METADATA,
+                               {topic: str(count) for topic, count in sorted(self.lost.items())})
         ok = self.sink.close()
         for topic, count in sorted(self.lost.items()):
-            self.get_logger().warning(f'{topic}: {count} messages lost before the recorder '
+            self.get_logger().warning(f'{topic}: {_messages(count)} lost before the recorder '
                                       f'received them ({LOST_CAUSE})')
         if self.sink.dropped:
-            self.get_logger().error(f'{self.sink.dropped} messages were not stored after the '
+            self.get_logger().error(f'{_messages(self.sink.dropped)} not stored after the '
                                     f'write failure')
         self.get_logger().info(f'log {"finalized" if ok else "INCOMPLETE"}: {self.path} '
-                               f'({self.sink.writer.message_count} messages)')
+                               f'({_messages(self.sink.writer.message_count)})')
         return ok
+
+
+def _messages(count: int) -> str:
+    """Say ``count`` messages: '1 message', '2 messages'."""
+    return f'{count} message' + ('' if count == 1 else 's')
 
 
 def _parameter_help() -> str:
