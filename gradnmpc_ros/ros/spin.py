@@ -39,6 +39,9 @@ from rclpy.signals import SignalHandlerOptions
 
 RCLError = _rclpy.RCLError
 FLUSH_TIMEOUT = 0.2  # [s, wall] a stopping node's wait for readers to take its last messages
+#: [s, wall] of that, at most, for /diagnostics: its readers acknowledge only at the writer's
+#: next heartbeat, seconds away for a topic sent once a second, so waiting longer buys nothing.
+DIAGNOSTICS_FLUSH = 0.02
 SPIN_POLL = 0.1  # [s, wall] longest wait in the executor before the stop flag is looked at
 
 
@@ -150,7 +153,10 @@ def _final_reports(nodes, timeout=FLUSH_TIMEOUT):
     failure there (the context already shut down) does not stop the shutdown. The wait is
     short: a reader that took a message acknowledges it at the writer's next heartbeat, which
     for a topic sent once a second (/diagnostics) can be seconds away, and a reliable local
-    reader has a stream's last messages within milliseconds (measured: /state 5 ms).
+    reader has a stream's last messages within milliseconds (measured: /state 5 ms). So the
+    streams wait first and /diagnostics last, at most ``DIAGNOSTICS_FLUSH`` (it had taken the
+    whole ``timeout`` of every stop with a reader of it; a local reader has the report as it is
+    published).
     """
     def failed(node, error):  # shutting down: say it, and go on
         print(f'{node.get_name()}: not flushed at stop: {error}', file=sys.stderr)
@@ -163,13 +169,18 @@ def _final_reports(nodes, timeout=FLUSH_TIMEOUT):
         except Exception as error:
             failed(node, error)
     deadline = time.monotonic() + timeout
-    for node in nodes:
+    # The streams first (acknowledged within milliseconds), /diagnostics last and briefly.
+    waits = sorted(((publisher.topic_name == '/diagnostics', index, node, publisher)
+                    for index, node in enumerate(nodes) for publisher in node.publishers),
+                   key=lambda item: item[:2])
+    for occasional, _, node, publisher in waits:
+        left = deadline - time.monotonic()
+        if occasional:
+            left = min(left, DIAGNOSTICS_FLUSH)
+        if left <= 0.0:
+            return
         try:
-            for publisher in node.publishers:
-                left = deadline - time.monotonic()
-                if left <= 0.0:
-                    return
-                publisher.wait_for_all_acked(Duration(seconds=left))
+            publisher.wait_for_all_acked(Duration(seconds=left))
         except Exception as error:
             failed(node, error)
 
