@@ -475,8 +475,8 @@ def run(config, mode, record_path, work_dir, out=sys.stdout, one_process=False):
             time.sleep(0.02)
             drain()
             if watch.converged:
-                # the controller's statistics of the whole run: its final /diagnostics report,
-                # published as it stops (ControllerNode.final_report), while this spins on
+                # the controller's statistics of the whole run come with its final /diagnostics
+                # report, published as it stops (ControllerNode.final_report) and drained after
                 converged, reason = True, ''
                 break
             if watch.time is not None and watch.time >= exp['max_time']:

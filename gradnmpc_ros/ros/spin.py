@@ -169,13 +169,13 @@ def _final_reports(nodes, timeout=FLUSH_TIMEOUT):
         except Exception as error:
             failed(node, error)
     deadline = time.monotonic() + timeout
-    # The streams first (acknowledged within milliseconds), /diagnostics last and briefly.
-    waits = sorted(((publisher.topic_name == '/diagnostics', index, node, publisher)
-                    for index, node in enumerate(nodes) for publisher in node.publishers),
-                   key=lambda item: item[:2])
-    for occasional, _, node, publisher in waits:
+    # The streams first (acknowledged within milliseconds), /diagnostics last and briefly
+    # (a stable sort: otherwise in the nodes' order).
+    waits = sorted(((node, publisher) for node in nodes for publisher in node.publishers),
+                   key=lambda pair: pair[1].topic_name == '/diagnostics')
+    for node, publisher in waits:
         left = deadline - time.monotonic()
-        if occasional:
+        if publisher.topic_name == '/diagnostics':
             left = min(left, DIAGNOSTICS_FLUSH)
         if left <= 0.0:
             return
