@@ -94,5 +94,7 @@ def test_the_long_rows_ros_tick_is_what_experiment_gives_in_lockstep(ros_env, tm
     config, errors, _ = core_run(stem, int(row['core: tick']) + 1000)
     settled = errors[int(row['core: tick']) + int(round(
         config.experiment['settle_time'] / config.controller['ts'])):]
+    # Compared as the summary prints it (3 digits): rounding its 3 digits again to 2 could
+    # give another number than the core's error rounded once (1.9466e-60: '1.95e-60', '2e-60').
     final = re.search(r'final error\s+(\S+)', done.stdout).group(1)
-    assert f'{float(final):.2g}' in {f'{e:.2g}' for e in settled}, done.stdout
+    assert final in {f'{e:.3g}' for e in settled}, done.stdout
