@@ -122,3 +122,15 @@ def test_main_without_numba_prints_one_line_saying_so(monkeypatch, capsys):
     assert kernels.main() == 0
     assert capsys.readouterr().out == ('numba is not installed: the numpy path is used, '
                                        'nothing to compile\n')
+
+
+def test_gradnmpc_backend_numpy_forces_every_auto_controller_onto_the_numpy_path(monkeypatch):
+    model = get_model('unicycle')
+    monkeypatch.setenv(kernels.FORCE_VARIABLE, 'numpy')
+    assert GradientNMPC(model, horizon=5).backend == 'numpy'
+    assert GradientNMPC(model, horizon=5, backend='numba').backend == 'numba'  # explicit wins
+    assert kernels.fallback_reason(model) == 'GRADNMPC_BACKEND=numpy'
+    assert 'GRADNMPC_BACKEND=numpy' in kernels.warm_up(model)
+    monkeypatch.delenv(kernels.FORCE_VARIABLE)
+    assert GradientNMPC(model, horizon=5).backend == 'numba'
+    assert kernels.fallback_reason(model) is None

@@ -10,20 +10,53 @@ first run on a machine pays the compilation, about a second per model: ``scripts
 pays it at install time (:func:`main`), and the controller node
 calls :func:`warm_up` before its first tick, so compilation never happens inside the control
 loop.
+
+The environment variable ``GRADNMPC_BACKEND=numpy`` makes every ``backend='auto'`` controller
+take the numpy path (an explicit ``backend='numba'`` still compiles): the test suite runs once
+that way to check that no claim depends on which path did the rounding.
 """
 
 import importlib.util
 import math
+import os
 import time
 
 import numpy as np
 
-__all__ = ['available', 'kernels_for', 'warm_up']
+__all__ = ['FORCE_VARIABLE', 'available', 'forced_numpy', 'fallback_reason', 'kernels_for',
+           'warm_up']
+
+FORCE_VARIABLE = 'GRADNMPC_BACKEND'
 
 
 def available():
     """Whether numba is installed (it is imported only when a controller first needs it)."""
     return importlib.util.find_spec('numba') is not None
+
+
+def forced_numpy():
+    """Whether ``GRADNMPC_BACKEND=numpy`` asks every ``backend='auto'`` to take the numpy path."""
+    return os.environ.get(FORCE_VARIABLE, '').strip().lower() == 'numpy'
+
+
+def fallback_reason(model):
+    """
+    Say why ``backend='auto'`` computes ``model`` with numpy, or return None if it uses numba.
+
+    Returns
+    -------
+    str or None
+        ``'GRADNMPC_BACKEND=numpy'``, ``'numba not installed'`` or ``'not a built-in model'``.
+
+    """
+    from .systems import DoubleChain, Grimm, Satellite, Unicycle
+    if forced_numpy():
+        return f'{FORCE_VARIABLE}=numpy'
+    if not available():
+        return 'numba not installed'
+    if type(model) not in (Unicycle, DoubleChain, Satellite, Grimm):
+        return 'not a built-in model'
+    return None
 
 
 def _build():
@@ -232,10 +265,10 @@ def warm_up(model):
     tick finds them ready. Returns one line for the log: ``'numpy path (...)'``, ``'loaded
     from the cache in 0.2 s'`` or ``'compiled in 1.9 s (no cache yet)'``.
     """
-    fast = kernels_for(model)
-    if fast is None:
-        why = 'numba not installed' if not available() else 'not a built-in model'
+    why = fallback_reason(model)
+    if why is not None:
         return f'numpy path for {model.name} ({why}): nothing to compile'
+    fast = kernels_for(model)
     started = time.perf_counter()
     n, m = model.state_dim, model.input_dim
     x0 = np.zeros(n)

@@ -196,7 +196,8 @@ class GradientNMPC:
     backend : {'auto', 'numpy', 'numba'}
         Where rollouts, Jacobians and D_k are computed: the numpy reference, or the compiled
         kernels of :mod:`~gradnmpc_ros.core.kernels` (built-in models only; same results to
-        rounding). 'auto' takes numba when it is installed and the model is built in.
+        rounding). 'auto' takes numba when it is installed and the model is built in, unless
+        the environment sets ``GRADNMPC_BACKEND=numpy``.
     reseed : {'auto', 'off'}
         'off' is the paper's Algorithm 1 as printed. 'auto' (the default) replaces a spent plan
         by a fresh random one (remark after Theorem 1) before the tick when the state error
@@ -465,7 +466,8 @@ class GradientNMPC:
 
     def _use_backend(self, backend):
         _choice('backend', backend, BACKENDS)
-        fast = None if backend == 'numpy' else kernels.kernels_for(self.model)
+        forced = backend == 'auto' and kernels.forced_numpy()
+        fast = None if backend == 'numpy' or forced else kernels.kernels_for(self.model)
         if backend == 'numba' and fast is None:
             raise ValueError(f"backend 'numba' needs numba installed and a built-in model "
                              f"(got '{self.model.name}', numba "
