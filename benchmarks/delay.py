@@ -70,20 +70,28 @@ def _ticks(values):
     return ', '.join('not converged' if v is None else str(v) for v in values)
 
 
+def offline_ticks(name, x0=None):
+    """Return a paper example's ticks offline: no delay, one tick uncompensated, compensated."""
+    from gradnmpc_ros import closed_loop, get_model, GradientNMPC, PAPER_EXAMPLES
+    example = PAPER_EXAMPLES[name]
+    model = get_model(name)
+    ticks = []
+    for delay, compensate in ((0, True), (1, False), (1, True)):
+        ctrl = GradientNMPC(model, example.horizon, seed=1,
+                            initial_sequence=example.initial_sequence)
+        traj = closed_loop(model, ctrl, example.x0 if x0 is None else x0, 2000, delay=delay,
+                           compensate=compensate)
+        ticks.append(traj.converged_tick(1e-3))
+    return ticks
+
+
 def offline_table():
     """Print convergence ticks offline: no delay, one tick uncompensated, compensated."""
-    from gradnmpc_ros import closed_loop, get_model, GradientNMPC, PAPER_EXAMPLES
+    from gradnmpc_ros import PAPER_EXAMPLES
     print('| example | no delay | 1-tick delay | 1-tick delay, compensated |')
     print('| --- | --- | --- | --- |')
     for name, example in PAPER_EXAMPLES.items():
-        model = get_model(name)
-        row = []
-        for delay, compensate in ((0, True), (1, False), (1, True)):
-            ctrl = GradientNMPC(model, example.horizon, seed=1,
-                                initial_sequence=example.initial_sequence)
-            traj = closed_loop(model, ctrl, example.x0, 2000, delay=delay,
-                               compensate=compensate)
-            row.append(traj.converged_tick(1e-3))
+        row = offline_ticks(name)
         print(f'| {name} (M = {example.horizon}) | ' + ' | '.join(map(str, row)) + ' |')
 
 

@@ -15,8 +15,13 @@ tolerance, measured from the log, next to the same number from the offline core
 (:func:`gradnmpc_ros.closed_loop`), which lockstep reproduces.
 
 Every run uses the paper's Algorithm 1 as printed: the controller's ``reseed`` is set to
-``off`` (the shipped configs keep the default ``auto``, which re-seeds a spent plan; it changes
-only the constrained double chain's run here, 13755 -> 13144 ticks).
+``off`` (the shipped configs keep the default ``auto``, which re-seeds a spent plan; of the
+shipped examples it changes only the constrained double chain's run).
+
+The table states what holds on any machine: the two saturated runs (thousands of ticks, chaotic
+in their rounding) by the spread of their tick over floating-point perturbations
+(:data:`ROUNDING_SPREAD`), the others by their exact tick, and the settled error as a bound
+(:data:`ERROR_BOUNDS`). The exact ticks of this machine go to the output above the table.
 """
 
 import pathlib
@@ -32,6 +37,18 @@ from gradnmpc_ros.ros.cli import config_dir, help_parser
 import numpy as np
 import yaml
 
+# Ticks (first, last) over which the saturated runs' convergence spreads with the rounding: the
+# numba or numpy backend, NUMBA_CPU_NAME=generic, each OPENBLAS_CORETYPE of an x86-64 OpenBLAS,
+# a 1e-12 relative jitter of x0 (benchmarks/rounding.py measures it), widened. A tick outside
+# its spread is printed as it is and counts as a failure: the README's claim does not hold.
+ROUNDING_SPREAD = {
+    'unicycle_constrained': (2800, 3100),
+    'double_chain_constrained': (12000, 16000),
+}
+# The error of a converged noise-free run once settled is rounding noise: stated as "< bound",
+# the smallest of these above it (the last rung for a run that stops as soon as it settles).
+ERROR_BOUNDS = (1e-25, 1e-12)
+
 # (figure folder, paper figures, [(config stem, label)])
 EXAMPLES = (
     ('unicycle', 'Figs. 2-3', ('unicycle', 'unicycle_constrained')),
@@ -41,18 +58,40 @@ EXAMPLES = (
 )
 
 
-def offline_tick(config, tolerance, ticks):
-    """Return the core's convergence tick for a config (None if it does not converge)."""
+def core_loop(config, ticks, shipped=False):
+    """
+    Run the core's closed loop on a config for ``ticks``; return its trajectory.
+
+    As `paper` runs it (Algorithm 1 as printed, ``reseed: off``), or ``shipped``: with the
+    config's own ``reseed`` and ``reseed_threshold``.
+    """
     sim, ctrl = config.sim, config.controller
     model = get_model(ctrl['model'], ts=ctrl['ts'])
+    reseed = ({'reseed': ctrl['reseed'], 'reseed_threshold': ctrl['reseed_threshold']}
+              if shipped else {'reseed': 'off'})
     controller = GradientNMPC(
         model, ctrl['horizon'], u_max=ctrl['u_max'] or None, goal=ctrl.get('goal') or None,
         h0=ctrl['h0'], h_min=ctrl['h_min'], refinement=ctrl['refinement'],
         initial_sequence=ctrl['initial_sequence'], seed=ctrl['seed'],
-        error_tolerance=ctrl.get('error_tolerance', 0.0), reseed='off')
-    traj = closed_loop(model, controller, sim['x0'], ticks,
+        error_tolerance=ctrl.get('error_tolerance', 0.0), **reseed)
+    return closed_loop(model, controller, sim['x0'], ticks,
                        process_noise=sim['process_noise'], seed=sim['seed'])
-    return traj.converged_tick(tolerance), float(np.abs(traj.inputs).max())
+
+
+def offline_tick(config, tolerance, ticks):
+    """
+    Run the core as `paper` does to ``ticks``; return its tick, max |u| and settled error.
+
+    The tick is the convergence tick, the settled error the largest from ``settle_time`` after
+    it on (both None if the run does not converge).
+    """
+    traj = core_loop(config, ticks)
+    tick = traj.converged_tick(tolerance)
+    settled = None
+    if tick is not None:
+        settle = int(round(config.experiment['settle_time'] / config.controller['ts']))
+        settled = float(traj.errors()[tick + settle:].max(initial=0.0))
+    return tick, float(np.abs(traj.inputs).max()), settled
 
 
 def paper_exact(config, runs):
@@ -124,9 +163,10 @@ def reproduce(output, runs, tolerance=1e-3, only=None, out=sys.stdout, rerun=Tru
                     path = runs / f'{stem}.mcap'
                 logs.append(path)
                 ticks = int(round(config.experiment['max_time'] / config.controller['ts']))
-                core_tick, core_u = offline_tick(config, tolerance, ticks)
+                core = offline_tick(config, tolerance, ticks)
                 for row in convergence_table(path, tolerance):
-                    rows.append((folder, figures, stem, config, row, core_tick, core_u))
+                    rows.append((folder, figures, stem, config, row) + core)
+                    failures += not spread_holds(stem, row.converged_tick, core[0], out)
             written = plot_runs(logs, output / 'figures' / folder)
             for log_path in logs:  # each run alone too: overlaid, the bounded inputs vanish
                 plot_runs([log_path], output / 'figures' / folder / log_path.stem)
@@ -137,26 +177,55 @@ def reproduce(output, runs, tolerance=1e-3, only=None, out=sys.stdout, rerun=Tru
     return failures
 
 
+def spread_holds(stem, ros_tick, core_tick, out):
+    """Print the exact ticks of a run the table states by its spread; whether both lie in it."""
+    if stem not in ROUNDING_SPREAD:
+        return True
+    first, last = ROUNDING_SPREAD[stem]
+    inside = all(tick is not None and first <= tick <= last for tick in (ros_tick, core_tick))
+    print(f'  {stem}: ROS tick {ros_tick}, core tick {core_tick} '
+          f'({"within" if inside else "OUTSIDE"} the stated {first}-{last})', file=out)
+    return inside
+
+
+def tick_cells(stem, tick, ts):
+    """Return a run's (tick, time [s]) cells: the stated spread when the tick lies in it."""
+    if tick is None:
+        return '-', '-'
+    first, last = ROUNDING_SPREAD.get(stem, (tick, tick))
+    if first < last and first <= tick <= last:
+        return f'{first}-{last}', f'{first * ts:.0f}-{last * ts:.0f}'
+    return str(tick), f'{tick * ts:.2f}'
+
+
+def error_cell(final, settled):
+    """Return the final-error cell: a bound once the run has settled, else 2 digits."""
+    worst = final if settled is None else max(final, settled)
+    bound = None if settled is None else next((b for b in ERROR_BOUNDS if worst < b), None)
+    return f'{final:.2g}' if bound is None else f'< {bound:g}'
+
+
 def format_table(rows, tolerance):
     """Return the convergence table as Markdown."""
     lines = [
         f"Convergence of the paper's examples (|x - x_d| < {tolerance:g} from then on), "
-        'measured by `paper` over ROS in lockstep and by the offline core; time = tick x ts.',
+        'measured by `paper` over ROS in lockstep and by the offline core; time = tick x ts; '
+        'a range of ticks is the spread over rounding of a saturated run, an error "< b" a bound '
+        'on the error once settled.',
         '',
         '| example | paper | run | M | u_max | noise | ROS: tick | ROS: time [s] '
         '| core: tick | max abs u | final error |',
         '| --- | --- | --- | ---: | --- | ---: | ---: | ---: | ---: | ---: | ---: |',
     ]
-    for folder, figures, stem, config, row, core_tick, core_u in rows:
+    for folder, figures, stem, config, row, core_tick, core_u, settled in rows:
         ctrl, sim = config.controller, config.sim
         bound = ', '.join(f'{u:g}' for u in ctrl['u_max']) or 'none'
-        tick = '-' if row.converged_tick is None else str(row.converged_tick)
-        when = '-' if row.converged_tick is None else f'{row.converged_tick * ctrl["ts"]:.2f}'
+        tick, when = tick_cells(stem, row.converged_tick, ctrl['ts'])
         lines.append(
             f'| {folder} | {figures} | {stem} | {ctrl["horizon"]} | {bound} | '
             f'{sim["process_noise"]:g} | {tick} | {when} | '
-            f'{"-" if core_tick is None else core_tick} | {core_u:.3g} | '
-            f'{row.final_error:.2g} |')
+            f'{tick_cells(stem, core_tick, ctrl["ts"])[0]} | {core_u:.3g} | '
+            f'{error_cell(row.final_error, settled)} |')
     return '\n'.join(lines)
 
 

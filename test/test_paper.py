@@ -78,21 +78,24 @@ def readme_convergence_row(stem):
 @pytest.mark.slow
 @pytest.mark.parametrize('stem', ['unicycle_constrained', 'double_chain_constrained'])
 def test_the_long_rows_ros_tick_is_what_experiment_gives_in_lockstep(ros_env, tmp_path, stem):
-    # The README's ROS tick of the long runs (2931, 13755 ticks): the lockstep test compares
-    # only their first 150 states, so run them whole, as `paper` does (reseed off, to 1e-3).
-    row = readme_convergence_row(stem)
+    # The long saturated runs (thousands of ticks; the README states their tick's spread over
+    # rounding): the lockstep test compares only their first 150 states, so run them whole, as
+    # `paper` does (reseed off, to 1e-3), against the core on this machine, exactly.
+    from test_readme import core_run, first_tick_below, tick_spread
+    first, last = tick_spread(readme_convergence_row(stem)['core: tick'])
+    config, errors, _ = core_run(stem, last + 1000)
+    core_tick = first_tick_below(errors, 1e-3)
+    assert core_tick is not None and first <= core_tick <= last, core_tick
     done = subprocess.run([str(ros_harness.executable('experiment')),
                            str(paper_exact(CONFIGS / f'{stem}.yaml', tmp_path)), '--lockstep',
                            '--tolerance', '1e-3', '--no-record'], capture_output=True,
                           text=True, timeout=600)
     assert done.returncode == 0, done.stdout + done.stderr
     tick = re.search(r'convergence\s+tick (\d+)', done.stdout)
-    assert tick and tick.group(1) == row['ROS: tick'], done.stdout
+    assert tick and int(tick.group(1)) == core_tick, done.stdout
     # The run stops soon after the settle time (however soon the watcher sees it): its final
     # error is one the core's closed loop takes from then on.
-    from test_readme import core_run
-    config, errors, _ = core_run(stem, int(row['core: tick']) + 1000)
-    settled = errors[int(row['core: tick']) + int(round(
+    settled = errors[core_tick + int(round(
         config.experiment['settle_time'] / config.controller['ts'])):]
     # Compared as the summary prints it (3 digits): rounding its 3 digits again to 2 could
     # give another number than the core's error rounded once (1.9466e-60: '1.95e-60', '2e-60').

@@ -157,23 +157,12 @@ def core_run(stem, ticks=None, as_shipped=False):
     As `paper` does (the printed algorithm, reseed off), or ``as_shipped`` (the config's own
     settings, reseed auto), for ``ticks`` up to the config's max_time.
     """
-    from gradnmpc_ros import closed_loop, get_model, GradientNMPC
     from gradnmpc_ros.experiment import Config
+    from gradnmpc_ros.paper import core_loop
     config = Config(REPO / 'config' / f'{stem}.yaml')
-    sim, ctrl = config.sim, config.controller
-    model = get_model(ctrl['model'], ts=ctrl['ts'])
-    extra = ({'reseed': ctrl['reseed'], 'reseed_threshold': ctrl['reseed_threshold'],
-              'error_tolerance': ctrl['error_tolerance']} if as_shipped else {'reseed': 'off'})
-    controller = GradientNMPC(model, ctrl['horizon'], u_max=ctrl['u_max'] or None,
-                              h0=ctrl['h0'], h_min=ctrl['h_min'], refinement=ctrl['refinement'],
-                              initial_sequence=ctrl['initial_sequence'], seed=ctrl['seed'],
-                              **extra)
-    limit = int(round(config.experiment['max_time'] / ctrl['ts']))
-    ticks = limit if ticks is None else min(ticks, limit)
-    traj = closed_loop(model, controller, sim['x0'], ticks, process_noise=sim['process_noise'],
-                       seed=sim['seed'])
-    errors = np.linalg.norm(traj.states - np.asarray(model.default_goal), axis=1)
-    return config, errors, traj.inputs
+    limit = int(round(config.experiment['max_time'] / config.controller['ts']))
+    traj = core_loop(config, limit if ticks is None else min(ticks, limit), shipped=as_shipped)
+    return config, traj.errors(), traj.inputs
 
 
 CONVERGENCE_STEMS = ['unicycle', 'unicycle_constrained', 'double_chain',
@@ -189,27 +178,41 @@ def test_the_convergence_table_has_a_row_for_every_shipped_config():
     assert sorted(CONVERGENCE_STEMS) == sorted(p.stem for p in (REPO / 'config').glob('*.yaml'))
 
 
+def tick_spread(cell):
+    """Return a tick cell as (first, last): '13' -> (13, 13), '2800-3100' -> (2800, 3100)."""
+    first, _, last = cell.partition('-')
+    return int(first), int(last or first)
+
+
 @pytest.mark.parametrize('stem', STEM_PARAMS)
 def test_every_convergence_row_is_what_the_core_computes(stem):
     # The core's closed loop on the config's settings (as `paper`: reseed off), to 1e-3: its
-    # convergence tick, and a final error (2 digits) that the run's error takes once it has
-    # settled (the ROS run stops at some tick after settle_time); max |u| is
-    # test_closed_loop's.
+    # convergence tick (a saturated run's within the spread the row states, which `paper`
+    # writes for any tick in it), and a bound on its error once settled (the ROS run stops at
+    # some tick after settle_time); max |u| is test_closed_loop's.
+    from gradnmpc_ros.paper import error_cell, tick_cells
     row, = [r for r in convergence_rows() if r['run'] == stem]
-    claimed = None if row['core: tick'] == '-' else int(row['core: tick'])
-    config, errors, _ = core_run(stem, None if claimed is None else claimed + 1000)
+    claimed = None if row['core: tick'] == '-' else tick_spread(row['core: tick'])
+    config, errors, _ = core_run(stem, None if claimed is None else claimed[1] + 1000)
     ts, settle = config.controller['ts'], config.experiment['settle_time']
     tick = first_tick_below(errors, 1e-3)
-    assert tick == claimed, f'{stem}: the core converges at tick {tick}, the README says {claimed}'
+    assert (row['core: tick'], row['ROS: time [s]']) == tick_cells(stem, tick, ts), (
+        f'{stem}: the core converges at tick {tick}, the README says {row["core: tick"]}')
     assert row['ROS: tick'] == row['core: tick']      # lockstep reproduces the core
-    if claimed is not None:
-        assert row['ROS: time [s]'] == f'{claimed * ts:.2f}'
+    if claimed is not None:     # a spread is a claim, not a licence: narrow, around the tick
+        assert claimed[1] - claimed[0] <= 0.35 * claimed[0], row['core: tick']
     assert row['M'] == str(config.controller['horizon'])
-    settled = errors[(claimed or 0) + int(round(settle / ts)):]
-    finals = {f'{e:.2g}' for e in settled}
-    assert row['final error'] in finals, (
-        f'{stem}: no settled error of the core is {row["final error"]} '
-        f'(from {settled[0]:.2g} to {settled[-1]:.2g})')
+    settled = errors[(tick or 0) + int(round(settle / ts)):]
+    if tick is not None:
+        worst = float(settled.max())
+        assert row['final error'] == error_cell(worst, worst), (
+            f'{stem}: the settled error reaches {worst:.2g}, the README says '
+            f'{row["final error"]}')
+    else:
+        finals = {f'{e:.2g}' for e in settled}
+        assert row['final error'] in finals, (
+            f'{stem}: no settled error of the core is {row["final error"]} '
+            f'(from {settled[0]:.2g} to {settled[-1]:.2g})')
 
 
 def delay_rows():
@@ -293,40 +296,57 @@ def lockstep_rows():
     return rows
 
 
+def seconds_spread(text):
+    """Return '0.12 s' as (0.12, 0.12), '28-31 s' as (28.0, 31.0)."""
+    first, _, last = text.split()[0].partition('-')
+    return float(first), float(last or first)
+
+
 @pytest.mark.parametrize('stem', STEM_PARAMS)
 def test_the_lockstep_times_of_readme_and_configs_are_the_shipped_configs_runs(stem):
     # Lockstep equals the core's closed loop (test_controller_node), so the README's lockstep
     # column and each config's "lockstep ... s" comment are the core's tick x ts, to the
-    # config's tolerance, with the config as shipped (reseed auto).
+    # config's tolerance, with the config as shipped (reseed auto): exactly (3 digits), or
+    # within the spread stated for a saturated run, which depends on rounding.
     label, cell = lockstep_rows()[stem]
+    first, last = seconds_spread(cell)
     # run past the claimed time (to max_time at most): a later convergence shows as one
-    config, errors, _ = core_run(stem, int(float(cell.split()[0]) * 110) + 200, as_shipped=True)
+    config, errors, _ = core_run(stem, int(last * 110) + 200, as_shipped=True)
     tick = first_tick_below(errors, config.experiment['tolerance'])
     assert tick is not None, f'{stem}: not converged by {len(errors) - 1} ticks'
-    seconds = f'{tick * config.controller["ts"]:.3g} s'
-    assert cell == seconds, f'{stem}: lockstep converges in {seconds}, the README says {cell}'
+    seconds = tick * config.controller['ts']
+    if first == last:
+        assert cell == f'{seconds:.3g} s', f'{stem}: lockstep converges in {seconds:.3g} s, ' \
+            f'the README says {cell}'
+    else:
+        assert first <= seconds <= last and last - first <= 0.35 * first, (
+            f'{stem}: lockstep converges in {seconds:.3g} s, the README says {cell}')
     tolerance = re.search(r'\(to ([\d.e-]+)\)', label)
     assert tolerance and float(tolerance.group(1)) == config.experiment['tolerance'], label
     horizon = re.search(r'M = (\d+)', label)
     assert not horizon or int(horizon.group(1)) == config.controller['horizon']
     comment = (REPO / 'config' / f'{stem}.yaml').read_text().split('/**/sim')[0]
-    assert re.search(r'lockstep ' + re.escape(seconds), comment), (
-        f'{stem}.yaml says {re.search(r"lockstep [^;.,]*", comment).group(0)!r}, the run '
-        f'takes {seconds}')
+    assert re.search(r'lockstep ' + re.escape(cell), comment), (
+        f'{stem}.yaml says {re.search(r"lockstep [^;.,]*", comment).group(0)!r}, the README '
+        f'{cell}')
     if stem == 'double_chain_constrained':  # the lockstep paragraph of Measured
-        found = re.search(r'--lockstep --no-record`\s+converged at tick (\d+)', README)
-        assert found and int(found.group(1)) == tick
-    # the delay section's table of real-time runs: its lockstep tick
+        found = re.search(r'--lockstep --no-record` converged in (\d+)-(\d+) ticks',
+                          ' '.join(README.split()))
+        assert found and int(found.group(1)) <= tick <= int(found.group(2))
+    # the delay section's table of real-time runs: its lockstep tick (or spread)
     delay_table = README.split('| config | lockstep tick |')[1].split('\n\n')[0]
-    said = re.search(rf'^\s*\| {stem} \| (\d+) \|', delay_table, re.M)
-    assert said and int(said.group(1)) == tick, f'{stem}: lockstep tick {tick}'
+    said = re.search(rf'^\s*\| {stem} \| ([\d-]+) \|', delay_table, re.M)
+    assert said, f"{stem}: no row in the delay section's table"
+    low, high = tick_spread(said.group(1))
+    assert low <= tick <= high and (low == high) == (first == last), (
+        f'{stem}: lockstep tick {tick}, the delay table says {said.group(1)}')
 
 
 def test_the_disagreement_notes_quote_the_convergence_table():
     rows = {row['run']: row for row in convergence_rows()}
     prose = ' '.join(README.split())
-    parked = float(rows['unicycle_constrained']['ROS: time [s]'])
-    assert f'uses M = 100, which parks in {parked:.1f} s' in prose
+    parked = rows['unicycle_constrained']['ROS: time [s]']
+    assert f'uses M = 100, which parks in {parked} s' in prose
     assert (f"The constrained chain takes {rows['double_chain_constrained']['ROS: time [s]']} s "
             'at M = 10') in prose
     assert f"unconstrained, which takes {rows['double_chain']['ROS: time [s]']} s here" in prose
