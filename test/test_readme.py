@@ -200,6 +200,7 @@ def test_every_convergence_row_is_what_the_core_computes(stem):
         f'{stem}: the core converges at tick {tick}, the README says {row["core: tick"]}')
     assert row['ROS: tick'] == row['core: tick']      # lockstep reproduces the core
     if claimed is not None:     # a spread is a claim, not a licence: narrow, around the tick
+        assert claimed[0] <= tick <= claimed[1], f'{stem}: tick {tick}'
         assert claimed[1] - claimed[0] <= 0.35 * claimed[0], row['core: tick']
     assert row['M'] == str(config.controller['horizon'])
     settled = errors[(tick or 0) + int(round(settle / ts)):]
@@ -223,8 +224,15 @@ def delay_rows():
         if not line.strip().startswith('|'):
             break
         name, *cells = [cell.strip() for cell in line.strip().strip('|').split('|')]
-        rows[name] = [None if cell == 'not in 2000' else int(cell) for cell in cells]
+        rows[name] = cells
     return rows
+
+
+def delay_cell_holds(cell, tick):
+    """Whether a delay table cell states ``tick``: 'N', 'not in 2000' or 'over N (...)'."""
+    if cell.startswith('over '):    # a long run, whose tick depends on rounding
+        return tick is None or tick > int(cell.split()[1])
+    return tick == (None if cell == 'not in 2000' else int(cell))
 
 
 def delayed_run(name, delay, compensate, ticks=2000):
@@ -261,27 +269,27 @@ def test_every_delay_row_is_what_a_delayed_plant_gives(name):
     from gradnmpc_ros import PAPER_EXAMPLES
     label = f'{name} (M = {PAPER_EXAMPLES[name].horizon})'
     got = [delayed_run(name, 0, False), delayed_run(name, 1, False), delayed_run(name, 1, True)]
-    assert got == delay_rows()[label], f'{label}: {got}'
+    cells = delay_rows()[label]
+    assert all(map(delay_cell_holds, cells, got)), f'{label}: {got}, the README says {cells}'
 
 
 @pytest.mark.slow
-def test_the_constrained_unicycle_at_the_papers_horizon_parks_when_the_readme_says():
-    # "parks only after 2137 s of simulated time (tick N of the offline core; |x| is a at
-    # 100 s, b at 1000 s, c at 2000 s)": the unicycle_constrained config at M = 10 (~40 s).
-    found = re.search(r'parks only after (\d+) s of simulated time\s+\(tick (\d+) of the offline'
-                      r' core; \|x\| is ([\d.]+) at 100 s, ([\d.]+) at 1000 s, ([\d.]+) at'
-                      r'\s+2000 s\)', README)
+def test_the_constrained_unicycle_at_the_papers_horizon_is_far_from_parked_at_1000_s():
+    # "parks only after some 2000 s of simulated time (when exactly depends on rounding: ...;
+    # |x| is a at 100 s and b-c at 1000 s)": the unicycle_constrained config at M = 10. When it
+    # parks varies over the perturbations by hundreds of seconds; its first 1000 s do not.
+    found = re.search(r'parks only after some 2000 s of simulated time\s+\(when exactly depends'
+                      r' on rounding: [^;]*; \|x\| is ([\d.]+) at 100 s\s+and ([\d.]+)-([\d.]+)'
+                      r' at 1000 s\)', README)
     assert found, 'the README no longer states the M = 10 figures'
-    seconds, tick = int(found.group(1)), int(found.group(2))
     from gradnmpc_ros import closed_loop, get_model, GradientNMPC
     model = get_model('unicycle', ts=0.01)
     ctrl = GradientNMPC(model, 10, u_max=(0.3, 0.3), initial_sequence='random', seed=0,
                         reseed='off')
-    traj = closed_loop(model, ctrl, (0.0, 5.0, 0.0), tick + 200)
-    errors = np.linalg.norm(traj.states, axis=1)
-    assert first_tick_below(errors, 1e-3) == tick and seconds == int(tick * 0.01)
-    for text, at in zip(found.groups()[2:], (100, 1000, 2000)):
-        assert f'{errors[at * 100]:.2g}' == text, f'|x| at {at} s is {errors[at * 100]:.3g}'
+    errors = closed_loop(model, ctrl, (0.0, 5.0, 0.0), 100000).errors()
+    assert f'{errors[10000]:.2g}' == found.group(1), f'|x| at 100 s is {errors[10000]:.3g}'
+    low, high = float(found.group(2)), float(found.group(3))
+    assert low <= errors[100000] <= high, f'|x| at 1000 s is {errors[100000]:.3g}'
 
 
 def lockstep_rows():
