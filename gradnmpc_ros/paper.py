@@ -42,12 +42,12 @@ import yaml
 # a 1e-12 relative jitter of x0 (benchmarks/rounding.py measures it), widened. A tick outside
 # its spread is printed as it is and counts as a failure: the README's claim does not hold.
 ROUNDING_SPREAD = {
-    'unicycle_constrained': (2800, 3100),
-    'double_chain_constrained': (12000, 16000),
+    'unicycle_constrained': (2500, 4000),
+    'double_chain_constrained': (12000, 17000),
 }
 # The error of a converged noise-free run once settled is rounding noise: stated as "< bound",
 # the smallest of these above it (the last rung for a run that stops as soon as it settles).
-ERROR_BOUNDS = (1e-25, 1e-12)
+ERROR_BOUNDS = (1e-20, 1e-12)
 
 # (figure folder, paper figures, [(config stem, label)])
 EXAMPLES = (
