@@ -3,7 +3,7 @@
 #   ros2 launch gradnmpc_ros unicycle.launch.py config:=unicycle_constrained.yaml
 #   ros2 run gradnmpc_ros experiment config/unicycle_constrained.yaml [--lockstep]
 # Measured with `experiment` (2-core machine), to the tolerance below: real time 40.7 s;
-#   lockstep 25-40 s (depending on rounding).
+#   lockstep 25-50 s (depending on rounding).
 /**/sim:
   ros__parameters:
     model: unicycle

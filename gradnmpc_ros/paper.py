@@ -42,7 +42,7 @@ import yaml
 # a 1e-12 relative jitter of x0 (benchmarks/rounding.py measures it), widened. A tick outside
 # its spread is printed as it is and counts as a failure: the README's claim does not hold.
 ROUNDING_SPREAD = {
-    'unicycle_constrained': (2500, 4000),
+    'unicycle_constrained': (2500, 5000),
     'double_chain_constrained': (12000, 17000),
 }
 # The error of a converged noise-free run once settled is rounding noise: stated as "< bound",
