@@ -1,15 +1,17 @@
 """
 Rounding: how far the README's computed figures move when only the last bits of the arithmetic do.
 
-    benchmarks/rounding.py                                  # 4 perturbations, minutes
+    benchmarks/rounding.py                                  # 5 perturbations, minutes
     benchmarks/rounding.py --coretypes Sandybridge Nehalem Prescott --long
 
 Each perturbation runs this script again (``--measure``) in a child process with one change
 that moves the rounding and nothing else: none (the reference), the numpy backend
 (``GRADNMPC_BACKEND=numpy``), numba compiling for a generic x86-64 (``NUMBA_CPU_NAME=generic``),
-a relative jitter of 1e-12 of every start state, and each ``--coretypes`` entry as
-``OPENBLAS_CORETYPE`` (kernels of the installed OpenBLAS that this CPU can run; by hand only,
-never in tests or CI, and not where the machine already sets it). The child runs the offline
+a relative jitter of 1e-12 of every start state (with either backend), and each ``--coretypes``
+entry as ``OPENBLAS_CORETYPE`` with either backend (kernels of the installed OpenBLAS that this
+CPU can run; by hand only, never in tests or CI, and not where the machine already sets it).
+Combinations move the saturated runs furthest (on an AMD EPYC: numpy with Nehalem's kernels
+gave the constrained unicycle 3909 ticks against 2908 by default). The child runs the offline
 core on every shipped config as `paper` does (reseed off, to 1e-3: tick, max |u|, the largest
 error once settled) and as shipped (to its experiment tolerance: tick, re-seeds; and to
 1e-3), the offline one-tick-delay table, and with ``--long`` the constrained unicycle at
@@ -30,8 +32,10 @@ import sys
 import numpy as np
 
 REPO = pathlib.Path(__file__).resolve().parents[1]
-PERTURBATIONS = (('default', {}, 0.0), ('numpy', {'GRADNMPC_BACKEND': 'numpy'}, 0.0),
-                 ('generic', {'NUMBA_CPU_NAME': 'generic'}, 0.0), ('jitter', {}, 1e-12))
+NUMPY = {'GRADNMPC_BACKEND': 'numpy'}
+PERTURBATIONS = (('default', {}, 0.0), ('numpy', NUMPY, 0.0),
+                 ('generic', {'NUMBA_CPU_NAME': 'generic'}, 0.0), ('jitter', {}, 1e-12),
+                 ('numpy, jitter', NUMPY, 1e-12))
 
 
 def jittered(x0, scale):
@@ -113,8 +117,10 @@ def main(argv=None):
     if args.coretypes and 'OPENBLAS_CORETYPE' in os.environ:
         print('rounding: OPENBLAS_CORETYPE is set on this machine; leaving it alone')
         args.coretypes = []
-    runs = list(PERTURBATIONS) + [(f'OPENBLAS_CORETYPE={name}', {'OPENBLAS_CORETYPE': name}, 0.0)
-                                  for name in args.coretypes]
+    runs = list(PERTURBATIONS)
+    for name in args.coretypes:     # the BLAS kernels matter most on the numpy path: both
+        runs += [(name, {'OPENBLAS_CORETYPE': name}, 0.0),
+                 (f'numpy, {name}', {**NUMPY, 'OPENBLAS_CORETYPE': name}, 0.0)]
     results = {}
     for label, env, scale in runs:
         figures, failure = run_child(env, scale, args.long)

@@ -2,7 +2,7 @@
 #   ros2 launch gradnmpc_ros double_chain.launch.py config:=double_chain_constrained.yaml
 #   ros2 run gradnmpc_ros experiment config/double_chain_constrained.yaml [--lockstep]
 # Measured with `experiment` (2-core machine), to the tolerance below: real time 133 s (before
-#   reseed: auto); lockstep 120-170 s (depending on rounding).
+#   reseed: auto); lockstep 120-200 s (depending on rounding).
 /**/sim:
   ros__parameters:
     model: double_chain

@@ -37,13 +37,14 @@ from gradnmpc_ros.ros.cli import config_dir, help_parser
 import numpy as np
 import yaml
 
-# Ticks (first, last) over which the saturated runs' convergence spreads with the rounding: the
-# numba or numpy backend, NUMBA_CPU_NAME=generic, each OPENBLAS_CORETYPE of an x86-64 OpenBLAS,
-# a 1e-12 relative jitter of x0 (benchmarks/rounding.py measures it), widened. A tick outside
-# its spread is printed as it is and counts as a failure: the README's claim does not hold.
+# Ticks (first, last) over which the saturated runs' convergence spreads with the rounding,
+# widened: the numba or the numpy backend, each with each OPENBLAS_CORETYPE an x86-64 OpenBLAS
+# offers, NUMBA_CPU_NAME=generic, a 1e-12 relative jitter of x0 (benchmarks/rounding.py;
+# measured 2730-3909 and 13518-17485). A tick outside its spread is printed as it is and counts
+# as a failure: the README's claim does not hold.
 ROUNDING_SPREAD = {
     'unicycle_constrained': (2500, 5000),
-    'double_chain_constrained': (12000, 17000),
+    'double_chain_constrained': (12000, 20000),
 }
 # The error of a converged noise-free run once settled is rounding noise: stated as "< bound",
 # the smallest of these above it (the last rung for a run that stops as soon as it settles).
