@@ -184,7 +184,8 @@ def spread_holds(stem, ros_tick, core_tick, out):
         return True
     first, last = ROUNDING_SPREAD[stem]
     inside = all(tick is not None and first <= tick <= last for tick in (ros_tick, core_tick))
-    print(f'  {stem}: ROS tick {ros_tick}, core tick {core_tick} '
+    print(f'  {stem}: ROS tick {"none in the log" if ros_tick is None else ros_tick}, '
+          f'core tick {core_tick} '
           f'({"within" if inside else "OUTSIDE"} the stated {first}-{last})', file=out)
     return inside
 

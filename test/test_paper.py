@@ -1,11 +1,13 @@
 """The paper reproduction: runs over ROS, the figures, and the table that equals the core."""
 
+import io
 import pathlib
 import re
 import subprocess
 
 from gradnmpc_ros.experiment import Config
-from gradnmpc_ros.paper import expected, paper_exact, verdict
+from gradnmpc_ros.paper import error_cell, expected, paper_exact, ROUNDING_SPREAD, spread_holds, \
+    tick_cells, verdict
 import pytest
 import ros_harness
 
@@ -61,6 +63,21 @@ def test_only_the_noisy_example_may_miss_the_tolerance(stem, code, ok, words):
     config = Config(CONFIGS / f'{stem}.yaml')
     assert expected(config, code) == ok
     assert verdict(config, code, 1e-3).startswith(words)
+
+
+def test_a_saturated_run_outside_its_stated_spread_is_printed_as_it_is_and_fails():
+    out = io.StringIO()
+    first, last = ROUNDING_SPREAD['unicycle_constrained']
+    assert spread_holds('unicycle_constrained', first, last, out)
+    assert tick_cells('unicycle_constrained', first, 0.01) == (f'{first}-{last}', '25-50')
+    assert not spread_holds('unicycle_constrained', last + 1, last + 1, out)
+    assert tick_cells('unicycle_constrained', last + 1, 0.01) == (str(last + 1), '50.01')
+    assert not spread_holds('unicycle_constrained', None, first, out)   # a log cut short
+    assert 'OUTSIDE the stated 2500-5000' in out.getvalue()
+    assert spread_holds('grimm', 19, 20, out) and tick_cells('grimm', 19, 0.01) == ('19', '0.19')
+    # settled errors as bounds; a run that does not converge keeps its 2 digits
+    assert error_cell(3e-14, 3e-14) == '< 1e-12' and error_cell(0.0, 1e-28) == '< 1e-20'
+    assert error_cell(0.016, None) == '0.016' and error_cell(2e-12, 2e-12) == '2e-12'
 
 
 def readme_convergence_row(stem):
