@@ -276,20 +276,20 @@ def test_every_delay_row_is_what_a_delayed_plant_gives(name):
 @pytest.mark.slow
 def test_the_constrained_unicycle_at_the_papers_horizon_is_far_from_parked_at_1000_s():
     # "parks only after some 2000 s of simulated time (when exactly depends on rounding: ...;
-    # |x| is a at 100 s and b-c at 1000 s)": the unicycle_constrained config at M = 10. When it
-    # parks varies over the perturbations by hundreds of seconds; its first 1000 s do not.
+    # |x| is a-b at 100 s and c-d at 1000 s)": the unicycle_constrained config at M = 10. When
+    # it parks varies over the perturbations by hundreds of seconds, |x| at 100 s by a few %.
     found = re.search(r'parks only after some 2000 s of simulated time\s+\(when exactly depends'
-                      r' on rounding: [^;]*; \|x\| is ([\d.]+) at 100 s\s+and ([\d.]+)-([\d.]+)'
-                      r' at 1000 s\)', README)
+                      r' on rounding: [^;]*; \|x\| is ([\d.]+)-([\d.]+) at 100 s\s+and '
+                      r'([\d.]+)-([\d.]+) at 1000 s\)', README)
     assert found, 'the README no longer states the M = 10 figures'
+    bounds = [float(b) for b in found.groups()]
     from gradnmpc_ros import closed_loop, get_model, GradientNMPC
     model = get_model('unicycle', ts=0.01)
     ctrl = GradientNMPC(model, 10, u_max=(0.3, 0.3), initial_sequence='random', seed=0,
                         reseed='off')
     errors = closed_loop(model, ctrl, (0.0, 5.0, 0.0), 100000).errors()
-    assert f'{errors[10000]:.2g}' == found.group(1), f'|x| at 100 s is {errors[10000]:.3g}'
-    low, high = float(found.group(2)), float(found.group(3))
-    assert low <= errors[100000] <= high, f'|x| at 1000 s is {errors[100000]:.3g}'
+    assert bounds[0] <= errors[10000] <= bounds[1], f'|x| at 100 s is {errors[10000]:.3g}'
+    assert bounds[2] <= errors[100000] <= bounds[3], f'|x| at 1000 s is {errors[100000]:.3g}'
 
 
 def lockstep_rows():
