@@ -113,6 +113,7 @@ class Config:
 
     def _section(self, data, node, table):
         """Merge the node's sections (``/**/node``, ``node``, ...) over the table defaults."""
+        from gradnmpc_ros.ros.params import plain_value
         values = table.defaults()
         found = False
         for key, section in data.items():
@@ -131,19 +132,6 @@ class Config:
         if not found:
             raise ConfigError(f'{self.path}: no /**/{node} section')
         return values
-
-
-def plain_value(kind, value):
-    """Bring a YAML value to the table's type where YAML is lenient (1 for 1.0, [] untyped)."""
-    def number(item):
-        if isinstance(item, int) and not isinstance(item, bool):
-            return float(item)
-        return item
-    if kind == 'double':
-        return number(value)
-    if kind == 'double_array' and isinstance(value, list):
-        return [number(item) for item in value]
-    return value
 
 
 def package_prefix(env=None):

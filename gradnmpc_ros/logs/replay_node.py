@@ -392,7 +392,7 @@ def whatif_parameters(log: LogReader, overrides: Sequence[str]) -> Dict[str, Any
 
     """
     from gradnmpc_ros import get_model, model_names
-    from gradnmpc_ros.ros.params import CONTROLLER_PARAMS
+    from gradnmpc_ros.ros.params import CONTROLLER_PARAMS, plain_value
     params: Dict[str, Any] = {}
     for node, values in log.parameters().items():
         parts = [p for p in node.split('/') if p]
@@ -416,7 +416,6 @@ def whatif_parameters(log: LogReader, overrides: Sequence[str]) -> Dict[str, Any
         raise ReplayError(f'the log names model {model!r}, which is not built in '
                           f'({", ".join(model_names())}); a log is data, not code: pass '
                           f'--set model:={model} to import it yourself')
-    from gradnmpc_ros.experiment import plain_value
     values = {**CONTROLLER_PARAMS.defaults(), **params}
     for name, value in given.items():
         kind = CONTROLLER_PARAMS[name].type

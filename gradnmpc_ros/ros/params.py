@@ -32,7 +32,7 @@ from rclpy.parameter import Parameter
 
 __all__ = [
     'Param', 'ParameterError', 'ParamTable', 'SIM_PARAMS', 'CONTROLLER_PARAMS', 'TABLES', 'coerce',
-    'markdown_table', 'SENSIBLE_MAGNITUDE',
+    'markdown_table', 'plain_value', 'SENSIBLE_MAGNITUDE',
 ]
 
 # Largest |value| of a goal or state component and of an input bound the controller accepts:
@@ -223,6 +223,19 @@ class Param:
 def _num(x: float) -> str:
     """Format a bound compactly (``0``, ``1e-06``, ``0.5``)."""
     return f'{x:g}'
+
+
+def plain_value(kind, value):
+    """Bring a YAML value to the table's type where YAML is lenient (1 for 1.0, [] untyped)."""
+    def number(item):
+        if isinstance(item, int) and not isinstance(item, bool):
+            return float(item)
+        return item
+    if kind == 'double':
+        return number(value)
+    if kind == 'double_array' and isinstance(value, list):
+        return [number(item) for item in value]
+    return value
 
 
 def coerce(spec: Param, param: Parameter) -> Parameter:

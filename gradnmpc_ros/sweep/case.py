@@ -15,6 +15,7 @@ import time
 
 import numpy as np
 
+from .ipopt import BaselineUnavailable
 from ..core import closed_loop, get_model, GradientNMPC, kernels
 from ..logs.timeline import convergence_tick
 
@@ -34,10 +35,6 @@ RESULTS = ('backend', 'converged', 'convergence_tick', 'convergence_time', 'max_
            'case_seconds', 'error')
 # Wall-clock columns: the only ones that differ between two runs of the same case.
 TIMING = ('tick_mean_ms', 'tick_p99_ms', 'case_seconds')
-
-
-class BaselineUnavailable(RuntimeError):
-    """The case needs an optional part (casadi) this process does not have."""
 
 
 def columns(state_labels):

@@ -14,17 +14,20 @@ failure) still applies the returned, box-feasible iterate and counts as ``open_l
 diagnostics. The dynamics are written out in CasADi for the built-in models only.
 
 casadi is optional: without it :class:`IpoptNMPC` raises
-:class:`~gradnmpc_ros.sweep.case.BaselineUnavailable` with one line.
+:class:`BaselineUnavailable` with one line.
 """
 
 import time
 
 import numpy as np
 
-from .case import BaselineUnavailable
 from ..core import TickDiagnostics
 
-__all__ = ['available', 'IpoptNMPC']
+__all__ = ['available', 'BaselineUnavailable', 'IpoptNMPC']
+
+
+class BaselineUnavailable(RuntimeError):
+    """The case needs an optional part (casadi) this process does not have."""
 
 
 def available():
