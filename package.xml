@@ -49,6 +49,10 @@
   <test_depend>ament_pep257</test_depend>
   <test_depend>python3-pytest</test_depend>
 
+  <!-- the documentation in doc/ (rosdoc2 or Sphinx builds it): Sphinx with MyST markdown -->
+  <doc_depend>python3-sphinx</doc_depend>
+  <doc_depend>python3-myst-parser</doc_depend>
+
   <export>
     <build_type>ament_python</build_type>
   </export>

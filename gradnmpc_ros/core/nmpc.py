@@ -225,6 +225,8 @@ class GradientNMPC:
         above 10), where the choice would take many ticks' time. Fresh starts draw one
         sequence, as the paper does.
 
+    Notes
+    -----
     The step sizes must satisfy h_min <= h0 (else the search would never run), and goals and
     input bounds must stay within MAGNITUDE_LIMIT; :meth:`configure` changes several settings
     at once, checked together.
