@@ -57,7 +57,7 @@ def measure(scale, long):
         config.sim['x0'] = jittered(config.sim['x0'], scale)
         ticks = int(round(config.experiment['max_time'] / config.controller['ts']))
         tick, max_u, settled = offline_tick(config, 1e-3, ticks)
-        figures.update({f'{path.stem}: tick': tick, f'{path.stem}: max |u|': f'{max_u:.3g}',
+        figures.update({f'{path.stem}: tick': tick, f'{path.stem}: max abs u': f'{max_u:.3g}',
                         f'{path.stem}: settled error': settled})
         shipped = core_loop(config, ticks, shipped=True)
         figures.update({
@@ -96,10 +96,12 @@ def run_child(env, scale, long):
 def spread(values):
     """Return the range of a figure's values ('-' for None, numbers as min-max)."""
     known = [v for v in values if v is not None]
-    if not known or isinstance(known[0], str):
+    if not known:
+        return '-'
+    if isinstance(known[0], str):
         return ', '.join(sorted(set(map(str, values))))
-    low, high = min(known), max(known)
-    text = f'{low:g}' if low == high else f'{low:g} - {high:g}'
+    low, high = [f'{v:.2g}' if isinstance(v, float) else str(v) for v in (min(known), max(known))]
+    text = low if low == high else f'{low} - {high}'
     return text + (', not converged' if len(known) < len(values) else '')
 
 
