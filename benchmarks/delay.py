@@ -10,7 +10,7 @@ then ``--runs`` times in real time with the controller's ``delay_compensation`` 
 (a copy of the config with that one change), and prints the convergence ticks and the ratio to
 lockstep; the goal is at most 1.5. On a private domain (localhost only) unless ROS_DOMAIN_ID is
 set. Configs whose runs are long in simulated time (the
-constrained double chain, 138 s) take as long in real time.
+constrained double chain, 120-200 s) take as long in real time.
 
 Offline: each paper example through ``closed_loop`` with no delay, a one-tick actuation delay
 uncompensated, and compensated (``GradientNMPC.step(x, pending)``).
