@@ -1,5 +1,6 @@
 """Pytest fixtures of the test suite: the isolated ROS environment and a probe node."""
 
+import os
 import pathlib
 import sys
 
@@ -12,10 +13,24 @@ import ros_harness  # noqa: E402
 
 
 def pytest_configure(config):
-    """Register the markers of the lint tests and of slow tests."""
+    """
+    Register the markers; fix the session's base ROS domain before any pytest-xdist worker starts.
+
+    The main pytest process puts the base domain into ``GRADNMPC_TEST_DOMAIN`` (drawn at random
+    if unset), which the workers inherit: worker ``gwN`` then runs on base + N (see
+    :func:`ros_harness.process_domain`).
+    """
     for marker in ('flake8: style check', 'linter: linter test',
                    'pep257: docstring check', 'slow: takes more than a few seconds'):
         config.addinivalue_line('markers', marker)
+    if hasattr(config, 'workerinput'):
+        return
+    workers = len(getattr(config.option, 'tx', None) or ()) or 1
+    try:
+        base = ros_harness.choose_base_domain(workers)
+    except ValueError as error:
+        raise pytest.UsageError(str(error)) from None
+    os.environ['GRADNMPC_TEST_DOMAIN'] = str(base)
 
 
 @pytest.fixture(scope='session')

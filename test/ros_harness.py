@@ -66,11 +66,75 @@ def _colcon_environ(base):
     return {key: env[key] for key in _ENV_KEYS if key in env}
 
 
+DOMAINS = range(1, 201)
+
+
+def worker_index(environ=None):
+    """Return this pytest process's index among pytest-xdist workers (``gw3`` -> 3; 0 serially)."""
+    worker = (os.environ if environ is None else environ).get('PYTEST_XDIST_WORKER', '')
+    return int(worker[2:]) if worker.startswith('gw') and worker[2:].isdigit() else 0
+
+
+def choose_base_domain(workers, environ=None):
+    """
+    Return the first of the ``workers`` consecutive ROS domains of a test session.
+
+    Parameters
+    ----------
+    workers : int
+        How many pytest processes run tests (pytest-xdist workers, or 1 serially).
+    environ : dict or None
+        Where ``GRADNMPC_TEST_DOMAIN`` is read (default ``os.environ``).
+
+    Returns
+    -------
+    int
+        ``GRADNMPC_TEST_DOMAIN`` if set, else random such that all ``workers`` domains lie in
+        :data:`DOMAINS`.
+
+    Raises
+    ------
+    ValueError
+        If ``GRADNMPC_TEST_DOMAIN`` is not an integer or its ``workers`` domains leave 0..232.
+
+    """
+    text = (os.environ if environ is None else environ).get('GRADNMPC_TEST_DOMAIN', '').strip()
+    if not text:
+        return random.SystemRandom().randint(DOMAINS.start, DOMAINS.stop - max(1, workers))
+    try:
+        base = int(text)
+    except ValueError:
+        raise ValueError('GRADNMPC_TEST_DOMAIN must be a ROS domain id, got %r' % text) from None
+    if not 0 <= base <= base + workers - 1 <= 232:
+        raise ValueError('GRADNMPC_TEST_DOMAIN=%d with %d worker(s) needs domains %d..%d; ROS '
+                         'domain ids are 0..232' % (base, workers, base, base + workers - 1))
+    return base
+
+
+def process_domain(environ=None):
+    """
+    Return the ROS domain of this pytest process: the session's base domain plus its worker index.
+
+    The base is ``GRADNMPC_TEST_DOMAIN``; ``conftest.py`` sets it (at random) when it is unset,
+    before pytest-xdist starts its workers, so that worker ``gwN`` gets base + N and no two
+    workers share a domain.
+
+    Returns
+    -------
+    int
+        The value for ``ROS_DOMAIN_ID``.
+
+    """
+    environ = os.environ if environ is None else environ
+    workers = int(environ.get('PYTEST_XDIST_WORKER_COUNT', '1') or 1)
+    return choose_base_domain(workers, environ) + worker_index(environ)
+
+
 def isolated_environ():
     """
     Return the variables of this session's isolated ROS environment (computed once).
 
-    ``ROS_DOMAIN_ID`` is ``GRADNMPC_TEST_DOMAIN`` if set, else random in 1..200;
+    ``ROS_DOMAIN_ID`` is :func:`process_domain`;
     ``ROS_AUTOMATIC_DISCOVERY_RANGE`` is ``LOCALHOST``; ``ROS_LOG_DIR`` is a fresh temp dir;
     ``AMENT_PREFIX_PATH``, ``PYTHONPATH`` and ``PATH`` are what sourcing the colcon
     ``install/setup.bash`` gives, with the venv (``sys.prefix``) on ``AMENT_PREFIX_PATH`` and its
@@ -85,8 +149,7 @@ def isolated_environ():
     with _isolated_lock:
         if _isolated:
             return dict(_isolated)
-        domain = os.environ.get('GRADNMPC_TEST_DOMAIN')
-        domain = domain or str(random.SystemRandom().randint(1, 200))
+        domain = str(process_domain())
         base = dict(os.environ)
         base['AMENT_PREFIX_PATH'] = _prepend(base.get('AMENT_PREFIX_PATH', ''), [sys.prefix])
         base['PATH'] = _prepend(base.get('PATH', ''), [pathlib.Path(sys.executable).parent])

@@ -124,3 +124,21 @@ def test_node_process_command_line():
         '-p', 'model:=unicycle', '-p', 'text:="1"', '--log-level', 'debug']
     assert NodeProcess(['prog']).command == ['prog']
     assert proc.env['ROS_AUTOMATIC_DISCOVERY_RANGE'] == 'LOCALHOST'
+
+
+def test_each_xdist_worker_takes_its_own_domain_from_the_session_base():
+    session = {'GRADNMPC_TEST_DOMAIN': '41', 'PYTEST_XDIST_WORKER_COUNT': '4'}
+    domains = [ros_harness.process_domain(dict(session, PYTEST_XDIST_WORKER='gw%d' % k))
+               for k in range(4)]
+    assert domains == [41, 42, 43, 44]
+    assert ros_harness.process_domain({'GRADNMPC_TEST_DOMAIN': '41'}) == 41   # serially
+    drawn = {ros_harness.choose_base_domain(4, {}) for _ in range(200)}
+    assert min(drawn) >= 1 and max(drawn) + 3 <= 200
+    for text, workers in [('230', 4), ('-1', 1), ('robot', 1)]:
+        with pytest.raises(ValueError, match='GRADNMPC_TEST_DOMAIN'):
+            ros_harness.choose_base_domain(workers, {'GRADNMPC_TEST_DOMAIN': text})
+
+
+def test_this_process_runs_on_the_domain_of_its_worker(ros_env):
+    base = int(os.environ['GRADNMPC_TEST_DOMAIN'])
+    assert int(ros_env['ROS_DOMAIN_ID']) == base + ros_harness.worker_index()
