@@ -68,6 +68,53 @@ def probe(ros_env):
         node.destroy()
 
 
+# Seconds each test took in the last run (pytest's cache): parallel workers start the longest.
+DURATIONS = 'gradnmpc_ros/durations'
+_durations = {}
+_last_durations = []
+
+
+def _is_worker(config):
+    """Return whether this process is a pytest-xdist worker."""
+    return hasattr(config, 'workerinput')
+
+
+@pytest.hookimpl(optionalhook=True)
+def pytest_configure_node(node):
+    """Hand every pytest-xdist worker one copy of the last run's durations (read once)."""
+    if not _last_durations:
+        cache = getattr(node.config, 'cache', None)
+        _last_durations.append(cache.get(DURATIONS, {}) if cache is not None else {})
+    node.workerinput[DURATIONS] = _last_durations[0]
+
+
+def pytest_collection_modifyitems(config, items):
+    """
+    In pytest-xdist workers, order the tests longest first, so that the workers finish together.
+
+    The durations are the last run's; a test without one counts as long if marked slow. All
+    workers get one copy of them and sort stably: they collect the same order (xdist checks).
+    """
+    if not _is_worker(config):
+        return
+    last = config.workerinput.get(DURATIONS, {})
+    slow = max(last.values(), default=60.0)
+
+    def expected(item):
+        if item.nodeid in last:
+            return last[item.nodeid]
+        return slow if item.get_closest_marker('slow') else 0.0
+    items.sort(key=expected, reverse=True)
+
+
+def pytest_runtest_logreport(report):
+    """Add up each test's setup, call and teardown time."""
+    _durations[report.nodeid] = _durations.get(report.nodeid, 0.0) + report.duration
+
+
 def pytest_sessionfinish(session, exitstatus):
-    """Stop any child process a test left running."""
+    """Stop any child process a test left running; keep the tests' durations for the next run."""
     ros_harness.stop_all()
+    cache = getattr(session.config, 'cache', None)
+    if cache is not None and _durations and not _is_worker(session.config):
+        cache.set(DURATIONS, dict(cache.get(DURATIONS, {}), **_durations))
