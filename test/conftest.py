@@ -12,6 +12,11 @@ sys.path.insert(1, str(pathlib.Path(__file__).resolve().parents[1]))
 import ros_harness  # noqa: E402
 
 
+def _is_worker(config):
+    """Return whether this process is a pytest-xdist worker."""
+    return hasattr(config, 'workerinput')
+
+
 def pytest_configure(config):
     """
     Register the markers; fix the session's base ROS domain before any pytest-xdist worker starts.
@@ -23,7 +28,7 @@ def pytest_configure(config):
     for marker in ('flake8: style check', 'linter: linter test',
                    'pep257: docstring check', 'slow: takes more than a few seconds'):
         config.addinivalue_line('markers', marker)
-    if hasattr(config, 'workerinput'):
+    if _is_worker(config):
         return
     workers = len(getattr(config.option, 'tx', None) or ()) or 1
     try:
@@ -46,9 +51,12 @@ def ros_env():
     """
     previous = ros_harness.apply_isolated_environ()
     import rclpy
+    from rclpy.signals import SignalHandlerOptions
     owned = not rclpy.ok()
     if owned:
-        rclpy.init()
+        # No rclpy signal handlers: theirs would shut the context down on a SIGTERM and leave
+        # pytest running with every later probe failing; Ctrl-C stays pytest's.
+        rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
     try:
         yield ros_harness.isolated_environ()
     finally:
@@ -72,11 +80,6 @@ def probe(ros_env):
 DURATIONS = 'gradnmpc_ros/durations'
 _durations = {}
 _last_durations = []
-
-
-def _is_worker(config):
-    """Return whether this process is a pytest-xdist worker."""
-    return hasattr(config, 'workerinput')
 
 
 @pytest.hookimpl(optionalhook=True)

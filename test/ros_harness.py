@@ -570,12 +570,12 @@ class Probe:
                 raise AssertionError('timed out after %.1fs waiting for %s' % (timeout, what))
             time.sleep(0.01)
 
-    def wait_for_subscription(self, publisher, count=1, timeout=15.0):
+    def wait_for_subscription(self, publisher, count=1, timeout=30.0):
         """Wait until ``publisher`` is matched by at least ``count`` subscriptions."""
         self.wait_for(lambda: publisher.get_subscription_count() >= count, timeout,
                       '%d subscription(s) on %s' % (count, publisher.topic_name))
 
-    def wait_for_publisher(self, topic, count=1, timeout=15.0):
+    def wait_for_publisher(self, topic, count=1, timeout=30.0):
         """Wait until ``topic`` has at least ``count`` publishers in the graph."""
         self.wait_for(lambda: self.node.count_publishers(topic) >= count, timeout,
                       '%d publisher(s) on %s' % (count, topic))
@@ -588,7 +588,7 @@ class Probe:
                 self._clients[key] = self.node.create_client(srv_type, name)
             return self._clients[key]
 
-    def call(self, srv_type, name, request, timeout=10.0):
+    def call(self, srv_type, name, request, timeout=30.0):
         """
         Call service ``name`` with ``request`` and return the response.
 
@@ -626,7 +626,7 @@ class Probe:
                              GetParameters.Request(names=list(names)), timeout)
         return list(response.values)
 
-    def get_parameters(self, node, names, timeout=10.0):
+    def get_parameters(self, node, names, timeout=30.0):
         """
         Get parameters of ``node`` (its name, with namespace if any) through its service.
 
@@ -643,7 +643,7 @@ class Probe:
             values = [(self._parameter_values(node, [n], timeout) or [None])[0] for n in names]
         return {n: None if v is None else _python_value(v) for n, v in zip(names, values)}
 
-    def set_parameters(self, node, values, timeout=10.0):
+    def set_parameters(self, node, values, timeout=30.0):
         """
         Set parameters of ``node`` through its ``set_parameters`` service (as ``ros2 param set``).
 
@@ -688,6 +688,6 @@ class Probe:
 
     def destroy(self):
         """Stop the spin thread and destroy the node."""
-        self.executor.shutdown(timeout_sec=5)
-        self._thread.join(5)
+        self.executor.shutdown(timeout_sec=30)
+        self._thread.join(30)   # a loaded machine may take a while to run the last callback
         self.node.destroy_node()

@@ -18,6 +18,10 @@ from std_srvs.srv import Trigger
 
 TS = 0.01
 TS_NS = 10_000_000
+# Deadlines [s] (only a failing test waits them out), wide enough for a loaded machine: a
+# node's start-up and discovery, and anything after it.
+START = 60.0
+SOON = 30.0
 pytestmark = pytest.mark.slow
 
 
@@ -38,7 +42,7 @@ def command(values):
     return Float64MultiArray(data=[float(v) for v in values])
 
 
-def publish_until(probe, publisher, msg, predicate, what, sim, timeout=20.0):
+def publish_until(probe, publisher, msg, predicate, what, sim, timeout=START):
     """Publish ``msg`` (once matched) and wait for ``predicate``."""
     probe.wait_for_subscription(publisher)
     publisher.publish(msg)
@@ -50,8 +54,8 @@ def test_sim_publishes_the_initial_state_with_the_labels_and_simulated_stamps(pr
     clocks = probe.collect('/clock', Clock)
     with NodeProcess('sim', params={'model': 'double_chain', 'x0': [1.0, 2.0, 3.0, 4.0, 5.0],
                                     'publish_clock': True}) as sim:
-        probe.wait_for(lambda: len(states) >= 20, 20, '20 states', alive=[sim])
-        probe.wait_for(lambda: len(clocks) >= 5, 10, 'clock messages', alive=[sim])
+        probe.wait_for(lambda: len(states) >= 20, START, '20 states', alive=[sim])
+        probe.wait_for(lambda: len(clocks) >= 5, SOON, 'clock messages', alive=[sim])
     first = states[0]
     assert list(first.name) == ['x1', 'x2', 'x3', 'x4', 'x5']
     assert list(first.position) == [1.0, 2.0, 3.0, 4.0, 5.0]
@@ -71,20 +75,20 @@ def test_a_command_advances_the_state_by_ts_g_x_u_and_malformed_ones_are_dropped
     states = probe.collect('state', JointState)
     cmd = probe.publisher('cmd', Float64MultiArray)
     with NodeProcess('sim', params={'model': 'double_chain', 'publish_clock': True}) as sim:
-        probe.wait_for(lambda: states, 20, 'a first state', alive=[sim])
+        probe.wait_for(lambda: states, START, 'a first state', alive=[sim])
         x0 = np.array(states[0].position)
         publish_until(probe, cmd, command(u),
                       lambda: any(np.any(np.array(m.position) != x0) for m in list(states)),
                       'the state to move', sim)
         moved = len(states)
-        probe.wait_for(lambda: len(states) >= moved + 10, 10, '10 more states', alive=[sim])
+        probe.wait_for(lambda: len(states) >= moved + 10, SOON, '10 more states', alive=[sim])
         for bad in ([1.0, 2.0], [1.0, 2.0, 3.0, 4.0], [0.0, float('nan'), 0.0],
                     [float('inf'), 0.0, 0.0]):
             cmd.publish(command(bad))
-        probe.wait_for(lambda: 'dropped a malformed command' in sim.output(), 10,
+        probe.wait_for(lambda: 'dropped a malformed command' in sim.output(), SOON,
                        'the warning about the malformed command', alive=[sim])
         after = len(states)
-        probe.wait_for(lambda: len(states) >= after + 10, 10, '10 states after', alive=[sim])
+        probe.wait_for(lambda: len(states) >= after + 10, SOON, '10 states after', alive=[sim])
     pairs = consecutive_pairs(states)
     moving = [(a, b) for a, b in pairs if np.any(a != b)]
     assert len(moving) >= 20
@@ -99,12 +103,12 @@ def test_cmd_timeout_falls_back_to_zero_input(probe):
     cmd = probe.publisher('cmd', Float64MultiArray)
     with NodeProcess('sim', params={'model': 'unicycle', 'x0': [0.0, 0.0, 0.0],
                                     'cmd_timeout': 0.2, 'publish_clock': True}) as sim:
-        probe.wait_for(lambda: states, 20, 'a first state', alive=[sim])
+        probe.wait_for(lambda: states, START, 'a first state', alive=[sim])
         publish_until(probe, cmd, command([1.0, 0.0]),
                       lambda: 'no command for 0.2 s (cmd_timeout)' in sim.output(),
                       'the cmd_timeout warning', sim)
         count = len(states)
-        probe.wait_for(lambda: len(states) >= count + 10, 10, '10 more states', alive=[sim])
+        probe.wait_for(lambda: len(states) >= count + 10, SOON, '10 more states', alive=[sim])
     xs = [m.position[0] for m in states]
     assert max(xs) > 0.0
     # The command moved it by v ts per step for 0.2 s of simulated time, then it stopped.
@@ -116,7 +120,7 @@ def test_reset_set_state_and_parameters_through_the_services(probe):
     states = probe.collect('state', JointState)
     set_state = probe.publisher('sim/set_state', Float64MultiArray)
     with NodeProcess('sim', params={'model': 'satellite'}) as sim:
-        probe.wait_for(lambda: states, 20, 'a first state', alive=[sim])
+        probe.wait_for(lambda: states, START, 'a first state', alive=[sim])
         x0 = list(states[0].position)
         assert x0 == [0.1, 0.1, 0.707]  # the paper's example, from PAPER_EXAMPLES
         publish_until(probe, set_state, command([0.2, -0.3, 0.4]),
@@ -124,12 +128,12 @@ def test_reset_set_state_and_parameters_through_the_services(probe):
                       'the state set through ~/set_state', sim)
         for bad in ([1.0, 1.0], [0.0, float('nan'), 0.0], [1.0, 1.0, 1.0]):
             set_state.publish(command(bad))
-        probe.wait_for(lambda: sim.output().count('refused: set_state') >= 3, 10,
+        probe.wait_for(lambda: sim.output().count('refused: set_state') >= 3, SOON,
                        'three refusals of a bad set_state', alive=[sim])
         assert list(states[-1].position) == [0.2, -0.3, 0.4]
         reply = probe.call(Trigger, '/sim/reset', Trigger.Request())
         assert reply.success and 'reset to x0' in reply.message
-        probe.wait_for(lambda: list(states[-1].position) == x0, 10, 'the state back at x0',
+        probe.wait_for(lambda: list(states[-1].position) == x0, SOON, 'the state back at x0',
                        alive=[sim])
 
         refused = probe.set_parameters('/sim', {'process_noise': -1.0, 'cmd_timeout': -0.5,
@@ -150,10 +154,10 @@ def test_reset_set_state_and_parameters_through_the_services(probe):
         assert all(r.successful for r in ok)
         probe.call(Trigger, '/sim/reset', Trigger.Request())
         probe.wait_for(lambda: list(states[-1].position) != x0 and
-                       abs(states[-1].position[2] - 0.5) < 0.1, 10, 'the new x0 after reset',
+                       abs(states[-1].position[2] - 0.5) < 0.1, SOON, 'the new x0 after reset',
                        alive=[sim])
         count = len(states)
-        probe.wait_for(lambda: len(states) >= count + 5, 10, 'noisy states', alive=[sim])
+        probe.wait_for(lambda: len(states) >= count + 5, SOON, 'noisy states', alive=[sim])
     noisy = [np.array(m.position) for m in states[count:]]
     assert any(np.any(a != b) for a, b in zip(noisy, noisy[1:]))  # noise moves it, no input
 
@@ -167,7 +171,7 @@ def test_lockstep_steps_exactly_once_per_command_and_publishes_clock(probe):
               'lockstep_timeout': 0.0}
     with NodeProcess('sim', params=params) as sim:
         # Before any command state 0 is re-published (for a late controller), never stepped.
-        probe.wait_for(lambda: len(states) >= 3, 20, 'state 0 three times', alive=[sim])
+        probe.wait_for(lambda: len(states) >= 3, START, 'state 0 three times', alive=[sim])
         assert {cv.stamp_to_ns(m.header.stamp) for m in states} == {0}
         probe.wait_for_subscription(cmd)
         rng = np.random.default_rng(3)
@@ -175,12 +179,12 @@ def test_lockstep_steps_exactly_once_per_command_and_publishes_clock(probe):
         for k, u in enumerate(inputs):
             cmd.publish(command(u))
             probe.wait_for(lambda: any(cv.stamp_to_ns(m.header.stamp) == (k + 1) * TS_NS
-                                       for m in list(states)), 10, f'state {k + 1}', alive=[sim])
+                                       for m in list(states)), SOON, f'state {k + 1}', alive=[sim])
         # lockstep_timeout is live: with a short one the sim steps on with the held input.
         assert probe.set_parameters('/sim', {'lockstep_timeout': 0.2})[0].successful
-        probe.wait_for(lambda: 'lockstep: no command for step 8' in sim.output(), 10,
+        probe.wait_for(lambda: 'lockstep: no command for step 8' in sim.output(), SOON,
                        'the lockstep timeout warning', alive=[sim])
-        probe.wait_for(lambda: 9 * TS_NS in by_stamp(list(states)), 10,
+        probe.wait_for(lambda: 9 * TS_NS in by_stamp(list(states)), SOON,
                        'the state stepped after the timeout', alive=[sim])
     table = by_stamp(states)
     x = np.array([0.0, 5.0, 0.0])
@@ -201,17 +205,17 @@ def test_lockstep_waits_for_its_readers_and_ignores_commands_before_state_0(prob
               'lockstep_timeout': 0.0, 'wait_for_readers': 2}
     with NodeProcess('sim', params=params) as sim:
         probe.wait_for(lambda: 'waiting for 2 subscribers of state before publishing state 0 '
-                       '(have 1)' in sim.output(), 20, 'the wait for readers', alive=[sim])
+                       '(have 1)' in sim.output(), START, 'the wait for readers', alive=[sim])
         probe.wait_for_subscription(cmd)
         cmd.publish(command([1.0, 1.0]))  # answers nothing: state 0 was not offered yet
         assert not states
         second = probe.collect('state', JointState)
-        probe.wait_for(lambda: len(second) >= 1, 20, 'state 0 for two readers', alive=[sim])
+        probe.wait_for(lambda: len(second) >= 1, START, 'state 0 for two readers', alive=[sim])
         assert {cv.stamp_to_ns(m.header.stamp) for m in states + second} == {0}
         u = np.array([0.5, -0.2])
         cmd.publish(command(u))
         probe.wait_for(lambda: any(cv.stamp_to_ns(m.header.stamp) == TS_NS for m in second),
-                       10, 'state 1', alive=[sim])
+                       SOON, 'state 1', alive=[sim])
     np.testing.assert_array_equal(by_stamp(second)[TS_NS], model.f(np.array([0.0, 5.0, 0.0]), u))
 
 
@@ -221,10 +225,10 @@ def test_real_time_waits_for_its_readers_before_the_first_step(probe):
               'wait_for_readers': 2}
     with NodeProcess('sim', params=params) as sim:
         probe.wait_for(lambda: 'waiting for 2 subscribers of state before the simulation starts '
-                       '(have 1)' in sim.output(), 20, 'the wait for readers', alive=[sim])
+                       '(have 1)' in sim.output(), START, 'the wait for readers', alive=[sim])
         assert not states
         second = probe.collect('state', JointState)
-        probe.wait_for(lambda: len(second) >= 5, 20, 'states for two readers', alive=[sim])
+        probe.wait_for(lambda: len(second) >= 5, START, 'states for two readers', alive=[sim])
     # Both readers got the run from its first state on.
     assert cv.stamp_to_ns(states[0].header.stamp) == cv.stamp_to_ns(second[0].header.stamp) == 0
 
@@ -243,7 +247,7 @@ def test_unicycle_follows_cmd_vel_and_publishes_odom(probe, stamped):
         params.update(odom_frame=frames[0], base_frame=frames[1])
     msg = cv.input_to_twist_stamped([0.8, -0.4], 0) if stamped else cv.input_to_twist([0.8, -0.4])
     with NodeProcess('sim', params=params) as sim:
-        probe.wait_for(lambda: odom, 20, 'a first odom', alive=[sim])
+        probe.wait_for(lambda: odom, START, 'a first odom', alive=[sim])
         first = odom[0]
         assert (first.header.frame_id, first.child_frame_id) == frames
         np.testing.assert_allclose(cv.from_odometry(first), [1.0, 2.0, 0.5], atol=1e-12)
@@ -251,7 +255,7 @@ def test_unicycle_follows_cmd_vel_and_publishes_odom(probe, stamped):
                       lambda: any(m.twist.twist.linear.x == 0.8 for m in list(odom)),
                       'odom reporting the commanded twist', sim)
         count = len(odom)
-        probe.wait_for(lambda: len(odom) >= count + 5, 10, 'five more odom', alive=[sim])
+        probe.wait_for(lambda: len(odom) >= count + 5, SOON, 'five more odom', alive=[sim])
         assert 'dropped' not in sim.output()
     moving = [m for m in odom if m.twist.twist.linear.x == 0.8]
     assert all(m.twist.twist.angular.z == -0.4 for m in moving)
@@ -281,7 +285,7 @@ def test_rk4_follows_the_exact_arc_where_euler_is_first_order(probe):
     params = {'model': 'unicycle', 'x0': [0.0, 0.0, 0.3], 'integrator': 'rk4', 'substeps': 4,
               'publish_clock': True}
     with NodeProcess('sim', params=params) as sim:
-        probe.wait_for(lambda: states, 20, 'a first state', alive=[sim])
+        probe.wait_for(lambda: states, START, 'a first state', alive=[sim])
         publish_until(probe, cmd, command([v, w]),
                       lambda: len([p for p in consecutive_pairs(states) if np.any(p[0] != p[1])])
                       >= 10, 'ten rk4 steps', sim)
@@ -296,7 +300,7 @@ def test_namespace_moves_every_topic_and_service(probe):
     inside = probe.collect('/robot1/state', JointState)
     outside = probe.collect('/state', JointState)
     with NodeProcess('sim', params={'model': 'grimm'}, namespace='/robot1') as sim:
-        probe.wait_for(lambda: len(inside) >= 5, 20, 'states on /robot1/state', alive=[sim])
+        probe.wait_for(lambda: len(inside) >= 5, START, 'states on /robot1/state', alive=[sim])
         reply = probe.call(Trigger, '/robot1/sim/reset', Trigger.Request())
         assert reply.success
         assert probe.node.count_subscribers('/robot1/cmd') == 1
@@ -314,7 +318,7 @@ def test_namespace_moves_every_topic_and_service(probe):
 ])
 def test_a_bad_start_up_configuration_exits_with_the_reason(ros_env, params, reason):
     with NodeProcess('sim', params=params) as sim:
-        assert sim.wait(30) == 2
+        assert sim.wait(START) == 2
     assert reason in sim.output()
 
 
@@ -327,13 +331,13 @@ def test_the_noise_seed_takes_effect_at_the_next_reset(probe):
     states = probe.collect('state', JointState, OUTPUT_QOS)   # its history from state 0
     params = {'model': 'unicycle', 'x0': x0, 'process_noise': 0.01, 'seed': 0}
     with NodeProcess('sim', params=params) as sim:
-        probe.wait_for(lambda: len(states) >= 10, 20, 'ten noisy states', alive=[sim])
+        probe.wait_for(lambda: len(states) >= 10, START, 'ten noisy states', alive=[sim])
         assert probe.set_parameters('/sim', {'seed': 5})[0].successful
         count = len(states)
-        probe.wait_for(lambda: len(states) >= count + 10, 10, 'ten more states', alive=[sim])
+        probe.wait_for(lambda: len(states) >= count + 10, SOON, 'ten more states', alive=[sim])
         probe.call(Trigger, '/sim/reset', Trigger.Request())
         count = len(states)
-        probe.wait_for(lambda: len(states) >= count + 20, 10, 'states after the reset',
+        probe.wait_for(lambda: len(states) >= count + 20, SOON, 'states after the reset',
                        alive=[sim])
     positions = [list(m.position) for m in states]
     starts = [k for k, x in enumerate(positions) if x == x0]
