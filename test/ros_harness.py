@@ -536,7 +536,7 @@ class Probe:
         """Create and return a publisher of ``msg_type`` on ``topic``."""
         return self.node.create_publisher(msg_type, topic, qos)
 
-    def wait_for(self, predicate, timeout=15.0, what=None, alive=()):
+    def wait_for(self, predicate, timeout=30.0, what=None, alive=()):
         """
         Wait until ``predicate()`` is truthy and return its value.
 
@@ -545,7 +545,9 @@ class Probe:
         predicate : callable
             Polled every 10 ms; exceptions propagate.
         timeout : float
-            Deadline in seconds (wall clock).
+            Deadline in seconds (wall clock). The defaults here are wide, for a loaded machine
+            and parallel workers (60 s to match a node that starts up): a passing test never
+            waits them out.
         what : str or None
             What is awaited, for the failure message.
         alive : iterable of NodeProcess
@@ -570,12 +572,12 @@ class Probe:
                 raise AssertionError('timed out after %.1fs waiting for %s' % (timeout, what))
             time.sleep(0.01)
 
-    def wait_for_subscription(self, publisher, count=1, timeout=30.0):
+    def wait_for_subscription(self, publisher, count=1, timeout=60.0):
         """Wait until ``publisher`` is matched by at least ``count`` subscriptions."""
         self.wait_for(lambda: publisher.get_subscription_count() >= count, timeout,
                       '%d subscription(s) on %s' % (count, publisher.topic_name))
 
-    def wait_for_publisher(self, topic, count=1, timeout=30.0):
+    def wait_for_publisher(self, topic, count=1, timeout=60.0):
         """Wait until ``topic`` has at least ``count`` publishers in the graph."""
         self.wait_for(lambda: self.node.count_publishers(topic) >= count, timeout,
                       '%d publisher(s) on %s' % (count, topic))
