@@ -23,6 +23,8 @@ Python process runs on one core at a time; by default one process per ROBOTS_PER
 
 import argparse
 import os
+import pathlib
+import re
 import signal
 import subprocess
 import sys
@@ -113,6 +115,69 @@ def parse_args(argv):
     return args
 
 
+# Numbers PyYAML (YAML 1.1) reads as strings but rcl as doubles: an exponent without a dot or
+# without a sign (1e-9, 1.0e5), and inf or nan without the leading dot.
+_RCL_DOUBLE = re.compile(r'[-+]?((\d+\.?\d*|\.\d+)[eE][-+]?\d+|inf|infinity|nan)', re.I)
+
+
+def _as_rcl_reads(value):
+    """Return a PyYAML value as rcl types it (``1e-9`` is a double there, a string here)."""
+    if isinstance(value, str) and _RCL_DOUBLE.fullmatch(value):
+        return float(value)
+    if isinstance(value, list):
+        return [_as_rcl_reads(item) for item in value]
+    return value
+
+
+def _tables():
+    """Return the parameter tables of the fleet's node kinds."""
+    from gradnmpc_ros.ros.params import CONTROLLER_PARAMS, SIM_PARAMS
+    return {'sim': SIM_PARAMS, 'controller': CONTROLLER_PARAMS}
+
+
+def _check_value(kinds, name, value, source):
+    """
+    Raise StartupError if ``value`` is of the wrong kind or out of range for a node of ``kinds``.
+
+    Checked before any node starts, so that the one line of the refusal is all a bad value
+    prints (a node built earlier would log its start first) and names where the value came
+    from; the nodes check again.
+    """
+    value = _as_rcl_reads(value)
+    if isinstance(value, list) and {type(item) for item in value} == {int, float}:
+        raise cli.StartupError(
+            f'bad configuration: {name}: rcl takes a list of one type only, such as '
+            f'[{", ".join(repr(float(item)) for item in value)}] (got {value!r}; {source})')
+    for kind in kinds:
+        spec = _tables()[kind].by_name.get(name)
+        problem = spec.refusal(value) if spec is not None else None
+        if problem is not None:
+            raise cli.StartupError(f'bad configuration: {problem} ({source}; `fleet --help` '
+                                   'lists the parameters)')
+
+
+def check_params_files(ros_args):
+    """
+    Check the values of the sim and controller sections of the params files (StartupError).
+
+    A section reaches a node kind when its last name component is the kind or a wildcard
+    (``/**/sim``, ``/robot2/controller``, ``/**``); a file that cannot be read is left to
+    :func:`~gradnmpc_ros.ros.cli.check_params_file`.
+    """
+    import yaml
+    for path in cli.params_files(ros_args):
+        try:
+            data = yaml.safe_load(pathlib.Path(path).read_text())
+        except (OSError, UnicodeDecodeError, yaml.YAMLError):
+            continue
+        for key, section in (data.items() if isinstance(data, dict) else ()):
+            last = str(key).rstrip('/').split('/')[-1]
+            kinds = NODE_KINDS if last in ('*', '**') else [k for k in NODE_KINDS if k == last]
+            params = section.get('ros__parameters') if isinstance(section, dict) else None
+            for name, value in (params.items() if kinds and isinstance(params, dict) else ()):
+                _check_value(kinds, name, value, f'in {path}')
+
+
 def _param_rules_to_file(argv, directory):
     """
     Return ``argv`` with each global ``-p NAME:=VALUE`` moved into a params file in ``directory``.
@@ -121,13 +186,11 @@ def _param_rules_to_file(argv, directory):
     controller no ``x0``: each node refuses a name it does not know. The rules go to a
     ``/**/sim`` or ``/**/controller`` section (both for ``model``, ``ts``, ...) of a params file
     put last, so they still override the earlier files; a name neither node has stays a ``-p``
-    and is refused as usual.
+    and is refused as usual. A value that is not YAML, or of the wrong kind, raises StartupError
+    naming the rule.
     """
-    import pathlib
-
-    from gradnmpc_ros.ros.params import CONTROLLER_PARAMS, SIM_PARAMS
     import yaml
-    tables = {'sim': SIM_PARAMS, 'controller': CONTROLLER_PARAMS}
+    tables = _tables()
     sections = {kind: {} for kind in tables}
     out, inside, index = [], False, 0
     while index < len(argv):
@@ -137,8 +200,14 @@ def _param_rules_to_file(argv, directory):
         name, _, text = rule.partition(':=')
         kinds = [kind for kind, table in tables.items() if name in table.by_name]
         if item in ('-p', '--param') and ':=' in rule and kinds:
+            try:
+                value = yaml.safe_load(text)
+            except yaml.YAMLError as error:
+                raise cli.StartupError(f"bad ROS arguments: '-p {rule}': the value is not YAML "
+                                       f"({' '.join(str(error).split())})") from None
+            _check_value(kinds, name, value, f'-p {rule}')
             for kind in kinds:
-                sections[kind][name] = yaml.safe_load(text)
+                sections[kind][name] = value
             index += 2
             continue
         out.append(item)
@@ -183,7 +252,12 @@ def main(argv=None):
     argv = list(sys.argv if argv is None else argv)
     args = parse_args(cli.split_ros_args(argv[1:])[0])
     with tempfile.TemporaryDirectory(prefix='fleet-') as directory:
-        argv = _param_rules_to_file(argv, directory)
+        try:
+            check_params_files(cli.split_ros_args(argv[1:])[1])
+            argv = _param_rules_to_file(argv, directory)
+        except cli.StartupError as error:
+            print(f'fleet: {error}', file=sys.stderr)
+            return cli.EXIT_BAD_ARGUMENTS
         if args.processes > 1 and args.slot is None:
             return _run_processes(args, argv[1:])
         from gradnmpc_ros.ros.spin import run_nodes

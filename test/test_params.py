@@ -150,7 +150,8 @@ def test_yaml_u_max_with_values_is_read(make_node):
 @pytest.mark.parametrize('text, reason', [
     ('h0: -2.0', r'h0: must be > 0 \(got -2\)'),
     ('horizon: ten', r"horizon: must be of type integer \(got string 'ten'\)"),
-    ('u_max: [a, b]', r'u_max: must be of type double_array \(got string_array'),
+    ('u_max: [a, b]', r'u_max: must be of type double_array: a list of numbers, one per input'
+                      r".* \(got string_array \['a', 'b'\]\)"),
     ('goal: [1.0, .nan, 0.0]', r'goal: elements must be finite'),
 ])
 def test_a_bad_start_up_value_fails_the_declaration_naming_it(make_node, text, reason):
@@ -175,7 +176,9 @@ def _installed(make_node, hook=None, yaml_text=None):
     (Parameter('goal', value=[0.0, float('nan'), 0.0]), 'goal: elements must be finite'),
     (Parameter('initial_sequence', value='ones'), 'initial_sequence: must be one of zeros'),
     (Parameter('model', value='satellite'), 'read-only'),
-    (Parameter('horizon', value='ten'), 'Wrong parameter type'),
+    (Parameter('horizon', value='ten'), "horizon: must be of type integer (got string 'ten')"),
+    (Parameter('u_max', value=0.3), 'u_max: must be of type double_array: a list of numbers, '
+                                    'one per input, such as [0.3, ...] (got double 0.3)'),
 ])
 def test_set_parameters_refuses_a_bad_value_with_its_reason_and_keeps_the_old(
         make_node, param, reason):

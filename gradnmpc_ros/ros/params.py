@@ -14,11 +14,17 @@ Typing rules a user meets and the table smooths over (all in :func:`coerce`):
   ``ros2 param set ... u_max '[]'`` as an empty bool array; an array parameter takes either as
   the empty double array.
 
+A value of the wrong kind (a scalar where a list belongs, a list where a scalar does, a string for
+a number, a bool for a float) is refused like any other bad value, with a reason that names the
+parameter and what it expects (:meth:`Param.refusal`), on the command line, in a params file and
+through ``ros2 param set`` alike.
+
 Rules that need the model (an array's length equals the state or input dimension) are checked
 when the node passes the dimensions (``dims={'n': n, 'm': m}``); anything else that spans several
 parameters goes through the node's ``hook``.
 """
 
+import array
 from dataclasses import dataclass
 import difflib
 import math
@@ -174,11 +180,10 @@ class Param:
             ``{'n': state_dim, 'm': input_dim}``; without it length rules are not checked.
 
         """
-        if self.type == 'bool':
-            return None if isinstance(value, bool) else 'must be a bool'
+        problem = self.kind_problem(value)
+        if problem is not None or self.type == 'bool':
+            return problem
         if self.type == 'string':
-            if not isinstance(value, str):
-                return 'must be a string'
             if self.choices and value not in self.choices:
                 return 'must be one of ' + ', '.join(self.choices)
             if not value:
@@ -197,6 +202,38 @@ class Param:
             return None
         return self._check_number(value, 'must')
 
+    def kind_problem(self, value: Any) -> Optional[str]:
+        """
+        Return what the parameter expects if ``value`` is not of its kind, else ``None``.
+
+        The kinds are those of plain Python (:func:`plain_value`): a bool, an integer (not a
+        bool), a number (an integer or a float, not a bool), a string, a list of numbers.
+        """
+        if _is_kind(self.type, value):
+            return None
+        if self.type == 'double_array':
+            each = {'m': ', one per input', 'n': ', one per state component'}.get(self.length, '')
+            first = value if _is_number(value) else (list(self.default) or [1.0])[0]
+            return f'must be of type double_array: a list of numbers{each}, such as ' \
+                   f'[{_show(float(first), exact=True)}, ...]'
+        if self.type == 'bool':
+            return 'must be of type bool: true or false'
+        return f'must be of type {self.type}'
+
+    def refusal(self, value: Any, dims: Optional[Mapping[str, int]] = None) -> Optional[str]:
+        """
+        Return the one-line refusal of ``value``, ``'<name>: <rule> (got <value>)'``, or None.
+
+        A value of the wrong kind is shown with its kind (``got double 0.3``).
+        """
+        problem = self.check(value, dims)
+        if problem is None:
+            return None
+        shown = _show(value)
+        if self.kind_problem(value) is not None:  # 10.0 for an integer: say that it is a float
+            shown = f'{kind_name(value)} {_show(value, exact=True)}'
+        return f'{self.name}: {problem} (got {shown})'
+
     def _length_text(self, dims):
         if not self.length:
             return 'must be non-empty'
@@ -206,8 +243,6 @@ class Param:
         return f'length must be the {size}' + (' or 0 (empty)' if self.empty_ok else '')
 
     def _check_number(self, value, must):
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            return f'{must} be numbers'
         if not math.isfinite(value):
             return f'{must} be finite'
         if self.min is not None:
@@ -218,6 +253,56 @@ class Param:
         if self.max is not None and value > self.max:
             return f'{must} be <= {_num(self.max)}'
         return None
+
+
+def _is_number(value: Any) -> bool:
+    """Tell whether ``value`` is an int or a float (a bool is neither here)."""
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
+def _is_kind(kind: str, value: Any) -> bool:
+    """Tell whether the plain Python ``value`` is of the table type ``kind``."""
+    if kind == 'bool':
+        return isinstance(value, bool)
+    if kind == 'integer':
+        return isinstance(value, int) and not isinstance(value, bool)
+    if kind == 'double':
+        return _is_number(value)
+    if kind == 'string':
+        return isinstance(value, str)
+    return isinstance(value, (list, tuple, array.array)) and all(map(_is_number, value))
+
+
+def kind_name(value: Any) -> str:
+    """
+    Name the kind of a plain Python value as ROS types are named (``double``, ``string_array``).
+
+    A list is named after its elements if they share a kind (``integer_array``), else ``list``;
+    ``None`` (YAML ``~``, an unset parameter) is ``null``; a mapping is ``mapping``.
+    """
+    for name in ('bool', 'integer', 'double', 'string'):
+        if _is_kind(name, value):
+            return name
+    if value is None:
+        return 'null'
+    if isinstance(value, dict):
+        return 'mapping'
+    if isinstance(value, (list, tuple, array.array)):
+        if not value:
+            return 'empty list'
+        for name in ('bool', 'integer', 'double', 'string'):
+            if all(_is_kind(name, item) for item in value):
+                return f'{name}_array'
+        return 'list'
+    return type(value).__name__
+
+
+def plain_value(param: Parameter) -> Any:
+    """Return an rclpy parameter's value as plain Python (an array becomes a list)."""
+    value = param.value
+    if param.type_ in _ARRAY_TYPES:
+        return list(value)
+    return value
 
 
 def _num(x: float) -> str:
@@ -256,15 +341,11 @@ def coerce(spec: Param, param: Parameter) -> Parameter:
 
 
 def _check_override(spec: Param, param: Parameter) -> None:
-    """Raise :class:`ParameterError` for a start-up value of the wrong type or range."""
-    if param.type_ != spec.ros_type and not (
-            spec.type == 'double_array' and len(param.value or ()) == 0):
-        raise ParameterError(spec.name, f'must be of type {spec.type} '
-                                        f'(got {param.type_.name.lower()} {_show(param.value)})')
-    value = _plain(spec, param.value)
-    problem = spec.check(value)
+    """Raise :class:`ParameterError` for a start-up value of the wrong kind or range."""
+    value = plain_value(param)
+    problem = spec.refusal(value)
     if problem is not None:
-        raise ParameterError(spec.name, f'{problem} (got {_show(value)})')
+        raise ParameterError(spec.name, problem.partition(': ')[2])
 
 
 def _plain(spec: Param, value: Any) -> Any:
@@ -378,9 +459,9 @@ class ParamTable:
         for spec in self.params:
             if spec.name not in values:
                 continue
-            problem = spec.check(values[spec.name], dims)
+            problem = spec.refusal(values[spec.name], dims)
             if problem is not None:
-                return f'{spec.name}: {problem} (got {_show(values[spec.name])})'
+                return problem
         if hook is not None:
             return hook(dict(values))
         return None
@@ -415,18 +496,11 @@ class ParamTable:
             spec = self.by_name.get(param.name)
             if spec is None:
                 continue
-            param = coerce(spec, param)
-            if param.type_ != spec.ros_type:
-                return SetParametersResult(
-                    successful=False,
-                    reason=f'{spec.name}: must be of type {spec.type} '
-                           f'(got {param.type_.name.lower()} {_show(param.value)})')
-            value = _plain(spec, param.value)
-            problem = spec.check(value, dims)
+            value = plain_value(coerce(spec, param))
+            problem = spec.refusal(value, dims)
             if problem is not None:
-                return SetParametersResult(
-                    successful=False, reason=f'{spec.name}: {problem} (got {_show(value)})')
-            merged[spec.name] = value
+                return SetParametersResult(successful=False, reason=problem)
+            merged[spec.name] = _plain(spec, value)
         reason = hook(merged) if hook is not None else None
         if reason is not None:
             return SetParametersResult(successful=False, reason=reason)
@@ -443,6 +517,13 @@ class ParamTable:
         """
         Register the pre-set (coercion) and on-set (validation) callbacks on ``node``.
 
+        rclpy checks the type against the descriptor between the two callbacks and refuses a
+        wrong kind with its own words ("Wrong parameter type, expected 'Type.DOUBLE_ARRAY'
+        got 'Type.DOUBLE'"), which name neither the parameter nor what it takes. So the
+        pre-set callback notes the refusal (:meth:`Param.refusal`) and passes the current
+        value in its place, and the on-set callback refuses the change with that reason:
+        nothing is set, the node goes on.
+
         Parameters
         ----------
         node : rclpy.node.Node
@@ -453,9 +534,28 @@ class ParamTable:
             As in :meth:`validate`.
 
         """
-        node.add_pre_set_parameters_callback(self.pre_set_callback)
-        node.add_on_set_parameters_callback(
-            lambda params: self.validate(params, get_current(), dims, hook))
+        refused: Dict[str, str] = {}
+
+        def pre_set(parameters):
+            refused.clear()
+            out = self.pre_set_callback(parameters)
+            for index, param in enumerate(out):
+                spec = self.by_name.get(param.name)
+                if spec is None or param.type_ == Parameter.Type.NOT_SET:
+                    continue  # not ours, or an undeclare that rclpy refuses itself
+                if spec.kind_problem(plain_value(param)) is not None:
+                    refused[spec.name] = spec.refusal(plain_value(param))
+                    out[index] = node.get_parameter(spec.name)
+            return out
+
+        def on_set(parameters):
+            for param in parameters:
+                if param.name in refused:
+                    return SetParametersResult(successful=False, reason=refused[param.name])
+            return self.validate(parameters, get_current(), dims, hook)
+
+        node.add_pre_set_parameters_callback(pre_set)
+        node.add_on_set_parameters_callback(on_set)
 
     def markdown(self) -> str:
         """Render the table as Markdown (name, type, default, range, description)."""
@@ -472,18 +572,17 @@ class ParamTable:
         return '\n'.join(lines) + '\n'
 
 
-def _show(value: Any) -> str:
-    """Format a value for a reason or a table cell (YAML-like)."""
+def _show(value: Any, exact: bool = False) -> str:
+    """Format a value for a reason or a table cell (YAML-like; ``exact``: floats as ``10.0``)."""
     if isinstance(value, bool):
         return 'true' if value else 'false'
     if isinstance(value, str):
         return repr(value)
     if isinstance(value, float):
-        return f'{value:g}' if math.isfinite(value) else str(value)
-    try:
-        return '[' + ', '.join(_show(v) for v in value) + ']'
-    except TypeError:
-        return str(value)
+        return (repr(value) if exact else f'{value:g}') if math.isfinite(value) else str(value)
+    if isinstance(value, (list, tuple, array.array)):
+        return '[' + ', '.join(_show(v, exact) for v in value) + ']'
+    return str(value)
 
 
 _MODEL = ('model name: unicycle, double_chain, satellite, grimm, or an import string '
