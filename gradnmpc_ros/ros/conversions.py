@@ -209,10 +209,13 @@ def quaternion_to_yaw(q: Quaternion) -> float:
 
     """
     comps = _finite_vector([q.x, q.y, q.z, q.w], 'orientation')
-    norm = float(np.linalg.norm(comps))
-    if norm < 1e-12:
+    scale = float(np.abs(comps).max())
+    # scaled to a largest component of 1 first: |q| of components near 1e308 overflows
+    unit = comps / scale if scale > 0.0 else comps
+    norm = float(np.linalg.norm(unit))
+    if scale * norm < 1e-12:
         raise ValueError('orientation: zero quaternion')
-    x, y, z, w = comps / norm
+    x, y, z, w = unit / norm
     return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
 
 
@@ -574,12 +577,18 @@ class VectorReader:
         if len(raw) == self._length and raw[:self._start] == self._head:
             return _finite_vector(self._values.unpack_from(raw, self._start), self._what,
                                   self._size)
-        from rclpy.serialization import deserialize_message
-        try:
-            msg = deserialize_message(raw, Float64MultiArray)
-        except Exception as error:  # bytes that are no Float64MultiArray
-            raise ValueError(f'{self._what}: cannot read the message ({error})') from None
-        return from_float64_array(msg, self._size, self._what)
+        return from_float64_array(_deserialize(raw, Float64MultiArray, self._what), self._size,
+                                  self._what)
+
+
+def _deserialize(raw: bytes, msg_type, what: str):
+    """Deserialize ``raw`` as ``msg_type``; ValueError naming ``what`` if it is not one."""
+    from rclpy.serialization import deserialize_message
+    try:
+        return deserialize_message(raw, msg_type)
+    except Exception as error:  # noqa: BLE001 - rclpy raises its own RMWError (and TypeError)
+        text = ' '.join(str(error).split()).split(', at ')[0]
+        raise ValueError(f'{what}: cannot read the message ({text})') from None
 
 
 def serialized_clock(stamp_ns: int) -> bytes:
@@ -622,14 +631,14 @@ class JointStateReader:
         Return ``(stamp_ns, position, msg)`` of the serialized message ``raw``.
 
         ``position`` is the tuple of positions as sent; ``msg`` is the deserialized message, or
-        None when the bytes were read in place. Pass both to :meth:`state`.
+        None when the bytes were read in place. Pass both to :meth:`state`. Bytes that are no
+        JointState raise ValueError.
         """
         if (raw[:4] == _CDR_LE and raw[12:self._start] == self._middle
                 and raw[self._end:self._end + 8] == self._tail):
             sec, nanosec = struct.unpack_from('<iI', raw, 4)
             return sec * _NS + nanosec, self._values.unpack_from(raw, self._start), None
-        from rclpy.serialization import deserialize_message
-        msg = deserialize_message(raw, JointState)
+        msg = _deserialize(raw, JointState, 'state')
         return stamp_to_ns(msg.header.stamp), tuple(msg.position), msg
 
     def state(self, position, msg=None) -> np.ndarray:
