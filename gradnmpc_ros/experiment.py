@@ -95,6 +95,7 @@ class Config:
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not value > 0:
                 raise ConfigError(f'{self.path}: experiment {key} must be a number > 0 '
                                   f'(got {value!r})')
+        self._check(None)  # kinds and ranges first: the model is built from model and ts
         if self.sim['model'] != self.controller['model']:
             raise ConfigError(f"{self.path}: sim model {self.sim['model']!r} and controller "
                               f"model {self.controller['model']!r} differ")
@@ -102,14 +103,18 @@ class Config:
             self.model = get_model(self.controller['model'], ts=self.controller['ts'])
         except ValueError as error:
             raise ConfigError(f'{self.path}: {error}') from None
-        dims = {'n': self.model.state_dim, 'm': self.model.input_dim}
+        self._check({'n': self.model.state_dim, 'm': self.model.input_dim})
+        goal = self.controller['goal']
+        self.goal = np.asarray(goal, dtype=float) if goal else self.model.default_goal
+
+    def _check(self, dims):
+        """Raise ConfigError for the first value the shared table refuses (lengths with dims)."""
+        from gradnmpc_ros.ros.params import CONTROLLER_PARAMS, SIM_PARAMS
         for name, table, values in (('sim', SIM_PARAMS, self.sim),
                                     ('controller', CONTROLLER_PARAMS, self.controller)):
             problem = table.check_values(values, dims)
             if problem is not None:
                 raise ConfigError(f'{self.path}: {name}: {problem}')
-        goal = self.controller['goal']
-        self.goal = np.asarray(goal, dtype=float) if goal else self.model.default_goal
 
     def _section(self, data, node, table):
         """Merge the node's sections (``/**/node``, ``node``, ...) over the table defaults."""

@@ -342,7 +342,8 @@ def coerce(spec: Param, param: Parameter) -> Parameter:
 
 def _check_override(spec: Param, param: Parameter) -> None:
     """Raise :class:`ParameterError` for a start-up value of the wrong kind or range."""
-    value = plain_value(param)
+    # rcl reads ``[]`` (-p or YAML) as a value of no type: it is the empty list it was written as
+    value = [] if param.type_ == Parameter.Type.NOT_SET else plain_value(param)
     problem = spec.refusal(value)
     if problem is not None:
         raise ParameterError(spec.name, problem.partition(': ')[2])
