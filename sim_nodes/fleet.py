@@ -167,7 +167,7 @@ def check_params_files(ros_args):
     import yaml
     for path in cli.params_files(ros_args):
         try:
-            data = yaml.safe_load(pathlib.Path(path).read_text())
+            data = yaml.safe_load((cli.find_params_file(path) or pathlib.Path(path)).read_text())
         except (OSError, UnicodeDecodeError, yaml.YAMLError):
             continue
         for key, section in (data.items() if isinstance(data, dict) else ()):

@@ -21,7 +21,6 @@ import argparse
 import os
 from pathlib import Path
 import sys
-import tempfile
 from typing import List, Optional
 
 from gradnmpc_ros.logs.mcap_io import LogError, LogReader, LogWriteError, LogWriter
@@ -30,6 +29,23 @@ from gradnmpc_ros.logs.mcap_io import LogError, LogReader, LogWriteError, LogWri
 def default_output(path: Path) -> Path:
     """Return ``<stem>-reindexed.mcap`` next to ``path``."""
     return path.with_name(f'{path.stem}-reindexed.mcap')
+
+
+def _new_temporary(output: Path) -> Path:
+    """
+    Create an empty hidden file beside ``output`` and return its path.
+
+    Created as any new file is, mode 0666 less the umask (0644 by default), which the renamed
+    copy keeps: ``tempfile.mkstemp`` would make it 0600, readable by its owner only, unlike
+    every other log.
+    """
+    while True:
+        path = output.parent / f'.{output.name}.{os.urandom(4).hex()}'
+        try:
+            os.close(os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666))
+        except FileExistsError:
+            continue
+        return path
 
 
 def reindex(source, output, overwrite: bool = False) -> LogReader:
@@ -52,8 +68,7 @@ def reindex(source, output, overwrite: bool = False) -> LogReader:
         raise LogWriteError(output, 'exists already (--overwrite replaces it)')
     if output.resolve() == Path(source).resolve():
         raise LogWriteError(output, 'is the input; write the copy to another file')
-    handle, temporary = tempfile.mkstemp(prefix=f'.{output.name}.', dir=output.parent or '.')
-    os.close(handle)
+    temporary = _new_temporary(output)
     try:
         with LogWriter(temporary, overwrite=True, max_chunk_age=0,
                        library=f'gradnmpc_ros reindex ({log.check.library})') as writer:

@@ -7,8 +7,9 @@ the one table in :mod:`gradnmpc_ros.ros.params`). A bad start-up argument is one
 the file or the parameter and exit code 2, never a traceback: :func:`check_params_file` looks at
 a ``--params-file`` before rcl does, :func:`unknown_parameters` finds the names a node was given
 but did not declare, :func:`source_of` says where a parameter came from. Shipped configs are
-found by name in the installed ``share/gradnmpc_ros/config`` (:func:`resolve_config`), as
-``ros2 launch ... config:=`` does.
+found by name in the installed ``share/gradnmpc_ros/config`` (:func:`resolve_config`,
+:func:`find_params_file`), as ``ros2 launch ... config:=`` does, by ``experiment`` and by the
+nodes' ``--params-file`` alike.
 
 Nothing here imports rclpy (``experiment`` and ``paper`` use it before any ROS start-up).
 """
@@ -78,12 +79,13 @@ def check_params_file(path: str) -> Optional[str]:
     """
     Return why rcl could not use ``path`` as a params file (one line), or None.
 
-    Checks that it exists, is a readable file, is YAML and maps node names to sections; the
-    finer rules stay rcl's (its error is shortened to one line by the caller).
+    Checks that it exists (a name without a folder may be a shipped config, see
+    :func:`find_params_file`), is a readable file, is YAML and maps node names to sections;
+    the finer rules stay rcl's (its error is shortened to one line by the caller).
     """
-    file = pathlib.Path(path)
-    if not file.exists():
-        return f'params file {path}: no such file{_shipped_hint(file.name)}'
+    file = find_params_file(path)
+    if file is None:
+        return f'params file {path}: no such file{_shipped_hint(pathlib.Path(path).name)}'
     if not file.is_file():
         return f'params file {path}: not a file'
     try:
@@ -106,7 +108,7 @@ def check_params_file(path: str) -> Optional[str]:
 def _file_parameters(path: str) -> List[str]:
     """Return every parameter name under a ``ros__parameters`` key of a params file."""
     try:
-        data = yaml.safe_load(pathlib.Path(path).read_text())
+        data = yaml.safe_load((find_params_file(path) or pathlib.Path(path)).read_text())
     except (OSError, UnicodeDecodeError, yaml.YAMLError):
         return []
     names = []
@@ -139,7 +141,7 @@ def sections_for(path: str, node_name: str) -> Optional[List[str]]:
     at the namespace, so None means "maybe", a list means "certainly none".
     """
     try:
-        data = yaml.safe_load(pathlib.Path(path).read_text())
+        data = yaml.safe_load((find_params_file(path) or pathlib.Path(path)).read_text())
     except (OSError, UnicodeDecodeError, yaml.YAMLError):
         return None
     if not isinstance(data, dict):
@@ -199,9 +201,43 @@ def _shipped_hint(name: str) -> str:
     configs = shipped_configs()
     if not configs:
         return ''
+    if name in configs:  # a path to a shipped config from elsewhere: its name alone finds it
+        return f"; for the shipped config of that name, write just '{name}'"
     close = difflib.get_close_matches(name, configs, n=1, cutoff=0.8)
     hint = f"; did you mean '{close[0]}'?" if close else ''
     return f'{hint} (shipped configs in {config_dir()}: {", ".join(configs)})'
+
+
+def find_params_file(name: str) -> Optional[pathlib.Path]:
+    """
+    Return the file ``name`` names: the path if it exists, else a shipped config, else None.
+
+    A name without a folder that is not a file here (``unicycle.yaml``, ``unicycle``) is looked
+    up in the installed ``share/gradnmpc_ros/config`` (:func:`config_dir`), as ``experiment``
+    and launch's ``config:=`` do; a path that exists is always taken as it is.
+    """
+    path = pathlib.Path(name)
+    if path.exists() or not name or os.sep in name or (os.altsep and os.altsep in name):
+        return path if path.exists() else None
+    stem = name if name.endswith(('.yaml', '.yml')) else name + '.yaml'
+    shipped = config_dir() / stem
+    return shipped if shipped.is_file() else None
+
+
+def with_shipped_params_files(argv: Sequence[str]) -> List[str]:
+    """
+    Return ``argv`` with each ``--params-file NAME`` of a shipped config given its full path.
+
+    rcl opens a params file by path only; :func:`find_params_file` says what a name means.
+    """
+    out, inside = list(argv), False
+    for index, item in enumerate(out[:-1]):
+        inside = item == '--ros-args' or (inside and item != '--')
+        if inside and item == '--params-file':
+            found = find_params_file(out[index + 1])
+            if found is not None:
+                out[index + 1] = str(found)
+    return out
 
 
 def resolve_config(name: str) -> pathlib.Path:
@@ -212,16 +248,11 @@ def resolve_config(name: str) -> pathlib.Path:
     as launch's ``config:=`` does. Raise :class:`StartupError` listing the shipped configs if
     neither exists.
     """
-    path = pathlib.Path(name)
-    if path.is_file():
-        return path
-    if os.sep not in name:
-        stem = name if name.endswith(('.yaml', '.yml')) else name + '.yaml'
-        shipped = config_dir() / stem
-        if shipped.is_file():
-            return shipped
+    found = find_params_file(name)
+    if found is not None and found.is_file():
+        return found
     shipped = '' if os.sep in name else ', and no shipped config of that name'
-    raise StartupError(f'{name}: no such file{shipped}{_shipped_hint(path.name)}')
+    raise StartupError(f'{name}: no such file{shipped}{_shipped_hint(pathlib.Path(name).name)}')
 
 
 def parameter_help(table) -> str:

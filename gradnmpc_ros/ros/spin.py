@@ -89,7 +89,8 @@ def init_ros(argv, name):
     sys.stderr.flush()
     os.dup2(held.fileno(), 2)
     try:
-        rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
+        rclpy.init(args=cli.with_shipped_params_files(argv),
+                   signal_handler_options=SignalHandlerOptions.NO)
     except RCLError as error:
         raise cli.StartupError(_rcl_line(error)) from None
     else:
