@@ -160,8 +160,8 @@ def test_shipped_configs_resolve_by_name_from_any_directory(tmp_path, monkeypatc
     assert cli.resolve_config('grimm') == shipped / 'grimm.yaml'
     (tmp_path / 'unicycle.yaml').write_text('mine')
     assert cli.resolve_config('unicycle.yaml') == pathlib.Path('unicycle.yaml')
-    with pytest.raises(cli.StartupError, match=r"sub/unicycle.yaml: no such file; for the shipped "
-                       r"config of that name, write just 'unicycle.yaml'"):
+    with pytest.raises(cli.StartupError, match='sub/unicycle.yaml: no such file; for the shipped '
+                       "config of that name, write just 'unicycle.yaml'"):
         cli.resolve_config(os.path.join('sub', 'unicycle.yaml'))
     source = sorted(p.name for p in (REPO / 'config').glob('*.yaml'))
     assert cli.shipped_configs() == source

@@ -13,9 +13,9 @@ import subprocess
 
 from gradnmpc_ros.ros import params as P
 import pytest
-import ros_harness
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+import ros_harness
 import yaml
 
 REPO = pathlib.Path(__file__).resolve().parents[1]
@@ -179,7 +179,7 @@ def _params_file(tmp_path, section, values):
                         '(got double 0.5)', '-p x0:=0.5']),
     ('sim', 'lockstep:=1', ['lockstep: must be of type bool: true or false (got integer 1)']),
     ('fleet', 'u_max:=0.3', ['u_max: must be of type double_array', '-p u_max:=0.3']),
-    ('fleet', 'x0:=abc', ["x0: must be of type double_array", "(got string 'abc')",
+    ('fleet', 'x0:=abc', ['x0: must be of type double_array', "(got string 'abc')",
                           '-p x0:=abc']),
     ('fleet', 'goal:=[1,', ["'-p goal:=[1,'", 'not YAML']),
     ('record', 'topics:=/state', ["topics: must be of type string_array (got string '/state')"]),
@@ -193,7 +193,7 @@ def test_a_wrong_kind_with_p_is_one_line_and_exit_2(ros_env, tmp_path, name, rul
 @pytest.mark.parametrize('name, section, values, words', [
     ('controller', '/**/controller', {'u_max': 0.3}, ['u_max: must be of type double_array']),
     ('sim', '/**/sim', {'x0': 0.5}, ['x0: must be of type double_array']),
-    ('fleet', '/**/controller', {'goal': 'home'}, ["goal: must be of type double_array"]),
+    ('fleet', '/**/controller', {'goal': 'home'}, ['goal: must be of type double_array']),
     ('fleet', '/robot1/sim', {'seed': [1]}, ['seed: must be of type integer']),
 ])
 def test_a_wrong_kind_in_a_params_file_is_one_line_naming_the_file(
@@ -224,8 +224,8 @@ def test_a_wrong_kind_in_an_experiment_config_is_one_line_and_exit_2(
     ('sweep', ['run', 'x.yaml', '-j', '2.5'], '--jobs'),
     ('reindex', ['x.mcap', '--overwrite=yes'], '--overwrite'),
 ])
-def test_a_wrong_kind_of_an_option_is_a_usage_error_naming_it(ros_env, tmp_path, name, args,
-                                                               option):
+def test_a_wrong_kind_of_an_option_is_a_usage_error_naming_it(
+        ros_env, tmp_path, name, args, option):
     done = run(name, args, cwd=tmp_path)
     assert done.returncode == 2 and 'Traceback' not in done.stderr, done.stderr
     assert option in done.stderr.splitlines()[-1]
