@@ -184,6 +184,8 @@ def _params_file(tmp_path, section, values):
     ('fleet', 'goal:=[1,', ["'-p goal:=[1,'", 'not YAML']),
     ('record', 'topics:=/state', ["topics: must be of type string_array (got string '/state')"]),
     ('record', 'chunk_size:=[1]', ['chunk_size: must be of type integer']),
+    ('record', 'chunk_size:=[]', ['chunk_size: must be of type integer (got empty list [])']),
+    ('record', 'compression:=gzip', ["compression 'gzip' is not one of"]),
 ])
 def test_a_wrong_kind_with_p_is_one_line_and_exit_2(ros_env, tmp_path, name, rule, words):
     args = ['-o', tmp_path / 'r.mcap'] if name == 'record' else []

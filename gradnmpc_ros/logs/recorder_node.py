@@ -320,6 +320,11 @@ class Recorder(Node):
         super().__init__('recorder', **kwargs)
         for name, kind, default, text in _NODE_PARAMETERS:
             descriptor = ParameterDescriptor(description=text, type=kind, read_only=True)
+            given = self._parameter_overrides.get(name)
+            if given is not None and given.type_ == Parameter.Type.NOT_SET and \
+                    kind != ParameterType.PARAMETER_STRING_ARRAY:  # rcl reads [] as no value
+                raise ParameterError(name, f'must be of type {_TYPE_NAMES[kind]} (got empty '
+                                           'list [])')
             try:
                 if default is None:
                     self.declare_parameter(name, Parameter.Type.STRING_ARRAY, descriptor)
@@ -646,7 +651,7 @@ def install_stop_handlers(stop: threading.Event) -> None:
 
 
 def main(args: Optional[List[str]] = None) -> int:
-    """Run the recorder until SIGINT/SIGTERM; return 0 if the log is complete, else 1."""
+    """Run the recorder until SIGINT/SIGTERM; 0: the log is complete, 2: a bad setting, else 1."""
     argv = list(sys.argv if args is None else args)
     options = build_parser().parse_args(cli.split_ros_args(argv[1:])[0])
     stop = threading.Event()
@@ -669,7 +674,8 @@ def main(args: Optional[List[str]] = None) -> int:
             if isinstance(exc, mcap_io.LogExistsError) else ''
         print(f'record: error: {exc}{hint}', file=sys.stderr)
         rclpy.try_shutdown()
-        return 1
+        # a value refused (compression, chunk size, a topic name) is a bad configuration
+        return 1 if isinstance(exc, LogWriteError) else cli.EXIT_BAD_ARGUMENTS
     executor = SingleThreadedExecutor()
     executor.add_node(node)
     try:
