@@ -206,7 +206,7 @@ class Param:
         """
         Return what the parameter expects if ``value`` is not of its kind, else ``None``.
 
-        The kinds are those of plain Python (:func:`plain_value`): a bool, an integer (not a
+        The kinds are those of plain Python (:func:`_python_value`): a bool, an integer (not a
         bool), a number (an integer or a float, not a bool), a string, a list of numbers.
         """
         if _is_kind(self.type, value):
@@ -297,7 +297,7 @@ def kind_name(value: Any) -> str:
     return type(value).__name__
 
 
-def plain_value(param: Parameter) -> Any:
+def _python_value(param: Parameter) -> Any:
     """Return an rclpy parameter's value as plain Python (an array becomes a list)."""
     value = param.value
     if param.type_ in _ARRAY_TYPES:
@@ -356,7 +356,7 @@ def coerce(spec: Param, param: Parameter) -> Parameter:
 def _check_override(spec: Param, param: Parameter) -> None:
     """Raise :class:`ParameterError` for a start-up value of the wrong kind or range."""
     # rcl reads ``[]`` (-p or YAML) as a value of no type: it is the empty list it was written as
-    value = [] if param.type_ == Parameter.Type.NOT_SET else plain_value(param)
+    value = [] if param.type_ == Parameter.Type.NOT_SET else _python_value(param)
     problem = spec.refusal(value)
     if problem is not None:
         raise ParameterError(spec.name, problem.partition(': ')[2])
@@ -510,7 +510,7 @@ class ParamTable:
             spec = self.by_name.get(param.name)
             if spec is None:
                 continue
-            value = plain_value(coerce(spec, param))
+            value = _python_value(coerce(spec, param))
             problem = spec.refusal(value, dims)
             if problem is not None:
                 return SetParametersResult(successful=False, reason=problem)
@@ -557,8 +557,8 @@ class ParamTable:
                 spec = self.by_name.get(param.name)
                 if spec is None or param.type_ == Parameter.Type.NOT_SET:
                     continue  # not ours, or an undeclare that rclpy refuses itself
-                if spec.kind_problem(plain_value(param)) is not None:
-                    refused[spec.name] = spec.refusal(plain_value(param))
+                if spec.kind_problem(_python_value(param)) is not None:
+                    refused[spec.name] = spec.refusal(_python_value(param))
                     out[index] = node.get_parameter(spec.name)
             return out
 
