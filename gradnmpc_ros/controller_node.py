@@ -421,8 +421,8 @@ class ControllerNode(Node):
         """
         List the commands already sent that the plant applies before this tick's (sent ``now``).
 
-        The command goes out after this tick's computation: the recent mean tick time stands
-        in for it, plus ``actuation_delay``.
+        The command goes out after this tick's computation: the last tick's whole time (as
+        /diagnostics counts it) stands in for it, plus ``actuation_delay``.
         """
         if self._tick_on_state or not self._delay_compensation or self._measured_at is None:
             return None
@@ -685,6 +685,7 @@ class ControllerNode(Node):
         age = self._watchdog.age(self._now())
         values = {
             'model': self._model.name,
+            'backend': kernels.backend_label(self._ctrl.backend, self._model),
             'horizon': self._ctrl.horizon,
             'predicted error': None if last is None else last.predicted_error,
             'state error': None if last is None else last.state_error,

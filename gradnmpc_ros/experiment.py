@@ -377,6 +377,7 @@ def summary(config, mode, watch, converged, log_path, reason):
         f'experiment {config.path.name}: {verdict}',
         f'  model            {config.model.name} (n={config.model.state_dim}, '
         f'm={config.model.input_dim}), ts {ctrl["ts"]:g} s, {mode}',
+        f'  backend          {watch.stat("backend")}',
         f'  horizon M        {ctrl["horizon"]}',
         f'  u_max            {ctrl["u_max"] or "unconstrained"}',
         f'  tolerance        |x - x_d| < {watch.tolerance:g} for {watch.settle_time:g} s',

@@ -25,8 +25,9 @@ import sys
 import time
 
 from gradnmpc_ros import closed_loop, get_model, GradientNMPC
+from gradnmpc_ros.core.kernels import backend_label
 from gradnmpc_ros.experiment import Config, ConfigError, executable
-from gradnmpc_ros.logs.mcap_io import LogError
+from gradnmpc_ros.logs.mcap_io import LogError, LogReader
 from gradnmpc_ros.logs.plot import convergence_table, plot_runs, PlotError
 from gradnmpc_ros.ros.cli import config_dir, help_parser
 import numpy as np
@@ -42,7 +43,7 @@ EXAMPLES = (
 
 
 def offline_tick(config, tolerance, ticks):
-    """Return the core's convergence tick for a config (None if it does not converge)."""
+    """Return the core's convergence tick (None if not converged), max |u| and backend."""
     sim, ctrl = config.sim, config.controller
     model = get_model(ctrl['model'], ts=ctrl['ts'])
     controller = GradientNMPC(
@@ -52,7 +53,13 @@ def offline_tick(config, tolerance, ticks):
         error_tolerance=ctrl.get('error_tolerance', 0.0), reseed='off')
     traj = closed_loop(model, controller, sim['x0'], ticks,
                        process_noise=sim['process_noise'], seed=sim['seed'])
-    return traj.converged_tick(tolerance), float(np.abs(traj.inputs).max())
+    return (traj.converged_tick(tolerance), float(np.abs(traj.inputs).max()),
+            backend_label(controller.backend, model))
+
+
+def logged_backend(path):
+    """Return the backend the run's controller reported, as its log recorded it."""
+    return LogReader(path).backends().get('/controller', 'not recorded')
 
 
 def paper_exact(config, runs):
@@ -107,7 +114,7 @@ def reproduce(output, runs, tolerance=1e-3, only=None, out=sys.stdout, rerun=Tru
     configs = config_dir()
     output, runs = pathlib.Path(output), pathlib.Path(runs)
     runs.mkdir(parents=True, exist_ok=True)
-    rows, failures = [], 0
+    rows, failures, backends = [], 0, {'ROS': set(), 'core': set()}
     with open(runs / 'experiments.log', 'a') as log:
         for folder, figures, stems in EXAMPLES:
             if only and folder not in only:
@@ -118,30 +125,35 @@ def reproduce(output, runs, tolerance=1e-3, only=None, out=sys.stdout, rerun=Tru
                 if rerun:
                     path, code, seconds = run_example(stem, configs, runs, tolerance, log)
                     print(f'{stem}: {verdict(config, code, tolerance)} in {seconds:.0f} s '
+                          f'(backend {logged_backend(path) if path.exists() else "-"}) '
                           f'-> {path}', file=out, flush=True)
                     failures += not expected(config, code)
                 else:
                     path = runs / f'{stem}.mcap'
                 logs.append(path)
                 ticks = int(round(config.experiment['max_time'] / config.controller['ts']))
-                core_tick, core_u = offline_tick(config, tolerance, ticks)
+                core_tick, core_u, core_backend = offline_tick(config, tolerance, ticks)
+                backends['ROS'].add(logged_backend(path))
+                backends['core'].add(core_backend)
                 for row in convergence_table(path, tolerance):
                     rows.append((folder, figures, stem, config, row, core_tick, core_u))
             written = plot_runs(logs, output / 'figures' / folder)
             for log_path in logs:  # each run alone too: overlaid, the bounded inputs vanish
                 plot_runs([log_path], output / 'figures' / folder / log_path.stem)
             print(f'  figures: {", ".join(p.name for p in written)}, and per run', file=out)
-    table = format_table(rows, tolerance)
+    table = format_table(rows, tolerance, backends)
     (output / 'convergence.md').write_text(table + '\n')
     print(table, file=out)
     return failures
 
 
-def format_table(rows, tolerance):
-    """Return the convergence table as Markdown."""
+def format_table(rows, tolerance, backends):
+    """Return the convergence table as Markdown; ``backends``: {'ROS': set, 'core': set}."""
+    said = {side: ', '.join(sorted(found)) or '-' for side, found in backends.items()}
     lines = [
         f"Convergence of the paper's examples (|x - x_d| < {tolerance:g} from then on), "
-        'measured by `paper` over ROS in lockstep and by the offline core; time = tick x ts.',
+        'measured by `paper` over ROS in lockstep and by the offline core; time = tick x ts. '
+        f"Backend: ROS {said['ROS']}; core {said['core']}.",
         '',
         '| example | paper | run | M | u_max | noise | ROS: tick | ROS: time [s] '
         '| core: tick | max abs u | final error |',

@@ -628,3 +628,17 @@ class Probe:
         self.executor.shutdown(timeout_sec=5)
         self._thread.join(5)
         self.node.destroy_node()
+
+
+def expected_backend(env=None):
+    """
+    Return the backend a controller started with ``env`` (default: this process's) reports.
+
+    Written out here from the rule, not taken from the code under test: ``GRADNMPC_BACKEND=numpy``
+    sends a built-in model to numpy and says so, else numba if it is installed.
+    """
+    env = os.environ if env is None else env
+    if env.get('GRADNMPC_BACKEND', '').strip().lower() == 'numpy':
+        return 'numpy (GRADNMPC_BACKEND=numpy)'
+    import importlib.util
+    return 'numba' if importlib.util.find_spec('numba') else 'numpy (numba not installed)'

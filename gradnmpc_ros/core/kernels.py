@@ -23,8 +23,8 @@ import time
 
 import numpy as np
 
-__all__ = ['FORCE_VARIABLE', 'available', 'forced_numpy', 'fallback_reason', 'kernels_for',
-           'warm_up']
+__all__ = ['FORCE_VARIABLE', 'available', 'backend_label', 'forced_numpy', 'fallback_reason',
+           'kernels_for', 'warm_up']
 
 FORCE_VARIABLE = 'GRADNMPC_BACKEND'
 
@@ -57,6 +57,18 @@ def fallback_reason(model):
     if type(model) not in (Unicycle, DoubleChain, Satellite, Grimm):
         return 'not a built-in model'
     return None
+
+
+def backend_label(backend, model):
+    """
+    Say which backend computed ``model``: ``'numba'``, or ``'numpy (why)'`` when auto fell back.
+
+    ``backend`` is a controller's resolved :attr:`GradientNMPC.backend` (``'numba'`` or
+    ``'numpy'``); the reason is :func:`fallback_reason`'s, absent for a numpy path asked for
+    by name while numba could have run.
+    """
+    why = fallback_reason(model) if backend == 'numpy' else None
+    return backend if why is None else f'{backend} ({why})'
 
 
 def _build():

@@ -42,6 +42,9 @@ MESSAGE_ENCODING = 'cdr'
 PARAMETERS_METADATA = 'gradnmpc_ros/parameters'
 #: Metadata record of the messages the middleware lost for the recorder: {topic: count}.
 LOST_METADATA = 'gradnmpc_ros/lost_messages'
+#: Metadata record of the backend each controller said on /diagnostics it computes with:
+#: {node: 'numba' or 'numpy (why)'}, written again whenever one is new or changes.
+BACKEND_METADATA = 'gradnmpc_ros/backend'
 DEFINITION_SEPARATOR = '=' * 80
 INFINITE_NS = 2 ** 63 - 1
 DEFAULT_CHUNK_SIZE = 256 * 1024
@@ -907,6 +910,14 @@ class LogReader:
         for _stamp, node, params in sorted(self.parameter_history(), key=lambda e: e[0]):
             latest[node] = params
         return latest
+
+    def backends(self) -> Dict[str, str]:
+        """Return the backend each controller reported, by node (empty: none was recorded)."""
+        found: Dict[str, str] = {}
+        for name, data in self.metadata:
+            if name == BACKEND_METADATA:
+                found.update(data)
+        return found
 
 
 def open_log(path, *, allow_truncated: bool = False) -> LogReader:

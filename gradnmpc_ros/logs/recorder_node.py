@@ -28,6 +28,7 @@ import threading
 import time
 from typing import Any, Dict, List, Optional, Sequence
 
+from diagnostic_msgs.msg import DiagnosticArray
 from gradnmpc_ros.core.watchdog import Throttle
 from gradnmpc_ros.logs import mcap_io
 from gradnmpc_ros.logs.mcap_io import LogWriteError, LogWriter
@@ -43,6 +44,7 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.serialization import deserialize_message
 
 #: Topics of a run (relative names resolve in the recorder's namespace).
 DEFAULT_TOPICS = (
@@ -373,6 +375,8 @@ class Recorder(Node):
         self._conflicts: set = set()
         #: Messages the middleware reported lost (never received), by topic.
         self.lost: Dict[str, int] = {}
+        #: The backend each controller reported on /diagnostics, by node.
+        self.backends: Dict[str, str] = {}
         self._lost_throttle = Throttle(1.0)
         for name, type_name in KNOWN_TYPES.items():
             topic = self.resolve_topic_name(name)
@@ -491,11 +495,15 @@ class Recorder(Node):
         if offered is not None:
             register()
 
+        backends = self._note_backends if topic == '/diagnostics' else None
+
         def on_message(data: bytes, info: Dict[str, Any]) -> None:
             if not registered[0]:
                 register()
             received = info.get('received_timestamp') or time.time_ns()
             sink.message(topic, received, data, info.get('source_timestamp') or received)
+            if backends is not None:
+                backends(data)
 
         qos = subscription_qos(offered) if offered is not None else QoSProfile(
             depth=RECORD_DEPTH, reliability=ReliabilityPolicy.RELIABLE,
@@ -508,6 +516,25 @@ class Recorder(Node):
                 message_lost=lambda info: self._on_lost(topic, info.total_count_change)))
         if offered is None:
             self._types[topic] = type_name
+
+    def _note_backends(self, data: bytes) -> None:
+        """
+        Store the backend each controller says on /diagnostics it computes with, as metadata.
+
+        The controller's own statement (its ``backend`` key-value), recorded as it comes: a
+        :data:`~gradnmpc_ros.logs.mcap_io.BACKEND_METADATA` record {node: backend} whenever a
+        node's is new or changed (a handful per run, at about 1 Hz of parsing).
+        """
+        try:
+            array = deserialize_message(data, DiagnosticArray)
+        except Exception:  # noqa: BLE001 - bytes that do not parse: stored as they are anyway
+            return
+        for status in array.status:
+            value = next((kv.value for kv in status.values if kv.key == 'backend'), None)
+            node = status.name.split(':')[0]
+            if value is not None and self.backends.get(node) != value:
+                self.backends[node] = value
+                self.sink.metadata(mcap_io.BACKEND_METADATA, dict(self.backends))
 
     def _on_lost(self, topic: str, count: int) -> None:
         """Count and say (once a second per topic) messages the middleware lost for us."""
