@@ -10,13 +10,14 @@ states, the inputs the plant used), and compared with what the node published.
 import math
 import signal
 import time
+import types
 
 from diagnostic_msgs.msg import DiagnosticArray
 from gradnmpc_ros import get_model, GradientNMPC
 from nav_msgs.msg import Path
 import numpy as np
 import pytest
-from ros_harness import NodeProcess
+from ros_harness import expected_backend, NodeProcess
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool, Float64, Float64MultiArray
@@ -155,6 +156,51 @@ def test_delay_compensation_and_actuation_delay_apply_at_the_next_tick(probe):
     np.testing.assert_allclose(np.array(got), expected, rtol=0, atol=1e-9)
 
 
+def test_a_timer_tick_counts_its_own_compute_time_in_the_delay_window(ros_env, monkeypatch):
+    # The node in this process on injected clocks: a state stamped 100.020 s, read by the tick
+    # at 100.022 s whose command goes out after the tick's compute time, 15 ms as the last tick
+    # took (whole tick, wall clock), and acts actuation_delay 4 ms later: at 100.041 s, after
+    # the plant step of 100.040 s, which still runs on tick 0's command. Either delay alone
+    # (100.026 s or 100.037 s) would be in time for that step: nothing pending.
+    from gradnmpc_ros import controller_node
+    from rclpy.serialization import serialize_message
+    ticks = iter(range(1000))
+    monkeypatch.setattr(controller_node, 'time', types.SimpleNamespace(
+        perf_counter=lambda: 0.015 * next(ticks), monotonic=time.monotonic))
+    node = controller_node.ControllerNode(cli_args=['--ros-args'] + [
+        arg for name, value in (('model', 'unicycle'), ('ts', TS), ('horizon', 10),
+                                ('initial_sequence', 'random'), ('seed', 0),
+                                ('state_timeout', 0.0), ('actuation_delay', 0.004))
+        for arg in ('-p', f'{name}:={value}')], start_parameter_services=False)
+    try:
+        clock = [0.0]
+        monkeypatch.setattr(node, '_now', lambda: clock[0])
+        windows, plan = [], node._pending_inputs
+        monkeypatch.setattr(node, '_pending_inputs',
+                            lambda now: windows.append(plan(now)) or windows[-1])
+        commands, publish = [], node._publish_command
+        monkeypatch.setattr(node, '_publish_command', lambda u, sent=None: (
+            commands.append(np.array(u)), publish(u, sent)))
+        states = [np.array(X0)]
+        for k in range(2):
+            clock[0] = 100.0 + k * TS
+            msg = JointState(name=list(UNICYCLE.state_labels),
+                             position=[float(v) for v in states[-1]])
+            msg.header.stamp.sec, msg.header.stamp.nanosec = 100, k * 20_000_000
+            node._on_state(serialize_message(msg))
+            clock[0] += 0.002
+            node._on_timer()
+            states.append(UNICYCLE.f(states[-1], commands[-1]))
+    finally:
+        node.destroy_node()
+    assert windows[0].shape == (0, 2)                   # no tick before: no compute time yet
+    np.testing.assert_array_equal(windows[1], [commands[0]])
+    core = GradientNMPC(UNICYCLE, 10, initial_sequence='random', seed=0)
+    np.testing.assert_array_equal(commands[0], core.step(states[0]))
+    np.testing.assert_allclose(commands[1], core.step(states[1], [commands[0]]), rtol=0,
+                               atol=1e-12)
+
+
 LOCKSTEP = {'model': 'unicycle', 'ts': TS, 'horizon': 10, 'initial_sequence': 'random',
             'seed': 0, 'tick_on_state': True, 'state_timeout': 0.0}
 
@@ -217,9 +263,10 @@ def test_the_predicted_trajectories_and_the_diagnostics_values_are_the_cores(pro
     # max |u| of the commands the probe received.
     last = ticks[-1]
     assert {key: values[key] for key in (
-        'horizon', 'predicted error', 'state error', 'sigma_min', 'max |u|', 'halvings',
+        'backend', 'horizon', 'predicted error', 'state error', 'sigma_min', 'max |u|', 'halvings',
         'open-loop ticks', 'held ticks (u_d)', 're-seeds', 'failed steps', 'enabled')} == {
-        'horizon': '10', 'predicted error': f'{last.predicted_error:.6g}',
+        'backend': expected_backend(), 'horizon': '10',
+        'predicted error': f'{last.predicted_error:.6g}',
         'state error': f'{np.linalg.norm(plant.states[TICKS - 1]):.6g}',
         'sigma_min': f'{last.sigma_min:.6g}',
         'max |u|': f'{max(np.max(np.abs(u)) for u in plant.sent):.6g}',
@@ -459,3 +506,26 @@ def test_a_stopping_controller_reports_the_whole_run_once_more(probe, period):
     else:
         probe.wait_for(reports, 5, 'the final report')
         assert [report['ticks'] for report in reports()] == ['5']
+
+
+@pytest.mark.parametrize('backend', ['', 'numpy'])
+def test_diagnostics_say_which_backend_computes_and_a_numpy_fallback_says_why_once(
+        probe, backend):
+    # GRADNMPC_BACKEND=numpy sends the controller's backend 'auto' down the numpy path: one log
+    # line gives the reason, /diagnostics the backend with it; unset, numba if it is installed.
+    diagnostics = probe.collect('/diagnostics', DiagnosticArray, 100)
+    env = {'GRADNMPC_BACKEND': backend}
+    with NodeProcess('controller', params={**LOCKSTEP, 'diagnostics_period': 0.2},
+                     env=env) as ctrl:
+        status = probe.wait_for(lambda: [s for a in list(diagnostics) for s in a.status
+                                         if s.name.startswith('/controller:')][-1:], 15,
+                                'a /diagnostics status', alive=[ctrl])[0]
+        output = ctrl.output()
+    said = expected_backend(env)
+    assert {kv.key: kv.value for kv in status.values}['backend'] == said
+    reason = said.partition(' (')[2].rstrip(')')
+    lines = [line for line in output.splitlines() if 'numpy' in line]
+    if reason:
+        assert len(lines) == 1 and reason in lines[0], lines
+    else:
+        assert said == 'numba' and lines == [], lines

@@ -97,10 +97,9 @@ def test_states_after_the_time_limit_do_not_count():
     assert watch.time == pytest.approx(0.03) and watch.states == 4 and not watch.converged
 
 
-def run_experiment(args, timeout=240, cwd=None):
-    """Run the installed experiment executable in the isolated environment."""
-    env = dict(os.environ)
-    env.update(ros_harness.isolated_environ())
+def run_experiment(args, timeout=240, cwd=None, env=None):
+    """Run the installed experiment executable in the isolated environment (plus ``env``)."""
+    env = {**os.environ, **ros_harness.isolated_environ(), **(env or {})}
     return subprocess.run([str(ros_harness.executable('experiment'))] + args, env=env,
                           capture_output=True, text=True, timeout=timeout, check=False, cwd=cwd)
 
@@ -115,6 +114,10 @@ def test_experiment_end_to_end_converges_records_and_prints_its_summary(ros_env,
                   'convergence      tick', 'final error', 'max |u|', 'p99', str(output)):
         assert words in text, f'{words!r} not in the summary:\n{text}'
     assert output.is_file() and output.stat().st_size > 0
+    # Which backend computed the run: the controller's word, in the summary and in the log.
+    backend = ros_harness.expected_backend()
+    assert f'  backend          {backend}\n' in text, text
+    assert LogReader(output).backends() == {'/controller': backend}
     # The recorder missed no step: every per-tick topic holds one message per state, and the
     # logged run is the core's closed loop from the first tick on.
     counts = collections.Counter(topic for topic, *_ in LogReader(output).messages())
@@ -131,9 +134,11 @@ def test_experiment_end_to_end_converges_records_and_prints_its_summary(ros_env,
 def test_one_process_runs_the_same_lockstep_run(ros_env, tmp_path):
     # sim and controller in one fleet process, with their own names and topics: the run is
     # still the core's closed loop (convergence tick and final error of the summary).
+    # GRADNMPC_BACKEND=numpy reaches the fleet's controller, which says so in the summary.
     done = run_experiment([str(_config('satellite')), '--lockstep', '--one-process',
-                           '--no-record'])
+                           '--no-record'], env={'GRADNMPC_BACKEND': 'numpy'})
     assert done.returncode == 0, done.stdout + done.stderr
+    assert '  backend          numpy (GRADNMPC_BACKEND=numpy)\n' in done.stdout, done.stdout
     config = Config(_config('satellite'))
     ctrl = config.controller
     model = get_model('satellite', ts=ctrl['ts'])

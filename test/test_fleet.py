@@ -4,7 +4,7 @@ import math
 
 from diagnostic_msgs.msg import DiagnosticArray
 import pytest
-from ros_harness import NodeProcess, REPO
+from ros_harness import expected_backend, NodeProcess, REPO
 from sensor_msgs.msg import JointState
 from sim_nodes.fleet import _param_rules_to_file, default_processes, robot_namespaces
 import yaml
@@ -90,6 +90,7 @@ def test_three_robots_in_two_processes_each_reach_their_own_goal(probe, tmp_path
         names = [f'/robot{i}/controller: NMPC' for i in X0]
         probe.wait_for(lambda: all(name in statuses for name in names), 20,
                        "every controller's /diagnostics status", alive=[fleet])
+        assert {statuses[name]['backend'] for name in names} == {expected_backend()}
         code = fleet.stop()
         output = fleet.output()
     assert code == 0, output

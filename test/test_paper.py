@@ -23,6 +23,9 @@ def test_paper_runs_grimm_over_ros_and_tabulates_what_the_core_predicts(ros_env,
     assert 'grimm_disturbed: not converged to 0.001, as expected: state noise 0.01 keeps the ' \
         'error at the noise level' in done.stdout
     table = (tmp_path / 'docs' / 'convergence.md').read_text()
+    backend = ros_harness.expected_backend()  # the ROS run's from its log, the core's its own
+    assert f'Backend: ROS {backend}; core {backend}.' in table.splitlines()[0]
+    assert f'(backend {backend}) ->' in done.stdout
     rows = {line.split('|')[3].strip(): [cell.strip() for cell in line.split('|')]
             for line in table.splitlines() if line.startswith('| grimm')}
     assert set(rows) == {'grimm', 'grimm_disturbed'}

@@ -63,18 +63,24 @@ def run_data(ticks=50, scale=1.0):
 
 
 def write_run(path, data, u_max=(0.3, 0.3), with_state_error=True, prefix='', lockstep=False,
-              gap=None):
+              gap=None, goal=(), goals=()):
     """
     Write a log with one message per tick on each topic of the run, 10 ms apart.
 
     ``lockstep``: the states are stamped k * 10 ms but logged 1 ms apart, as a lockstep run
     that goes ten times faster than real time. ``gap=(k0, k1)``: no command for ticks k0..k1-1.
+    ``goal``: the controller's goal parameter; ``goals``: messages on the goal topic.
     """
     metrics = ['predicted_error', 'step_size', 'sigma_min'] + \
         (['state_error'] if with_state_error else [])
     with LogWriter(path, chunk_size=4096) as writer:
         writer.add_parameters(f'{prefix}/controller', {'u_max': list(u_max), 'horizon': 10,
-                                                       'model': 'unicycle'}, START)
+                                                       'model': 'unicycle', 'goal': list(goal)},
+                              START)
+        if goals:
+            writer.add_channel(f'{prefix}/goal', 'std_msgs/msg/Float64MultiArray')
+        for k, values in enumerate(goals):
+            writer.write(f'{prefix}/goal', START + k, _array(values))
         writer.add_channel(f'{prefix}/state', 'sensor_msgs/msg/JointState')
         writer.add_channel(f'{prefix}/cmd', 'std_msgs/msg/Float64MultiArray')
         for name in metrics:
@@ -301,6 +307,25 @@ def test_convergence_table_of_a_log(two_runs):
     assert row.converged_tick == expected and row.ticks == 50
     assert row.converged_time == pytest.approx(expected * 0.01)
     assert '| constrained | 50 |' in plot.format_convergence([row])
+
+
+@pytest.mark.parametrize('goal, goals, used', [
+    ((1.0, 0.0, 0.5), (), (1.0, 0.0, 0.5)),                           # the goal parameter
+    ((1.0, 0.0, 0.5), ((3.0, 3.0, 0.0), (2.0, -1.0, 0.25)), (2.0, -1.0, 0.25)),  # the last sent
+], ids=['parameter', 'topic'])
+def test_the_error_from_states_is_to_the_goal_the_log_recorded(tmp_path, goal, goals, used):
+    # No state_error topic: |x - x_d| is computed from the states and the log's own goal, not
+    # the model's default (the origin) nor any config's.
+    data = run_data()
+    path = write_run(tmp_path / 'moved.mcap', data, with_state_error=False, goal=goal,
+                     goals=goals)
+    expected = np.linalg.norm(data['states'] - np.asarray(used), axis=1)
+    assert np.max(np.abs(expected - np.linalg.norm(data['states'], axis=1))) > 0.1
+    (row,) = plot.convergence_table(path, tolerance=1.5)
+    assert (row.converged_tick, row.final_error) == (plot.convergence_tick(expected, 1.5),
+                                                     pytest.approx(expected[-1]))
+    (ax,) = plot.error_figure(plot.load_runs(path)).axes
+    np.testing.assert_allclose(_line(ax, 'moved: actual').get_ydata(), expected)
 
 
 def _cli(*args):
