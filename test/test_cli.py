@@ -104,6 +104,7 @@ def test_a_malformed_params_file_is_one_line_naming_it(ros_env, tmp_path, case):
     ('controller', 'horizon', 'abc', ["horizon: must be of type integer (got string 'abc')",
                                       '-p horizon:=abc']),
     ('controller', 'h0', '-1.0', ['h0: must be > 0 (got -1)']),
+    ('controller', 'actuation_delay', '10.5', ['actuation_delay: must be <= 10 (got 10.5)']),
     ('sim', 'x0', 'zero', ['x0: must be of type double_array']),
     ('record', 'chunk_size', 'big', ['chunk_size: must be of type integer', '-p chunk_size']),
 ])

@@ -9,6 +9,7 @@ from geometry_msgs.msg import PoseStamped, Twist, TwistStamped
 from gradnmpc_ros import closed_loop, get_model, GradientNMPC
 from gradnmpc_ros.controller_node import unwrap_angle
 from gradnmpc_ros.experiment import Config
+from nav_msgs.msg import Odometry
 import numpy as np
 import pytest
 from ros_harness import NodeProcess, package_prefix
@@ -75,6 +76,42 @@ def test_odometry_yaw_is_unwrapped_across_pi():
     assert unwrap_angle(-3.1, None) == -3.1
     assert unwrap_angle(-3.1, 3.1) == pytest.approx(2 * math.pi - 3.1)
     assert unwrap_angle(3.1, -3.1 + 2 * math.pi * 3) == pytest.approx(3.1 + 2 * math.pi * 2)
+
+
+def test_the_diff_drive_input_sees_a_continuous_heading_as_odometry_wraps_at_pi(probe):
+    # The probe plays a robot turning through +-pi twice (theta 2.9 .. 9.8 rad): its odometry
+    # yaw jumps by -2 pi twice, the heading the controller plans from must not. Every twist
+    # answering odometry k is the core's command for the unwound state (x, y, theta_k).
+    ts = 0.02
+    model = get_model('unicycle', ts=ts)
+    headings = 2.9 + 0.3 * np.arange(24)
+    odom = probe.publisher('odom', Odometry, 1000)
+    twists = probe.collect('cmd_vel', TwistStamped, 1000)
+    params = {'model': 'unicycle', 'ts': ts, 'horizon': 10, 'initial_sequence': 'random',
+              'seed': 0, 'tick_on_state': True, 'state_timeout': 0.0, 'interface': 'diff_drive'}
+    with NodeProcess('controller', params=params) as ctrl:
+        probe.wait_for_subscription(odom)
+        probe.wait_for(lambda: probe.node.count_publishers('cmd_vel') >= 1, 15,
+                       'the twist publisher', alive=[ctrl])
+        for k, theta in enumerate(headings):
+            msg = Odometry()
+            msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(k * 20_000_000, 10**9)
+            msg.pose.pose.position.x, msg.pose.pose.position.y = 0.5, 1.0
+            msg.pose.pose.orientation.z = math.sin(theta / 2)
+            msg.pose.pose.orientation.w = math.cos(theta / 2)
+            odom.publish(msg)
+            probe.wait_for(lambda: len(twists) > k, 10, f'the twist answering odometry {k}',
+                           alive=[ctrl])
+    got = np.array([[t.twist.linear.x, t.twist.angular.z] for t in twists])
+
+    def commands(thetas):
+        core = GradientNMPC(model, 10, initial_sequence='random', seed=0)
+        return np.array([core.step((0.5, 1.0, theta)) for theta in thetas])
+
+    wrapped = np.arctan2(np.sin(headings), np.cos(headings))
+    assert np.sum(np.abs(np.diff(wrapped)) > math.pi) == 2        # the odometry jumps twice
+    assert np.max(np.abs(commands(wrapped) - commands(headings))) > 1e-3
+    np.testing.assert_allclose(got, commands(headings), rtol=0, atol=1e-9)
 
 
 # -- closed loops with the simulator ------------------------------------------------------------
@@ -347,13 +384,17 @@ def test_parameters_set_through_the_service_change_behaviour_and_bad_ones_are_re
                     ({'h0': 0.0}, 'h0'), ({'refinement': 'bfgs'}, 'refinement'),
                     ({'model': 'grimm'}, 'model'), ({'state_timeout': -1.0}, 'state_timeout'),
                     ({'reseed_candidates': 0}, 'reseed_candidates'),
-                    ({'reseed_candidates': 65}, 'reseed_candidates')]
+                    ({'reseed_candidates': 65}, 'reseed_candidates'),
+                    ({'actuation_delay': 10.5}, 'actuation_delay'),
+                    ({'actuation_delay': -0.01}, 'actuation_delay')]
         for values, name in refusals:
             result, = probe.set_parameters('/controller', values)
             assert not result.successful, f'{values} was accepted'
             assert name in result.reason, f'{values}: reason {result.reason!r}'
-        now = probe.get_parameters('/controller', ['horizon', 'u_max', 'model', 'goal'])
-        assert now == {'horizon': 20, 'u_max': [0.1, 0.1], 'model': 'unicycle', 'goal': []}
+        now = probe.get_parameters('/controller', ['horizon', 'u_max', 'model', 'goal',
+                                                   'actuation_delay'])
+        assert now == {'horizon': 20, 'u_max': [0.1, 0.1], 'model': 'unicycle', 'goal': [],
+                       'actuation_delay': 0.0}
         ctrl.assert_alive('the refusals')
     feed.close()
 

@@ -318,14 +318,14 @@ def test_a_bad_start_up_configuration_exits_with_the_reason(ros_env, params, rea
     assert reason in sim.output()
 
 
-def test_the_noise_seed_takes_effect_at_the_next_reset(probe):
+def test_the_noise_seed_takes_effect_at_start_and_at_the_next_reset(probe):
     # Real time, no command (u_d = 0): each state is the previous plus the seeded noise, so the
-    # run is the core Plant's stream for seed 0, the new seed changing nothing until ~/reset,
-    # which starts the stream of seed 5 from x0.
+    # run is the core Plant's stream for seed 3 (given at start; not the default 0), the new
+    # seed changing nothing until ~/reset, which starts the stream of seed 5 from x0.
     model = get_model('unicycle', ts=TS)
     x0 = [0.0, 5.0, 0.0]
     states = probe.collect('state', JointState, OUTPUT_QOS)   # its history from state 0
-    params = {'model': 'unicycle', 'x0': x0, 'process_noise': 0.01, 'seed': 0}
+    params = {'model': 'unicycle', 'x0': x0, 'process_noise': 0.01, 'seed': 3}
     with NodeProcess('sim', params=params) as sim:
         probe.wait_for(lambda: len(states) >= 10, 20, 'ten noisy states', alive=[sim])
         assert probe.set_parameters('/sim', {'seed': 5})[0].successful
@@ -344,5 +344,5 @@ def test_the_noise_seed_takes_effect_at_the_next_reset(probe):
         return [x0] + [plant.step([0.0, 0.0]).tolist() for _ in range(count - 1)]
 
     reset = starts[1]
-    assert positions[:reset] == stream(0, reset)
+    assert positions[:reset] == stream(3, reset) != stream(0, reset)
     assert positions[reset:] == stream(5, len(positions) - reset)
