@@ -7,6 +7,10 @@ run offline, with the same setting changed before the same tick, gives the expec
 the run without the change shows the change matters.
 """
 
+import math
+import time
+
+from diagnostic_msgs.msg import DiagnosticArray
 from gradnmpc_ros import get_model, GradientNMPC
 import numpy as np
 import pytest
@@ -14,6 +18,8 @@ from ros_harness import NodeProcess
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
+from test_controller_node import CONTROLLER_ALONE, StatePublisher
+from test_node_failures import statuses, wait_controlling
 
 pytestmark = pytest.mark.slow
 
@@ -111,3 +117,69 @@ def test_reset_makes_the_next_command_that_of_a_fresh_controller(probe):
         assert reply.success and 'plan' in reply.message
         got += [driver.answer(ctrl) for _ in range(TICKS - 3)]
     np.testing.assert_allclose(np.array(got), expected, rtol=0, atol=1e-9)
+
+
+def moving(commands, start):
+    """Whether a command after index ``start`` is not u_d (zero): the controller acts."""
+    return any(np.max(np.abs(m.data)) > 1e-3 for m in list(commands)[start:])
+
+
+def holding(commands, start):
+    """Whether a command after index ``start`` is u_d: the controller holds."""
+    return any(np.max(np.abs(m.data)) == 0.0 for m in list(commands)[start:])
+
+
+def test_state_timeout_set_live_holds_a_stale_state_and_0_lets_it_act_again(probe):
+    # One state, published once: it only ages. Without a timeout the controller acts on it
+    # long after it is 0.3 s old; state_timeout 0.3 set live holds u_d on it at once, 0 acts.
+    commands = probe.collect('cmd', Float64MultiArray, 1000)
+    pub = probe.publisher('state', JointState, 10)
+    with NodeProcess('controller', params={**CONTROLLER_ALONE, 'state_timeout': 0.0}) as ctrl:
+        probe.wait_for_subscription(pub)
+        pub.publish(JointState(name=list(MODEL.state_labels), position=[0.0, 5.0, 0.0]))
+        old = time.monotonic() + 0.6
+        probe.wait_for(lambda: time.monotonic() > old, 5, 'the state to be 0.6 s old')
+        count = len(commands)
+        probe.wait_for(lambda: moving(commands, count), 10, 'acting on the old state',
+                       alive=[ctrl])
+        assert not holding(commands, count)
+        for timeout, rule in ((0.3, holding), (0.0, moving)):
+            result, = probe.set_parameters('/controller', {'state_timeout': timeout})
+            assert result.successful, result.reason
+            count = len(commands)
+            probe.wait_for(lambda: rule(commands, count), 10,
+                           f'{rule.__name__} with state_timeout {timeout}', alive=[ctrl])
+        text = ctrl.output()
+    assert 'publishing u_d: state is stale' in text and 'acting again' in text
+
+
+def test_divergence_time_set_live_starts_watching_the_state_error(probe):
+    # |x - x_d| = exp(r t), three-fold over each second: off (0) nothing is said, however
+    # long it grows; divergence_time 1 s set live makes /diagnostics say it diverges.
+    diagnostics = probe.collect('/diagnostics', DiagnosticArray)
+    feed = StatePublisher(probe)
+    feed.publish([0.0, 1.0, 0.0])
+    params = {**CONTROLLER_ALONE, 'diagnostics_period': 0.2, 'divergence_time': 0.0}
+    rate = math.log(3.0) / 0.75  # quarter means of e^{rt} over 1 s: ratio e^{0.75 r}
+    with NodeProcess('controller', params=params) as ctrl:
+        wait_controlling(probe, diagnostics, [ctrl])
+        start = time.monotonic()
+
+        def grow_until(done, seconds, what):
+            deadline = time.monotonic() + seconds
+            while not done():
+                feed.publish([0.0, math.exp(rate * (time.monotonic() - start)), 0.0])
+                ctrl.assert_alive(what)
+                assert time.monotonic() < deadline, f'timed out waiting for {what}'
+                time.sleep(0.01)
+
+        count = len(statuses(diagnostics))
+        grow_until(lambda: time.monotonic() - start > 1.5 and
+                   len(statuses(diagnostics)) >= count + 3, 15, '1.5 s of growth')
+        assert not any('diverging' in s.message for s in statuses(diagnostics))
+        result, = probe.set_parameters('/controller', {'divergence_time': 1.0})
+        assert result.successful, result.reason
+        count = len(statuses(diagnostics))
+        grow_until(lambda: any('diverging' in s.message for s in statuses(diagnostics)[count:]),
+                   10, 'a status saying it diverges')
+    feed.close()

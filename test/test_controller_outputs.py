@@ -444,6 +444,33 @@ def test_a_re_seed_after_a_push_is_the_cores_logged_and_counted_on_diagnostics(
         assert values['re-seeds'] == '0' and not logged and not noted
 
 
+def test_reseed_candidates_set_live_make_the_next_re_seed_the_cores_choice(probe):
+    # One draw at start; four from tick 30 on, the push: the node's re-seed is the one the
+    # core picks from the same four draws of the same stream (here not the first one drawn).
+    plant = ProbePlant(probe, UNICYCLE, X0)
+    with NodeProcess('controller', params={**LOCKSTEP, 'reseed_candidates': 1}) as ctrl:
+        plant.wait_matched(ctrl)
+        for _ in range(30):
+            plant.answer(ctrl)
+        result, = probe.set_parameters('/controller', {'reseed_candidates': 4})
+        assert result.successful, result.reason
+        plant.states[-1] = np.array(X0)
+        for _ in range(12):
+            plant.answer(ctrl)
+    runs = {}
+    for live in (True, False):
+        core = GradientNMPC(UNICYCLE, 10, initial_sequence='random', seed=0,
+                            reseed_candidates=1)
+        runs[live] = []
+        for k, x in enumerate(plant.states[:-1]):
+            if k == 30 and live:
+                core.configure(reseed_candidates=4)
+            runs[live].append(core.step(x))
+            assert bool(core.last.reseeded) == (k == 30), k
+    assert np.max(np.abs(runs[True][30] - runs[False][30])) > 1e-3, 'four draws chose the first'
+    np.testing.assert_allclose(np.array(plant.sent), np.array(runs[True]), rtol=0, atol=1e-9)
+
+
 def test_diagnostics_period_0_publishes_no_status_and_a_period_one_per_period(probe):
     # A timer controller ticking at 1/TS: with diagnostics_period 0.25 a status every 0.25 s of
     # node time (about one per 12.5 commands), with 0 none at all.
