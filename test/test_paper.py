@@ -5,7 +5,8 @@ import re
 import subprocess
 
 from gradnmpc_ros.experiment import Config
-from gradnmpc_ros.paper import expected, paper_exact, verdict
+from gradnmpc_ros.logs import mcap_io
+from gradnmpc_ros.paper import expected, format_table, logged_backend, paper_exact, verdict
 import pytest
 import ros_harness
 
@@ -51,6 +52,21 @@ def test_paper_without_logs_to_replot_is_a_clear_error(ros_env, tmp_path):
                           timeout=60)
     assert done.returncode == 2
     assert done.stderr.startswith('paper: error:') and 'Traceback' not in done.stderr
+
+
+def test_the_table_says_the_backend_each_side_reported(tmp_path):
+    # The ROS side's from the log (what the controller said on /diagnostics, as the recorder
+    # stored it), the core's its own; a log without the record says so.
+    with mcap_io.LogWriter(tmp_path / 'said.mcap') as writer:
+        writer.add_metadata(mcap_io.BACKEND_METADATA, {'/controller': 'numba'})
+        writer.add_metadata(mcap_io.BACKEND_METADATA, {'/controller': 'numpy (why)'})
+    with mcap_io.LogWriter(tmp_path / 'silent.mcap'):
+        pass
+    said = {'ROS': {logged_backend(tmp_path / name) for name in ('said.mcap', 'silent.mcap')},
+            'core': {'numba'}}
+    assert said['ROS'] == {'numpy (why)', 'not recorded'}
+    assert format_table([], 1e-3, said).splitlines()[0].endswith(
+        'Backend: ROS not recorded, numpy (why); core numba.')
 
 
 @pytest.mark.parametrize('stem, code, ok, words', [
