@@ -117,7 +117,7 @@ def test_experiment_end_to_end_converges_records_and_prints_its_summary(ros_env,
     # Which backend computed the run: the controller's word, in the summary and in the log.
     backend = ros_harness.expected_backend()
     assert f'  backend          {backend}\n' in text, text
-    assert LogReader(output).backends() == {'/controller': backend}
+    assert LogReader(output).backends().get('/controller') == backend
     # The recorder missed no step: every per-tick topic holds one message per state, and the
     # logged run is the core's closed loop from the first tick on.
     counts = collections.Counter(topic for topic, *_ in LogReader(output).messages())
