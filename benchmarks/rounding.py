@@ -56,10 +56,10 @@ def measure(scale, long):
         config = Config(path)
         config.sim['x0'] = jittered(config.sim['x0'], scale)
         ticks = int(round(config.experiment['max_time'] / config.controller['ts']))
-        tick, max_u, settled = offline_tick(config, 1e-3, ticks)
+        tick, max_u, settled, _ = offline_tick(config, 1e-3, ticks)
         figures.update({f'{path.stem}: tick': tick, f'{path.stem}: max abs u': f'{max_u:.3g}',
                         f'{path.stem}: settled error': settled})
-        shipped = core_loop(config, ticks, shipped=True)
+        shipped, _ = core_loop(config, ticks, shipped=True)
         figures.update({
             f'{path.stem} as shipped: tick': shipped.converged_tick(
                 config.experiment['tolerance']),

@@ -30,8 +30,9 @@ import sys
 import time
 
 from gradnmpc_ros import closed_loop, get_model, GradientNMPC
+from gradnmpc_ros.core.kernels import backend_label
 from gradnmpc_ros.experiment import Config, ConfigError, executable
-from gradnmpc_ros.logs.mcap_io import LogError
+from gradnmpc_ros.logs.mcap_io import LogError, LogReader
 from gradnmpc_ros.logs.plot import convergence_table, plot_runs, PlotError
 from gradnmpc_ros.ros.cli import config_dir, help_parser
 import numpy as np
@@ -61,7 +62,7 @@ EXAMPLES = (
 
 def core_loop(config, ticks, shipped=False):
     """
-    Run the core's closed loop on a config for ``ticks``; return its trajectory.
+    Run the core's closed loop on a config for ``ticks``; return its trajectory and controller.
 
     As `paper` runs it (Algorithm 1 as printed, ``reseed: off``), or ``shipped``: with the
     config's own ``reseed`` and ``reseed_threshold``.
@@ -76,23 +77,29 @@ def core_loop(config, ticks, shipped=False):
         initial_sequence=ctrl['initial_sequence'], seed=ctrl['seed'],
         error_tolerance=ctrl.get('error_tolerance', 0.0), **reseed)
     return closed_loop(model, controller, sim['x0'], ticks,
-                       process_noise=sim['process_noise'], seed=sim['seed'])
+                       process_noise=sim['process_noise'], seed=sim['seed']), controller
 
 
 def offline_tick(config, tolerance, ticks):
     """
-    Run the core as `paper` does to ``ticks``; return its tick, max |u| and settled error.
+    Run the core as `paper` does to ``ticks``; return its tick, max |u|, settled error, backend.
 
     The tick is the convergence tick, the settled error the largest from ``settle_time`` after
     it on (both None if the run does not converge).
     """
-    traj = core_loop(config, ticks)
+    traj, controller = core_loop(config, ticks)
     tick = traj.converged_tick(tolerance)
     settled = None
     if tick is not None:
         settle = int(round(config.experiment['settle_time'] / config.controller['ts']))
         settled = float(traj.errors()[tick + settle:].max(initial=0.0))
-    return tick, float(np.abs(traj.inputs).max()), settled
+    return (tick, float(np.abs(traj.inputs).max()), settled,
+            backend_label(controller.backend, controller.model))
+
+
+def logged_backend(path):
+    """Return the backend the run's controller reported, as its log recorded it."""
+    return LogReader(path).backends().get('/controller', 'not recorded')
 
 
 def paper_exact(config, runs):
@@ -147,7 +154,7 @@ def reproduce(output, runs, tolerance=1e-3, only=None, out=sys.stdout, rerun=Tru
     configs = config_dir()
     output, runs = pathlib.Path(output), pathlib.Path(runs)
     runs.mkdir(parents=True, exist_ok=True)
-    rows, failures = [], 0
+    rows, failures, backends = [], 0, {'ROS': set(), 'core': set()}
     with open(runs / 'experiments.log', 'a') as log:
         for folder, figures, stems in EXAMPLES:
             if only and folder not in only:
@@ -158,21 +165,24 @@ def reproduce(output, runs, tolerance=1e-3, only=None, out=sys.stdout, rerun=Tru
                 if rerun:
                     path, code, seconds = run_example(stem, configs, runs, tolerance, log)
                     print(f'{stem}: {verdict(config, code, tolerance)} in {seconds:.0f} s '
+                          f'(backend {logged_backend(path) if path.exists() else "-"}) '
                           f'-> {path}', file=out, flush=True)
                     failures += not expected(config, code)
                 else:
                     path = runs / f'{stem}.mcap'
                 logs.append(path)
                 ticks = int(round(config.experiment['max_time'] / config.controller['ts']))
-                core = offline_tick(config, tolerance, ticks)
+                *core, core_backend = offline_tick(config, tolerance, ticks)
+                backends['ROS'].add(logged_backend(path))
+                backends['core'].add(core_backend)
                 for row in convergence_table(path, tolerance):
-                    rows.append((folder, figures, stem, config, row) + core)
+                    rows.append((folder, figures, stem, config, row, *core))
                     failures += not spread_holds(stem, row.converged_tick, core[0], out)
             written = plot_runs(logs, output / 'figures' / folder)
             for log_path in logs:  # each run alone too: overlaid, the bounded inputs vanish
                 plot_runs([log_path], output / 'figures' / folder / log_path.stem)
             print(f'  figures: {", ".join(p.name for p in written)}, and per run', file=out)
-    table = format_table(rows, tolerance)
+    table = format_table(rows, tolerance, backends)
     (output / 'convergence.md').write_text(table + '\n')
     print(table, file=out)
     return failures
@@ -207,13 +217,14 @@ def error_cell(final, settled):
     return f'{final:.2g}' if bound is None else f'< {bound:g}'
 
 
-def format_table(rows, tolerance):
-    """Return the convergence table as Markdown."""
+def format_table(rows, tolerance, backends):
+    """Return the convergence table as Markdown; ``backends``: {'ROS': set, 'core': set}."""
+    said = {side: ', '.join(sorted(found)) or '-' for side, found in backends.items()}
     lines = [
         f"Convergence of the paper's examples (|x - x_d| < {tolerance:g} from then on), "
         'measured by `paper` over ROS in lockstep and by the offline core; time = tick x ts; '
         'a range of ticks is the spread over rounding of a saturated run, an error "< b" a bound '
-        'on the error once settled.',
+        f"on the error once settled. Backend: ROS {said['ROS']}; core {said['core']}.",
         '',
         '| example | paper | run | M | u_max | noise | ROS: tick | ROS: time [s] '
         '| core: tick | max abs u | final error |',

@@ -1,5 +1,6 @@
 """Pytest fixtures of the test suite: the isolated ROS environment and a probe node."""
 
+import os
 import pathlib
 import sys
 
@@ -11,11 +12,30 @@ sys.path.insert(1, str(pathlib.Path(__file__).resolve().parents[1]))
 import ros_harness  # noqa: E402
 
 
+def _is_worker(config):
+    """Return whether this process is a pytest-xdist worker."""
+    return hasattr(config, 'workerinput')
+
+
 def pytest_configure(config):
-    """Register the markers of the lint tests and of slow tests."""
+    """
+    Register the markers; fix the session's base ROS domain before any pytest-xdist worker starts.
+
+    The main pytest process puts the base domain into ``GRADNMPC_TEST_DOMAIN`` (drawn at random
+    if unset), which the workers inherit: worker ``gwN`` then runs on base + N (see
+    :func:`ros_harness.process_domain`).
+    """
     for marker in ('flake8: style check', 'linter: linter test',
                    'pep257: docstring check', 'slow: takes more than a few seconds'):
         config.addinivalue_line('markers', marker)
+    if _is_worker(config):
+        return
+    workers = len(getattr(config.option, 'tx', None) or ()) or 1
+    try:
+        base = ros_harness.choose_base_domain(workers)
+    except ValueError as error:
+        raise pytest.UsageError(str(error)) from None
+    os.environ['GRADNMPC_TEST_DOMAIN'] = str(base)
 
 
 @pytest.fixture(scope='session')
@@ -31,9 +51,12 @@ def ros_env():
     """
     previous = ros_harness.apply_isolated_environ()
     import rclpy
+    from rclpy.signals import SignalHandlerOptions
     owned = not rclpy.ok()
     if owned:
-        rclpy.init()
+        # No rclpy signal handlers: theirs would shut the context down on a SIGTERM and leave
+        # pytest running with every later probe failing; Ctrl-C stays pytest's.
+        rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
     try:
         yield ros_harness.isolated_environ()
     finally:
@@ -53,6 +76,48 @@ def probe(ros_env):
         node.destroy()
 
 
+# Seconds each test took in the last run (pytest's cache): parallel workers start the longest.
+DURATIONS = 'gradnmpc_ros/durations'
+_durations = {}
+_last_durations = []
+
+
+@pytest.hookimpl(optionalhook=True)
+def pytest_configure_node(node):
+    """Hand every pytest-xdist worker one copy of the last run's durations (read once)."""
+    if not _last_durations:
+        cache = getattr(node.config, 'cache', None)
+        _last_durations.append(cache.get(DURATIONS, {}) if cache is not None else {})
+    node.workerinput[DURATIONS] = _last_durations[0]
+
+
+def pytest_collection_modifyitems(config, items):
+    """
+    In pytest-xdist workers, order the tests longest first, so that the workers finish together.
+
+    The durations are the last run's; a test without one counts as long if marked slow. All
+    workers get one copy of them and sort stably: they collect the same order (xdist checks).
+    """
+    if not _is_worker(config):
+        return
+    last = config.workerinput.get(DURATIONS, {})
+    slow = max(last.values(), default=60.0)
+
+    def expected(item):
+        if item.nodeid in last:
+            return last[item.nodeid]
+        return slow if item.get_closest_marker('slow') else 0.0
+    items.sort(key=expected, reverse=True)
+
+
+def pytest_runtest_logreport(report):
+    """Add up each test's setup, call and teardown time."""
+    _durations[report.nodeid] = _durations.get(report.nodeid, 0.0) + report.duration
+
+
 def pytest_sessionfinish(session, exitstatus):
-    """Stop any child process a test left running."""
+    """Stop any child process a test left running; keep the tests' durations for the next run."""
     ros_harness.stop_all()
+    cache = getattr(session.config, 'cache', None)
+    if cache is not None and _durations and not _is_worker(session.config):
+        cache.set(DURATIONS, dict(cache.get(DURATIONS, {}), **_durations))

@@ -66,11 +66,75 @@ def _colcon_environ(base):
     return {key: env[key] for key in _ENV_KEYS if key in env}
 
 
+DOMAINS = range(1, 201)
+
+
+def worker_index(environ=None):
+    """Return this pytest process's index among pytest-xdist workers (``gw3`` -> 3; 0 serially)."""
+    worker = (os.environ if environ is None else environ).get('PYTEST_XDIST_WORKER', '')
+    return int(worker[2:]) if worker.startswith('gw') and worker[2:].isdigit() else 0
+
+
+def choose_base_domain(workers, environ=None):
+    """
+    Return the first of the ``workers`` consecutive ROS domains of a test session.
+
+    Parameters
+    ----------
+    workers : int
+        How many pytest processes run tests (pytest-xdist workers, or 1 serially).
+    environ : dict or None
+        Where ``GRADNMPC_TEST_DOMAIN`` is read (default ``os.environ``).
+
+    Returns
+    -------
+    int
+        ``GRADNMPC_TEST_DOMAIN`` if set, else random such that all ``workers`` domains lie in
+        :data:`DOMAINS`.
+
+    Raises
+    ------
+    ValueError
+        If ``GRADNMPC_TEST_DOMAIN`` is not an integer or its ``workers`` domains leave 0..232.
+
+    """
+    text = (os.environ if environ is None else environ).get('GRADNMPC_TEST_DOMAIN', '').strip()
+    if not text:
+        return random.SystemRandom().randint(DOMAINS.start, DOMAINS.stop - max(1, workers))
+    try:
+        base = int(text)
+    except ValueError:
+        raise ValueError('GRADNMPC_TEST_DOMAIN must be a ROS domain id, got %r' % text) from None
+    if not 0 <= base <= base + workers - 1 <= 232:
+        raise ValueError('GRADNMPC_TEST_DOMAIN=%d with %d worker(s) needs domains %d..%d; ROS '
+                         'domain ids are 0..232' % (base, workers, base, base + workers - 1))
+    return base
+
+
+def process_domain(environ=None):
+    """
+    Return the ROS domain of this pytest process: the session's base domain plus its worker index.
+
+    The base is ``GRADNMPC_TEST_DOMAIN``; ``conftest.py`` sets it (at random) when it is unset,
+    before pytest-xdist starts its workers, so that worker ``gwN`` gets base + N and no two
+    workers share a domain.
+
+    Returns
+    -------
+    int
+        The value for ``ROS_DOMAIN_ID``.
+
+    """
+    environ = os.environ if environ is None else environ
+    workers = int(environ.get('PYTEST_XDIST_WORKER_COUNT', '1') or 1)
+    return choose_base_domain(workers, environ) + worker_index(environ)
+
+
 def isolated_environ():
     """
     Return the variables of this session's isolated ROS environment (computed once).
 
-    ``ROS_DOMAIN_ID`` is ``GRADNMPC_TEST_DOMAIN`` if set, else random in 1..200;
+    ``ROS_DOMAIN_ID`` is :func:`process_domain`;
     ``ROS_AUTOMATIC_DISCOVERY_RANGE`` is ``LOCALHOST``; ``ROS_LOG_DIR`` is a fresh temp dir;
     ``AMENT_PREFIX_PATH``, ``PYTHONPATH`` and ``PATH`` are what sourcing the colcon
     ``install/setup.bash`` gives, with the venv (``sys.prefix``) on ``AMENT_PREFIX_PATH`` and its
@@ -85,8 +149,7 @@ def isolated_environ():
     with _isolated_lock:
         if _isolated:
             return dict(_isolated)
-        domain = os.environ.get('GRADNMPC_TEST_DOMAIN')
-        domain = domain or str(random.SystemRandom().randint(1, 200))
+        domain = str(process_domain())
         base = dict(os.environ)
         base['AMENT_PREFIX_PATH'] = _prepend(base.get('AMENT_PREFIX_PATH', ''), [sys.prefix])
         base['PATH'] = _prepend(base.get('PATH', ''), [pathlib.Path(sys.executable).parent])
@@ -473,7 +536,7 @@ class Probe:
         """Create and return a publisher of ``msg_type`` on ``topic``."""
         return self.node.create_publisher(msg_type, topic, qos)
 
-    def wait_for(self, predicate, timeout=15.0, what=None, alive=()):
+    def wait_for(self, predicate, timeout=30.0, what=None, alive=()):
         """
         Wait until ``predicate()`` is truthy and return its value.
 
@@ -482,7 +545,9 @@ class Probe:
         predicate : callable
             Polled every 10 ms; exceptions propagate.
         timeout : float
-            Deadline in seconds (wall clock).
+            Deadline in seconds (wall clock). The defaults here are wide, for a loaded machine
+            and parallel workers (60 s to match a node that starts up): a passing test never
+            waits them out.
         what : str or None
             What is awaited, for the failure message.
         alive : iterable of NodeProcess
@@ -507,12 +572,12 @@ class Probe:
                 raise AssertionError('timed out after %.1fs waiting for %s' % (timeout, what))
             time.sleep(0.01)
 
-    def wait_for_subscription(self, publisher, count=1, timeout=15.0):
+    def wait_for_subscription(self, publisher, count=1, timeout=60.0):
         """Wait until ``publisher`` is matched by at least ``count`` subscriptions."""
         self.wait_for(lambda: publisher.get_subscription_count() >= count, timeout,
                       '%d subscription(s) on %s' % (count, publisher.topic_name))
 
-    def wait_for_publisher(self, topic, count=1, timeout=15.0):
+    def wait_for_publisher(self, topic, count=1, timeout=60.0):
         """Wait until ``topic`` has at least ``count`` publishers in the graph."""
         self.wait_for(lambda: self.node.count_publishers(topic) >= count, timeout,
                       '%d publisher(s) on %s' % (count, topic))
@@ -525,7 +590,7 @@ class Probe:
                 self._clients[key] = self.node.create_client(srv_type, name)
             return self._clients[key]
 
-    def call(self, srv_type, name, request, timeout=10.0):
+    def call(self, srv_type, name, request, timeout=30.0):
         """
         Call service ``name`` with ``request`` and return the response.
 
@@ -563,7 +628,7 @@ class Probe:
                              GetParameters.Request(names=list(names)), timeout)
         return list(response.values)
 
-    def get_parameters(self, node, names, timeout=10.0):
+    def get_parameters(self, node, names, timeout=30.0):
         """
         Get parameters of ``node`` (its name, with namespace if any) through its service.
 
@@ -580,7 +645,7 @@ class Probe:
             values = [(self._parameter_values(node, [n], timeout) or [None])[0] for n in names]
         return {n: None if v is None else _python_value(v) for n, v in zip(names, values)}
 
-    def set_parameters(self, node, values, timeout=10.0):
+    def set_parameters(self, node, values, timeout=30.0):
         """
         Set parameters of ``node`` through its ``set_parameters`` service (as ``ros2 param set``).
 
@@ -625,6 +690,20 @@ class Probe:
 
     def destroy(self):
         """Stop the spin thread and destroy the node."""
-        self.executor.shutdown(timeout_sec=5)
-        self._thread.join(5)
+        self.executor.shutdown(timeout_sec=30)
+        self._thread.join(30)   # a loaded machine may take a while to run the last callback
         self.node.destroy_node()
+
+
+def expected_backend(env=None):
+    """
+    Return the backend a controller started with ``env`` (default: this process's) reports.
+
+    Written out here from the rule, not taken from the code under test: ``GRADNMPC_BACKEND=numpy``
+    sends a built-in model to numpy and says so, else numba if it is installed.
+    """
+    env = os.environ if env is None else env
+    if env.get('GRADNMPC_BACKEND', '').strip().lower() == 'numpy':
+        return 'numpy (GRADNMPC_BACKEND=numpy)'
+    import importlib.util
+    return 'numba' if importlib.util.find_spec('numba') else 'numpy (numba not installed)'

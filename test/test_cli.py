@@ -104,6 +104,7 @@ def test_a_malformed_params_file_is_one_line_naming_it(ros_env, tmp_path, case):
     ('controller', 'horizon', 'abc', ["horizon: must be of type integer (got string 'abc')",
                                       '-p horizon:=abc']),
     ('controller', 'h0', '-1.0', ['h0: must be > 0 (got -1)']),
+    ('controller', 'actuation_delay', '10.5', ['actuation_delay: must be <= 10 (got 10.5)']),
     ('sim', 'x0', 'zero', ['x0: must be of type double_array']),
     ('record', 'chunk_size', 'big', ['chunk_size: must be of type integer', '-p chunk_size']),
 ])
@@ -160,7 +161,8 @@ def test_shipped_configs_resolve_by_name_from_any_directory(tmp_path, monkeypatc
     assert cli.resolve_config('grimm') == shipped / 'grimm.yaml'
     (tmp_path / 'unicycle.yaml').write_text('mine')
     assert cli.resolve_config('unicycle.yaml') == pathlib.Path('unicycle.yaml')
-    with pytest.raises(cli.StartupError, match=r'sub/unicycle.yaml: no such file; did you mean'):
+    with pytest.raises(cli.StartupError, match='sub/unicycle.yaml: no such file; for the shipped '
+                       "config of that name, write just 'unicycle.yaml'"):
         cli.resolve_config(os.path.join('sub', 'unicycle.yaml'))
     source = sorted(p.name for p in (REPO / 'config').glob('*.yaml'))
     assert cli.shipped_configs() == source

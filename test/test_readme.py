@@ -161,7 +161,7 @@ def core_run(stem, ticks=None, as_shipped=False):
     from gradnmpc_ros.paper import core_loop
     config = Config(REPO / 'config' / f'{stem}.yaml')
     limit = int(round(config.experiment['max_time'] / config.controller['ts']))
-    traj = core_loop(config, limit if ticks is None else min(ticks, limit), shipped=as_shipped)
+    traj, _ = core_loop(config, limit if ticks is None else min(ticks, limit), shipped=as_shipped)
     return config, traj.errors(), traj.inputs
 
 

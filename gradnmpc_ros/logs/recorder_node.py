@@ -28,6 +28,7 @@ import threading
 import time
 from typing import Any, Dict, List, Optional, Sequence
 
+from diagnostic_msgs.msg import DiagnosticArray
 from gradnmpc_ros.core.watchdog import Throttle
 from gradnmpc_ros.logs import mcap_io
 from gradnmpc_ros.logs.mcap_io import LogWriteError, LogWriter
@@ -43,6 +44,7 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.serialization import deserialize_message
 
 #: Topics of a run (relative names resolve in the recorder's namespace).
 DEFAULT_TOPICS = (
@@ -320,6 +322,11 @@ class Recorder(Node):
         super().__init__('recorder', **kwargs)
         for name, kind, default, text in _NODE_PARAMETERS:
             descriptor = ParameterDescriptor(description=text, type=kind, read_only=True)
+            given = self._parameter_overrides.get(name)
+            if given is not None and given.type_ == Parameter.Type.NOT_SET and \
+                    kind != ParameterType.PARAMETER_STRING_ARRAY:  # rcl reads [] as no value
+                raise ParameterError(name, f'must be of type {_TYPE_NAMES[kind]} (got empty '
+                                           'list [])')
             try:
                 if default is None:
                     self.declare_parameter(name, Parameter.Type.STRING_ARRAY, descriptor)
@@ -373,6 +380,8 @@ class Recorder(Node):
         self._conflicts: set = set()
         #: Messages the middleware reported lost (never received), by topic.
         self.lost: Dict[str, int] = {}
+        #: The backend each controller reported on /diagnostics, by node.
+        self.backends: Dict[str, str] = {}
         self._lost_throttle = Throttle(1.0)
         for name, type_name in KNOWN_TYPES.items():
             topic = self.resolve_topic_name(name)
@@ -491,11 +500,15 @@ class Recorder(Node):
         if offered is not None:
             register()
 
+        backends = self._note_backends if topic == '/diagnostics' else None
+
         def on_message(data: bytes, info: Dict[str, Any]) -> None:
             if not registered[0]:
                 register()
             received = info.get('received_timestamp') or time.time_ns()
             sink.message(topic, received, data, info.get('source_timestamp') or received)
+            if backends is not None:
+                backends(data)
 
         qos = subscription_qos(offered) if offered is not None else QoSProfile(
             depth=RECORD_DEPTH, reliability=ReliabilityPolicy.RELIABLE,
@@ -508,6 +521,25 @@ class Recorder(Node):
                 message_lost=lambda info: self._on_lost(topic, info.total_count_change)))
         if offered is None:
             self._types[topic] = type_name
+
+    def _note_backends(self, data: bytes) -> None:
+        """
+        Store the backend each controller says on /diagnostics it computes with, as metadata.
+
+        The controller's own statement (its ``backend`` key-value), recorded as it comes: a
+        :data:`~gradnmpc_ros.logs.mcap_io.BACKEND_METADATA` record {node: backend} whenever a
+        node's is new or changed (a handful per run, at about 1 Hz of parsing).
+        """
+        try:
+            array = deserialize_message(data, DiagnosticArray)
+        except Exception:  # noqa: BLE001 - bytes that do not parse: stored as they are anyway
+            return
+        for status in array.status:
+            value = next((kv.value for kv in status.values if kv.key == 'backend'), None)
+            node = status.name.split(':')[0]
+            if value is not None and self.backends.get(node) != value:
+                self.backends[node] = value
+                self.sink.metadata(mcap_io.BACKEND_METADATA, dict(self.backends))
 
     def _on_lost(self, topic: str, count: int) -> None:
         """Count and say (once a second per topic) messages the middleware lost for us."""
@@ -646,7 +678,7 @@ def install_stop_handlers(stop: threading.Event) -> None:
 
 
 def main(args: Optional[List[str]] = None) -> int:
-    """Run the recorder until SIGINT/SIGTERM; return 0 if the log is complete, else 1."""
+    """Run the recorder until SIGINT/SIGTERM; 0: the log is complete, 2: a bad setting, else 1."""
     argv = list(sys.argv if args is None else args)
     options = build_parser().parse_args(cli.split_ros_args(argv[1:])[0])
     stop = threading.Event()
@@ -669,7 +701,8 @@ def main(args: Optional[List[str]] = None) -> int:
             if isinstance(exc, mcap_io.LogExistsError) else ''
         print(f'record: error: {exc}{hint}', file=sys.stderr)
         rclpy.try_shutdown()
-        return 1
+        # a value refused (compression, chunk size, a topic name) is a bad configuration
+        return 1 if isinstance(exc, LogWriteError) else cli.EXIT_BAD_ARGUMENTS
     executor = SingleThreadedExecutor()
     executor.add_node(node)
     try:
