@@ -15,8 +15,8 @@ tolerance for ``settle_time`` simulated seconds, or when ``max_time`` simulated 
 The recorder is stopped last, with SIGINT, so it finalizes its file.
 
 Exit status: 0 converged, 1 not converged (or a node failed), 2 bad config, missing executable
-or an existing ``--output`` (without ``--overwrite``), 130 interrupted (Ctrl-C or SIGTERM: every
-child is stopped within 2 s).
+or an existing ``--output`` (without ``--overwrite``), 130 interrupted by Ctrl-C (SIGINT), 143 by
+SIGTERM (every child is stopped within 2 s).
 """
 
 import datetime
@@ -30,12 +30,12 @@ import tempfile
 import textwrap
 import time
 
-from gradnmpc_ros import get_model
+from gradnmpc_ros import get_model, processes
 import numpy as np
 import yaml
 
 PACKAGE = 'gradnmpc_ros'
-EXIT_CONVERGED, EXIT_NOT_CONVERGED, EXIT_BAD_CONFIG, EXIT_INTERRUPTED = 0, 1, 2, 130
+EXIT_CONVERGED, EXIT_NOT_CONVERGED, EXIT_BAD_CONFIG = 0, 1, 2
 INTERRUPT_TIMEOUT = 1.5  # [s] for every child to stop after Ctrl-C (then SIGKILL)
 WATCH_DEPTH = 10000  # states the watcher's reader holds between two drains
 EXPERIMENT_DEFAULTS = {'tolerance': 0.01, 'settle_time': 0.5, 'max_time': 30.0,
@@ -167,15 +167,14 @@ def executable(name, env=None):
 
 
 class Child:
-    """One node process in its own process group, its output in a log file."""
+    """One node process in its own process group (:func:`gradnmpc_ros.processes.start`)."""
 
     def __init__(self, name, argv, log_dir):
         self.name = name
         self.log_path = pathlib.Path(log_dir, f'{name}.log')
         self._log = open(self.log_path, 'wb')
-        self.process = subprocess.Popen([str(a) for a in argv], stdout=self._log,
-                                        stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-                                        start_new_session=True)
+        self.process = processes.start(argv, stdout=self._log, stderr=subprocess.STDOUT,
+                                       stdin=subprocess.DEVNULL)
 
     def alive(self):
         """Whether the process still runs."""
@@ -184,13 +183,6 @@ class Child:
     def stop(self, timeout=10.0):
         """SIGINT the group, wait, then SIGKILL; return the exit code."""
         return stop_children([self], timeout)[0]
-
-    def send_signal(self, sig):
-        """Send ``sig`` to the child's process group (nothing if it is gone)."""
-        try:
-            os.killpg(self.process.pid, sig)
-        except ProcessLookupError:
-            pass
 
     def tail(self, lines=5):
         """Return the last lines of the process output."""
@@ -207,18 +199,10 @@ def stop_children(children, timeout=10.0):
 
     Returns their exit codes in order.
     """
+    codes = processes.stop([child.process for child in children], timeout)
     for child in children:
-        if child.alive():
-            child.send_signal(signal.SIGINT)
-    deadline = time.monotonic() + timeout
-    for child in children:
-        try:
-            child.process.wait(max(0.0, deadline - time.monotonic()))
-        except subprocess.TimeoutExpired:
-            child.send_signal(signal.SIGKILL)
-            child.process.wait(5.0)
         child._log.close()
-    return [child.process.returncode for child in children]
+    return codes
 
 
 class Watch:
@@ -426,11 +410,12 @@ def run(config, mode, record_path, work_dir, out=sys.stdout, one_process=False):
     # Our own handlers: Ctrl-C (or SIGTERM) interrupts the main thread, which stops the
     # children; rclpy's handler would only shut the watcher down and leave them running.
     rclpy.init(args=[], signal_handler_options=SignalHandlerOptions.NO)
-    previous = {sig: signal.signal(sig, _interrupt) for sig in (signal.SIGINT, signal.SIGTERM)}
+    previous = processes.raise_on_signals()
     node, drain = _watcher(watch, config.model.state_labels)
     children = {}
     reason = 'time limit'
     converged = False
+    signum = None
     try:
         def wait(predicate, timeout, what):
             deadline = time.monotonic() + timeout
@@ -491,13 +476,13 @@ def run(config, mode, record_path, work_dir, out=sys.stdout, one_process=False):
                 break
     except RuntimeError as error:
         reason = str(error)
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as stop:
         reason = 'interrupted'
+        signum = getattr(stop, 'signum', signal.SIGINT)
     finally:
         # Interrupted: every child at once, within INTERRUPT_TIMEOUT. Otherwise the nodes
         # first, then the recorder, so it stores what they sent last.
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            signal.signal(sig, signal.SIG_IGN)
+        processes.ignore_signals()
         nodes = [children[n] for n in ('sim', 'controller', 'fleet') if n in children]
         recorder = [children['recorder']] if 'recorder' in children else []
         if reason == 'interrupted':
@@ -508,28 +493,35 @@ def run(config, mode, record_path, work_dir, out=sys.stdout, one_process=False):
         drain()  # what came before and as the nodes stopped (the controller's final report)
         node.destroy_node()
         rclpy.try_shutdown()
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
+        processes.restore_signals(previous)
     print(summary(config, mode, watch, converged, record_path, reason), file=out)
-    if reason == 'interrupted':
-        return EXIT_INTERRUPTED
+    if signum is not None:
+        return processes.exit_code(signum)
     return EXIT_CONVERGED if converged else EXIT_NOT_CONVERGED
-
-
-def _interrupt(signum, frame):
-    """SIGINT/SIGTERM handler: end the watch loop in the main thread."""
-    raise KeyboardInterrupt
 
 
 def main(argv=None):
     """Parse the command line, run the experiment and exit with its status."""
+    previous = processes.raise_on_signals()
+    try:
+        return _main(argv)
+    except processes.Interrupted as stop:  # before the run started (run() catches its own)
+        print(f'experiment: interrupted ({signal.Signals(stop.signum).name}) before the run '
+              'started', file=sys.stderr)
+        return stop.exit_code
+    finally:
+        processes.restore_signals(previous)
+
+
+def _main(argv):
+    """Run the experiment of a command line; return the exit status."""
     from gradnmpc_ros.ros import cli
     experiment_keys = '\n'.join(
         f'  {key} (default {value:g}): {EXPERIMENT_HELP[key]}'
         for key, value in EXPERIMENT_DEFAULTS.items())
     parser = cli.help_parser(
         'experiment', __doc__.split('\n')[1].strip() + ' Exit 0 converged, 1 not converged, '
-        '2 bad config or an existing --output, 130 interrupted.',
+        '2 bad config or an existing --output, 130 interrupted (143: SIGTERM).',
         ['ros2 run gradnmpc_ros experiment unicycle.yaml            # a shipped config, by name',
          'ros2 run gradnmpc_ros experiment double_chain --lockstep --output runs/',
          'ros2 run gradnmpc_ros experiment my_robot.yaml --realtime --duration 60 --no-record'],

@@ -20,11 +20,12 @@ only the constrained double chain's run here, 13755 -> 13144 ticks).
 """
 
 import pathlib
+import signal
 import subprocess
 import sys
 import time
 
-from gradnmpc_ros import closed_loop, get_model, GradientNMPC
+from gradnmpc_ros import closed_loop, get_model, GradientNMPC, processes
 from gradnmpc_ros.experiment import Config, ConfigError, executable
 from gradnmpc_ros.logs.mcap_io import LogError
 from gradnmpc_ros.logs.plot import convergence_table, plot_runs, PlotError
@@ -32,6 +33,7 @@ from gradnmpc_ros.ros.cli import config_dir, help_parser
 import numpy as np
 import yaml
 
+STOP_TIMEOUT = 1.8  # [s] for an interrupted experiment to stop its nodes and itself
 # (figure folder, paper figures, [(config stem, label)])
 EXAMPLES = (
     ('unicycle', 'Figs. 2-3', ('unicycle', 'unicycle_constrained')),
@@ -75,9 +77,17 @@ def run_example(stem, configs, runs, tolerance, log):
     argv = [str(executable('experiment')), str(paper_exact(configs / f'{stem}.yaml', runs)),
             '--lockstep',
             '--tolerance', f'{tolerance:g}', '--output', str(target)]
-    result = subprocess.run(argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    log.write(result.stdout)
-    return target, result.returncode, time.monotonic() - started
+    log.flush()
+    child = processes.start(argv, stdout=log, stderr=subprocess.STDOUT,
+                            stdin=subprocess.DEVNULL)
+    try:
+        code = child.wait()
+    except processes.Interrupted as stop:
+        # the experiment stops its own children (within INTERRUPT_TIMEOUT) on the same signal
+        processes.ignore_signals()
+        processes.stop([child], STOP_TIMEOUT, stop.signum)
+        raise
+    return target, code, time.monotonic() - started
 
 
 def expected(config, code):
@@ -165,7 +175,8 @@ def main(argv=None):
     parser = help_parser(
         'paper', __doc__.strip().splitlines()[0] + ' Exit 0 when every example behaves as '
         'expected (the noisy grimm_disturbed is expected not to reach the tolerance), 1 if one '
-        'does not, 2 on a bad argument.',
+        'does not, 2 on a bad argument, 130 interrupted by Ctrl-C (143: SIGTERM; the running '
+        'experiment and its nodes are stopped).',
         ['ros2 run gradnmpc_ros paper --output docs                # all examples, ~5 min',
          'ros2 run gradnmpc_ros paper --only grimm --output /tmp/paper --runs /tmp/paper/runs',
          'ros2 run gradnmpc_ros paper --no-run                      # re-plot the kept logs'])
@@ -180,12 +191,19 @@ def main(argv=None):
     parser.add_argument('--no-run', action='store_true',
                         help='do not run the experiments: plot and tabulate the logs in --runs')
     args = parser.parse_args(argv)
+    previous = processes.raise_on_signals()
     try:
         failures = reproduce(args.output, args.runs, args.tolerance, args.only,
                              rerun=not args.no_run)
     except (ConfigError, FileNotFoundError, LogError, PlotError, OSError) as error:
         print(f'paper: error: {error}', file=sys.stderr)
         return 2
+    except processes.Interrupted as stop:
+        print(f'paper: interrupted ({signal.Signals(stop.signum).name}); the logs of the '
+              f'finished runs are kept in {args.runs}', file=sys.stderr)
+        return stop.exit_code
+    finally:
+        processes.restore_signals(previous)
     return 1 if failures else 0
 
 

@@ -349,3 +349,72 @@ def test_a_log_naming_an_import_string_is_not_imported(ros_env, tmp_path, monkey
     monkeypatch.syspath_prepend(str(tmp_path))
     (run,) = plot.load_runs(path)
     assert run.goal is None and not marker.exists()
+
+
+def _log_with_changes(path, count=150, spacing=10_000_000):
+    """Write states of a run whose horizon went 10 -> 5 at state 50 and u_max was set at 100."""
+    changes = {0: {'horizon': 10, 'u_max': []}, 50: {'horizon': 5, 'u_max': []},
+               100: {'horizon': 5, 'u_max': [0.3, 0.3]}}
+    with LogWriter(path) as writer:
+        # the recorder stores the controller's parameters at its start and as each change
+        # lands: here half a tick before the first state the changed controller answered
+        for tick, values in changes.items():
+            writer.add_parameters('/controller', {'model': 'unicycle', 'ts': 0.01, **values},
+                                  START + tick * spacing - (tick > 0) * spacing // 2)
+        writer.add_channel('/state', 'sensor_msgs/msg/JointState', [QosProfile()])
+        for i in range(count):
+            writer.write('/state', START + i * spacing, _state(i))
+    return changes
+
+
+def test_whatif_applies_each_recorded_parameter_change_at_its_log_time(ros_env, tmp_path):
+    path = tmp_path / 'run.mcap'
+    changes = _log_with_changes(path)
+    out = tmp_path / 'whatif.mcap'
+    with NodeProcess('replay', args=[path, '--what-if', '-o', out]) as rep:
+        assert rep.wait(90) == 0, rep.output()
+    assert '150 what-if commands, 2 recorded parameter change(s) applied' in rep.output()
+    log = LogReader(out)
+    states = list(log.messages(['/state']))
+    commands = list(log.messages(['/whatif/cmd']))
+    assert len(commands) == 150
+    # Each answer is the core's, reconfigured at the tick of each recorded change: horizon 10
+    # up to state 49 and 5 from state 50 on, unconstrained up to state 99 and within 0.3 after.
+    # Applied at the start (the last recorded parameters for the whole run), every command
+    # from the first differs.
+    core = GradientNMPC(get_model('unicycle', ts=0.01), 10, u_max=None,
+                        initial_sequence='zeros', seed=0, reseed='auto')
+    for k, (state, command) in enumerate(zip(states, commands)):
+        if k in changes and k > 0:
+            u_max = changes[k]['u_max']
+            core.configure(horizon=changes[k]['horizon'], u_max=np.array(u_max) if u_max else None)
+        np.testing.assert_allclose(command.msg.data, core.step(state.msg.position), rtol=0,
+                                   atol=1e-9, err_msg=f'what-if command {k}')
+    assert max(abs(u) for m in commands[:100] for u in m.msg.data) > 1.0
+    # What the controller published says the same: M + 1 predicted states of 3 each, M = 10
+    # for at most the first 50 answers, then 5 (the recorder may miss the first few).
+    horizons = [len(m.msg.data) // 3 - 1 for m in sorted(
+        log.messages(['/whatif/controller/predicted_states']), key=lambda m: m.log_time_ns)]
+    tens = horizons.count(10)
+    assert 0 < tens <= 50 and horizons == [10] * tens + [5] * (len(horizons) - tens), horizons
+    assert len(horizons) - tens >= 100, horizons
+    change = START + 50 * 10_000_000 - 5_000_000
+    # The new log's parameter records: the what-if controller's at the start and at each change.
+    history = [(stamp, p['horizon'], p['u_max']) for stamp, node, p in log.parameter_history()
+               if node == '/whatif/controller']
+    assert history == [(START, 10, []), (change, 5, []),
+                       (START + 100 * 10_000_000 - 5_000_000, 5, [0.3, 0.3])]
+
+
+def test_a_set_parameter_holds_over_the_recorded_changes(ros_env, tmp_path):
+    path = tmp_path / 'run.mcap'
+    _log_with_changes(path, count=60)
+    out = tmp_path / 'whatif.mcap'
+    with NodeProcess('replay', args=[path, '--what-if', '-o', out, '--set', 'horizon:=20']) \
+            as rep:
+        assert rep.wait(90) == 0, rep.output()
+    # the horizon changes are the user's --set; the u_max change (after state 60) never comes
+    assert '60 what-if commands' in rep.output() and 'applied' not in rep.output()
+    predicted = {len(m.msg.data) // 3 - 1
+                 for m in LogReader(out).messages(['/whatif/controller/predicted_states'])}
+    assert predicted == {20}

@@ -26,17 +26,17 @@ from dataclasses import dataclass
 import os
 from pathlib import Path
 import signal
-import subprocess
 import sys
 import tempfile
 import threading
 import time
-from typing import Any, Dict, List, Optional, Sequence
+from typing import Any, Dict, List, Optional, Sequence, Tuple
 
+from gradnmpc_ros import processes
 from gradnmpc_ros.logs import mcap_io
 from gradnmpc_ros.logs.mcap_io import LogError, LogReader, LogTruncatedError, LogWriteError
 from gradnmpc_ros.logs.recorder_node import (
-    install_stop_handlers, LogSink, message_class, offered_profile, subscription_qos)
+    LogSink, message_class, offered_profile, subscription_qos)
 from gradnmpc_ros.ros import cli
 from gradnmpc_ros.ros.spin import init_ros
 import rclpy
@@ -47,6 +47,7 @@ from rosgraph_msgs.msg import Clock
 import yaml
 
 WHATIF_NAMESPACE = '/whatif'
+INTERRUPT_TIMEOUT = 1.5  # [s] for the what-if controller to stop after Ctrl-C (then SIGKILL)
 
 
 class ReplayError(ValueError):
@@ -211,7 +212,7 @@ class Replayer(Node):
         return all(matched >= readers for readers, matched in graph)
 
     def play(self, stop: threading.Event, rate: float = 1.0, start_offset: float = 0.0,
-             loop: bool = False, on_message=None, on_start=None) -> int:
+             loop: bool = False, on_message=None, on_start=None, before=None) -> int:
         """
         Publish the messages in log-time order until done (or ``stop`` is set).
 
@@ -228,7 +229,12 @@ class Replayer(Node):
         on_message : callable, optional
             Called with each :class:`RawMessage` at its time (published or not).
         on_start : callable, optional
-            Called with ``(first_log_time_ns, wall_monotonic_ns)`` when a pass starts.
+            Called with ``(first_log_time_ns, wall_monotonic_ns)`` when a pass starts, and
+            again with the later wall time after a pause of ``before``.
+        before : callable, optional
+            Called with each :class:`RawMessage` at its time, before it is published; if it
+            returns True it paused the replay, and the time it took is left out of the time
+            line (the later messages keep their spacing from this one).
 
         Returns
         -------
@@ -255,6 +261,14 @@ class Replayer(Node):
                     return self.published
                 if stop.is_set():
                     return self.published
+                if before is not None:
+                    called = time.monotonic_ns()
+                    if before(message):
+                        wall0 += time.monotonic_ns() - max(called, due)
+                        if on_start is not None:
+                            on_start(first, wall0)
+                    if stop.is_set():
+                        return self.published
                 self._publish(message)
                 if on_message is not None:
                     on_message(message)
@@ -287,11 +301,13 @@ class WhatIfRecorder:
     Record the what-if controller's topics and the original messages into a new log.
 
     Topics under ``/whatif/`` are subscribed (raw) as they appear; their log time is mapped onto
-    the original time line: ``first + (now - wall0) * rate``.
+    the original time line: ``first + (now - wall0) * rate``. The new log holds every recorded
+    parameter snapshot at its own log time, and those of ``/whatif/controller``: its initial
+    parameters at ``start_ns`` and its parameters after each change applied (:meth:`applied`).
     """
 
     def __init__(self, node: Node, log: LogReader, output: Path, rate: float,
-                 controller_parameters: Dict[str, Any]):
+                 controller_parameters: Dict[str, Any], start_ns: int):
         self.node = node
         self.rate = rate
         self._t0 = None
@@ -300,10 +316,11 @@ class WhatIfRecorder:
         self._answers: Dict[str, int] = {}
         writer = mcap_io.LogWriter(output, library='gradnmpc_ros replay --what-if')
         self.sink = LogSink(writer, node.get_logger())
-        for name, params in log.parameters().items():
-            self.sink.parameters(name, params, log.start_ns or 0)
-        self.sink.parameters(f'{WHATIF_NAMESPACE}/controller', controller_parameters,
-                             log.start_ns or 0)
+        for stamp, name, params in log.parameter_history():
+            self.sink.parameters(name, params, stamp)
+        self.controller_parameters = dict(controller_parameters)
+        self.sink.parameters(f'{WHATIF_NAMESPACE}/controller', self.controller_parameters,
+                             start_ns)
         for topic, info in log.channels.items():
             self.sink.channel(topic, info.type_name, info.qos)
         self.recorded: Dict[str, Any] = {}
@@ -319,6 +336,12 @@ class WhatIfRecorder:
             return self._start_ns
         first, wall0 = self._t0
         return first + int((time.monotonic_ns() - wall0) * self.rate)
+
+    def applied(self, stamp: int, values: Dict[str, Any]) -> None:
+        """Store the what-if controller's parameters after a change applied at ``stamp``."""
+        self.controller_parameters.update(values)
+        self.sink.parameters(f'{WHATIF_NAMESPACE}/controller', self.controller_parameters,
+                             stamp)
 
     def answered(self) -> int:
         """Return the number of what-if commands recorded so far."""
@@ -374,11 +397,41 @@ def controller_command(extra_ros_args: Sequence[str]) -> List[str]:
     return [sys.executable, '-m', 'gradnmpc_ros.controller_node', '--ros-args', *extra_ros_args]
 
 
-def whatif_parameters(log: LogReader, overrides: Sequence[str]) -> Dict[str, Any]:
+def controller_history(log: LogReader) -> List[Tuple[int, Dict[str, Any]]]:
     """
-    Return the recorded controller parameters with ``name:=value`` overrides (YAML values).
+    Return the recorded controller's parameter snapshots ``(log_time_ns, values)``, in time order.
 
-    Every name must be a controller parameter and every value in its range (the table of
+    The recorder stores a node's parameters at its start and after every change (metadata
+    ``gradnmpc_ros/parameters``); only controller parameters with a value are kept. Of several
+    controllers (a fleet) the last one to appear is taken, never a what-if controller.
+    """
+    from gradnmpc_ros.ros.params import CONTROLLER_PARAMS
+    history: Dict[str, List[Tuple[int, Dict[str, Any]]]] = {}
+    for stamp, node, values in sorted(log.parameter_history(), key=lambda e: e[0]):
+        parts = [p for p in node.split('/') if p]
+        if parts and parts[-1] == 'controller' and 'whatif' not in parts:
+            history.setdefault(node, []).append((stamp, {
+                k: v for k, v in values.items() if k in CONTROLLER_PARAMS.by_name and
+                v is not None}))
+    return list(history.values())[-1] if history else []
+
+
+def _in_effect(history: Sequence[Tuple[int, Dict[str, Any]]], at_ns: Optional[int]):
+    """Return the values of the last snapshot at or before ``at_ns`` (else the first one)."""
+    if not history:
+        return {}
+    before = [values for stamp, values in history if at_ns is None or stamp <= at_ns]
+    return before[-1] if before else history[0][1]
+
+
+def whatif_parameters(log: LogReader, overrides: Sequence[str],
+                      at_ns: Optional[int] = None) -> Dict[str, Any]:
+    """
+    Return the controller parameters recorded at ``at_ns`` with ``name:=value`` overrides.
+
+    ``at_ns`` is the log time the what-if starts at (default: the log's first message); the
+    changes recorded later are applied during the replay (:func:`parameter_changes`). Every
+    name must be a controller parameter and every value in its range (the table of
     ``gradnmpc_ros.ros.params``). A log is data, not code: a model the log names is used only
     if it is built in; an import string (``package.module:factory``) is taken only from the
     user's own ``--set model:=...``. The what-if controller answers every replayed state
@@ -393,40 +446,17 @@ def whatif_parameters(log: LogReader, overrides: Sequence[str]) -> Dict[str, Any
     """
     from gradnmpc_ros import get_model, model_names
     from gradnmpc_ros.ros.params import CONTROLLER_PARAMS
-    params: Dict[str, Any] = {}
-    for node, values in log.parameters().items():
-        parts = [p for p in node.split('/') if p]
-        if parts and parts[-1] == 'controller' and 'whatif' not in parts:
-            params = {k: v for k, v in values.items()
-                      if k in CONTROLLER_PARAMS.by_name and v is not None}
-    given = {}
-    for item in overrides or ():
-        name, sep, text = item.partition(':=')
-        if not sep or not name:
-            raise ReplayError(f'--set {item!r} is not of the form name:=value')
-        if name not in CONTROLLER_PARAMS.by_name:
-            raise ReplayError(f'--set {name}: not a controller parameter (parameters: '
-                              f'{", ".join(sorted(CONTROLLER_PARAMS.by_name))})')
-        try:
-            given[name] = yaml.safe_load(text)
-        except yaml.YAMLError as exc:
-            raise ReplayError(f'--set {item!r}: value is not YAML ({exc})') from None
+    params = _in_effect(controller_history(log), log.start_ns if at_ns is None else at_ns)
+    given = set_overrides(overrides)
     model = given.get('model', params.get('model', CONTROLLER_PARAMS['model'].default))
     if 'model' not in given and model not in model_names():
         raise ReplayError(f'the log names model {model!r}, which is not built in '
                           f'({", ".join(model_names())}); a log is data, not code: pass '
                           f'--set model:={model} to import it yourself')
-    from gradnmpc_ros.experiment import plain_value
-    values = {**CONTROLLER_PARAMS.defaults(), **params}
-    for name, value in given.items():
-        kind = CONTROLLER_PARAMS[name].type
-        if kind == 'double_array' and isinstance(value, (int, float)) and \
-                not isinstance(value, bool):
-            value = [value]
-        values[name] = plain_value(kind, value)
+    values = {**CONTROLLER_PARAMS.defaults(), **_plain_values(params), **given}
     # Every replayed state answered once; the outputs are transient local, so the recorder
     # gets the first answers even if it subscribes a moment late.
-    values.update(tick_on_state=True, wait_for_readers=0)
+    values.update(FORCED)
     try:
         built = get_model(values['model'], ts=values['ts'])
     except (ValueError, TypeError) as exc:
@@ -436,6 +466,129 @@ def whatif_parameters(log: LogReader, overrides: Sequence[str]) -> Dict[str, Any
     if problem is not None:
         raise ReplayError(f'what-if controller parameters: {problem}')
     return values
+
+
+#: what the what-if controller runs with whatever the log says
+FORCED = {'tick_on_state': True, 'wait_for_readers': 0}
+
+
+def set_overrides(overrides: Sequence[str]) -> Dict[str, Any]:
+    """Return ``--set name:=value`` items as table-typed values (ReplayError naming a bad one)."""
+    from gradnmpc_ros.ros.params import CONTROLLER_PARAMS
+    given = {}
+    for item in overrides or ():
+        name, sep, text = item.partition(':=')
+        if not sep or not name:
+            raise ReplayError(f'--set {item!r} is not of the form name:=value')
+        if name not in CONTROLLER_PARAMS.by_name:
+            raise ReplayError(f'--set {name}: not a controller parameter (parameters: '
+                              f'{", ".join(sorted(CONTROLLER_PARAMS.by_name))})')
+        try:
+            value = yaml.safe_load(text)
+        except yaml.YAMLError as exc:
+            raise ReplayError(f'--set {item!r}: value is not YAML ({exc})') from None
+        if CONTROLLER_PARAMS[name].type == 'double_array' and \
+                isinstance(value, (int, float)) and not isinstance(value, bool):
+            value = [value]
+        given[name] = value
+    return _plain_values(given)
+
+
+def _plain_values(values: Dict[str, Any]) -> Dict[str, Any]:
+    """Bring recorded or given values to the table's types (1 for 1.0, [] untyped)."""
+    from gradnmpc_ros.experiment import plain_value
+    from gradnmpc_ros.ros.params import CONTROLLER_PARAMS
+    return {name: plain_value(CONTROLLER_PARAMS[name].type, value)
+            for name, value in values.items()}
+
+
+def parameter_changes(log: LogReader, start: Dict[str, Any], overrides: Sequence[str],
+                      at_ns: int, goal_replayed: bool) -> List[Tuple[int, Dict[str, Any]]]:
+    """
+    Return the controller changes recorded after ``at_ns``: ``[(log_time_ns, {name: value})]``.
+
+    Each is what differs from the values before it (from ``start``, the what-if's initial
+    parameters), among the parameters a running controller takes: not the read-only ones, not
+    those the user fixed with ``--set``, not ``tick_on_state`` and ``wait_for_readers``, and not
+    ``goal`` when the recorded goal topics are replayed (they set it themselves, as they did).
+    A change after the log's last message would apply to nothing and is left out.
+    """
+    from gradnmpc_ros.ros.params import CONTROLLER_PARAMS
+    fixed = set(set_overrides(overrides)) | set(FORCED) | ({'goal'} if goal_replayed else set())
+    current = dict(start)
+    changes = []
+    for stamp, values in controller_history(log):
+        if stamp <= at_ns or stamp > (log.end_ns or 0):
+            continue
+        changed = {name: value for name, value in _plain_values(values).items()
+                   if name not in fixed and not CONTROLLER_PARAMS[name].read_only and
+                   current.get(name) != value}
+        if changed:
+            current.update(changed)
+            changes.append((stamp, changed))
+    return changes
+
+
+class ParameterChanger:
+    """
+    Apply the recorded parameter changes to the what-if controller at their log times.
+
+    Called before each replayed message (:meth:`Replayer.play`'s ``before``): for every change
+    recorded at or before that message's log time, it waits until the controller has answered
+    every state replayed so far, sets the parameters through the controller's
+    ``set_parameters`` service and waits for the reply, so that the states before the change
+    were answered with the old values and every state from it on with the new ones.
+    """
+
+    def __init__(self, node: Node, recorder: 'WhatIfRecorder', changes, start_ns: int,
+                 stop: threading.Event, timeout: float = 10.0):
+        from rcl_interfaces.srv import SetParameters
+        self.node = node
+        self.recorder = recorder
+        self.pending = list(changes)
+        self.start_ns = start_ns
+        self.stop = stop
+        self.timeout = timeout
+        self.applied = 0
+        self.client = node.create_client(
+            SetParameters, f'{WHATIF_NAMESPACE}/controller/set_parameters')
+
+    def __call__(self, message: mcap_io.RawMessage) -> bool:
+        """Apply the changes due at ``message``; return whether the replay paused for them."""
+        due = []
+        while self.pending and self.pending[0][0] <= message.log_time_ns:
+            due.append(self.pending.pop(0))
+        for stamp, values in due:
+            _wait(self.stop, 5.0, lambda: self.recorder.answered() >= self.recorder.states)
+            self._set(stamp, values)
+        return bool(due)
+
+    def _set(self, stamp: int, values: Dict[str, Any]) -> None:
+        from rcl_interfaces.srv import SetParameters
+        from rclpy.parameter import Parameter
+        from gradnmpc_ros.ros.params import CONTROLLER_PARAMS
+        when = f't = {(stamp - self.start_ns) * 1e-9:.2f} s'
+        request = SetParameters.Request(parameters=[
+            Parameter(name, CONTROLLER_PARAMS[name].ros_type, value).to_parameter_msg()
+            for name, value in values.items()])
+        future = self.client.call_async(request)
+        if not _wait(self.stop, self.timeout, future.done):
+            if not self.stop.is_set():
+                print(f'replay: warning: the what-if controller did not answer the recorded '
+                      f'change at {when} within {self.timeout:g} s', file=sys.stderr)
+            return
+        results = dict(zip(values, future.result().results))
+        refused = [f'{name}: {result.reason}' for name, result in results.items()
+                   if not result.successful]
+        if refused:
+            print(f'replay: warning: the what-if controller refused the recorded change at '
+                  f'{when} ({"; ".join(refused)})', file=sys.stderr)
+        taken = {name: value for name, value in values.items() if results[name].successful}
+        if taken:
+            self.applied += 1
+            self.recorder.applied(stamp, taken)
+            self.node.get_logger().info(f'recorded change at {when} applied: ' + ', '.join(
+                f'{name} {value}' for name, value in taken.items()))
 
 
 def whatif_inputs(log: LogReader, interface: str) -> List[str]:
@@ -450,13 +603,24 @@ def whatif_inputs(log: LogReader, interface: str) -> List[str]:
 
 
 def run_whatif(log: LogReader, output: Path, options: argparse.Namespace,
-               stop: threading.Event) -> int:
-    """Run the what-if experiment; return the exit code (no output file is left on failure)."""
-    params = whatif_parameters(log, options.set)
+               stop: threading.Event, signals: Optional[processes.SignalFlag] = None) -> int:
+    """
+    Run the what-if experiment; return the exit code (no output file is left on failure).
+
+    The controller starts with the parameters recorded at the first replayed state and takes
+    each later recorded change at its log time (:class:`ParameterChanger`). Interrupted
+    (``signals`` caught SIGINT or SIGTERM), the log written so far is kept, one line says when,
+    and the exit code is 130 (143 for SIGTERM).
+    """
+    first_ns = (log.start_ns or 0) + int(options.start_offset * 1e9)
+    params = whatif_parameters(log, options.set, first_ns)
     inputs = whatif_inputs(log, params['interface'])
     state_topic = inputs[0]
+    goal_replayed = any(t.rstrip('/').split('/')[-1] in ('goal', 'goal_pose') for t in inputs)
+    changes = parameter_changes(log, params, options.set, first_ns, goal_replayed)
     node = Replayer(log, topics=inputs, clock=False)
-    recorder = WhatIfRecorder(node, log, output, options.rate, params)
+    recorder = WhatIfRecorder(node, log, output, options.rate, params, first_ns)
+    changer = ParameterChanger(node, recorder, changes, log.start_ns or 0, stop)
     executor = SingleThreadedExecutor()
     executor.add_node(node)
     spinner = threading.Thread(target=executor.spin, daemon=True)
@@ -470,9 +634,16 @@ def run_whatif(log: LogReader, output: Path, options: argparse.Namespace,
     command = controller_command(['-r', f'__ns:={WHATIF_NAMESPACE}', '-r', '__node:=controller',
                                   '--params-file', params_file, *remaps,
                                   *options.controller_arg])
-    node.get_logger().info(f'what-if controller: {" ".join(command)}')
-    child = subprocess.Popen(command, start_new_session=True)
-    code, failed = 0, True
+    node.get_logger().info(f'what-if controller: {" ".join(command)}'
+                           + (f' ({len(changes)} recorded parameter change(s) to apply)'
+                              if changes else ''))
+    child = processes.start(command)
+    code, failed, played = 0, True, False
+    last = [None]
+
+    def replayed(message):
+        last[0] = message.log_time_ns
+        recorder.original(message)
     try:
         ready = _wait(stop, 30.0, lambda: child.poll() is not None or (
             node.matched() and any(
@@ -480,22 +651,19 @@ def run_whatif(log: LogReader, output: Path, options: argparse.Namespace,
         if child.poll() is not None:
             raise ReplayError(f'the what-if controller exited with {child.returncode} before '
                               f'the replay started')
-        if not ready:
+        if not ready and not stop.is_set():
             raise ReplayError('the what-if controller did not subscribe to '
                               f'{", ".join(inputs)} within 30 s')
-        stop.wait(MATCH_GRACE)
-        node.play(stop, options.rate, options.start_offset, False, recorder.original,
-                  recorder.on_start)
-        _wait(stop, 5.0, lambda: recorder.answered() >= recorder.states)
-        failed = False
+        if not stop.is_set():
+            stop.wait(MATCH_GRACE)
+        if not stop.is_set():
+            played = True
+            node.play(stop, options.rate, options.start_offset, False, replayed,
+                      recorder.on_start, changer)
+            _wait(stop, 5.0, lambda: recorder.answered() >= recorder.states)
+        failed = not played
     finally:
-        if child.poll() is None:
-            os.killpg(child.pid, signal.SIGINT)
-            try:
-                child.wait(10)
-            except subprocess.TimeoutExpired:
-                os.killpg(child.pid, signal.SIGKILL)
-                child.wait()
+        processes.stop([child], INTERRUPT_TIMEOUT if stop.is_set() else 10.0)
         executor.shutdown(timeout_sec=1.0)
         if not recorder.close():
             code = 1
@@ -503,9 +671,22 @@ def run_whatif(log: LogReader, output: Path, options: argparse.Namespace,
         node.destroy_node()
         if failed:
             output.unlink(missing_ok=True)
+    if signals is not None and signals.signum is not None:
+        name = signal.Signals(signals.signum).name
+        if not played:
+            print(f'replay: what-if interrupted ({name}) before the replay started; no log '
+                  'written', file=sys.stderr)
+        else:
+            at = 0.0 if last[0] is None else (last[0] - (log.start_ns or 0)) * 1e-9
+            print(f'replay: what-if interrupted ({name}) at t = {at:.2f} s of '
+                  f'{((log.end_ns or 0) - (log.start_ns or 0)) * 1e-9:.2f} s; partial log '
+                  f'{output} ({recorder.states} states replayed, {recorder.answered()} what-if '
+                  'commands)', file=sys.stderr)
+        return signals.exit_code
     recorded = sorted(t for t, s in recorder.recorded.items() if s)
+    applied = f', {changer.applied} recorded parameter change(s) applied' if changes else ''
     print(f'replay: what-if log {output} ({recorder.states} states of {state_topic} replayed, '
-          f'{recorder.answered()} what-if commands; recorded {", ".join(recorded)})')
+          f'{recorder.answered()} what-if commands{applied}; recorded {", ".join(recorded)})')
     return code
 
 
@@ -587,7 +768,7 @@ def main(args: Optional[List[str]] = None) -> int:
     if log.truncated:
         print(f'replay: warning: {log.path}: {log.problem}', file=sys.stderr)
     stop = threading.Event()
-    install_stop_handlers(stop)
+    signals = processes.SignalFlag(stop).install()
     try:
         init_ros(argv[:1] + ros_args, 'replay')
     except cli.StartupError as exc:
@@ -595,7 +776,7 @@ def main(args: Optional[List[str]] = None) -> int:
         return cli.EXIT_BAD_ARGUMENTS
     try:
         if options.what_if:
-            return run_whatif(log, Path(options.output), options, stop)
+            return run_whatif(log, Path(options.output), options, stop, signals)
         node = Replayer(log, options.topics, remaps, options.clock)
         try:
             if options.wait_for_subscribers > 0:
@@ -604,10 +785,14 @@ def main(args: Optional[List[str]] = None) -> int:
                 node.get_logger().warning('not every running subscriber matched within '
                                           f'{DISCOVERY_TIMEOUT:g} s; replaying anyway')
             count = node.play(stop, options.rate, options.start_offset, options.loop)
-            node.wait_for_delivery()
+            node.wait_for_delivery(0.5 if stop.is_set() else 2.0)
             print(f'replay: published {count} messages from {log.path}')
         finally:
             node.destroy_node()
+        if signals.signum is not None and not options.loop:  # --loop ends only this way
+            print(f'replay: interrupted ({signal.Signals(signals.signum).name}) after {count} '
+                  f'of {len(node.messages)} messages', file=sys.stderr)
+            return signals.exit_code
         return 0
     except (ReplayError, LogError, LogWriteError) as exc:
         print(f'replay: error: {exc}', file=sys.stderr)

@@ -1,0 +1,187 @@
+"""
+Child processes of the tools: each in its own process group, stopped by group, none left behind.
+
+Every tool that starts processes (``experiment``, ``paper``, ``replay --what-if``, ``fleet
+--processes``) starts them with :func:`start`: the child leads a new session (a Ctrl-C in the
+terminal reaches only the tool, which stops its children in the order it needs), and it is asked
+to stop with SIGTERM by the kernel the moment the tool dies (``PR_SET_PDEATHSIG``), so a child
+does not outlive a tool killed with SIGKILL. :func:`stop` signals the groups, waits, and
+SIGKILLs whatever is left of each group, the leader's own children included.
+
+On SIGINT or SIGTERM a tool stops its children and exits ``128 + signal`` (130 for Ctrl-C, 143
+for SIGTERM), as a shell reports a process killed by that signal, after one line saying so and
+without a traceback: :class:`Interrupted`, :func:`raise_on_signals` and :func:`exit_code`.
+Nothing here imports rclpy.
+"""
+
+import ctypes
+import ctypes.util
+import os
+import signal
+import subprocess
+import time
+
+#: the signals a tool treats as a request to stop
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+_PR_SET_PDEATHSIG = 1
+
+
+def exit_code(signum):
+    """Return the exit status of a tool stopped by ``signum``: 130 for SIGINT, 143 for SIGTERM."""
+    return 128 + int(signum)
+
+
+class Interrupted(KeyboardInterrupt):
+    """
+    SIGINT or SIGTERM arrived: ``signum`` says which (a KeyboardInterrupt, caught as one).
+
+    Parameters
+    ----------
+    signum : int
+        The signal received.
+
+    """
+
+    def __init__(self, signum=signal.SIGINT):
+        super().__init__(signal.Signals(signum).name)
+        self.signum = int(signum)
+
+    @property
+    def exit_code(self):
+        """The tool's exit status: 130 (SIGINT) or 143 (SIGTERM)."""
+        return exit_code(self.signum)
+
+
+def _raise_interrupted(signum, frame):
+    """Signal handler: raise :class:`Interrupted` in the main thread."""
+    raise Interrupted(signum)
+
+
+def raise_on_signals():
+    """Make SIGINT and SIGTERM raise :class:`Interrupted`; return the previous handlers."""
+    return {sig: signal.signal(sig, _raise_interrupted) for sig in STOP_SIGNALS}
+
+
+def ignore_signals():
+    """Ignore SIGINT and SIGTERM (while stopping the children); return the previous handlers."""
+    return {sig: signal.signal(sig, signal.SIG_IGN) for sig in STOP_SIGNALS}
+
+
+def restore_signals(previous):
+    """Put back the handlers returned by :func:`raise_on_signals` or :func:`ignore_signals`."""
+    for sig, handler in previous.items():
+        signal.signal(sig, handler)
+
+
+class SignalFlag:
+    """
+    What SIGINT and SIGTERM set, for tools that stop between steps: an event and the signal.
+
+    Parameters
+    ----------
+    event : threading.Event
+        Set by the handler (waited on by the tool's loop).
+
+    """
+
+    def __init__(self, event):
+        self.event = event
+        self.signum = None
+
+    def install(self):
+        """Make SIGINT and SIGTERM set the event and remember the signal."""
+        for sig in STOP_SIGNALS:
+            signal.signal(sig, self._handler)
+        return self
+
+    def _handler(self, signum, frame):
+        if self.signum is None:
+            self.signum = signum
+        self.event.set()
+
+    @property
+    def exit_code(self):
+        """130 or 143 after a signal, None before."""
+        return None if self.signum is None else exit_code(self.signum)
+
+
+def _death_signal_setter():
+    """Return a function that asks for SIGTERM when the parent dies (None where unsupported)."""
+    name = ctypes.util.find_library('c')
+    try:
+        prctl = ctypes.CDLL(name, use_errno=True).prctl
+    except (OSError, AttributeError, TypeError):
+        return None
+    parent = os.getpid()
+
+    def set_death_signal():
+        # In the child between fork and exec: only async-signal-safe work (the library was
+        # looked up before the fork). If the parent died before this call, stop at once.
+        prctl(_PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0)
+        if os.getppid() != parent:
+            os.kill(os.getpid(), signal.SIGTERM)
+    return set_death_signal
+
+
+def start(argv, **popen):
+    """
+    Start ``argv`` as the leader of a new session, stopped (SIGTERM) if this process dies.
+
+    Parameters
+    ----------
+    argv : sequence
+        The command (items are passed through ``str``).
+    **popen
+        Passed to :class:`subprocess.Popen` (``stdout``, ``env``, ...).
+
+    Returns
+    -------
+    subprocess.Popen
+        The child; its pid is its process group id.
+
+    """
+    return subprocess.Popen([str(item) for item in argv], start_new_session=True,
+                            preexec_fn=_death_signal_setter(), **popen)
+
+
+def signal_group(process, sig):
+    """Send ``sig`` to the process group led by ``process`` (nothing if it is gone)."""
+    try:
+        os.killpg(process.pid, sig)
+    except (ProcessLookupError, PermissionError):
+        pass
+
+
+def stop(processes, timeout, sig=signal.SIGINT):
+    """
+    Send ``sig`` to every group at once, wait up to ``timeout`` s in all, SIGKILL the rest.
+
+    Whatever is left in a group after its leader exited (a grandchild) is killed too.
+
+    Parameters
+    ----------
+    processes : sequence of subprocess.Popen
+        Children started with :func:`start`.
+    timeout : float
+        Seconds for all of them together.
+    sig : int
+        The polite signal.
+
+    Returns
+    -------
+    list of int
+        Their exit statuses, in order.
+
+    """
+    for process in processes:
+        if process.poll() is None:
+            signal_group(process, sig)
+    deadline = time.monotonic() + timeout
+    for process in processes:
+        try:
+            process.wait(max(0.0, deadline - time.monotonic()))
+        except subprocess.TimeoutExpired:
+            pass
+        signal_group(process, signal.SIGKILL)
+        process.wait()
+    return [process.returncode for process in processes]
