@@ -24,10 +24,9 @@ Python process runs on one core at a time; by default one process per ROBOTS_PER
 import argparse
 import os
 import signal
-import subprocess
 import sys
 import tempfile
-import time
+import threading
 
 from gradnmpc_ros.ros import cli
 
@@ -35,6 +34,7 @@ NODE_KINDS = ('sim', 'controller')
 # Robots one process is given by default: one process kept five unicycles at 100 Hz with room
 # to spare and fell behind near ten on a 2-core machine (README, Measured).
 ROBOTS_PER_PROCESS = 5
+STOP_TIMEOUT = 1.5  # [s] for the processes of a fleet to stop after a signal (then SIGKILL)
 
 
 def default_processes(robots, cpus=None):
@@ -153,28 +153,25 @@ def _param_rules_to_file(argv, directory):
 
 def _run_processes(args, argv):
     """
-    Start one child per slot, forward SIGINT/SIGTERM, return the worst exit code (or 0).
+    Start one child per slot, pass SIGINT/SIGTERM on, return the worst exit code (or 0).
 
-    A child that fails (a bad configuration: exit 2) stops the others: half a fleet is not
-    what was asked for.
+    Each child runs in its own process group (:func:`gradnmpc_ros.processes.start`: a Ctrl-C
+    in the terminal reaches this process, which passes it on once) and is SIGKILLed if it has
+    not stopped within ``STOP_TIMEOUT`` s. A child that fails (a bad configuration: exit 2)
+    stops the others: half a fleet is not what was asked for.
     """
+    from gradnmpc_ros import processes
     own = [a for a in argv if not a.startswith('--slot')]  # a later --processes wins
-    children = [subprocess.Popen([sys.executable, '-m', 'sim_nodes.fleet', f'--slot={slot}',
-                                  f'--processes={args.processes}', *own])
+    children = [processes.start([sys.executable, '-m', 'sim_nodes.fleet', f'--slot={slot}',
+                                 f'--processes={args.processes}', *own])
                 for slot in range(args.processes)]
-
-    def forward(signum, frame):
-        for child in children:
-            if child.poll() is None:
-                child.send_signal(signum)
-    signal.signal(signal.SIGINT, forward)
-    signal.signal(signal.SIGTERM, forward)
-    while any(child.poll() is None for child in children):
+    stop = threading.Event()
+    signals = processes.SignalFlag(stop).install()
+    while any(child.poll() is None for child in children) and not stop.is_set():
         if any(child.poll() not in (None, 0) for child in children):
-            forward(signal.SIGINT, None)
             break
-        time.sleep(0.1)
-    codes = [child.wait() for child in children]
+        stop.wait(0.1)
+    codes = processes.stop(children, STOP_TIMEOUT, signals.signum or signal.SIGINT)
     return max((code for code in codes if code > 0), default=0)  # < 0: stopped by a signal
 
 

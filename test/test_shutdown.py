@@ -1,10 +1,16 @@
-"""Ctrl-C and SIGTERM stop the busy nodes cleanly: exit 0, no traceback."""
+"""
+Ctrl-C and SIGTERM stop the busy nodes cleanly (exit 0, no traceback), and every tool that
+starts processes stops them all within 2 s and exits 130 (SIGINT) or 143 (SIGTERM).
+"""
 
+import os
+import pathlib
 import signal
 import sys
 import time
 
 import pytest
+import ros_harness
 from ros_harness import NodeProcess
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
@@ -74,3 +80,104 @@ def test_a_signal_that_lands_in_a_finalizer_still_stops_the_node_within_2_s(ros_
     # the signal interrupted nothing: the finalizer and the tick ran to their end
     assert 'finalizer finished' in output and 'tick 3 finished' in output, output
     assert 'Exception ignored' not in output and 'tick 10 ' not in output, output
+
+
+def _descendants(pid):
+    """Return ``{pid: name}`` of every live process below ``pid`` (the name: its executable)."""
+    parents, names = {}, {}
+    for entry in pathlib.Path('/proc').iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            fields = (entry / 'stat').read_text().rsplit(')', 1)[1].split()
+            argv = (entry / 'cmdline').read_bytes().split(b'\0')
+        except (OSError, IndexError):
+            continue
+        if fields[0] != 'Z':
+            parents[int(entry.name)] = int(fields[1])
+            # an entry point runs as `python <lib>/gradnmpc_ros/<name> ...`
+            names[int(entry.name)] = ' '.join(os.path.basename(a.decode(errors='replace'))
+                                              for a in argv[:2])
+    found, todo = {}, [pid]
+    while todo:
+        parent = todo.pop()
+        for child, ppid in parents.items():
+            if ppid == parent and child not in found:
+                found[child] = names[child]
+                todo.append(child)
+    return found
+
+
+def _alive(pid):
+    try:
+        state = pathlib.Path(f'/proc/{pid}/stat').read_text().rsplit(')', 1)[1].split()[0]
+    except OSError:
+        return False
+    return state != 'Z'
+
+
+def _has(*names):
+    """Return a test of the descendants: each of ``names`` runs below the tool."""
+    return lambda output, below: all(any(name in f' {n} ' for n in below.values())
+                                      for name in (f' {n} ' for n in names))
+
+
+def _config(stem='unicycle'):
+    return ros_harness.package_prefix() / 'share' / 'gradnmpc_ros' / 'config' / f'{stem}.yaml'
+
+
+def _whatif_input(tmp_path):
+    from test_replay_node import _log_with_changes
+    path = tmp_path / 'run.mcap'
+    _log_with_changes(path)
+    return path
+
+
+# tool: (its command line in tmp_path, the sign that the run is under way, exit codes for
+# SIGINT and SIGTERM). The nodes (fleet's processes too) end this way every time: exit 0.
+TOOLS = {
+    'experiment': (lambda tmp: ['experiment', _config(), '--realtime', '--duration', '60',
+                                '--tolerance', '1e-30', '--output', tmp / 'run.mcap'],
+                   _has('record', 'controller', 'sim'), (130, 143)),
+    'paper': (lambda tmp: ['paper', '--only', 'unicycle', '--output', tmp / 'out',
+                           '--runs', tmp / 'runs'],
+              _has('experiment', 'record', 'controller', 'sim'), (130, 143)),
+    'replay --what-if': (lambda tmp: ['replay', _whatif_input(tmp), '--what-if', '--rate', '0.1',
+                                      '-o', tmp / 'whatif.mcap'],
+                         lambda output, below: 'recorded change at t = 0.50 s applied' in output,
+                         (130, 143)),
+    'fleet --processes 2': (lambda tmp: ['fleet', '--robots', '2', '--processes', '2'],
+                            lambda output, below: output.count('ticking every') == 2, (0, 0)),
+}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize('sig', [signal.SIGINT, signal.SIGTERM], ids=['SIGINT', 'SIGTERM'])
+@pytest.mark.parametrize('tool', sorted(TOOLS))
+def test_a_signal_stops_every_child_of_a_tool_within_2_s(ros_env, tmp_path, tool, sig):
+    command, under_way, codes = TOOLS[tool]
+    exe, *args = command(tmp_path)
+    below = {}
+    with NodeProcess(exe, args=args) as run:
+        try:
+            deadline = time.monotonic() + 120
+            while not under_way(run.output(), below):
+                run.assert_alive('the run got under way')
+                assert time.monotonic() < deadline, f'{tool} not under way:\n{run.output()}'
+                time.sleep(0.05)
+                below = _descendants(run.pid)
+            below = _descendants(run.pid)
+            signalled = time.monotonic()
+            os.kill(run.pid, sig)
+            code = run.proc.wait(30)
+            while any(_alive(pid) for pid in below) and time.monotonic() < signalled + 2.0:
+                time.sleep(0.02)
+            left = {pid: name for pid, name in below.items() if _alive(pid)}
+        finally:
+            for pid in below:
+                if _alive(pid):
+                    os.kill(pid, signal.SIGKILL)
+    output = run.output()
+    assert code == codes[sig == signal.SIGTERM], output
+    assert not left, f'{left} still running 2 s after {sig.name} (of {below}):\n{output}'
+    assert 'Traceback' not in output, output

@@ -665,6 +665,7 @@ def run_whatif(log: LogReader, output: Path, options: argparse.Namespace,
     finally:
         processes.stop([child], INTERRUPT_TIMEOUT if stop.is_set() else 10.0)
         executor.shutdown(timeout_sec=1.0)
+        spinner.join(1.0)  # a node destroyed under a running wait aborts the process at exit
         if not recorder.close():
             code = 1
         os.unlink(params_file)
