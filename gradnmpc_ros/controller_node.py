@@ -16,6 +16,7 @@ from gradnmpc_ros import CommandHistory, get_model, GradientNMPC
 from gradnmpc_ros.core import kernels
 from gradnmpc_ros.core.models import describe_error
 from gradnmpc_ros.core.watchdog import ClockMonitor, DivergenceMonitor, StateWatchdog, Throttle
+from gradnmpc_ros.processes import end_program
 from gradnmpc_ros.ros import cli, COMMAND_QOS, conversions, OUTPUT_DEPTH, OUTPUT_QOS
 from gradnmpc_ros.ros import PREDICTED_QOS
 from gradnmpc_ros.ros.params import CONTROLLER_PARAMS, SENSIBLE_MAGNITUDE
@@ -752,7 +753,8 @@ def build_parser():
 
 def main(args=None):
     """Run the controller node until Ctrl-C, SIGTERM or an external shutdown."""
-    return run_node(ControllerNode, args, 'controller', ValueError, build_parser())
+    return end_program(run_node(ControllerNode, args, 'controller', ValueError, build_parser()),
+                       args is None)
 
 
 if __name__ == '__main__':

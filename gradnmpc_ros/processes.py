@@ -11,14 +11,17 @@ SIGKILLs whatever is left of each group, the leader's own children included.
 On SIGINT or SIGTERM a tool stops its children and exits ``128 + signal`` (130 for Ctrl-C, 143
 for SIGTERM), as a shell reports a process killed by that signal, after one line saying so and
 without a traceback: :class:`Interrupted`, :func:`raise_on_signals` and :func:`exit_code`.
+:func:`end_program` ends a finished program without the interpreter's slow teardown.
 Nothing here imports rclpy.
 """
 
+import atexit
 import ctypes
 import ctypes.util
 import os
 import signal
 import subprocess
+import sys
 import time
 
 #: the signals a tool treats as a request to stop
@@ -48,7 +51,7 @@ class Interrupted(KeyboardInterrupt):
 
     @property
     def exit_code(self):
-        """The tool's exit status: 130 (SIGINT) or 143 (SIGTERM)."""
+        """Return the tool's exit status: 130 (SIGINT) or 143 (SIGTERM)."""
         return exit_code(self.signum)
 
 
@@ -101,7 +104,7 @@ class SignalFlag:
 
     @property
     def exit_code(self):
-        """130 or 143 after a signal, None before."""
+        """Return 130 or 143 after a signal, None before."""
         return None if self.signum is None else exit_code(self.signum)
 
 
@@ -185,3 +188,25 @@ def stop(processes, timeout, sig=signal.SIGINT):
         signal_group(process, signal.SIGKILL)
         process.wait()
     return [process.returncode for process in processes]
+
+
+def end_program(code, as_program=True):
+    """
+    Return ``code``; as the program itself (``as_program``), exit with it at once instead.
+
+    A node stops in about 0.2 s, then the interpreter's teardown took 1.1-1.9 s more (measured
+    on the 2-core machine: a process that had loaded numba kernels, freeing LLVM's compiled
+    code; 0.4 s without), long past the 2 s in which a tool must have stopped its children.
+    Once every node is destroyed and rclpy shut down nothing is left to tear down: the exit
+    handlers run, the output is flushed and the process ends (``os._exit``). Called in-process
+    (tests, a caller's own ``main``), it only returns ``code``.
+    """
+    if not as_program:
+        return code
+    atexit._run_exitfuncs()  # noqa: SLF001 - what a normal exit would run first
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):
+            pass
+    os._exit(code if isinstance(code, int) else 1)

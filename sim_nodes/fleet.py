@@ -177,18 +177,21 @@ def _run_processes(args, argv):
 
 def main(argv=None):
     """Run the fleet until Ctrl-C or SIGTERM; exit 2 on a bad configuration."""
+    from gradnmpc_ros.processes import end_program
+    from gradnmpc_ros.ros.spin import run_nodes
+    as_program = argv is None
     argv = list(sys.argv if argv is None else argv)
     args = parse_args(cli.split_ros_args(argv[1:])[0])
     with tempfile.TemporaryDirectory(prefix='fleet-') as directory:
         argv = _param_rules_to_file(argv, directory)
         if args.processes > 1 and args.slot is None:
             return _run_processes(args, argv[1:])
-        from gradnmpc_ros.ros.spin import run_nodes
         slot = args.slot or 0
         processes = args.processes if args.slot is not None else 1
         kinds = NODE_KINDS if args.nodes == 'both' else (args.nodes,)
         namespaces = robot_namespaces(args.robots, args.prefix, processes, slot, args.namespace)
-        return run_nodes(_make_nodes(namespaces, kinds), argv, 'fleet', ValueError)
+        code = run_nodes(_make_nodes(namespaces, kinds), argv, 'fleet', ValueError)
+    return end_program(code, as_program)
 
 
 if __name__ == '__main__':

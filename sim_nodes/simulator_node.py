@@ -54,6 +54,7 @@ from gradnmpc_ros import PAPER_EXAMPLES
 from gradnmpc_ros import Plant
 from gradnmpc_ros.core.models import describe_error
 from gradnmpc_ros.core.watchdog import Throttle
+from gradnmpc_ros.processes import end_program
 from gradnmpc_ros.ros import cli, conversions, OUTPUT_QOS
 from gradnmpc_ros.ros.params import SIM_PARAMS
 from gradnmpc_ros.ros.spin import run_node
@@ -419,4 +420,5 @@ def build_parser():
 
 def main(args=None):
     """Run the `sim` node until interrupted; exit 2 on a bad configuration."""
-    return run_node(Simulator, args, 'sim', ConfigurationError, build_parser())
+    return end_program(run_node(Simulator, args, 'sim', ConfigurationError, build_parser()),
+                       args is None)

@@ -1,6 +1,8 @@
 """
-Ctrl-C and SIGTERM stop the busy nodes cleanly (exit 0, no traceback), and every tool that
-starts processes stops them all within 2 s and exits 130 (SIGINT) or 143 (SIGTERM).
+Ctrl-C and SIGTERM stop the nodes cleanly, and the tools with every process they started.
+
+The busy nodes exit 0 without a traceback; every tool that starts processes stops them all
+within 2 s and exits 130 (SIGINT) or 143 (SIGTERM).
 """
 
 import os
@@ -118,8 +120,10 @@ def _alive(pid):
 
 def _has(*names):
     """Return a test of the descendants: each of ``names`` runs below the tool."""
-    return lambda output, below: all(any(name in f' {n} ' for n in below.values())
-                                      for name in (f' {n} ' for n in names))
+    def under_way(output, below):
+        running = [f' {name} ' for name in below.values()]
+        return all(any(f' {name} ' in item for item in running) for name in names)
+    return under_way
 
 
 def _config(stem='unicycle'):
@@ -135,6 +139,7 @@ def _whatif_input(tmp_path):
 
 # tool: (its command line in tmp_path, the sign that the run is under way, exit codes for
 # SIGINT and SIGTERM). The nodes (fleet's processes too) end this way every time: exit 0.
+# Killed (SIGKILL), a tool cannot stop its children: the kernel asks them to (SIGTERM).
 TOOLS = {
     'experiment': (lambda tmp: ['experiment', _config(), '--realtime', '--duration', '60',
                                 '--tolerance', '1e-30', '--output', tmp / 'run.mcap'],
@@ -152,7 +157,8 @@ TOOLS = {
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize('sig', [signal.SIGINT, signal.SIGTERM], ids=['SIGINT', 'SIGTERM'])
+@pytest.mark.parametrize('sig', [signal.SIGINT, signal.SIGTERM, signal.SIGKILL],
+                         ids=['SIGINT', 'SIGTERM', 'SIGKILL'])
 @pytest.mark.parametrize('tool', sorted(TOOLS))
 def test_a_signal_stops_every_child_of_a_tool_within_2_s(ros_env, tmp_path, tool, sig):
     command, under_way, codes = TOOLS[tool]
@@ -178,6 +184,6 @@ def test_a_signal_stops_every_child_of_a_tool_within_2_s(ros_env, tmp_path, tool
                 if _alive(pid):
                     os.kill(pid, signal.SIGKILL)
     output = run.output()
-    assert code == codes[sig == signal.SIGTERM], output
+    assert code == {signal.SIGINT: codes[0], signal.SIGTERM: codes[1]}.get(sig, -sig), output
     assert not left, f'{left} still running 2 s after {sig.name} (of {below}):\n{output}'
     assert 'Traceback' not in output, output
