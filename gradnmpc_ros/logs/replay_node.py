@@ -496,8 +496,7 @@ def set_overrides(overrides: Sequence[str]) -> Dict[str, Any]:
 
 def _plain_values(values: Dict[str, Any]) -> Dict[str, Any]:
     """Bring recorded or given values to the table's types (1 for 1.0, [] untyped)."""
-    from gradnmpc_ros.experiment import plain_value
-    from gradnmpc_ros.ros.params import CONTROLLER_PARAMS
+    from gradnmpc_ros.ros.params import CONTROLLER_PARAMS, plain_value
     return {name: plain_value(CONTROLLER_PARAMS[name].type, value)
             for name, value in values.items()}
 
