@@ -120,7 +120,7 @@ def _alive(pid):
 
 def _has(*names):
     """Return a test of the descendants: each of ``names`` runs below the tool."""
-    def under_way(output, below):
+    def under_way(tmp, output, below):
         running = [f' {name} ' for name in below.values()]
         return all(any(f' {name} ' in item for item in running) for name in names)
     return under_way
@@ -137,9 +137,29 @@ def _whatif_input(tmp_path):
     return path
 
 
+def _sweep_file(tmp_path):
+    import yaml
+    path = tmp_path / 'sweep.yaml'
+    path.write_text(yaml.safe_dump({'model': 'satellite', 'max_time': 2.0, 'axes': {
+        'horizon': [10, 30], 'u_max': 20.0, 'seed': {'range': [0, 20]}}}))
+    return path
+
+
+def _rows(path):
+    try:
+        return len(path.read_text().splitlines()) - 1
+    except FileNotFoundError:
+        return 0
+
+
 # tool: (its command line in tmp_path, the sign that the run is under way, exit codes for
 # SIGINT and SIGTERM). The nodes (fleet's processes too) end this way every time: exit 0.
 # Killed (SIGKILL), a tool cannot stop its children: the kernel asks them to (SIGTERM).
+def _printed(text, times=1):
+    """Return a test of the tool's output: ``text`` printed ``times`` times."""
+    return lambda tmp, output, below: output.count(text) >= times
+
+
 TOOLS = {
     'experiment': (lambda tmp: ['experiment', _config(), '--realtime', '--duration', '60',
                                 '--tolerance', '1e-30', '--output', tmp / 'run.mcap'],
@@ -147,12 +167,14 @@ TOOLS = {
     'paper': (lambda tmp: ['paper', '--only', 'unicycle', '--output', tmp / 'out',
                            '--runs', tmp / 'runs'],
               _has('experiment', 'record', 'controller', 'sim'), (130, 143)),
-    'replay --what-if': (lambda tmp: ['replay', _whatif_input(tmp), '--what-if', '--rate', '0.1',
-                                      '-o', tmp / 'whatif.mcap'],
-                         lambda output, below: 'recorded change at t = 0.50 s applied' in output,
-                         (130, 143)),
+    'replay --what-if': (lambda tmp: ['replay', _whatif_input(tmp), '--what-if', '--rate',
+                                      '0.1', '-o', tmp / 'whatif.mcap'],
+                         _printed('recorded change at t = 0.50 s applied'), (130, 143)),
+    'sweep -j 2': (lambda tmp: ['sweep', 'run', _sweep_file(tmp), '-o', tmp / 'rows.csv',
+                                '-j', '2', '--progress', 'none'],
+                   lambda tmp, output, below: _rows(tmp / 'rows.csv') >= 1, (130, 143)),
     'fleet --processes 2': (lambda tmp: ['fleet', '--robots', '2', '--processes', '2'],
-                            lambda output, below: output.count('ticking every') == 2, (0, 0)),
+                            _printed('ticking every', 2), (0, 0)),
 }
 
 
@@ -167,7 +189,7 @@ def test_a_signal_stops_every_child_of_a_tool_within_2_s(ros_env, tmp_path, tool
     with NodeProcess(exe, args=args) as run:
         try:
             deadline = time.monotonic() + 120
-            while not under_way(run.output(), below):
+            while not under_way(tmp_path, run.output(), below):
                 run.assert_alive('the run got under way')
                 assert time.monotonic() < deadline, f'{tool} not under way:\n{run.output()}'
                 time.sleep(0.05)

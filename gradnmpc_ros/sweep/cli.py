@@ -11,7 +11,8 @@ Run::
 
 Running again with the same ``--output`` resumes: the cases already in the CSV are not run again.
 Exit status: 0 every case has a row, 1 some cases were refused or failed, 2 a bad sweep file,
-CSV or option (one line naming it), 130 interrupted (the rows written so far are kept).
+CSV or option (one line naming it), 130 interrupted by Ctrl-C, 143 by SIGTERM (the rows written
+so far are kept; the cases under way are stopped).
 """
 
 import argparse
@@ -91,20 +92,30 @@ def build_parser():
 
 def _interrupted(error):
     """
-    Whether ``error`` is a Ctrl-C or was caused by one.
+    Return the Ctrl-C (or SIGTERM) that ``error`` is or was caused by, else None.
 
     A KeyboardInterrupt raised while numba's dispatcher runs (loading a compiled kernel)
     comes out as a SystemError caused by it.
     """
     while error is not None:
         if isinstance(error, KeyboardInterrupt):
-            return True
+            return error
         error = error.__cause__ or error.__context__
-    return False
+    return None
 
 
 def main(args=None):
     """Run ``sweep``; see the module docstring for the exit status."""
+    from gradnmpc_ros import processes
+    previous = processes.raise_on_signals()  # SIGTERM too: stop the workers, keep the rows
+    try:
+        return _main(args)
+    finally:
+        processes.restore_signals(previous)
+
+
+def _main(args):
+    """Run the sweep command of a command line; return the exit status."""
     options = build_parser().parse_args(sys.argv[1:] if args is None else args)
     try:
         if options.command == 'report':
@@ -128,11 +139,12 @@ def main(args=None):
         print(f'sweep: error: {exc}', file=sys.stderr)
         return 2
     except (KeyboardInterrupt, SystemError) as exc:
-        if not _interrupted(exc):
+        interrupt = _interrupted(exc)
+        if interrupt is None:
             raise
         print('sweep: interrupted; the rows written so far are kept (run again to resume)',
               file=sys.stderr)
-        return 130
+        return getattr(interrupt, 'exit_code', 130)
     print(f'sweep {sweep.name}: {summary.ran} cases run in {summary.seconds:.1f} s, '
           f'{summary.already_done} were done before; {summary.refused} refused, '
           f'{summary.failed} failed; rows in {output}')

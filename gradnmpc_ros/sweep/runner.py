@@ -161,8 +161,8 @@ def _run(sweep, output, jobs, client, fresh, progress, log, started):
         bar = None if progress == 'none' else Progress(
             len(sweep.cases) - refused, already, progress, log)
         failed = ran = 0
+        cases = _dask_cases(todo, client) if client else _local_cases(todo, jobs)
         try:
-            cases = _dask_cases(todo, client) if client else _local_cases(todo, jobs)
             for case, row, problem in cases:
                 if problem is not None:
                     if isinstance(problem, BaselineUnavailable):
@@ -177,6 +177,7 @@ def _run(sweep, output, jobs, client, fresh, progress, log, started):
                 if bar is not None:
                     bar.update()
         finally:
+            cases.close()  # now, not when the garbage collector gets to it: stops the workers
             if bar is not None:
                 bar.close()
     return SweepSummary(len(sweep.cases), already, ran, refused, failed,
@@ -204,6 +205,11 @@ def _local_cases(todo, jobs):
         futures = [pool.submit(_safe, case) for case in todo]
         for future in concurrent.futures.as_completed(futures):
             yield future.result()
+    except BaseException:  # Ctrl-C, SIGTERM, or a caller that stopped reading (GeneratorExit)
+        # the cases under way would run to their end first: stop them, their rows are lost
+        for process in list((pool._processes or {}).values()):  # noqa: SLF001
+            process.terminate()
+        raise
     finally:
         pool.shutdown(wait=True, cancel_futures=True)
 
