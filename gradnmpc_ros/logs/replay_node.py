@@ -311,6 +311,7 @@ class WhatIfRecorder:
         self.node = node
         self.rate = rate
         self._t0 = None
+        self._paused_at = None
         self._start_ns = log.start_ns or 0
         self.states = 0
         self._answers: Dict[str, int] = {}
@@ -327,11 +328,23 @@ class WhatIfRecorder:
         self._timer = node.create_timer(0.1, self._discover)
 
     def on_start(self, first_ns: int, wall0_ns: int) -> None:
-        """Anchor the time mapping when the replay pass starts."""
+        """Anchor the time mapping when the replay pass starts (or goes on after a pause)."""
         self._t0 = (first_ns, wall0_ns)
+        self._paused_at = None
+
+    def pause(self) -> None:
+        """
+        Stop the clock while the replay waits (:class:`ParameterChanger`) until :meth:`on_start`.
+
+        What arrives meanwhile is stamped with the time of the pause: the time line stays in
+        arrival order and goes on from there.
+        """
+        self._paused_at = self.now()
 
     def now(self) -> int:
         """Return the current time on the original log's time line [ns] (its start before)."""
+        if self._paused_at is not None:
+            return self._paused_at
         if self._t0 is None:
             return self._start_ns
         first, wall0 = self._t0
@@ -557,6 +570,8 @@ class ParameterChanger:
         due = []
         while self.pending and self.pending[0][0] <= message.log_time_ns:
             due.append(self.pending.pop(0))
+        if due:
+            self.recorder.pause()
         for stamp, values in due:
             _wait(self.stop, 5.0, lambda: self.recorder.answered() >= self.recorder.states)
             self._set(stamp, values)
