@@ -108,22 +108,42 @@ class SignalFlag:
         return None if self.signum is None else exit_code(self.signum)
 
 
+def _prctl():
+    """Return libc's ``prctl`` (looked up once, before any fork), or None where there is none."""
+    global _PRCTL
+    if _PRCTL is None:
+        try:
+            _PRCTL = ctypes.CDLL(ctypes.util.find_library('c'), use_errno=True).prctl
+        except (OSError, AttributeError, TypeError):
+            _PRCTL = False
+    return _PRCTL or None
+
+
+_PRCTL = None
+
+
+def stop_with_parent(parent):
+    """
+    Ask the kernel for SIGTERM when this process's parent (pid ``parent``) dies.
+
+    Called in a child: between fork and exec (:func:`start`), or first thing in a worker of a
+    process pool (its ``initializer``). If the parent died already, stop at once.
+    """
+    prctl = _prctl()
+    if prctl is None:
+        return
+    prctl(_PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0)
+    if os.getppid() != parent:
+        os.kill(os.getpid(), signal.SIGTERM)
+
+
 def _death_signal_setter():
-    """Return a function that asks for SIGTERM when the parent dies (None where unsupported)."""
-    name = ctypes.util.find_library('c')
-    try:
-        prctl = ctypes.CDLL(name, use_errno=True).prctl
-    except (OSError, AttributeError, TypeError):
+    """Return the ``preexec_fn`` that makes a child stop with this process (None if no prctl)."""
+    if _prctl() is None:
         return None
     parent = os.getpid()
-
-    def set_death_signal():
-        # In the child between fork and exec: only async-signal-safe work (the library was
-        # looked up before the fork). If the parent died before this call, stop at once.
-        prctl(_PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0)
-        if os.getppid() != parent:
-            os.kill(os.getpid(), signal.SIGTERM)
-    return set_death_signal
+    # between fork and exec only async-signal-safe work: the library was looked up above
+    return lambda: stop_with_parent(parent)
 
 
 def start(argv, **popen):

@@ -199,8 +199,12 @@ def _local_cases(todo, jobs):
             yield _safe(case)
         return
     context = multiprocessing.get_context('spawn')
+    from gradnmpc_ros.processes import stop_with_parent
+    # a worker stops with this process, even if it is killed (SIGKILL)
     pool = concurrent.futures.ProcessPoolExecutor(max_workers=min(jobs, len(todo)),
-                                                  mp_context=context)
+                                                  mp_context=context,
+                                                  initializer=stop_with_parent,
+                                                  initargs=(os.getpid(),))
     try:
         futures = [pool.submit(_safe, case) for case in todo]
         for future in concurrent.futures.as_completed(futures):
