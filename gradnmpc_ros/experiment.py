@@ -490,15 +490,8 @@ def run(config, mode, record_path, work_dir, out=sys.stdout, one_process=False):
 
 def main(argv=None):
     """Parse the command line, run the experiment and exit with its status."""
-    previous = processes.raise_on_signals()
-    try:
-        return _main(argv)
-    except processes.Interrupted as stop:  # before the run started (run() catches its own)
-        print(f'experiment: interrupted ({signal.Signals(stop.signum).name}) before the run '
-              'started', file=sys.stderr)
-        return stop.exit_code
-    finally:
-        processes.restore_signals(previous)
+    # (an interrupt during the run is the run's own: it stops the nodes and prints the summary)
+    return processes.interruptible('experiment', _main, argv, note='before the run started')
 
 
 def _main(argv):

@@ -20,7 +20,6 @@ only the constrained double chain's run here, 13755 -> 13144 ticks).
 """
 
 import pathlib
-import signal
 import subprocess
 import sys
 import time
@@ -191,19 +190,18 @@ def main(argv=None):
     parser.add_argument('--no-run', action='store_true',
                         help='do not run the experiments: plot and tabulate the logs in --runs')
     args = parser.parse_args(argv)
-    previous = processes.raise_on_signals()
+    return processes.interruptible('paper', _reproduce, args,
+                                   note=f'the logs of the finished runs are kept in {args.runs}')
+
+
+def _reproduce(args):
+    """Reproduce what the command line asks for; return the exit status."""
     try:
         failures = reproduce(args.output, args.runs, args.tolerance, args.only,
                              rerun=not args.no_run)
     except (ConfigError, FileNotFoundError, LogError, PlotError, OSError) as error:
         print(f'paper: error: {error}', file=sys.stderr)
         return 2
-    except processes.Interrupted as stop:
-        print(f'paper: interrupted ({signal.Signals(stop.signum).name}); the logs of the '
-              f'finished runs are kept in {args.runs}', file=sys.stderr)
-        return stop.exit_code
-    finally:
-        processes.restore_signals(previous)
     return 1 if failures else 0
 
 

@@ -10,7 +10,7 @@ SIGKILLs whatever is left of each group, the leader's own children included.
 
 On SIGINT or SIGTERM a tool stops its children and exits ``128 + signal`` (130 for Ctrl-C, 143
 for SIGTERM), as a shell reports a process killed by that signal, after one line saying so and
-without a traceback: :class:`Interrupted`, :func:`raise_on_signals` and :func:`exit_code`.
+without a traceback: :func:`interruptible`, or :class:`Interrupted` and :func:`raise_on_signals`.
 :func:`end_program` ends a finished program without the interpreter's slow teardown.
 Nothing here imports rclpy.
 """
@@ -74,6 +74,24 @@ def restore_signals(previous):
     """Put back the handlers returned by :func:`raise_on_signals` or :func:`ignore_signals`."""
     for sig, handler in previous.items():
         signal.signal(sig, handler)
+
+
+def interruptible(name, body, *args, note=''):
+    """
+    Return ``body(*args)``; on SIGINT or SIGTERM meanwhile, one line and 130 or 143 instead.
+
+    The line is ``<name>: interrupted (SIGINT)`` and ``note`` after a semicolon, if given
+    (what was kept); ``body`` stops its own children as :class:`Interrupted` passes through.
+    """
+    previous = raise_on_signals()
+    try:
+        return body(*args)
+    except Interrupted as stop:
+        print(f'{name}: interrupted ({signal.Signals(stop.signum).name})'
+              + (f'; {note}' if note else ''), file=sys.stderr)
+        return stop.exit_code
+    finally:
+        restore_signals(previous)
 
 
 class SignalFlag:

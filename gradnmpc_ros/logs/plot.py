@@ -722,8 +722,14 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(args: Optional[List[str]] = None) -> int:
-    """Run ``plot``; exit code 0, or 2 with one error line for a bad log or output."""
+    """Run ``plot``; exit 0, 2 with one error line for a bad log or output, 130/143 stopped."""
+    from gradnmpc_ros.processes import interruptible
     options = build_parser().parse_args(sys.argv[1:] if args is None else args)
+    return interruptible('plot', _plot, options)
+
+
+def _plot(options) -> int:
+    """Draw and tabulate what the command line asks for; return the exit status."""
     try:
         written = plot_runs(options.logs, options.output, options.format,
                             options.allow_truncated)
