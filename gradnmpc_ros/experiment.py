@@ -37,6 +37,7 @@ import yaml
 PACKAGE = 'gradnmpc_ros'
 EXIT_CONVERGED, EXIT_NOT_CONVERGED, EXIT_BAD_CONFIG, EXIT_INTERRUPTED = 0, 1, 2, 130
 INTERRUPT_TIMEOUT = 1.5  # [s] for every child to stop after Ctrl-C (then SIGKILL)
+REFUSED = 'refused: '  # how the reason of a refused run starts (exit 2)
 WATCH_DEPTH = 10000  # states the watcher's reader holds between two drains
 EXPERIMENT_DEFAULTS = {'tolerance': 0.01, 'settle_time': 0.5, 'max_time': 30.0,
                        'startup_timeout': 30.0, 'stall_timeout': 10.0}
@@ -51,6 +52,10 @@ EXPERIMENT_HELP = {
 
 class ConfigError(ValueError):
     """A config file that cannot drive an experiment (the message names the problem)."""
+
+
+class Refused(RuntimeError):
+    """The run's topics have a publisher that is not the run's: its results would be another's."""
 
 
 class Config:
@@ -233,6 +238,7 @@ class Watch:
         self.restart()
         self.last_state_wall = None
         self.diagnostics = {}
+        self.foreign = None  # why a state seen is not the run's (another model's)
 
     def restart(self):
         """Start the run afresh: the next state is tick 0."""
@@ -297,7 +303,7 @@ class Watch:
         return None if tick is None else (tick, self.times[tick])
 
 
-def _watcher(watch, labels, controller_name='/controller'):
+def _watcher(watch, labels, controller_name='/controller', config_name='the model'):
     """
     Make the rclpy node that feeds ``watch`` (imported lazily: no rclpy at import).
 
@@ -331,6 +337,10 @@ def _watcher(watch, labels, controller_name='/controller'):
             try:
                 stamp_ns, position, _ = reader.read(raw)
             except Exception:  # bytes that do not deserialize: not a state of this run
+                continue
+            if len(position) != len(watch.goal):  # another model's simulator
+                watch.foreign = (f'a state of {len(position)} values on /state, where '
+                                 f'{config_name} has {len(watch.goal)}')
                 continue
             watch.on_state(stamp_ns * 1e-9, position)
         for msg in _take_all(diagnostics):
@@ -371,8 +381,17 @@ def summary(config, mode, watch, converged, log_path, reason):
     """Format the one-screen summary."""
     ctrl = config.controller
     found = watch.convergence() if converged else None
-    verdict = 'CONVERGED' if converged else (
-        'INTERRUPTED' if reason == 'interrupted' else f'NOT CONVERGED ({reason})')
+    if converged:
+        verdict = 'CONVERGED'
+    elif reason == 'interrupted':
+        verdict = 'INTERRUPTED'
+    elif reason.startswith(REFUSED):
+        verdict = f'REFUSED ({reason[len(REFUSED):]})'
+    else:
+        verdict = f'NOT CONVERGED ({reason})'
+    if reason.startswith(REFUSED):  # what was seen may be the other run's: not shown
+        return f'experiment {config.path.name}: {verdict}\n  log              ' + (
+            f'{log_path} (not this run alone)' if log_path else 'not recorded')
     lines = [
         f'experiment {config.path.name}: {verdict}',
         f'  model            {config.model.name} (n={config.model.state_dim}, '
@@ -403,14 +422,81 @@ def _pair_parameters(work_dir, lockstep, sim_readers, controller_readers):
     return str(path)
 
 
-def run(config, mode, record_path, work_dir, out=sys.stdout, one_process=False):
+def foreign_publishers(node, expected):
+    """
+    Return why the run's topics are not the run's own, or None.
+
+    ``expected`` maps a topic to how many publishers the run has on it so far; one more (a
+    ``sim`` or ``controller`` of another run on the same domain) is named with its node.
+    """
+    for topic, count in expected.items():
+        infos = node.get_publishers_info_by_topic(topic)
+        if len(infos) > count:
+            names = sorted({f'{i.node_namespace.rstrip("/")}/{i.node_name}' for i in infos})
+            return (f'another node publishes /{topic.lstrip("/")} on this domain (publishers: '
+                    f'{", ".join(names)}; the run has {count})')
+    return None
+
+
+def _join_domain(domain_id):
+    """
+    Put this process and its children on the run's domain; return (description, restore).
+
+    ``domain_id`` None holds a private domain (:mod:`gradnmpc_ros.ros.isolation`), else the
+    given ID is used as it is (shared: the foreign-publisher check guards it).
+    """
+    from gradnmpc_ros.ros import isolation
+    saved = {key: os.environ.get(key) for key in
+             ('ROS_DOMAIN_ID', 'ROS_AUTOMATIC_DISCOVERY_RANGE', 'ROS_STATIC_PEERS')}
+    if domain_id is None:
+        private = isolation.private_domain()
+        private.apply()
+        where = private.describe()
+    else:
+        private = None
+        os.environ['ROS_DOMAIN_ID'] = str(domain_id)
+        where = (f'ROS_DOMAIN_ID {domain_id} (shared: refused if another node publishes the '
+                 "run's topics)")
+
+    def restore():
+        for key, value in saved.items():
+            if value is None:
+                os.environ.pop(key, None)
+            else:
+                os.environ[key] = value
+        if private is not None:
+            private.release()
+    return where, restore
+
+
+def run(config, mode, record_path, work_dir, out=sys.stdout, one_process=False,
+        domain_id=None):
     """
     Bring the nodes up, watch to convergence or the limit, stop them; return the exit code.
 
     ``one_process`` runs the simulator and the controller in one ``fleet --robots 1 --prefix
     ''`` process (same node names, topics and parameters; still over DDS, without the hop
     between processes, which makes lockstep about twice as fast).
+
+    The run is on a private domain of its own (printed first), or on ``domain_id`` if given;
+    either way a second publisher of ``state``, ``cmd`` or ``/clock`` (another run's node)
+    stops it, refused with the reason (exit 2).
     """
+    from gradnmpc_ros.ros.isolation import NoFreeDomain
+    try:
+        where, restore_domain = _join_domain(domain_id)
+    except NoFreeDomain as error:
+        print(f'experiment: {error}', file=sys.stderr)
+        return EXIT_BAD_CONFIG
+    print(f'experiment: running on {where}', file=out, flush=True)
+    try:
+        return _run_nodes(config, mode, record_path, work_dir, out, one_process)
+    finally:
+        restore_domain()
+
+
+def _run_nodes(config, mode, record_path, work_dir, out, one_process):
+    """Run the experiment on the domain joined (:func:`run`); return the exit code."""
     import rclpy
     from rclpy.signals import SignalHandlerOptions
 
@@ -427,15 +513,26 @@ def run(config, mode, record_path, work_dir, out=sys.stdout, one_process=False):
     # children; rclpy's handler would only shut the watcher down and leave them running.
     rclpy.init(args=[], signal_handler_options=SignalHandlerOptions.NO)
     previous = {sig: signal.signal(sig, _interrupt) for sig in (signal.SIGINT, signal.SIGTERM)}
-    node, drain = _watcher(watch, config.model.state_labels)
+    node, drain = _watcher(watch, config.model.state_labels,
+                           config_name=config.model.name)
     children = {}
     reason = 'time limit'
     converged = False
     try:
+        def check_foreign():
+            expected = {'state': int('sim' in children or 'fleet' in children),
+                        'cmd': int('controller' in children or 'fleet' in children),
+                        '/clock': int(lockstep and ('sim' in children or 'fleet' in children))}
+            problem = watch.foreign or foreign_publishers(node, expected)
+            if problem is not None:
+                raise Refused(REFUSED + problem)
+
         def wait(predicate, timeout, what):
             deadline = time.monotonic() + timeout
             while True:
+                check_foreign()
                 drain()
+                check_foreign()
                 if predicate():
                     return
                 for child in children.values():
@@ -474,6 +571,7 @@ def run(config, mode, record_path, work_dir, out=sys.stdout, one_process=False):
         while True:
             time.sleep(0.02)
             drain()
+            check_foreign()
             if watch.converged:
                 # the controller's statistics of the whole run come with its final /diagnostics
                 # report, published as it stops (ControllerNode.final_report) and drained after
@@ -489,7 +587,7 @@ def run(config, mode, record_path, work_dir, out=sys.stdout, one_process=False):
             if dead:
                 reason = f'{dead[0].name} exited ({dead[0].process.returncode}): {dead[0].tail()}'
                 break
-    except RuntimeError as error:
+    except RuntimeError as error:  # Refused too
         reason = str(error)
     except KeyboardInterrupt:
         reason = 'interrupted'
@@ -513,6 +611,8 @@ def run(config, mode, record_path, work_dir, out=sys.stdout, one_process=False):
     print(summary(config, mode, watch, converged, record_path, reason), file=out)
     if reason == 'interrupted':
         return EXIT_INTERRUPTED
+    if reason.startswith(REFUSED):
+        return EXIT_BAD_CONFIG
     return EXIT_CONVERGED if converged else EXIT_NOT_CONVERGED
 
 
@@ -560,8 +660,14 @@ def main(argv=None):
     parser.add_argument('--one-process', action='store_true',
                         help='run sim and controller in one `fleet` process (same topics; '
                         'lockstep about twice as fast; with --no-record)')
+    parser.add_argument('--domain', type=int, metavar='ID',
+                        help='run on this ROS_DOMAIN_ID (e.g. yours, to watch the run live) '
+                        'instead of a private one; refused if another node publishes state, '
+                        'cmd or /clock there')
     args = parser.parse_args(argv)
     try:
+        if args.domain is not None and not 0 <= args.domain <= 232:
+            raise ConfigError(f'--domain must be a ROS domain ID 0..232 (got {args.domain})')
         config = Config(cli.resolve_config(args.config))
         for key, option, value in (('max_time', '--duration', args.duration),
                                    ('tolerance', '--tolerance', args.tolerance)):
@@ -590,7 +696,8 @@ def main(argv=None):
             return EXIT_BAD_CONFIG
         record_path.unlink()
     with tempfile.TemporaryDirectory(prefix='experiment-') as work_dir:
-        return run(config, mode, record_path, work_dir, one_process=args.one_process)
+        return run(config, mode, record_path, work_dir, one_process=args.one_process,
+                   domain_id=args.domain)
 
 
 if __name__ == '__main__':

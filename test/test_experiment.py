@@ -291,3 +291,80 @@ def test_an_existing_output_is_refused_before_anything_starts(ros_env, tmp_path)
                            '--overwrite'])
     assert done.returncode == 0, done.stdout + done.stderr
     assert LogReader(output).message_count > 0
+
+
+def _domain(text):
+    """Return the ROS_DOMAIN_ID an experiment said it runs on."""
+    match = re.search(r'^experiment: running on ROS_DOMAIN_ID (\d+) \(private', text, re.M)
+    assert match, text
+    return int(match.group(1))
+
+
+def _is_the_core_run(output, stem, text):
+    """Assert that the log at ``output`` is the config's own closed loop, whole, and say so."""
+    config = Config(_config(stem))
+    ctrl = config.controller
+    model = get_model(stem, ts=ctrl['ts'])
+    counts = collections.Counter(topic for topic, *_ in LogReader(output).messages())
+    states = [list(m.msg.position) for m in LogReader(output).messages(['/state'])]
+    assert states[0] == list(config.sim['x0']), text
+    assert all(len(x) == model.state_dim for x in states), text
+    assert counts['/cmd'] in (len(states) - 1, len(states)), (counts, text)
+    reference = closed_loop(model, GradientNMPC(model, ctrl['horizon'], seed=ctrl['seed'],
+                                                initial_sequence=ctrl['initial_sequence']),
+                            config.sim['x0'], len(states) + 5)
+    tolerance = config.experiment['tolerance']
+    assert convergence_table(output, tolerance)[0].converged_tick == reference.converged_tick(
+        tolerance), text
+
+
+def _start_experiment(args):
+    env = dict(os.environ)
+    env.update(ros_harness.isolated_environ())
+    return subprocess.Popen([str(ros_harness.executable('experiment'))] + args, env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            start_new_session=True)
+
+
+def test_two_experiments_at_once_on_one_domain_both_finish_correctly(ros_env, tmp_path):
+    # Each holds a private domain of its own: neither watches, records or drives the other's
+    # nodes (they used to: one crashed on the other's 5-value states, the other diverged).
+    stems = ('unicycle', 'satellite')
+    runs = [_start_experiment([str(_config(stem)), '--lockstep',
+                               '--output', str(tmp_path / f'{stem}.mcap')]) for stem in stems]
+    try:
+        texts = [proc.communicate(timeout=300)[0] for proc in runs]
+    finally:
+        for proc in runs:
+            if proc.poll() is None:
+                os.killpg(proc.pid, signal.SIGKILL)
+                proc.wait()
+    for proc, text in zip(runs, texts):
+        assert proc.returncode == 0 and 'CONVERGED' in text, text
+    assert _domain(texts[0]) != _domain(texts[1]), texts
+    for stem, text in zip(stems, texts):
+        _is_the_core_run(tmp_path / f'{stem}.mcap', stem, text)
+
+
+def test_an_experiment_beside_a_stray_sim_and_controller(ros_env, tmp_path):
+    # A double chain left running on the user's domain, in real time: the experiment runs on
+    # a private domain and records its own unicycle; asked to share the domain, it refuses.
+    chain = str(_config('double_chain'))
+    with ros_harness.NodeProcess('sim', ros_args=['--params-file', chain]) as sim, \
+            ros_harness.NodeProcess('controller', ros_args=['--params-file', chain]):
+        probe_text = ''
+        deadline = time.monotonic() + 60
+        while 'double_chain' not in probe_text and time.monotonic() < deadline:
+            time.sleep(0.2)
+            probe_text = sim.output()
+        assert 'double_chain' in probe_text, probe_text
+        output = tmp_path / 'run.mcap'
+        done = run_experiment([str(_config()), '--lockstep', '--output', str(output)])
+        assert done.returncode == 0, done.stdout + done.stderr
+        _is_the_core_run(output, 'unicycle', done.stdout)
+        shared = run_experiment([str(_config()), '--lockstep', '--no-record', '--domain',
+                                 ros_harness.isolated_environ()['ROS_DOMAIN_ID']])
+    assert shared.returncode == 2, shared.stdout + shared.stderr
+    assert re.search(r'REFUSED \(another node publishes /(state|cmd) on this domain',
+                     shared.stdout), shared.stdout
+    assert 'CONVERGED' not in shared.stdout.replace('NOT CONVERGED', '')
