@@ -36,6 +36,7 @@ import yaml
 
 PACKAGE = 'gradnmpc_ros'
 EXIT_CONVERGED, EXIT_NOT_CONVERGED, EXIT_BAD_CONFIG, EXIT_INTERRUPTED = 0, 1, 2, 130
+EXIT_INCOMPLETE = 3  # the run's log lost part of it, or does not show what the watcher saw
 INTERRUPT_TIMEOUT = 1.5  # [s] for every child to stop after Ctrl-C (then SIGKILL)
 REFUSED = 'refused: '  # how the reason of a refused run starts (exit 2)
 WATCH_DEPTH = 10000  # states the watcher's reader holds between two drains
@@ -377,11 +378,19 @@ def default_output(config_path, output=None, now=None):
     return output if output.suffix == '.mcap' else output / name
 
 
-def summary(config, mode, watch, converged, log_path, reason):
-    """Format the one-screen summary."""
+def summary(config, mode, watch, converged, log_path, reason, lost=None):
+    """
+    Format the one-screen summary.
+
+    ``lost`` is what the log lost (:func:`log_losses`; None: not checked): anything in it makes
+    the verdict INCOMPLETE LOG, whatever the watcher saw.
+    """
     ctrl = config.controller
     found = watch.convergence() if converged else None
-    if converged:
+    if lost:
+        seen = ('converged' if converged else 'did not converge') + ' as the watcher saw it'
+        verdict = f'INCOMPLETE LOG ({"; ".join(lost)}): the run {seen}, its log does not hold it'
+    elif converged:
         verdict = 'CONVERGED'
     elif reason == 'interrupted':
         verdict = 'INTERRUPTED'
@@ -409,6 +418,8 @@ def summary(config, mode, watch, converged, log_path, reason):
         f'({watch.stat("overruns")} overran ts, {watch.stat("halvings")} halvings)',
         f'  log              {log_path or "not recorded"}',
     ]
+    if lost is not None:
+        lines.append(f'  log lost         {"; ".join(lost) or "nothing"}')
     return '\n'.join(lines)
 
 
@@ -566,7 +577,9 @@ def _run_nodes(config, mode, record_path, work_dir, out, one_process):
                   + ['-p', f'wait_for_readers:={int(bool(record_path))}'])
             wait(lambda: node.count_subscribers('state') >= readers, exp['startup_timeout'],
                  'the controller')
-            start('sim', [exes['sim']] + sim_args + ['-p', f'wait_for_readers:={readers}'])
+            start('sim', [exes['sim']] + sim_args + ['-p', f'wait_for_readers:={readers}',
+                                                     '-p', 'wait_for_recorder:='
+                                                     f'{str(bool(record_path)).lower()}'])
         wait(lambda: watch.states > 0, exp['startup_timeout'], 'the first state of the run')
         while True:
             time.sleep(0.02)
@@ -598,22 +611,89 @@ def _run_nodes(config, mode, record_path, work_dir, out, one_process):
             signal.signal(sig, signal.SIG_IGN)
         nodes = [children[n] for n in ('sim', 'controller', 'fleet') if n in children]
         recorder = [children['recorder']] if 'recorder' in children else []
+        recorded = []
         if reason == 'interrupted':
             stop_children(nodes + recorder, INTERRUPT_TIMEOUT)
         else:
             stop_children(nodes)
-            stop_children(recorder)
+            recorded = stop_children(recorder)
         drain()  # what came before and as the nodes stopped (the controller's final report)
         node.destroy_node()
         rclpy.try_shutdown()
         for sig, handler in previous.items():
             signal.signal(sig, handler)
-    print(summary(config, mode, watch, converged, record_path, reason), file=out)
+    lost = None
+    if recorder and reason != 'interrupted' and not reason.startswith(REFUSED):
+        lost = log_losses(record_path, lockstep, config.controller['ts'])
+        if recorded and recorded[0] != 0:
+            lost.insert(0, f'the recorder exited {recorded[0]}')
+        if converged and not lost:
+            lost = _log_disagrees(record_path, watch)
+    print(summary(config, mode, watch, converged, record_path, reason, lost), file=out)
     if reason == 'interrupted':
         return EXIT_INTERRUPTED
     if reason.startswith(REFUSED):
         return EXIT_BAD_CONFIG
+    if lost:
+        return EXIT_INCOMPLETE
     return EXIT_CONVERGED if converged else EXIT_NOT_CONVERGED
+
+
+def log_losses(path, lockstep, ts):
+    """
+    Return what a run's log lost, as short phrases (an empty list: nothing).
+
+    Read from the log alone: its ``gradnmpc_ros/lost_messages`` record (what the middleware
+    dropped before the recorder took it in; the recorder writes it, ``{}`` if nothing, as it
+    finalizes, so a log without it is one whose recorder did not finish), and in lockstep the
+    state stamps (k * ts from 0: a missing k is a lost state) and the commands (one per state
+    but the last).
+    """
+    from gradnmpc_ros.logs.mcap_io import LogError, LogReader, LOST_METADATA
+    from gradnmpc_ros.ros.conversions import header_stamp_ns
+    try:
+        log = LogReader(path)
+    except LogError as error:
+        return [f'the log is not readable in full ({error})']
+    records = [data for name, data in log.metadata if name == LOST_METADATA]
+    found = [] if records else ['no lost_messages record (the recorder did not finish)']
+    for data in records:
+        found += [f'{topic}: {count} lost' for topic, count in sorted(data.items())
+                  if count != '0']
+    if not lockstep:
+        return found
+    ts_ns = ts * 1e9
+    ticks = set()
+    for raw in log.raw_messages(['/state']):
+        stamp = header_stamp_ns(raw.data)
+        if stamp is not None:
+            ticks.add(int(round(stamp / ts_ns)))
+    commands = sum(1 for _ in log.raw_messages(['/cmd', '/cmd_vel']))
+    if not ticks:
+        return found + ['/state: no state']
+    gaps = max(ticks) + 1 - len(ticks)
+    if gaps:
+        found.append(f'/state: {gaps} of {max(ticks) + 1} states missing')
+    if commands < len(ticks) - 1:
+        found.append(f'/cmd: {len(ticks) - 1 - commands} of {len(ticks) - 1} commands missing')
+    return found
+
+
+def _log_disagrees(path, watch):
+    """Return why the log does not show the convergence the watcher saw (empty: it does)."""
+    from gradnmpc_ros.logs.mcap_io import LogError
+    from gradnmpc_ros.logs.plot import convergence_table, PlotError
+    try:
+        rows = convergence_table(path, watch.tolerance)
+    except (LogError, PlotError) as error:
+        return [f'the log cannot be read ({error})']
+    seen = watch.convergence()
+    logged = rows[0].converged_tick if rows else None
+    if logged is None:
+        return ['the log does not show the convergence']
+    if seen is not None and logged != seen[0]:
+        return [f'the log converges at tick {logged}, the watcher saw tick {seen[0]}']
+    return []
 
 
 def _interrupt(signum, frame):

@@ -54,7 +54,7 @@ from gradnmpc_ros import PAPER_EXAMPLES
 from gradnmpc_ros import Plant
 from gradnmpc_ros.core.models import describe_error
 from gradnmpc_ros.core.watchdog import Throttle
-from gradnmpc_ros.ros import cli, conversions, OUTPUT_QOS
+from gradnmpc_ros.ros import cli, conversions, OUTPUT_QOS, PROGRESS_QOS, PROGRESS_TOPIC
 from gradnmpc_ros.ros.params import SIM_PARAMS
 from gradnmpc_ros.ros.spin import run_node
 from nav_msgs.msg import Odometry
@@ -66,6 +66,7 @@ from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
+from std_msgs.msg import Int64MultiArray
 from std_srvs.srv import Trigger
 
 __all__ = ['Simulator', 'ConfigurationError', 'main', 'REPUBLISH_PERIOD']
@@ -156,6 +157,12 @@ class Simulator(Node):
             self._cmd_subs.append(
                 self.create_subscription(twist, 'cmd_vel', self._on_cmd_vel, 10))
         self._peers = (-1, 0)            # state readers, cmd writers last seen (start-up)
+        self._pending = None             # lockstep: u_k, until the recorder stored step k
+        self._progress = (-1, 0)         # a recorder's last report: state stamp, commands
+        self._commands_needed = None     # commands the recorder must have stored to step
+        self._progress_sub = (self.create_subscription(
+            Int64MultiArray, PROGRESS_TOPIC, self._on_progress, PROGRESS_QOS)
+            if self._lockstep else None)
         self.create_service(Trigger, '~/reset', self._on_reset)
         self.create_subscription(Float64MultiArray, '~/set_state', self._on_set_state, 10)
 
@@ -251,7 +258,40 @@ class Simulator(Node):
             # this command is u_k: one step per command. Before state 0 was offered to enough
             # readers no command can answer it: it is only held.
             self._started = True
-            self._step_and_publish(u)
+            self._pending = u
+            self._step_when_stored()
+
+    # -- the recorder in the loop (lockstep) ---------------------------------------------------
+
+    def _on_progress(self, msg):
+        """Take a recorder's report of what it has stored; step if it covers the last step."""
+        if len(msg.data) >= 2:
+            self._progress = (int(msg.data[0]), int(msg.data[1]))
+            self._step_when_stored()
+
+    def _recorder_has_stored(self):
+        """
+        Whether every matched recorder has stored state k and command u_k (none: True).
+
+        The recorder reports the stamp of the last state it wrote and the commands written
+        (:data:`gradnmpc_ros.ros.PROGRESS_TOPIC`); step k needs state k's stamp and one more
+        command than step k - 1 needed.
+        """
+        if self._progress_sub.get_publisher_count() == 0:
+            return True
+        stamp, commands = self._progress
+        if self._commands_needed is None:  # a recorder that joined after state 0
+            self._commands_needed = commands + 1
+        return stamp >= self._now_ns() and commands >= self._commands_needed
+
+    def _step_when_stored(self, timed_out=False):
+        """Step with the pending command once the recorder has stored the last step."""
+        if self._pending is None or not (timed_out or self._recorder_has_stored()):
+            return
+        u, self._pending = self._pending, None
+        if self._commands_needed is not None:
+            self._commands_needed += 1
+        self._step_and_publish(u)
 
     def _on_cmd(self, raw):
         """
@@ -357,17 +397,29 @@ class Simulator(Node):
             joined = any(now > before for now, before in zip(peers, self._peers))
             self._peers = peers
             readers = max(1, self._values['wait_for_readers'])
-            if peers[0] >= readers and (
+            recorder = (not self._values['wait_for_recorder']
+                        or self._progress_sub.get_publisher_count() > 0)
+            if peers[0] >= readers and recorder and (
                     joined or waited >= REPUBLISH_PERIOD or not self._offered):
+                if not self._offered:
+                    self._commands_needed = (self._progress[1] + 1 if
+                                             self._progress_sub.get_publisher_count() else None)
                 self._offered = True
                 self._publish()
             elif not self._offered and joined:
                 self.get_logger().info(
-                    f'lockstep: waiting for {readers} subscribers of state before publishing '
-                    f'state 0 (have {peers[0]})')
+                    f'lockstep: waiting for {readers} subscribers of state'
+                    f'{" and a recorder" if not recorder else ""} before publishing state 0 '
+                    f'(have {peers[0]})')
             return
         timeout = self._values['lockstep_timeout']
-        if timeout > 0.0 and waited >= timeout:
+        if timeout > 0.0 and waited >= timeout and self._pending is not None:
+            self._warn('recorder', f'lockstep: the recorder has not stored step {self._k} '
+                                   f'within {timeout:g} s (wall): stepping on; its log misses '
+                                   'part of the run')
+            self._commands_needed = None
+            self._step_when_stored(timed_out=True)
+        elif timeout > 0.0 and waited >= timeout:
             u = self._input()
             self._warn('lockstep', f'lockstep: no command for step {self._k} within '
                                    f'{timeout:g} s (wall): stepping with {u.tolist()}')

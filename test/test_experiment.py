@@ -246,7 +246,7 @@ def test_ctrl_c_stops_every_child_within_2_s_and_exits_130(probe, tmp_path):
     output = tmp_path / 'run.mcap'
     proc = subprocess.Popen([str(ros_harness.executable('experiment')), str(_config()),
                              '--realtime', '--duration', '60', '--tolerance', '1e-30',
-                             '--output', str(output)], env=env, stdout=subprocess.PIPE,
+                             '--output', str(output), '--domain', env['ROS_DOMAIN_ID']], env=env, stdout=subprocess.PIPE,
                             stderr=subprocess.STDOUT, text=True, start_new_session=True)
 
     # The run has begun once the controller has a state error: the simulator publishes its first

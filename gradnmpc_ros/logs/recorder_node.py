@@ -31,8 +31,9 @@ from typing import Any, Dict, List, Optional, Sequence
 from gradnmpc_ros.core.watchdog import Throttle
 from gradnmpc_ros.logs import mcap_io
 from gradnmpc_ros.logs.mcap_io import LogWriteError, LogWriter
-from gradnmpc_ros.ros import cli
+from gradnmpc_ros.ros import cli, PROGRESS_QOS, PROGRESS_TOPIC
 from gradnmpc_ros.ros.params import ParameterError
+from gradnmpc_ros.ros.conversions import header_stamp_ns
 from gradnmpc_ros.ros.spin import init_ros
 from rcl_interfaces.msg import ParameterDescriptor, ParameterEvent, ParameterType
 from rcl_interfaces.srv import GetParameters, ListParameters
@@ -43,6 +44,7 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from std_msgs.msg import Int64MultiArray
 
 #: Topics of a run (relative names resolve in the recorder's namespace).
 DEFAULT_TOPICS = (
@@ -225,12 +227,15 @@ class LogSink:
     """
 
     _STOP = object()
+    #: Messages written between two progress reports while the queue is not empty.
+    PROGRESS_BATCH = 32
 
-    def __init__(self, writer: LogWriter, logger):
+    def __init__(self, writer: LogWriter, logger, progress=None):
         self.writer = writer
         self.error: Optional[LogWriteError] = None
         self.dropped = 0
         self._logger = logger
+        self._progress = progress
         self._queue: 'queue.SimpleQueue' = queue.SimpleQueue()
         self._thread = threading.Thread(target=self._run, name='mcap-writer', daemon=True)
         self._thread.start()
@@ -264,6 +269,7 @@ class LogSink:
             self.writer.add_metadata(item[1], item[2])
 
     def _run(self) -> None:
+        unreported = 0
         while True:
             try:
                 item = self._queue.get(timeout=0.2)
@@ -277,6 +283,11 @@ class LogSink:
             try:
                 if item is not None:
                     self._handle(item)
+                    if item[0] == 'message' and self._progress is not None:
+                        unreported += self._progress.stored(item[1], item[3])
+                if unreported and (unreported >= self.PROGRESS_BATCH or self._queue.empty()):
+                    self._progress.report()  # once written: what the loop may go on from
+                    unreported = 0
                 self.writer.flush_if_due()
             except LogWriteError as exc:
                 self.error = exc
@@ -296,6 +307,46 @@ class LogSink:
             self._queue.put(self._STOP)
             self._thread.join(timeout)
         return self.error is None and not self._thread.is_alive()
+
+
+class StoredProgress:
+    """
+    What the recorder has written of a lockstep loop's streams, reported on ``recorder/stored``.
+
+    The report (``std_msgs/Int64MultiArray``, data = [stamp of the last stored ``state``
+    [ns], or -1; commands stored on ``cmd``/``cmd_vel``]) is published by the writer thread once
+    the messages are written, so a lockstep simulator that waits for it before its next step
+    (``sim`` in lockstep does when a recorder is matched) never outruns the log: nothing of the
+    loop is dropped by a writer's history while the recorder is busy or starved of CPU.
+    """
+
+    def __init__(self, publisher, state_topic: str, command_topics: Sequence[str]):
+        self._publisher = publisher
+        self._state_topic = state_topic
+        self._command_topics = frozenset(command_topics)
+        self.state_stamp_ns = -1
+        self.commands = 0
+
+    def stored(self, topic: str, data: bytes) -> int:
+        """Count one written message; return 1 if it is one of the loop's streams, else 0."""
+        if topic == self._state_topic:
+            stamp = header_stamp_ns(data)
+            if stamp is not None and stamp > self.state_stamp_ns:
+                self.state_stamp_ns = stamp
+            return 1
+        if topic in self._command_topics:
+            self.commands += 1
+            return 1
+        return 0
+
+    def report(self) -> None:
+        """Publish the progress (a failure at shutdown is ignored: the run is over)."""
+        msg = Int64MultiArray()
+        msg.data = [int(self.state_stamp_ns), int(self.commands)]
+        try:
+            self._publisher.publish(msg)
+        except Exception:  # noqa: BLE001 - the context is shutting down
+            pass
 
 
 class Recorder(Node):
@@ -346,7 +397,11 @@ class Recorder(Node):
         compression = str(self._param('compression'))
         writer = LogWriter(self.path, chunk_size=chunk_size, compression=compression,
                            library='gradnmpc_ros recorder')
-        self.sink = LogSink(writer, self.get_logger())
+        self.progress = StoredProgress(
+            self.create_publisher(Int64MultiArray, PROGRESS_TOPIC, PROGRESS_QOS),
+            self.resolve_topic_name('state'),
+            [self.resolve_topic_name(t) for t in ('cmd', 'cmd_vel')])
+        self.sink = LogSink(writer, self.get_logger(), self.progress)
         try:
             self._setup()
         except BaseException:
@@ -564,9 +619,8 @@ class Recorder(Node):
         What the middleware lost is said per topic and stored in the log too, as the metadata
         record :data:`~gradnmpc_ros.logs.mcap_io.LOST_METADATA` ({topic: count}).
         """
-        if self.lost:
-            self.sink.metadata(mcap_io.LOST_METADATA,
-                               {topic: str(count) for topic, count in sorted(self.lost.items())})
+        self.sink.metadata(mcap_io.LOST_METADATA,
+                           {topic: str(count) for topic, count in sorted(self.lost.items())})
         ok = self.sink.close()
         for topic, count in sorted(self.lost.items()):
             self.get_logger().warning(f'{topic}: {_messages(count)} lost before the recorder '

@@ -33,3 +33,11 @@ COMMAND_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
 PREDICTED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
                            reliability=ReliabilityPolicy.RELIABLE,
                            durability=DurabilityPolicy.VOLATILE)
+
+#: Where a recorder reports what it has stored of a lockstep loop (``std_msgs/Int64MultiArray``:
+#: the last stored state's stamp [ns] and the commands stored), relative to its namespace; the
+#: lockstep ``sim`` of the namespace holds each step until it is covered.
+PROGRESS_TOPIC = 'recorder/stored'
+PROGRESS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                          reliability=ReliabilityPolicy.RELIABLE,
+                          durability=DurabilityPolicy.VOLATILE)

@@ -597,6 +597,19 @@ def serialized_bool(value: bool) -> bytes:
     return _CDR_LE + struct.pack('<?3x', bool(value))
 
 
+def header_stamp_ns(raw: bytes) -> Optional[int]:
+    """
+    Return the stamp [ns] of serialized bytes of a message that starts with a std_msgs/Header.
+
+    Read in place (``JointState``, ``Odometry``, ...: CDR little or big endian); None if the
+    bytes are too short or of another encoding.
+    """
+    if len(raw) < 12 or raw[0] != 0 or raw[1] not in (0, 1):
+        return None
+    sec, nanosec = struct.unpack_from('<iI' if raw[1] == 1 else '>iI', raw, 4)
+    return sec * _NS + nanosec
+
+
 class JointStateReader:
     """
     Read states from ``sensor_msgs/JointState`` bytes (a raw subscription), for fixed labels.

@@ -524,6 +524,11 @@ SIM_PARAMS = ParamTable('sim', (
     Param('lockstep_timeout', 'double', 5.0,
           'wall-clock seconds to wait for the command in lockstep before stepping with the held '
           'input (with a warning); 0 = wait forever', min=0.0),
+    Param('wait_for_recorder', 'bool', False,
+          'lockstep: publish state 0 only once a recorder (its `recorder/stored` progress) is '
+          'matched; whether or not set, a matched recorder holds every step until it has '
+          'stored the last state and command (or `lockstep_timeout` passed, with a warning)',
+          read_only=True),
     Param('publish_clock', 'bool', False,
           'publish /clock (simulated time) in real-time mode too (lockstep always does)',
           read_only=True),
