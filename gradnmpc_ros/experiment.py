@@ -624,11 +624,10 @@ def _run_nodes(config, mode, record_path, work_dir, out, one_process):
             signal.signal(sig, handler)
     lost = None
     if recorder and reason != 'interrupted' and not reason.startswith(REFUSED):
-        lost = log_losses(record_path, lockstep, config.controller['ts'])
+        lost = log_losses(record_path, lockstep, config.controller['ts'],
+                          watch if converged else None)
         if recorded and recorded[0] != 0:
             lost.insert(0, f'the recorder exited {recorded[0]}')
-        if converged and not lost:
-            lost = _log_disagrees(record_path, watch)
     print(summary(config, mode, watch, converged, record_path, reason, lost), file=out)
     if reason == 'interrupted':
         return EXIT_INTERRUPTED
@@ -639,7 +638,7 @@ def _run_nodes(config, mode, record_path, work_dir, out, one_process):
     return EXIT_CONVERGED if converged else EXIT_NOT_CONVERGED
 
 
-def log_losses(path, lockstep, ts):
+def log_losses(path, lockstep, ts, watch=None):
     """
     Return what a run's log lost, as short phrases (an empty list: nothing).
 
@@ -647,9 +646,11 @@ def log_losses(path, lockstep, ts):
     dropped before the recorder took it in; the recorder writes it, ``{}`` if nothing, as it
     finalizes, so a log without it is one whose recorder did not finish), and in lockstep the
     state stamps (k * ts from 0: a missing k is a lost state) and the commands (one per state
-    but the last).
+    but the last). Given the ``watch`` of a converged run, a log whose states do not converge
+    at the tick the watcher saw (the rule of ``plot --convergence``) is named too.
     """
     from gradnmpc_ros.logs.mcap_io import LogError, LogReader, LOST_METADATA
+    from gradnmpc_ros.logs.timeline import convergence_tick
     from gradnmpc_ros.ros.conversions import header_stamp_ns
     try:
         log = LogReader(path)
@@ -660,40 +661,34 @@ def log_losses(path, lockstep, ts):
     for data in records:
         found += [f'{topic}: {count} lost' for topic, count in sorted(data.items())
                   if count != '0']
-    if not lockstep:
-        return found
-    ts_ns = ts * 1e9
-    ticks = set()
-    for raw in log.raw_messages(['/state']):
+    states, commands = {}, 0
+    for raw in log.raw_messages(['/state', '/cmd', '/cmd_vel']):
+        if raw.topic != '/state':
+            commands += 1
+            continue
         stamp = header_stamp_ns(raw.data)
-        if stamp is not None:
-            ticks.add(int(round(stamp / ts_ns)))
-    commands = sum(1 for _ in log.raw_messages(['/cmd', '/cmd_vel']))
-    if not ticks:
+        if stamp is not None and stamp not in states:  # state 0 may be offered twice
+            states[stamp] = raw
+    if not states:
         return found + ['/state: no state']
-    gaps = max(ticks) + 1 - len(ticks)
-    if gaps:
-        found.append(f'/state: {gaps} of {max(ticks) + 1} states missing')
-    if commands < len(ticks) - 1:
-        found.append(f'/cmd: {len(ticks) - 1 - commands} of {len(ticks) - 1} commands missing')
+    if lockstep:
+        ticks = {int(round(stamp / (ts * 1e9))) for stamp in states}
+        gaps = max(ticks) + 1 - len(ticks)
+        if gaps:
+            found.append(f'/state: {gaps} of {max(ticks) + 1} states missing')
+        if commands < len(ticks) - 1:
+            found.append(f'/cmd: {len(ticks) - 1 - commands} of {len(ticks) - 1} commands '
+                         'missing')
+    if watch is not None and not found and watch.convergence() is not None:
+        positions = [log.decode(raw).position for _, raw in sorted(states.items())]
+        errors = [float(np.linalg.norm(np.asarray(x, dtype=float) - watch.goal))
+                  if len(x) == len(watch.goal) else math.inf for x in positions]
+        logged, seen = convergence_tick(errors, watch.tolerance), watch.convergence()[0]
+        if logged is None:
+            found.append('the log does not show the convergence')
+        elif logged != seen:
+            found.append(f'the log converges at tick {logged}, the watcher saw tick {seen}')
     return found
-
-
-def _log_disagrees(path, watch):
-    """Return why the log does not show the convergence the watcher saw (empty: it does)."""
-    from gradnmpc_ros.logs.mcap_io import LogError
-    from gradnmpc_ros.logs.plot import convergence_table, PlotError
-    try:
-        rows = convergence_table(path, watch.tolerance)
-    except (LogError, PlotError) as error:
-        return [f'the log cannot be read ({error})']
-    seen = watch.convergence()
-    logged = rows[0].converged_tick if rows else None
-    if logged is None:
-        return ['the log does not show the convergence']
-    if seen is not None and logged != seen[0]:
-        return [f'the log converges at tick {logged}, the watcher saw tick {seen[0]}']
-    return []
 
 
 def _interrupt(signum, frame):

@@ -509,3 +509,46 @@ def test_a_recorder_keeps_the_whole_run_with_default_parameters(probe, tmp_path,
     assert got['controller/state_error'][0].data == pytest.approx(np.linalg.norm(x0))
     for name in ('controller/state_error', 'controller/predicted_error'):
         assert [m.data for m in got[name]] == [m.data for m in want[name]], name
+
+
+def test_a_lockstep_loop_waits_for_its_recorder(probe, tmp_path, ns):
+    # The recorder is stopped (SIGSTOP) for 3 s in the middle of a lockstep run: the simulator
+    # must not step meanwhile (without it the loop ran on and the controller's history of 10
+    # commands overwrote what the recorder had not taken), and the log holds the whole run.
+    from ros_harness import package_prefix
+    config = package_prefix() / 'share' / 'gradnmpc_ros' / 'config' / 'unicycle.yaml'
+    path = tmp_path / 'run.mcap'
+    states = probe.collect(f'{ns}/state', JointState)
+    with NodeProcess('record', args=['-o', str(path)], namespace=ns) as rec, \
+            NodeProcess('controller', ros_args=['--params-file', config,
+                                                '-p', 'tick_on_state:=true'],
+                        namespace=ns) as ctrl, \
+            NodeProcess('sim', ros_args=['--params-file', config, '-p', 'lockstep:=true',
+                                         '-p', 'wait_for_readers:=3',
+                                         '-p', 'wait_for_recorder:=true',
+                                         '-p', 'lockstep_timeout:=0.0'], namespace=ns) as sim:
+        nodes = [rec, ctrl, sim]
+        probe.wait_for(lambda: len(states) > 200, 120, 'the loop running', alive=nodes)
+        os.killpg(rec.pid, signal.SIGSTOP)
+        try:
+            time.sleep(1.0)  # the loop had 1 s to overrun the recorder
+            paused = len(states)
+            time.sleep(2.0)
+            during = len(states) - paused
+        finally:
+            os.killpg(rec.pid, signal.SIGCONT)
+        probe.wait_for(lambda: len(states) > paused + 200, 60, 'the loop resuming',
+                       alive=nodes)
+        assert sim.stop(signal.SIGINT) == 0 and ctrl.stop(signal.SIGINT) == 0
+        assert rec.stop(signal.SIGINT) == 0
+    assert during == 0, f'{during} steps while the recorder was stopped'
+    log = LogReader(path)
+    with open(path, 'rb') as stream:
+        records = {m.name: dict(m.metadata) for m in make_reader(stream).iter_metadata()}
+    assert records[mcap_io.LOST_METADATA] == {}, records
+    stamps = sorted({m.msg.header.stamp.sec * 10**9 + m.msg.header.stamp.nanosec
+                     for m in log.messages([f'{ns}/state'])})
+    ticks = [round(s / 1e7) for s in stamps]
+    assert ticks == list(range(len(ticks))) and len(ticks) > 400, ticks[:5]
+    commands = sum(1 for _ in log.raw_messages([f'{ns}/cmd']))
+    assert commands in (len(ticks) - 1, len(ticks)), (commands, len(ticks))
