@@ -25,7 +25,7 @@ import sys
 import time
 
 from gradnmpc_ros import closed_loop, get_model, GradientNMPC
-from gradnmpc_ros.experiment import Config, ConfigError, executable
+from gradnmpc_ros.experiment import Config, ConfigError, executable, EXIT_INCOMPLETE
 from gradnmpc_ros.logs.mcap_io import LogError
 from gradnmpc_ros.logs.plot import convergence_table, plot_runs, PlotError
 from gradnmpc_ros.ros.cli import config_dir, help_parser
@@ -67,7 +67,11 @@ def paper_exact(config, runs):
 
 
 def run_example(stem, configs, runs, tolerance, log):
-    """Run one config in lockstep with the recorder; return (mcap path, exit code, seconds)."""
+    """
+    Run one config in lockstep with the recorder; return (mcap path, exit code, seconds, verdict).
+
+    ``verdict`` is the experiment's own first summary line (``experiment x.yaml: ...``).
+    """
     target = runs / f'{stem}.mcap'
     if target.exists():
         target.unlink()
@@ -77,7 +81,9 @@ def run_example(stem, configs, runs, tolerance, log):
             '--tolerance', f'{tolerance:g}', '--output', str(target)]
     result = subprocess.run(argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     log.write(result.stdout)
-    return target, result.returncode, time.monotonic() - started
+    said = [line for line in result.stdout.splitlines()
+            if line.startswith('experiment ') and not line.startswith('experiment: ')]
+    return target, result.returncode, time.monotonic() - started, (said or [''])[0]
 
 
 def expected(config, code):
@@ -92,8 +98,16 @@ def expected(config, code):
     return code == 0 or (code == 1 and disturbed)
 
 
-def verdict(config, code, tolerance):
-    """Return the one-line outcome of an example's experiment (see :func:`expected`)."""
+def verdict(config, code, tolerance, said=''):
+    """
+    Return the one-line outcome of an example's experiment (see :func:`expected`).
+
+    ``said`` is the experiment's first summary line: an incomplete log (exit 3) is named
+    with what it lost.
+    """
+    if code == EXIT_INCOMPLETE:
+        lost = said.split(': ', 1)[-1] if said else 'INCOMPLETE LOG'
+        return f'FAILED, the log is incomplete: {lost}'
     if code == 0:
         return 'converged'
     if code == 1 and expected(config, code):
@@ -116,9 +130,10 @@ def reproduce(output, runs, tolerance=1e-3, only=None, out=sys.stdout, rerun=Tru
             for stem in stems:
                 config = Config(configs / f'{stem}.yaml')
                 if rerun:
-                    path, code, seconds = run_example(stem, configs, runs, tolerance, log)
-                    print(f'{stem}: {verdict(config, code, tolerance)} in {seconds:.0f} s '
-                          f'-> {path}', file=out, flush=True)
+                    path, code, seconds, said = run_example(stem, configs, runs, tolerance,
+                                                            log)
+                    print(f'{stem}: {verdict(config, code, tolerance, said)} in '
+                          f'{seconds:.0f} s -> {path}', file=out, flush=True)
                     failures += not expected(config, code)
                 else:
                     path = runs / f'{stem}.mcap'

@@ -246,7 +246,8 @@ def test_ctrl_c_stops_every_child_within_2_s_and_exits_130(probe, tmp_path):
     output = tmp_path / 'run.mcap'
     proc = subprocess.Popen([str(ros_harness.executable('experiment')), str(_config()),
                              '--realtime', '--duration', '60', '--tolerance', '1e-30',
-                             '--output', str(output), '--domain', env['ROS_DOMAIN_ID']], env=env, stdout=subprocess.PIPE,
+                             '--output', str(output), '--domain', env['ROS_DOMAIN_ID']],
+                            env=env, stdout=subprocess.PIPE,
                             stderr=subprocess.STDOUT, text=True, start_new_session=True)
 
     # The run has begun once the controller has a state error: the simulator publishes its first
@@ -402,10 +403,10 @@ def test_an_incomplete_log_is_named_and_never_called_converged(tmp_path):
     whole = _lockstep_log(tmp_path / 'whole.mcap', 20, lost={})
     assert log_losses(whole, True, 0.01, watch) == []
     cases = [
-        ('gap', dict(lost={}, skip={5, 6}), '/state: 2 of 20 states missing'),
-        ('lost', dict(lost={'/cmd': '269', '/state': '0'}), '/cmd: 269 lost'),
-        ('no record', dict(), 'no lost_messages record'),
-        ('cut short', dict(lost={}, skip=set(range(9, 20))), 'does not show the convergence'),
+        ('gap', {'lost': {}, 'skip': {5, 6}}, '/state: 2 of 20 states missing'),
+        ('lost', {'lost': {'/cmd': '269', '/state': '0'}}, '/cmd: 269 lost'),
+        ('no record', {}, 'no lost_messages record'),
+        ('cut short', {'lost': {}, 'skip': set(range(9, 20))}, 'does not show the convergence'),
     ]
     config = Config(REPO / 'config' / 'unicycle.yaml')
     for name, kwargs, words in cases:

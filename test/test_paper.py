@@ -56,11 +56,14 @@ def test_paper_without_logs_to_replot_is_a_clear_error(ros_env, tmp_path):
     ('grimm_disturbed', 1, True, 'not converged to 0.001, as expected: state noise 0.01'),
     ('grimm_disturbed', 0, True, 'converged'),
     ('grimm_disturbed', 2, False, 'FAILED (experiment exit 2'),
+    ('grimm_disturbed', 3, False, 'FAILED, the log is incomplete: INCOMPLETE LOG (/cmd: 269'),
 ])
 def test_only_the_noisy_example_may_miss_the_tolerance(stem, code, ok, words):
     config = Config(CONFIGS / f'{stem}.yaml')
     assert expected(config, code) == ok
-    assert verdict(config, code, 1e-3).startswith(words)
+    said = (f'experiment {stem}.yaml: INCOMPLETE LOG (/cmd: 269 lost): the run did not '
+            'converge as the watcher saw it, its log does not hold it')
+    assert verdict(config, code, 1e-3, said).startswith(words)
 
 
 def readme_convergence_row(stem):

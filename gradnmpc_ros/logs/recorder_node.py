@@ -32,8 +32,8 @@ from gradnmpc_ros.core.watchdog import Throttle
 from gradnmpc_ros.logs import mcap_io
 from gradnmpc_ros.logs.mcap_io import LogWriteError, LogWriter
 from gradnmpc_ros.ros import cli, PROGRESS_QOS, PROGRESS_TOPIC
-from gradnmpc_ros.ros.params import ParameterError
 from gradnmpc_ros.ros.conversions import header_stamp_ns
+from gradnmpc_ros.ros.params import ParameterError
 from gradnmpc_ros.ros.spin import init_ros
 from rcl_interfaces.msg import ParameterDescriptor, ParameterEvent, ParameterType
 from rcl_interfaces.srv import GetParameters, ListParameters
