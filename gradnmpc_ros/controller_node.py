@@ -38,6 +38,7 @@ ODOM_FRAME = 'odom'
 BASE_FRAME = 'base_link'
 RECENT_TICKS = 10000  # ticks kept for the compute-time percentile on /diagnostics
 HOLD_LOG_PERIOD = 5.0  # [s, wall] between repeated warnings for the same reason
+RECORDER_WAIT = 5.0  # [s, wall] longest wait for a recorder to subscribe before the first act
 CLOCK_CHECK_PERIOD = 0.25  # [s, wall] how often the node clock is looked at (clock_timeout)
 
 
@@ -171,6 +172,7 @@ class ControllerNode(Node):
         self._tick_on_state = bool(values['tick_on_state'])
         self._wait_for_readers = int(values['wait_for_readers'])
         self._acting = False              # the outputs had their readers once: act from now
+        self._recorder_wait_since = None  # when a recorder without a command reader was seen
         self._sigma_warn = float(values['sigma_min_warn'])
         self._publish_predicted = bool(values['publish_predicted'])
         self._pending = {}
@@ -342,9 +344,9 @@ class ControllerNode(Node):
             self._hold_log('no_reader', 'waiting for a subscriber on the command topic before '
                            'answering')
             return True
-        if not self._acting and not self._outputs_followed():
-            self._hold_log('readers', f'waiting for {self._wait_for_readers} subscriber(s) on '
-                           'every output topic before the first answer (wait_for_readers)')
+        waiting = None if self._acting else self._not_followed()
+        if waiting is not None:
+            self._hold_log('readers', f'{waiting} before the first answer')
             return True
         key = (stamp_ns, tuple(values))
         if key == self._answered_key:
@@ -352,11 +354,41 @@ class ControllerNode(Node):
         self._answered_key = key
         return False
 
-    def _outputs_followed(self):
-        """Whether the command and every per-tick output have ``wait_for_readers`` readers."""
+    def _not_followed(self):
+        """
+        Return what the first tick waits for (None: it may act): its announced readers.
+
+        The command and every per-tick output need ``wait_for_readers`` matched readers; the
+        command also every reader the graph shows (discovered, so its match is moments away),
+        and a subscription of every recorder in the graph (a node ``recorder`` of this
+        namespace, as ``record`` names itself): the commands are volatile, so what goes out
+        before a recorder matched is not in its log. A recorder that has not subscribed the
+        command within ``RECORDER_WAIT`` s is not waited for any longer (with a warning).
+        """
         readers = self._wait_for_readers
         outputs = [self._cmd_pub, self._open_loop_pub, *self._metric_pubs.values()]
-        return all(pub.get_subscription_count() >= readers for pub in outputs)
+        if not all(pub.get_subscription_count() >= readers for pub in outputs):
+            return (f'waiting for {readers} subscriber(s) on every output topic '
+                    '(wait_for_readers)')
+        topic = self._cmd_pub.topic_name
+        infos = self.get_subscriptions_info_by_topic(topic)
+        if self._cmd_pub.get_subscription_count() < len(infos):
+            return f'waiting for the {len(infos)} subscriber(s) of {topic} to match'
+        namespace = self.get_namespace()
+        recorders = {name for name, ns in self.get_node_names_and_namespaces()
+                     if name == 'recorder' and ns == namespace}
+        if not recorders - {i.node_name for i in infos if i.node_namespace == namespace}:
+            return None
+        if self._recorder_wait_since is None:
+            self._recorder_wait_since = time.monotonic()
+        if time.monotonic() - self._recorder_wait_since < RECORDER_WAIT:
+            return (f'waiting for the recorder to subscribe to {topic} (commands are volatile: '
+                    'it would miss the first ones)')
+        if self._recorder_wait_since > 0.0:
+            self._recorder_wait_since = -math.inf  # said once
+            self.get_logger().warning(f'the recorder has not subscribed to {topic} within '
+                                      f'{RECORDER_WAIT:g} s: acting without it')
+        return None
 
     def _on_odom(self, msg):
         """Take a nav_msgs/Odometry: x, y and the yaw of the orientation (unwrapped)."""
@@ -541,9 +573,9 @@ class ControllerNode(Node):
         started = time.perf_counter()
         self._apply_pending()
         if not self._acting:
-            if not self._outputs_followed():
-                self._hold('readers', f'waiting for {self._wait_for_readers} subscriber(s) on '
-                           'every output topic before acting (wait_for_readers)')
+            waiting = self._not_followed()
+            if waiting is not None:
+                self._hold('readers', f'{waiting} before acting')
                 return
             self._acting = True
         now = self._now()

@@ -552,3 +552,61 @@ def test_a_lockstep_loop_waits_for_its_recorder(probe, tmp_path, ns):
     assert ticks == list(range(len(ticks))) and len(ticks) > 400, ticks[:5]
     commands = sum(1 for _ in log.raw_messages([f'{ns}/cmd']))
     assert commands in (len(ticks) - 1, len(ticks)), (commands, len(ticks))
+
+
+def _max_input(log, ns):
+    """Return the controller's own max |u| of the run: its final /diagnostics report."""
+    found = None
+    for message in log.messages(['/diagnostics']):
+        for status in message.msg.status:
+            if status.name.startswith(f'{ns}/controller:'):
+                values = {kv.key: kv.value for kv in status.values}
+                found = float(values['max |u|'])
+    return found
+
+
+@pytest.mark.parametrize('start', ['first', 'together', 'late'])
+def test_a_recorder_keeps_every_command_from_the_first(probe, tmp_path, ns, start):
+    # The documented manual path (README): `record`, then sim and controller, in real time.
+    # The log holds the run's biggest command (the first ticks') whenever the recorder was
+    # started before or with the nodes; started late, it says how many commands it missed.
+    from ros_harness import package_prefix
+    config = package_prefix() / 'share' / 'gradnmpc_ros' / 'config' / 'unicycle.yaml'
+    path = tmp_path / 'run.mcap'
+    errors = probe.collect(f'{ns}/controller/state_error', Float64)
+    rec = NodeProcess('record', args=['-o', str(path)], namespace=ns)
+    nodes = [NodeProcess(exe, ros_args=['--params-file', config], namespace=ns)
+             for exe in ('sim', 'controller')]
+    try:
+        if start != 'late':
+            rec.start()
+        if start == 'first':
+            probe.wait_for(lambda: 'recording to' in rec.output(), 30, 'the recorder',
+                           alive=[rec])
+        for node in nodes:
+            node.start()
+        if start == 'late':
+            probe.wait_for(lambda: len(errors) > 100, 60, 'the run', alive=nodes)
+            rec.start()
+        probe.wait_for(lambda: _count(path) > 0, 60, 'a log', alive=nodes + [rec])
+        begun = len(errors)
+        probe.wait_for(lambda: len(errors) > begun + 200, 60, 'the run going on',
+                       alive=nodes + [rec])
+        for node in reversed(nodes):
+            assert node.stop(signal.SIGINT) == 0
+        assert rec.stop(signal.SIGINT) == 0
+    finally:
+        for process in nodes + [rec]:
+            if process.proc is not None:
+                process.stop()
+    log = LogReader(path)
+    with open(path, 'rb') as stream:
+        records = {m.name: dict(m.metadata) for m in make_reader(stream).iter_metadata()}
+    lost = int(records[mcap_io.LOST_METADATA].get(f'{ns}/cmd', 0))
+    logged = max(np.abs(m.msg.data).max() for m in log.messages([f'{ns}/cmd']))
+    biggest = _max_input(log, ns)
+    assert biggest is not None and biggest > 10.0, rec.output()
+    if start == 'late' and lost:
+        assert 'before the recorder matched' in rec.output(), rec.output()
+    else:
+        assert lost == 0 and logged == pytest.approx(biggest, rel=1e-4), (lost, logged, biggest)

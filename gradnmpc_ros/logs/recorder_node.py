@@ -19,6 +19,7 @@ recorder took them in) are counted per topic and said: at once, and per topic at
 import argparse
 import datetime
 import importlib
+import math
 from pathlib import Path
 import queue
 import signal
@@ -428,6 +429,17 @@ class Recorder(Node):
         self._conflicts: set = set()
         #: Messages the middleware reported lost (never received), by topic.
         self.lost: Dict[str, int] = {}
+        #: Send times of the controller's ticks (its latched state_error) and of the first
+        #: command received, for what a late recorder missed of the volatile commands.
+        self._tick_times: List[int] = []
+        #: Commands sent before the recorder matched (see _count_missed_commands), by topic.
+        self.missed: Dict[str, int] = {}
+        self._first_command: Dict[str, int] = {}
+        self._follow = {self.resolve_topic_name('controller/state_error'): self._tick_times.append}
+        for name in ('cmd', 'cmd_vel'):
+            topic = self.resolve_topic_name(name)
+            self._follow[topic] = lambda sent, topic=topic: self._first_command.setdefault(
+                topic, sent)
         self._lost_throttle = Throttle(1.0)
         for name, type_name in KNOWN_TYPES.items():
             topic = self.resolve_topic_name(name)
@@ -546,11 +558,16 @@ class Recorder(Node):
         if offered is not None:
             register()
 
+        follow = self._follow.get(topic)
+
         def on_message(data: bytes, info: Dict[str, Any]) -> None:
             if not registered[0]:
                 register()
             received = info.get('received_timestamp') or time.time_ns()
-            sink.message(topic, received, data, info.get('source_timestamp') or received)
+            sent = info.get('source_timestamp') or received
+            sink.message(topic, received, data, sent)
+            if follow is not None:
+                follow(sent)
 
         qos = subscription_qos(offered) if offered is not None else QoSProfile(
             depth=RECORD_DEPTH, reliability=ReliabilityPolicy.RELIABLE,
@@ -570,6 +587,28 @@ class Recorder(Node):
         if self._lost_throttle.ready(topic, time.monotonic()):
             self.get_logger().warning(f'{topic}: {_messages(self.lost[topic])} lost so far '
                                       f'before the recorder received them ({LOST_CAUSE})')
+
+    def _count_missed_commands(self) -> None:
+        """
+        Count as lost, and say, the commands of ticks sent before the first command received.
+
+        The commands are volatile (``COMMAND_QOS``): a recorder that matched after the
+        controller acted has none of the first ones, while it has the controller's latched
+        ``state_error`` of every tick. A tick's command goes out just before its outputs, so
+        each tick sent before the first recorded command is a command this log misses.
+        """
+        if not self._tick_times:
+            return
+        topic = min(self._first_command, key=self._first_command.get, default=None)
+        first = self._first_command.get(topic, math.inf)
+        topic = topic or self.resolve_topic_name('cmd')
+        missed = sum(1 for sent in self._tick_times if sent < first)
+        if missed:
+            self.missed[topic] = missed
+            self.get_logger().warning(
+                f'{topic}: the commands of the first {missed} controller ticks were sent '
+                'before the recorder matched (commands are volatile; start the recorder '
+                'before the controller to keep them)')
 
     def _fetch(self, target: str) -> None:
         list_client, get_client = self._param_clients[target]
@@ -616,11 +655,16 @@ class Recorder(Node):
         """
         Stop recording and finalize the file; return True if nothing was lost.
 
-        What the middleware lost is said per topic and stored in the log too, as the metadata
-        record :data:`~gradnmpc_ros.logs.mcap_io.LOST_METADATA` ({topic: count}).
+        What the middleware lost, and the commands sent before the recorder matched, are said
+        per topic and stored in the log too, as the metadata record
+        :data:`~gradnmpc_ros.logs.mcap_io.LOST_METADATA` ({topic: count}; ``{}`` when
+        nothing was lost: a log without it is one whose recorder did not finish).
         """
+        self._count_missed_commands()
+        gone = {topic: self.lost.get(topic, 0) + self.missed.get(topic, 0)
+                for topic in set(self.lost) | set(self.missed)}
         self.sink.metadata(mcap_io.LOST_METADATA,
-                           {topic: str(count) for topic, count in sorted(self.lost.items())})
+                           {topic: str(count) for topic, count in sorted(gone.items())})
         ok = self.sink.close()
         for topic, count in sorted(self.lost.items()):
             self.get_logger().warning(f'{topic}: {_messages(count)} lost before the recorder '
