@@ -129,6 +129,11 @@ class _TickStats:
             self.window_overruns += 1
 
 
+def _reader_rule(waiting):
+    """Return the hold rule of a wait for readers: the recorder's is said on its own."""
+    return 'recorder' if 'the recorder' in waiting else 'readers'
+
+
 class ControllerNode(Node):
     """
     Gradient-based NMPC of Wen & Jung as a ROS 2 node.
@@ -346,7 +351,7 @@ class ControllerNode(Node):
             return True
         waiting = None if self._acting else self._not_followed()
         if waiting is not None:
-            self._hold_log('readers', f'{waiting} before the first answer')
+            self._hold_log(_reader_rule(waiting), f'{waiting} before the first answer')
             return True
         key = (stamp_ns, tuple(values))
         if key == self._answered_key:
@@ -575,7 +580,7 @@ class ControllerNode(Node):
         if not self._acting:
             waiting = self._not_followed()
             if waiting is not None:
-                self._hold('readers', f'{waiting} before acting')
+                self._hold(_reader_rule(waiting), f'{waiting} before acting')
                 return
             self._acting = True
         now = self._now()

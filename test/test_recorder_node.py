@@ -610,3 +610,31 @@ def test_a_recorder_keeps_every_command_from_the_first(probe, tmp_path, ns, star
         assert 'before the recorder matched' in rec.output(), rec.output()
     else:
         assert lost == 0 and logged == pytest.approx(biggest, rel=1e-4), (lost, logged, biggest)
+
+
+def test_the_first_command_waits_for_an_announced_recorder(probe, ns):
+    # A node `recorder` in the namespace that has not subscribed to cmd yet (a recorder still
+    # matching): the controller does not act until it has, so its first command is received.
+    import rclpy
+    from ros_harness import package_prefix
+    config = package_prefix() / 'share' / 'gradnmpc_ros' / 'config' / 'unicycle.yaml'
+    errors = probe.collect(f'{ns}/controller/state_error', Float64)
+    recorder = rclpy.create_node('recorder', namespace=ns)
+    probe.executor.add_node(recorder)
+    commands = []
+    try:
+        with NodeProcess('sim', ros_args=['--params-file', config], namespace=ns) as sim, \
+                NodeProcess('controller', ros_args=['--params-file', config],
+                            namespace=ns) as ctrl:
+            probe.wait_for(lambda: 'waiting for the recorder to subscribe' in ctrl.output(),
+                           60, 'the controller holding for the recorder', alive=[sim, ctrl])
+            assert not errors, 'the controller acted before the recorder subscribed'
+            recorder.create_subscription(
+                Float64MultiArray, 'cmd', lambda m: commands.append(np.abs(m.data).max()),
+                QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE))
+            probe.wait_for(lambda: len(errors) > 50, 60, 'the run', alive=[sim, ctrl])
+    finally:
+        probe.executor.remove_node(recorder)
+        recorder.destroy_node()
+    acting = [u for u in commands if u > 0.0]
+    assert acting and max(acting[:3]) > 10.0, commands[:20]
