@@ -38,7 +38,7 @@ ODOM_FRAME = 'odom'
 BASE_FRAME = 'base_link'
 RECENT_TICKS = 10000  # ticks kept for the compute-time percentile on /diagnostics
 HOLD_LOG_PERIOD = 5.0  # [s, wall] between repeated warnings for the same reason
-RECORDER_WAIT = 5.0  # [s, wall] longest wait for a recorder to subscribe before the first act
+RECORDER_WAIT = 5.0  # [s, wall] longest wait for the announced readers before the first act
 CLOCK_CHECK_PERIOD = 0.25  # [s, wall] how often the node clock is looked at (clock_timeout)
 
 
@@ -177,7 +177,7 @@ class ControllerNode(Node):
         self._tick_on_state = bool(values['tick_on_state'])
         self._wait_for_readers = int(values['wait_for_readers'])
         self._acting = False              # the outputs had their readers once: act from now
-        self._recorder_wait_since = None  # when a recorder without a command reader was seen
+        self._recorder_wait_since = None  # when an announced reader was first waited for
         self._sigma_warn = float(values['sigma_min_warn'])
         self._publish_predicted = bool(values['publish_predicted'])
         self._pending = {}
@@ -367,8 +367,9 @@ class ControllerNode(Node):
         command also every reader the graph shows (discovered, so its match is moments away),
         and a subscription of every recorder in the graph (a node ``recorder`` of this
         namespace, as ``record`` names itself): the commands are volatile, so what goes out
-        before a recorder matched is not in its log. A recorder that has not subscribed the
-        command within ``RECORDER_WAIT`` s is not waited for any longer (with a warning).
+        before a recorder matched is not in its log. Announced readers that have not
+        subscribed or matched within ``RECORDER_WAIT`` s (a reader of an incompatible QoS
+        never matches) are not waited for any longer (with a warning).
         """
         readers = self._wait_for_readers
         outputs = [self._cmd_pub, self._open_loop_pub, *self._metric_pubs.values()]
@@ -377,22 +378,24 @@ class ControllerNode(Node):
                     '(wait_for_readers)')
         topic = self._cmd_pub.topic_name
         infos = self.get_subscriptions_info_by_topic(topic)
-        if self._cmd_pub.get_subscription_count() < len(infos):
-            return f'waiting for the {len(infos)} subscriber(s) of {topic} to match'
         namespace = self.get_namespace()
         recorders = {name for name, ns in self.get_node_names_and_namespaces()
                      if name == 'recorder' and ns == namespace}
-        if not recorders - {i.node_name for i in infos if i.node_namespace == namespace}:
+        if recorders - {i.node_name for i in infos if i.node_namespace == namespace}:
+            waiting = (f'waiting for the recorder to subscribe to {topic} (commands are '
+                       'volatile: it would miss the first ones)')
+        elif self._cmd_pub.get_subscription_count() < len(infos):
+            waiting = f'waiting for the {len(infos)} subscriber(s) of {topic} to match'
+        else:
             return None
         if self._recorder_wait_since is None:
             self._recorder_wait_since = time.monotonic()
         if time.monotonic() - self._recorder_wait_since < RECORDER_WAIT:
-            return (f'waiting for the recorder to subscribe to {topic} (commands are volatile: '
-                    'it would miss the first ones)')
+            return waiting
         if self._recorder_wait_since > 0.0:
             self._recorder_wait_since = -math.inf  # said once
-            self.get_logger().warning(f'the recorder has not subscribed to {topic} within '
-                                      f'{RECORDER_WAIT:g} s: acting without it')
+            self.get_logger().warning(f'{waiting}: given up after {RECORDER_WAIT:g} s, '
+                                      'acting without it')
         return None
 
     def _on_odom(self, msg):

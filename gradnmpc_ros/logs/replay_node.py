@@ -15,7 +15,9 @@ What-if mode starts the ``controller`` executable in namespace ``/whatif`` with 
 controller parameters (and the ``--set`` overrides), replays only the state stream (``state``,
 ``odom``, ``goal``, ``goal_pose``) into it, and writes a new log holding every original message
 plus the new controller's topics under ``/whatif/`` (``/whatif/cmd``, ``/whatif/controller/...``)
-on the original time line, so ``plot`` overlays the two.
+on the original time line, so ``plot`` overlays the two. A what-if runs on a private ROS domain
+of its own (printed first; :mod:`gradnmpc_ros.ros.isolation`): another run's states never reach
+its controller, and the replayed states never reach another run's.
 
 A missing, empty, non-MCAP, corrupt or truncated log ends with one error line and exit code 2
 (``--allow-truncated`` replays the complete chunks of a log whose writer was killed).
@@ -37,7 +39,7 @@ from gradnmpc_ros.logs import mcap_io
 from gradnmpc_ros.logs.mcap_io import LogError, LogReader, LogTruncatedError, LogWriteError
 from gradnmpc_ros.logs.recorder_node import (
     install_stop_handlers, LogSink, message_class, offered_profile, subscription_qos)
-from gradnmpc_ros.ros import cli
+from gradnmpc_ros.ros import cli, isolation
 from gradnmpc_ros.ros.spin import init_ros
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
@@ -588,6 +590,17 @@ def main(args: Optional[List[str]] = None) -> int:
         print(f'replay: warning: {log.path}: {log.problem}', file=sys.stderr)
     stop = threading.Event()
     install_stop_handlers(stop)
+    private = None
+    if options.what_if:
+        # The replayed states and the what-if controller on a domain of their own: nothing of
+        # another run reaches them, and they reach nobody else's controller.
+        try:
+            private = isolation.private_domain()
+        except isolation.NoFreeDomain as exc:
+            print(f'replay: error: {exc}', file=sys.stderr)
+            return 2
+        private.apply()
+        print(f'replay: what-if on {private.describe()}', flush=True)
     try:
         init_ros(argv[:1] + ros_args, 'replay')
     except cli.StartupError as exc:
