@@ -8,8 +8,8 @@ Actuation delay: convergence ticks in real time against lockstep, and a one-tick
 Real time: the installed ``experiment`` runs each config in lockstep once (the reference tick),
 then ``--runs`` times in real time with the controller's ``delay_compensation`` true and false
 (a copy of the config with that one change), and prints the convergence ticks and the ratio to
-lockstep; the goal is at most 1.5. On a private domain (localhost only) unless ROS_DOMAIN_ID is
-set. Configs whose runs are long in simulated time (the
+lockstep; the goal is at most 1.5. On a private domain (localhost only) of its own (held: no
+other run on the machine shares it). Configs whose runs are long in simulated time (the
 constrained double chain, 138 s) take as long in real time.
 
 Offline: each paper example through ``closed_loop`` with no delay, a one-tick actuation delay
@@ -19,12 +19,12 @@ uncompensated, and compensated (``GradientNMPC.step(x, pending)``).
 import argparse
 import os
 import pathlib
-import random
 import re
 import subprocess
 import sys
 import tempfile
 
+from gradnmpc_ros.ros.isolation import private_domain
 import yaml
 
 REPO = pathlib.Path(__file__).resolve().parents[1]
@@ -97,8 +97,9 @@ def main(argv=None):
     offline_table()
     if not args.offline:
         # A private domain, localhost only (as the other benchmarks): no crosstalk, no traffic out.
-        os.environ.setdefault('ROS_DOMAIN_ID', str(random.SystemRandom().randint(100, 200)))
-        os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+        domain = private_domain()  # held (and printed) while the benchmark runs
+        domain.apply()
+        print(f'delay: on {domain.describe()}')
         print()
         configs = args.configs or sorted(str(p) for p in (REPO / 'config').glob('*.yaml'))
         real_time_table(configs, args.runs)

@@ -6,17 +6,19 @@ First-tick time of the controller on a fresh install (empty numba cache) and on 
 Starts the installed ``sim`` and ``controller`` twice, first with an empty ``NUMBA_CACHE_DIR``
 (what a fresh clone has before any run) and then with the cache that run left, and prints the
 compute time of the first ticks (``~/compute_time``) and what the controller logged about its
-kernels. Runs on a private domain (localhost only) unless ROS_DOMAIN_ID is set.
+kernels. Runs on a private domain (localhost only) of its own (held: no other run on the
+machine shares it).
 """
 
 import argparse
 import os
 import pathlib
-import random
 import sys
 import tempfile
 import threading
 import time
+
+from gradnmpc_ros.ros.isolation import private_domain
 
 
 def first_ticks(config_path, cache_dir, work_dir, ticks=5):
@@ -63,8 +65,9 @@ def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.split('\n')[1])
     parser.add_argument('--config', default='config/unicycle.yaml')
     args = parser.parse_args(argv)
-    os.environ.setdefault('ROS_DOMAIN_ID', str(random.randint(120, 200)))
-    os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    domain = private_domain()  # held (and printed) while the benchmark runs
+    domain.apply()
+    print(f'first_tick: on {domain.describe()}')
     print(f'| numba cache | first tick [ms] | ticks 2-5 [ms] | controller log ({args.config}) |')
     print('| --- | ---: | ---: | --- |')
     with tempfile.TemporaryDirectory(prefix='first-tick-') as work_dir:

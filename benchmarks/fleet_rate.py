@@ -24,10 +24,11 @@ import argparse
 import math
 import os
 import pathlib
-import random
 import sys
 import tempfile
 import time
+
+from gradnmpc_ros.ros.isolation import private_domain
 
 REPO = pathlib.Path(__file__).resolve().parents[1]
 CLOCK_TICKS = os.sysconf('SC_CLK_TCK')
@@ -252,8 +253,9 @@ def main(argv=None):
     parser.add_argument('--warmup', type=float, default=3.0, help='s before the window')
     parser.add_argument('--tolerance', type=float, default=1e-3, help='converged: |x - x_d|')
     args = parser.parse_args(argv)
-    os.environ.setdefault('ROS_DOMAIN_ID', str(random.SystemRandom().randint(100, 200)))
-    os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    domain = private_domain()  # held (and printed) while the benchmark runs
+    domain.apply()
+    print(f'fleet_rate: on {domain.describe()}')
     print(f'real time, {pathlib.Path(args.config).name}, layout {args.layout}, '
           f'{args.seconds:g} s window after {args.warmup:g} s, {os.cpu_count()} CPUs, '
           f'ROS_DOMAIN_ID={os.environ["ROS_DOMAIN_ID"]}')

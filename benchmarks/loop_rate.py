@@ -7,11 +7,11 @@ Lockstep loop rate of sim + controller: simulated steps per wall second, one row
     benchmarks/loop_rate.py config/unicycle.yaml --fleet   # both nodes in one `fleet` process
 
 Runs the installed ``sim`` (lockstep) and ``controller`` (tick_on_state) as separate processes,
-over DDS on a private domain (localhost only) unless ROS_DOMAIN_ID is set, and times the run
-from the controller's first /diagnostics report after tick ``--skip`` to its first report
-``--steps`` ticks later (so start-up is not counted): the rate is the ticks counted between
-them over the wall time between their arrivals (reports come about once a second, so the
-window is at least ``--steps`` ticks). The watcher reads nothing else, so it is no third reader
+over DDS on a private domain (localhost only) of its own (held: no other run on the machine
+shares it), and times the run from the controller's first /diagnostics report after tick
+``--skip`` to its first report ``--steps`` ticks later (so start-up is not counted): the rate
+is the ticks counted between them over the wall time between their arrivals (reports come
+about once a second, so the window is at least ``--steps`` ticks). The watcher reads nothing else, so it is no third reader
 of the loop's messages and no third busy process on the cores; ``--watch-state`` times the
 state stream instead, undecoded, as a watcher of the run (``experiment``) does, which costs the
 loop a delivery per step and the watcher's CPU. The mean tick time (the whole tick) is the
@@ -24,13 +24,13 @@ wake-up, which on a shared machine says more than the measured rate.
 import argparse
 import os
 import pathlib
-import random
 import struct
 import sys
 import tempfile
 import time
 
 from fleet_rate import cpu_seconds, descendants
+from gradnmpc_ros.ros.isolation import private_domain
 import yaml
 
 
@@ -152,8 +152,9 @@ def main(argv=None):
     tick = (('-p', 'use_sim_time:=true') if args.timer_on_sim_time else
             ('-p', 'tick_on_state:=true'))
     configs = args.configs or sorted(str(p) for p in (repo / 'config').glob('*.yaml'))
-    os.environ.setdefault('ROS_DOMAIN_ID', str(random.SystemRandom().randint(100, 200)))
-    os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    domain = private_domain()  # held (and printed) while the benchmark runs
+    domain.apply()
+    print(f'loop_rate: on {domain.describe()}')
     layout = 'one fleet process' if args.fleet else 'two processes'
     timed = 'the state stream' if args.watch_state else 'ticks on /diagnostics'
     print(f'lockstep sim + controller ({" ".join(tick[1:])}, {layout}), {args.steps} steps after '

@@ -11,17 +11,19 @@ reference reader in this process subscribes (transient local, before anything st
 stop, then the recorder. Each row compares the log with the reference: the fraction of each
 stream kept and whether the log starts at the run's first state (x0) and first tick.
 A last row replays the first log (no option) to a reader that runs before ``replay`` starts
-and counts what arrives. Runs on a private domain (localhost only) unless ROS_DOMAIN_ID is set.
+and counts what arrives. Runs on a private domain (localhost
+only) of its own (held: no other run on the machine shares it).
 """
 
 import argparse
 import os
 import pathlib
-import random
 import sys
 import tempfile
 import threading
 import time
+
+from gradnmpc_ros.ros.isolation import private_domain
 
 PER_TICK = ('predicted_error', 'state_error', 'step_size', 'compute_time')
 
@@ -141,8 +143,9 @@ def main(argv=None):
     parser.add_argument('--run-time', type=float, default=10.0,
                         help='seconds the nodes run (default 10)')
     args = parser.parse_args(argv)
-    os.environ.setdefault('ROS_DOMAIN_ID', str(random.randint(120, 200)))
-    os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    domain = private_domain()  # held (and printed) while the benchmark runs
+    domain.apply()
+    print(f'recording: on {domain.describe()}')
     print(f'| recorder start | states | commands | per-tick outputs (min) | reference states '
           f'| first state = x0 | first tick kept |  ({args.config}, real time, '
           f'{args.run_time:g} s runs)')

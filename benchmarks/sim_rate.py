@@ -11,7 +11,7 @@ consecutive state stamps (node clock at each tick) and the delay from a stamp to
 a probe node in this process (same machine, DDS over localhost).
 
 Lockstep: a probe answers every state with one command (an echo of a fixed input); the table
-gives simulated steps per wall second. Runs on an isolated random ROS domain (test harness).
+gives simulated steps per wall second. Runs on a private ROS domain of its own (held: no other run on the machine shares it).
 """
 
 import argparse
@@ -92,6 +92,10 @@ def main(argv=None):
     parser.add_argument('--ts', type=float, nargs='+', default=[0.01], help='periods [s]')
     args = parser.parse_args(argv)
     ros_harness.apply_isolated_environ()
+    from gradnmpc_ros.ros.isolation import private_domain
+    domain = private_domain()  # held (and printed) while the benchmark runs
+    domain.apply()
+    print(f'sim_rate: on {domain.describe()}')
     import rclpy
     rclpy.init()
     probe = ros_harness.Probe('bench')
