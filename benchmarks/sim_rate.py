@@ -11,7 +11,8 @@ consecutive state stamps (node clock at each tick) and the delay from a stamp to
 a probe node in this process (same machine, DDS over localhost).
 
 Lockstep: a probe answers every state with one command (an echo of a fixed input); the table
-gives simulated steps per wall second. Runs on a private ROS domain of its own (held: no other run on the machine shares it).
+gives simulated steps per wall second. Runs on a private ROS domain of its own (held: no other
+run on the machine shares it).
 """
 
 import argparse
