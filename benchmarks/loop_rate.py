@@ -14,8 +14,8 @@ is the ticks counted between them over the wall time between their arrivals (rep
 about once a second, so the window is at least ``--steps`` ticks). The watcher reads nothing
 else, so it is no third reader of the loop's messages and no third busy process on the
 cores; ``--watch-state`` times the state stream instead, undecoded, as a watcher of the run
-(``experiment``) does, which costs the loop a delivery per step and the watcher's CPU. The mean tick time (the whole tick) is the
-controller's, from the same reports.
+(``experiment``) does, which costs the loop a delivery per step and the watcher's CPU. The
+mean tick time (the whole tick) is the controller's, from the same reports.
 "CPU ms/step" is the CPU time of the nodes' processes (all threads) per step; its inverse is
 the rate the loop would reach if nothing else ran and the nodes never waited for each other's
 wake-up, which on a shared machine says more than the measured rate.
