@@ -14,9 +14,15 @@ index the way ``ros2 run`` finds them), each in its own process group with the c
 tolerance for ``settle_time`` simulated seconds, or when ``max_time`` simulated seconds passed.
 The recorder is stopped last, with SIGINT, so it finalizes its file.
 
-Exit status: 0 converged, 1 not converged (or a node failed), 2 bad config, missing executable
-or an existing ``--output`` (without ``--overwrite``), 130 interrupted (Ctrl-C or SIGTERM: every
-child is stopped within 2 s).
+Every run is on a private ROS domain of its own (:mod:`gradnmpc_ros.ros.isolation`, printed
+first), or on ``--domain ID``, where a second publisher of ``state``, ``cmd`` or ``/clock`` (a
+node of another run) stops it, refused. A recorded run's log is checked after it
+(:func:`log_losses`): what it lost is on the summary's ``log lost`` line, and a log that lost
+anything, or does not show the convergence the watcher saw, is INCOMPLETE LOG, never CONVERGED.
+
+Exit status: 0 converged, 1 not converged (or a node failed), 2 bad config, missing executable,
+an existing ``--output`` (without ``--overwrite``) or a refused shared domain, 3 an incomplete
+log, 130 interrupted (Ctrl-C or SIGTERM: every child is stopped within 2 s).
 """
 
 import datetime
@@ -703,8 +709,9 @@ def main(argv=None):
         f'  {key} (default {value:g}): {EXPERIMENT_HELP[key]}'
         for key, value in EXPERIMENT_DEFAULTS.items())
     parser = cli.help_parser(
-        'experiment', __doc__.split('\n')[1].strip() + ' Exit 0 converged, 1 not converged, '
-        '2 bad config or an existing --output, 130 interrupted.',
+        'experiment', __doc__.split('\n')[1].strip() + ' Each run on a private ROS domain of '
+        'its own (printed). Exit 0 converged, 1 not converged, 2 bad config, an existing '
+        '--output or a refused --domain, 3 an incomplete log, 130 interrupted.',
         ['ros2 run gradnmpc_ros experiment unicycle.yaml            # a shipped config, by name',
          'ros2 run gradnmpc_ros experiment double_chain --lockstep --output runs/',
          'ros2 run gradnmpc_ros experiment my_robot.yaml --realtime --duration 60 --no-record'],

@@ -37,7 +37,12 @@ Modes:
   until the first command arrives it is offered again whenever a new reader of ``state`` or
   writer of ``cmd`` appears and every ``REPUBLISH_PERIOD`` wall seconds, so that a late
   controller gets it (the controller answers a repeated state only once). A command that comes
-  before state 0 was offered is held, not stepped on.
+  before state 0 was offered is held, not stepped on. A recorder is part of the loop: while one
+  is matched on ``recorder/stored`` (its report of the last state stamp and the commands it
+  has written), step k is taken only once it covers state k and u_k (or ``lockstep_timeout``
+  passed: stepped with a warning, the log misses part of the run), so a busy recorder slows
+  the loop instead of losing messages; ``wait_for_recorder`` also holds state 0 until one is
+  matched.
 
 Parameters ``model``, ``ts``, ``integrator``, ``substeps``, ``lockstep``, ``publish_clock`` and
 ``stamped_cmd_vel`` are read-only (they fix the plant and the topic types); the others apply
