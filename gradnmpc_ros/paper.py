@@ -14,7 +14,10 @@ draws each pair overlaid with :func:`gradnmpc_ros.logs.plot.plot_runs` into
 tolerance, measured from the log, next to the same number from the offline core
 (:func:`gradnmpc_ros.closed_loop`), which lockstep reproduces.
 
-Every run uses the paper's Algorithm 1 as printed: the controller's ``reseed`` is set to
+Each experiment runs on a private ROS domain of its own (named in ``experiments.log``), and an
+example whose log is incomplete (``experiment`` exit 3: messages lost, states missing, or a log
+that does not show the convergence) fails, named with what it lost. Every run uses the paper's
+Algorithm 1 as printed: the controller's ``reseed`` is set to
 ``off`` (the shipped configs keep the default ``auto``, which re-seeds a spent plan; it changes
 only the constrained double chain's run here, 13755 -> 13144 ticks).
 """
