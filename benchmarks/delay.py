@@ -17,7 +17,6 @@ uncompensated, and compensated (``GradientNMPC.step(x, pending)``).
 """
 
 import argparse
-import os
 import pathlib
 import re
 import subprocess
