@@ -341,10 +341,12 @@ class StoredProgress:
         return 0
 
     def report(self) -> None:
-        """Publish the progress (a failure at shutdown is ignored: the run is over)."""
-        msg = Int64MultiArray()
-        msg.data = [int(self.state_stamp_ns), int(self.commands)]
+        """Publish the progress to its readers, if any (a failure at shutdown is ignored)."""
         try:
+            if self._publisher.get_subscription_count() == 0:
+                return  # no lockstep loop follows: the writer thread spends nothing on it
+            msg = Int64MultiArray()
+            msg.data = [int(self.state_stamp_ns), int(self.commands)]
             self._publisher.publish(msg)
         except Exception:  # noqa: BLE001 - the context is shutting down
             pass
