@@ -334,8 +334,9 @@ def _watcher(watch, labels, controller_name='/controller', config_name='the mode
             except Exception:  # bytes that do not deserialize: not a state of this run
                 continue
             if len(position) != len(watch.goal):  # another model's simulator
-                watch.foreign = (f'a state of {len(position)} values on /state, where '
-                                 f'{config_name} has {len(watch.goal)}')
+                watch.foreign = (f'another node publishes /state on this domain (a state '
+                                 f'of {len(position)} values, where {config_name} has '
+                                 f'{len(watch.goal)})')
                 continue
             watch.on_state(stamp_ns * 1e-9, position)
         for msg in _take_all(diagnostics):
@@ -382,7 +383,8 @@ def summary(config, mode, watch, converged, log_path, reason, lost=None):
     ctrl = config.controller
     found = watch.convergence() if converged else None
     if lost:
-        seen = ('converged' if converged else 'did not converge') + ' as the watcher saw it'
+        seen = 'converged as the watcher saw it' if converged else \
+            f'did not converge ({reason})'
         verdict = f'INCOMPLETE LOG ({"; ".join(lost)}): the run {seen}, its log does not hold it'
     elif converged:
         verdict = 'CONVERGED'
