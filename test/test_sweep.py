@@ -123,6 +123,32 @@ def test_random_axes_are_fixed_by_the_sweep_seed():
     assert all(0.5 <= h <= 1.0 for h in first.axes['h0'])
 
 
+def test_a_case_id_is_what_defines_the_case_not_the_last_bits_of_its_drawn_values(monkeypatch):
+    # Drawn starts (a ball) and geomspace go through numpy's vector maths, whose last bits
+    # differ between machines: the id hashes the rule, seed and index instead.
+    from gradnmpc_ros.sweep import spec as spec_module
+    spec = {'model': 'unicycle', 'axes': {
+        'h0': {'geomspace': [0.5, 1.0, 2]}, 'seed': [0, 1],
+        'x0': {'ball': {'center': [0, 0, 0], 'radius': 2.0}, 'count': 3}}}
+    first = parse_sweep(spec)
+    plain = spec_module._plain
+    monkeypatch.setattr(spec_module, '_plain',
+                        lambda values: [float(np.nextafter(v, np.inf)) for v in plain(values)])
+    nudged = parse_sweep(spec)
+    assert nudged.axes['x0'] != first.axes['x0'] and nudged.axes['h0'] != first.axes['h0']
+    ids = [c['case_id'] for c in first.cases]
+    assert [c['case_id'] for c in nudged.cases] == ids and len(set(ids)) == 12
+    monkeypatch.setattr(spec_module, '_plain', plain)
+    reseeded = [c['case_id'] for c in parse_sweep(dict(spec, seed=1)).cases]
+    assert not set(reseeded) & set(ids)  # another draw of the starts
+    written = dict(spec, axes=dict(spec['axes'], x0=first.axes['x0']))
+    assert [c['case_id'] for c in parse_sweep(written).cases] != ids  # values as written
+    nudged_by_hand = [[float(np.nextafter(v, np.inf)) for v in x] for x in first.axes['x0']]
+    again = parse_sweep(dict(spec, axes=dict(spec['axes'], x0=nudged_by_hand)))
+    assert not {c['case_id'] for c in again.cases} & {c['case_id'] for c in parse_sweep(
+        written).cases}  # a state written in the file is hashed as written
+
+
 def test_a_grid_of_initial_states_spans_the_slice():
     sweep = parse_sweep({'model': 'unicycle', 'axes': {
         'x0': {'grid': [{'linspace': [-1, 1, 3]}, [2.0, 3.0], 0.5]}}})
@@ -244,6 +270,15 @@ def test_rows_are_written_as_cases_finish_and_read_back(tmp_path):
     again = run_sweep(sweep, tmp_path / 'r.csv', jobs=1, progress='none')
     assert again.ran == 0 and again.already_done == 8
     assert len(_csv(tmp_path / 'r.csv')) == 8
+
+
+def test_a_case_id_of_digits_reads_back_as_the_same_text(tmp_path):
+    from gradnmpc_ros.sweep import ResultsFile
+    with ResultsFile(tmp_path / 'r.csv', ('case', 'case_id')) as results:
+        for index, case_id in enumerate(('0123456789012345', '1234e56789012345')):
+            results.append({'case': index, 'case_id': case_id})
+    assert [row['case_id'] for row in read_rows(tmp_path / 'r.csv')] == [
+        '0123456789012345', '1234e56789012345']
 
 
 def test_a_partial_last_row_is_dropped_and_its_case_run_again(tmp_path, capsys):

@@ -113,6 +113,10 @@ class ResultsFile:
         self.close()
 
 
+# Columns that stay text: a case id of hex digits may read as a number ('0123...', '12e4...').
+TEXT = ('case_id',)
+
+
 def read_rows(*paths):
     """Read sweep CSVs into a list of dicts, numbers parsed ('' -> None); later files append."""
     rows = []
@@ -120,7 +124,8 @@ def read_rows(*paths):
         try:
             with open(path, newline='') as stream:
                 for row in csv.DictReader(stream):
-                    rows.append({key: _parse(value) for key, value in row.items()})
+                    rows.append({key: value if key in TEXT else _parse(value)
+                                 for key, value in row.items()})
         except OSError as exc:
             raise SweepError(f'{path}: cannot read: {exc.strerror}') from None
         except csv.Error as exc:

@@ -83,9 +83,16 @@ class Sweep:
     axes : dict
         Axis name -> list of values, in file order (the fixed ones too).
     cases : list of dict
-        One dict per case: ``case`` (index), ``case_id`` (a hash of the parameters) and the
-        parameters themselves (JSON-safe, all that :func:`~gradnmpc_ros.sweep.run_case` needs).
+        One dict per case: ``case`` (index), ``case_id`` (a hash of what defines the case, see
+        :attr:`origins`) and the parameters themselves (JSON-safe, all that
+        :func:`~gradnmpc_ros.sweep.run_case` needs).
     state_labels : tuple of str
+    origins : dict
+        Axis name -> one entry per value: None for a value as written in the file, else what
+        made it (the rule as written, the sweep's seed if the rule draws, the value's index).
+        The case id hashes these instead of the values a rule computes, whose last bits
+        depend on the machine (numpy's vector maths: a drawn start in a ball, geomspace), so a
+        case keeps its id on every machine and a resumed CSV is found again.
 
     """
 
@@ -95,6 +102,7 @@ class Sweep:
     axes: dict
     cases: list = field(default_factory=list)
     state_labels: tuple = ()
+    origins: dict = field(default_factory=dict)
 
 
 def load_sweep(path):
@@ -135,7 +143,7 @@ def parse_sweep(data, default_name='sweep'):
     unknown = sorted(set(axes_in) - set(AXES))
     if unknown:
         raise SweepError(f'axes.{unknown[0]}: unknown axis (known: {", ".join(AXES)})')
-    axes = {}
+    axes, origins = {}, {}
     for name, default in AXES.items():
         spec = axes_in.get(name, default)
         key = f'axes.{name}'
@@ -149,9 +157,10 @@ def parse_sweep(data, default_name='sweep'):
         else:
             values = _values(key, spec, _rng(rng_seed, name))
         axes[name] = [_checked(name, key, value, model) for value in values]
+        origins[name] = _origins(name, spec, rng_seed, len(values))
     settings['ipopt'] = _ipopt(settings.get('ipopt'))
     sweep = Sweep(settings['name'], settings['model'], settings, axes,
-                  state_labels=tuple(model.state_labels))
+                  state_labels=tuple(model.state_labels), origins=origins)
     sweep.cases = list(_expand(sweep))
     return sweep
 
@@ -223,6 +232,26 @@ def _ipopt(spec):
 def _rng(seed, axis):
     """Return the random stream of one axis, from the sweep's seed and the axis name."""
     return np.random.default_rng([int(seed), zlib.crc32(axis.encode())])
+
+
+def _origins(name, spec, seed, count):
+    """Return what made each value of an axis: None (written in the file) or the rule's key."""
+    if not isinstance(spec, dict):
+        return [None] * count
+    rule = {'rule': spec}
+    if _draws(spec):
+        rule['seed'] = seed
+    return [{**rule, 'index': index} for index in range(count)]
+
+
+def _draws(spec):
+    """Whether a rule (or a part of a grid) takes its values from the random stream."""
+    if isinstance(spec, dict):
+        return bool({'uniform', 'log_uniform', 'choice', 'box', 'ball'} & set(spec)) or any(
+            _draws(part) for part in spec.values())
+    if isinstance(spec, list):
+        return any(_draws(part) for part in spec)
+    return False
 
 
 def _values(key, spec, rng):
@@ -376,11 +405,16 @@ def _expand(sweep):
     fixed = {key: sweep.settings[key] for key in (
         'model', 'ts', 'integrator', 'substeps', 'goal', 'backend', 'settle_time', 'max_time')}
     names = list(sweep.axes)
-    for index, values in enumerate(itertools.product(*(sweep.axes[n] for n in names))):
-        case = dict(fixed, **dict(zip(names, values)))
+    origins = [sweep.origins.get(n) or [None] * len(sweep.axes[n]) for n in names]
+    picks = itertools.product(*(range(len(sweep.axes[n])) for n in names))
+    for index, pick in enumerate(picks):
+        case = dict(fixed, **{n: sweep.axes[n][i] for n, i in zip(names, pick)})
         case['ipopt'] = dict(sweep.settings['ipopt']) if case['controller'] == 'ipopt' else None
-        case_id = hashlib.sha1(json.dumps(case, sort_keys=True).encode()).hexdigest()[:16]
-        yield {'case': index, 'case_id': case_id, **case}
+        # What defines the case: a value as written, or the rule (seed, index) that made it.
+        defined = dict(case, **{n: made[i] for n, made, i in zip(names, origins, pick)
+                                if made[i] is not None})
+        text = json.dumps(defined, sort_keys=True, default=str)
+        yield {'case': index, 'case_id': hashlib.sha1(text.encode()).hexdigest()[:16], **case}
 
 
 def _count(key, spec):
