@@ -357,18 +357,24 @@ def test_a_user_model_runs_algorithm_1_like_the_built_in_one(user_module, u_max)
     """
     Check that a user model's point-wise (non-batched) line search gives the batched run.
 
-    Over the first 100 ticks: later, the constrained unicycle's long near-singular phase
-    lets rounding differences of the two implementations grow (1e-7 by tick 120).
+    The two implementations round differently, and the constrained unicycle's near-singular
+    phase amplifies it at a rate that depends on the machine's rounding: measured over
+    OpenBLAS's kernels (Haswell, Sandybridge, Nehalem, Prescott) the runs differ by 1e-14 up to
+    tick 10 (relative), by up to 1e-9 from tick 21 on one kernel, 1e-6 not before tick 119. A point-wise
+    search that tried another candidate would differ by 1e-2 at once.
     """
     user = get_model(f'{user_module}:unicycle', ts=0.02)
     assert not user.batched
     built_in = get_model('unicycle', ts=0.02)
     runs = [closed_loop(model, GradientNMPC(model, 10, u_max=u_max, initial_sequence='random',
-                                            seed=0, backend='numpy'), (0.0, 5.0, 0.0), 100)
+                                            seed=0, backend='numpy'), (0.0, 5.0, 0.0), 80)
             for model in (user, built_in)]
     assert np.max(runs[0].halvings) >= 2  # the candidates after the first were tried
-    np.testing.assert_allclose(runs[0].states, runs[1].states, rtol=0, atol=1e-9)
-    np.testing.assert_allclose(runs[0].inputs, runs[1].inputs, rtol=0, atol=1e-9)
+    for ticks, rtol, atol in ((10, 1e-10, 1e-12), (80, 0, 1e-6)):
+        np.testing.assert_allclose(runs[0].states[:ticks + 1], runs[1].states[:ticks + 1],
+                                   rtol=rtol, atol=atol)
+        np.testing.assert_allclose(runs[0].inputs[:ticks], runs[1].inputs[:ticks],
+                                   rtol=rtol, atol=atol)
 
 
 def test_user_models_broadcast_over_several_batch_dimensions(user_module):
