@@ -370,6 +370,9 @@ def test_a_user_model_runs_algorithm_1_like_the_built_in_one(user_module, u_max)
                                             seed=0, backend='numpy'), (0.0, 5.0, 0.0), 80)
             for model in (user, built_in)]
     assert np.max(runs[0].halvings) >= 2  # the candidates after the first were tried
+    # The same step sizes while the error is not down at rounding (where the search may tie).
+    far = runs[1].predicted_error_before > 1e-6
+    np.testing.assert_array_equal(runs[0].halvings[far], runs[1].halvings[far])
     for ticks, rtol, atol in ((10, 1e-10, 1e-12), (80, 0, 1e-6)):
         np.testing.assert_allclose(runs[0].states[:ticks + 1], runs[1].states[:ticks + 1],
                                    rtol=rtol, atol=atol)
