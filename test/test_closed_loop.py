@@ -47,6 +47,22 @@ def run_readme_row(stem, steps):
                noise=float(row['noise']))
 
 
+def stated_ticks(stem):
+    """Return the README's ticks of a run as (first, last): its spread '12000-16000' or one tick."""
+    cell = README_ROWS[stem]['core: tick']
+    first, _, last = cell.partition('-')
+    return int(first), int(last or first)
+
+
+# Spreads over rounding measured under the perturbations (GRADNMPC_BACKEND=numpy, numba for a
+# generic CPU, OpenBLAS's Haswell, Sandybridge, Nehalem and Prescott kernels; issue 17): ticks
+# of runs that spend thousands of ticks saturated, where the last bits decide each Armijo
+# halving. Short, unsaturated runs are stated to the tick.
+CHAIN_TICKS = (12000, 16000)           # double chain, M = 10, u_max = 1 (README: its spread)
+UNICYCLE_TICKS = (2800, 3100)          # unicycle, M = 100, u_max = 0.3
+TRUNCATED_CHAIN_TICKS = (26000, 34000)  # the same chain with the pseudo-inverse cut at 1e-6
+
+
 # run -> ticks to simulate: well past the README's tick, as long as the config's max_time at most
 README_STEPS = {'unicycle': 300, 'double_chain': 300, 'satellite': 300,
                 'satellite_constrained': 300, 'grimm': 300, 'grimm_disturbed': 2000,
@@ -64,7 +80,11 @@ def test_the_core_reproduces_each_row_of_the_readme_convergence_table(stem):
     row = README_ROWS[stem]
     traj = run_readme_row(stem, README_STEPS[stem])
     tick = traj.converged_tick(1e-3)
-    assert ('-' if tick is None else str(tick)) == row['core: tick']
+    if '-' in row['core: tick'].strip('-'):  # a saturated run: the spread over rounding
+        first, last = stated_ticks(stem)
+        assert tick is not None and first <= tick <= last, (stem, tick)
+    else:
+        assert ('-' if tick is None else str(tick)) == row['core: tick']
     # lockstep over ROS reproduces the core, so the table's ROS tick is the core's
     assert row['ROS: tick'] == row['core: tick']
     assert f'{np.abs(traj.inputs).max():.3g}' == row['max abs u']
@@ -95,11 +115,12 @@ def test_constrained_satellite_converges_within_its_bound():
 
 
 @pytest.mark.slow
-def test_constrained_chain_converges_within_its_bound_in_about_two_and_a_half_minutes():
+def test_constrained_chain_converges_within_its_bound_in_two_to_three_minutes():
     traj = run_readme_row('double_chain_constrained', README_STEPS['double_chain_constrained'])
     assert np.all(np.abs(traj.inputs) <= 1.0)
     assert_predicted_error_never_increases(traj)
-    assert 135.0 < traj.converged_tick(1e-3) * 0.01 < 140.0   # README: 137.55 s
+    tick = traj.converged_tick(1e-3)
+    assert tick is not None and CHAIN_TICKS[0] <= tick <= CHAIN_TICKS[1], tick
 
 
 def test_constrained_unicycle_at_m_10_respects_the_bound_and_never_increases_the_error():
@@ -113,7 +134,8 @@ def test_constrained_unicycle_at_m_10_respects_the_bound_and_never_increases_the
 def test_constrained_unicycle_parks_with_a_long_horizon():
     traj = run_readme_row('unicycle_constrained', README_STEPS['unicycle_constrained'])
     assert np.all(np.abs(traj.inputs) <= 0.3)
-    assert 29.0 < traj.converged_tick(1e-3) * 0.01 < 29.6   # README: 29.3 s
+    tick = traj.converged_tick(1e-3)
+    assert tick is not None and UNICYCLE_TICKS[0] <= tick <= UNICYCLE_TICKS[1], tick
 
 
 @pytest.mark.parametrize('horizon, h0, seed', [(1, 1.0, 4), (1, 1.0, 0), (2, 0.5, 0)])
@@ -317,26 +339,30 @@ def test_converged_tick_is_the_first_tick_from_which_the_error_stays_inside(erro
 
 @pytest.mark.slow
 def test_truncating_the_pseudo_inverse_at_1e_6_doubles_the_constrained_chain(monkeypatch):
-    # README: numpy's machine-precision cut-off, not 1e-6 (about 296 s instead of 138 s)
+    # README: numpy's machine-precision cut-off, not 1e-6 (about twice the time)
     from gradnmpc_ros.core import small_linalg
     monkeypatch.setattr(small_linalg, 'lstsq',
                         lambda a, b: np.linalg.lstsq(a, b, rcond=1e-6)[0])
-    traj = run('double_chain', u_max=(1.0, 1.0, 1.0), steps=32000)
-    assert 290.0 < traj.converged_tick(1e-3) * 0.01 < 300.0
+    traj = run('double_chain', u_max=(1.0, 1.0, 1.0), steps=TRUNCATED_CHAIN_TICKS[1])
+    tick = traj.converged_tick(1e-3)
+    assert tick is not None and TRUNCATED_CHAIN_TICKS[0] <= tick, tick
+    assert TRUNCATED_CHAIN_TICKS[0] > 1.6 * CHAIN_TICKS[1]  # longer than any untruncated run
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize('stem', sorted(README_STEPS))
 def test_re_seeding_changes_only_the_constrained_chain_of_the_shipped_examples(stem):
-    # README: only the constrained double chain changes (two stalls re-seeded, 13144 ticks)
+    # README: only the constrained double chain changes (up to two stalls re-seeded, as
+    # rounding has it; it still converges within its spread)
     row = README_ROWS[stem]
     paper = run_readme_row(stem, README_STEPS[stem])
     u_max = None if row['u_max'] == 'none' else tuple(float(u) for u in row['u_max'].split(','))
     auto = run(row['example'], u_max=u_max, steps=README_STEPS[stem], horizon=int(row['M']),
                noise=float(row['noise']), reseed='auto')
     if stem == 'double_chain_constrained':
-        assert np.count_nonzero(auto.reseeded != '') == 2
-        assert auto.converged_tick(1e-3) == 13144
+        assert 1 <= np.count_nonzero(auto.reseeded != '') <= 2
+        tick = auto.converged_tick(1e-3)
+        assert tick is not None and CHAIN_TICKS[0] <= tick <= CHAIN_TICKS[1], tick
     else:
         assert np.all(auto.reseeded == '')
         np.testing.assert_array_equal(auto.states, paper.states)

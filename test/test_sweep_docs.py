@@ -3,21 +3,22 @@ The shipped sweeps' results (docs/sweeps) are what the code gives, and what the 
 
 The README's section "Choosing M and u_max" quotes figures of these CSVs (its table is rendered
 from them, test_readme.py); each figure of its bullets is recomputed here from the rows, and a
-sample of the rows is run again with ``run_case``.
+sample of the rows is run again with ``run_case``: it must agree on what rounding does not move
+(converged or not, the ticks within the spread docs/sweeps/index.md states, the bound), not on the
+last bits (issue 17: another CPU, BLAS kernel or backend moves a saturated run by hundreds of
+ticks).
 """
 
 import pathlib
 import statistics
 
 from gradnmpc_ros.sweep import load_sweep, read_rows, run_case
+from gradnmpc_ros.sweep.cli import rounding_note, RERUN_SPREAD
 import pytest
 
 REPO = pathlib.Path(__file__).resolve().parents[1]
 DOCS = REPO / 'docs' / 'sweeps'
 README = ' '.join((REPO / 'README.md').read_text().split())
-# The columns of a row that the case fixes (not the wall-clock ones).
-DETERMINISTIC = ('converged', 'convergence_tick', 'convergence_time', 'max_abs_u', 'final_error',
-                 'ticks', 'open_loop_ticks', 'error')
 
 
 def rows(name, **match):
@@ -49,16 +50,42 @@ def test_every_shipped_sweep_has_its_complete_results():
         assert {str(row['case_id']) for row in rows(name)} == cases, name
 
 
+# The rows a rerun checks besides the two shortest gradient rows of each sweep: a saturated one
+# whose time rounding moves most (sweep, horizon, u_max).
+SATURATED = {('satellite_horizon_bound', 10, 5.0)}
+
+
+def sample(name):
+    """Return the rows of a sweep that test_sweep_docs runs again."""
+    gradient = rows(name, controller='gradient')
+    return sorted(gradient, key=lambda r: r['ticks'])[:2] + [
+        r for r in gradient if (name, r['horizon'], r['u_max']) in SATURATED]
+
+
+def test_the_index_states_the_spread_a_rerun_must_keep():
+    text = (DOCS / 'index.md').read_text()
+    assert rounding_note() in text, 'docs/sweeps/index.md: run sweep docs to restate it'
+    assert f'by up to {RERUN_SPREAD:.0%}' in rounding_note()
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize('name', sweep_names())
-def test_the_shortest_gradient_cases_of_each_sweep_give_their_rows_again(name):
+def test_a_rerun_of_a_shipped_row_agrees_on_what_rounding_does_not_move(name):
     sweep = load_sweep(REPO / 'sweeps' / f'{name}.yaml')
     cases = {case['case_id']: case for case in sweep.cases}
-    recorded = sorted(rows(name, controller='gradient'), key=lambda r: r['ticks'])[:2]
-    for row in recorded:
-        again = run_case(cases[str(row['case_id'])])
-        assert {k: again[k] for k in DETERMINISTIC} == {k: row[k] for k in DETERMINISTIC}, (
-            f'{name} case {row["case"]}')
+    for row in sample(name):
+        again = run_case(cases[row['case_id']])
+        where = f"{name} case {row['case']}: shipped {row['ticks']} ticks, now {again['ticks']}"
+        assert (again['converged'], again['error']) == (row['converged'], row['error']), where
+        assert abs(again['ticks'] - row['ticks']) <= RERUN_SPREAD * row['ticks'], where
+        if row['converged']:
+            assert again['final_error'] < row['tolerance'], where
+        if row['u_max'] == float('inf') and row['model'] != 'grimm':
+            # README: without a bound each example lands in M + 2 to M + 4 ticks
+            assert 2 <= again['convergence_tick'] - row['horizon'] <= 4, where
+            assert again['max_abs_u'] == pytest.approx(row['max_abs_u'], rel=1e-6), where
+        else:
+            assert again['max_abs_u'] <= row['u_max'], where
 
 
 def test_without_a_bound_each_example_lands_in_m_plus_2_to_4_ticks_with_inputs_falling_in_m():

@@ -21,7 +21,11 @@ import textwrap
 
 from .spec import load_sweep, SweepError
 
-__all__ = ['main', 'sweep_dir']
+__all__ = ['main', 'RERUN_SPREAD', 'rounding_note', 'sweep_dir']
+
+# How far a rerun of a shipped row may move its ticks (a fraction): measured by rerunning rows
+# of docs/sweeps under other rounding (test_sweep_docs's sample, issue 17), then widened.
+RERUN_SPREAD = 0.4
 
 
 def sweep_dir():
@@ -151,7 +155,7 @@ def publish(output, only=None, jobs=None):
         raise SweepError(f"--only {unknown[0]}: no such shipped sweep ({', '.join(names)})")
     index = ['# Sweeps', '', 'Made by `sweep docs` (each sweep file in `sweeps/`, run on the '
              "core's offline closed loop; one folder per sweep with its CSV, tables and "
-             'figures).', '']
+             'figures).', '', rounding_note(), '']
     status = 0
     for path in files:
         folder = pathlib.Path(output, path.stem)
@@ -168,13 +172,25 @@ def publish(output, only=None, jobs=None):
                   horizon_table(rows) or summary_table(rows), '']
     choosing = choosing_table(output)
     if choosing:
-        index[4:4] = [
+        index[6:6] = [
             "Time to |x| < 1e-3 from the paper's starts against the horizon M, per bound; beside "
             'it Algorithm 1 and the IPOPT NMPC on the same cases, with the mean tick time (the '
             "README's section Choosing M and u_max):", '', choosing, '']
     pathlib.Path(output, 'index.md').write_text('\n'.join(index) + '\n')
     print(pathlib.Path(output, 'index.md'))
     return status
+
+
+def rounding_note():
+    """Return the index's paragraph on what a rerun on another machine keeps."""
+    return (
+        'Rounding: a row is what one machine computed (the `backend` column says which path). '
+        'A rerun elsewhere, or with `GRADNMPC_BACKEND=numpy`, agrees on which cases converge '
+        'and, without a bound, on the tick (M + 2 to M + 4); a run that spends many ticks '
+        f'saturated moves by up to {RERUN_SPREAD:.0%} of its ticks, as the last bits decide its '
+        'Armijo halvings (the satellite at u_max 5, M = 10: 4.2-6.3 s over OpenBLAS kernels and '
+        'backends, a chain start 13-17 s). Final errors far below the tolerance are rounding '
+        'noise: read them as bounds.')
 
 
 def _short(values, limit=6):
