@@ -48,7 +48,7 @@ def run_readme_row(stem, steps):
 
 
 def stated_ticks(stem):
-    """Return the README's ticks of a run as (first, last): its spread '12000-16000' or one tick."""
+    """Return the README's ticks of a run as (first, last): a spread '12000-16000' or one tick."""
     cell = README_ROWS[stem]['core: tick']
     first, _, last = cell.partition('-')
     return int(first), int(last or first)

@@ -359,9 +359,9 @@ def test_a_user_model_runs_algorithm_1_like_the_built_in_one(user_module, u_max)
 
     The two implementations round differently, and the constrained unicycle's near-singular
     phase amplifies it at a rate that depends on the machine's rounding: measured over
-    OpenBLAS's kernels (Haswell, Sandybridge, Nehalem, Prescott) the runs differ by 1e-14 up to
-    tick 10 (relative), by up to 1e-9 from tick 21 on one kernel, 1e-6 not before tick 119. A point-wise
-    search that tried another candidate would differ by 1e-2 at once.
+    OpenBLAS's kernels (Haswell, Sandybridge, Nehalem, Prescott) the runs differ by 1e-14 up
+    to tick 10 (relative), by up to 1e-9 from tick 21 on one kernel, 1e-6 not before tick 119.
+    A point-wise search that tried another candidate would differ by 1e-2 at once.
     """
     user = get_model(f'{user_module}:unicycle', ts=0.02)
     assert not user.batched

@@ -13,7 +13,7 @@ import pathlib
 import statistics
 
 from gradnmpc_ros.sweep import load_sweep, read_rows, run_case
-from gradnmpc_ros.sweep.cli import rounding_note, RERUN_SPREAD
+from gradnmpc_ros.sweep.cli import RERUN_SPREAD, rounding_note
 import pytest
 
 REPO = pathlib.Path(__file__).resolve().parents[1]
