@@ -24,8 +24,9 @@ from .spec import load_sweep, SweepError
 __all__ = ['main', 'RERUN_SPREAD', 'rounding_note', 'sweep_dir']
 
 # How far a rerun of a shipped row may move its ticks (a fraction): measured by rerunning rows
-# of docs/sweeps under other rounding (test_sweep_docs's sample, issue 17), then widened.
-RERUN_SPREAD = 0.4
+# of docs/sweeps under other rounding (test_sweep_docs's sample, issue 17: up to 39 %, the
+# saturated satellite), then widened.
+RERUN_SPREAD = 0.5
 
 
 def sweep_dir():
@@ -188,9 +189,9 @@ def rounding_note():
         'A rerun elsewhere, or with `GRADNMPC_BACKEND=numpy`, agrees on which cases converge '
         'and, without a bound, on the tick (M + 2 to M + 4); a run that spends many ticks '
         f'saturated moves by up to {RERUN_SPREAD:.0%} of its ticks, as the last bits decide its '
-        'Armijo halvings (the satellite at u_max 5, M = 10: 4.2-6.3 s over OpenBLAS kernels and '
-        'backends, a chain start 13-17 s). Final errors far below the tolerance are rounding '
-        'noise: read them as bounds.')
+        'Armijo halvings (the satellite at u_max 5, M = 10: 3.4-5.8 s over OpenBLAS kernels and '
+        'backends, a chain start 12.8-16.6 s). Final errors far below the tolerance are '
+        'rounding noise: read them as bounds.')
 
 
 def _short(values, limit=6):
