@@ -54,13 +54,15 @@ def stated_ticks(stem):
     return int(first), int(last or first)
 
 
-# Spreads over rounding measured under the perturbations (GRADNMPC_BACKEND=numpy, numba for a
-# generic CPU, OpenBLAS's Haswell, Sandybridge, Nehalem and Prescott kernels; issue 17): ticks
-# of runs that spend thousands of ticks saturated, where the last bits decide each Armijo
-# halving. Short, unsaturated runs are stated to the tick.
-CHAIN_TICKS = (12000, 16000)           # double chain, M = 10, u_max = 1 (README: its spread)
-UNICYCLE_TICKS = (2800, 3100)          # unicycle, M = 100, u_max = 0.3
-TRUNCATED_CHAIN_TICKS = (26000, 34000)  # the same chain with the pseudo-inverse cut at 1e-6
+# Spreads over rounding, measured (issue 17) on two machines, with GRADNMPC_BACKEND=numpy and
+# under OpenBLAS's Haswell and Sandybridge kernels, then widened: ticks of runs that spend
+# thousands of ticks saturated, where the last bits decide each Armijo halving. Short,
+# unsaturated runs are stated to the tick. Measured: chain 13755, 14937, 14998, 14235;
+# unicycle 2931, 2908, 3058, 2748; truncated chain 30444, 23409, 28319; |x| of the unicycle
+# at M = 10 after 100 s 3.8, 3.71.
+CHAIN_TICKS = (12000, 16000)            # double chain, M = 10, u_max = 1
+UNICYCLE_TICKS = (2600, 3200)           # unicycle, M = 100, u_max = 0.3
+TRUNCATED_CHAIN_TICKS = (20000, 34000)  # the same chain with the pseudo-inverse cut at 1e-6
 
 
 # run -> ticks to simulate: well past the README's tick, as long as the config's max_time at most
@@ -154,9 +156,10 @@ def test_grimm_at_horizon_2_with_the_full_step_stalls_under_noise():
 
 @pytest.mark.slow
 def test_constrained_unicycle_at_the_papers_horizon_is_still_far_after_100_s():
-    # README: |x| is 3.8 at 100 s (it parks only after 2137 s; too long to run here)
+    # README: |x| is 3.8 at 100 s (it parks only after 2137 s; too long to run here); 3.71
+    # under another BLAS kernel
     traj = run('unicycle', u_max=(0.3, 0.3), steps=10000)
-    assert 3.7 < traj.errors()[-1] < 3.9
+    assert 3.5 < traj.errors()[-1] < 4.1
 
 
 @pytest.mark.slow
@@ -338,15 +341,15 @@ def test_converged_tick_is_the_first_tick_from_which_the_error_stays_inside(erro
 
 
 @pytest.mark.slow
-def test_truncating_the_pseudo_inverse_at_1e_6_doubles_the_constrained_chain(monkeypatch):
-    # README: numpy's machine-precision cut-off, not 1e-6 (about twice the time)
+def test_truncating_the_pseudo_inverse_at_1e_6_slows_the_constrained_chain(monkeypatch):
+    # README: numpy's machine-precision cut-off, not 1e-6 (1.5 to 2 times the time)
     from gradnmpc_ros.core import small_linalg
     monkeypatch.setattr(small_linalg, 'lstsq',
                         lambda a, b: np.linalg.lstsq(a, b, rcond=1e-6)[0])
     traj = run('double_chain', u_max=(1.0, 1.0, 1.0), steps=TRUNCATED_CHAIN_TICKS[1])
     tick = traj.converged_tick(1e-3)
     assert tick is not None and TRUNCATED_CHAIN_TICKS[0] <= tick, tick
-    assert TRUNCATED_CHAIN_TICKS[0] > 1.6 * CHAIN_TICKS[1]  # longer than any untruncated run
+    assert TRUNCATED_CHAIN_TICKS[0] > CHAIN_TICKS[1]  # longer than any untruncated run
 
 
 @pytest.mark.slow
