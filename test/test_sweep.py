@@ -224,6 +224,28 @@ def test_a_noisy_case_is_fixed_by_its_seed():
     assert rows[0]['final_error'] != rows[2]['final_error']
 
 
+def test_a_noisy_case_draws_each_chunk_of_1000_ticks_from_its_own_seed():
+    # README: chunk j > 0 draws its noise from the seed SeedSequence((seed, j)) gives.
+    spec = {'model': 'grimm', 'max_time': 25.0, 'tolerance': 0.1,
+            'axes': {'horizon': 1, 'process_noise': 0.1, 'seed': 3}}
+    case = parse_sweep(spec).cases[0]
+    row = run_case(case)
+    assert not row['converged'] and row['ticks'] == 2500  # the noise floor: never settles
+    model = get_model('grimm', ts=0.01)
+    ctrl = GradientNMPC(model, 1, initial_sequence=case['initial_sequence'], seed=3)
+    state, inputs = case['x0'], []
+    for chunk, steps in enumerate((CHUNK_TICKS, CHUNK_TICKS, 2500 - 2 * CHUNK_TICKS)):
+        seed = 3 if chunk == 0 else int(np.random.SeedSequence((3, chunk)).generate_state(1)[0])
+        part = closed_loop(model, ctrl, state, steps, process_noise=0.1, seed=seed)
+        state = part.states[-1]
+        inputs.append(part.inputs)
+    assert float(np.linalg.norm(state)) == row['final_error']
+    assert float(np.abs(np.concatenate(inputs)).max()) == row['max_abs_u']
+    one_call = closed_loop(model, GradientNMPC(model, 1, initial_sequence=case['initial_sequence'],
+                                               seed=3), case['x0'], 2500, process_noise=0.1, seed=3)
+    assert float(np.linalg.norm(one_call.states[-1])) != row['final_error']
+
+
 def test_a_case_the_controller_cannot_finish_gives_a_row_with_the_reason(monkeypatch):
     case = parse_sweep({'model': 'satellite', 'max_time': 1.0}).cases[0]
 
@@ -396,6 +418,44 @@ def test_a_dask_cluster_gives_the_rows_of_a_local_run_bit_for_bit(tmp_path):
     local, remote = _csv(tmp_path / 'local.csv'), _csv(tmp_path / 'dask.csv')
     assert _deterministic(local) == _deterministic(remote)
     assert {row['process_noise'] for row in remote} == {'0.0', '0.001'}
+
+
+WHERE_MODULE = """
+import os
+import pathlib
+
+from gradnmpc_ros.core.systems import Satellite
+
+
+def satellite(ts=0.01):
+    \"\"\"The built-in satellite; each call leaves a file named by the calling process.\"\"\"
+    folder = os.environ.get('SWEEP_WHERE')
+    if folder:
+        pathlib.Path(folder, str(os.getpid())).touch()
+    return Satellite(ts)
+"""
+
+
+def test_a_dask_sweep_runs_its_cases_on_the_cluster_not_in_the_client(tmp_path, monkeypatch):
+    from distributed import Client, LocalCluster
+    (tmp_path / 'sweepwhere.py').write_text(WHERE_MODULE)
+    monkeypatch.syspath_prepend(str(tmp_path))
+    monkeypatch.setenv('PYTHONPATH', os.pathsep.join(
+        [str(tmp_path)] + [p for p in os.environ.get('PYTHONPATH', '').split(os.pathsep) if p]))
+    sweep = parse_sweep({'model': 'sweepwhere:satellite', 'max_time': 1.0,
+                         'axes': {'horizon': 10, 'u_max': 20.0, 'seed': [0, 1, 2, 3]}})
+    where = tmp_path / 'where'
+    where.mkdir()
+    monkeypatch.setenv('SWEEP_WHERE', str(where))
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                      dashboard_address=None) as cluster:
+        with Client(cluster) as client:
+            workers = set(client.run(os.getpid).values())
+        summary = run_sweep(sweep, tmp_path / 'dask.csv', scheduler=cluster.scheduler_address,
+                            progress='none')
+    assert summary.complete and summary.ran == 4
+    ran = {int(p.name) for p in where.iterdir()}
+    assert ran and os.getpid() not in ran and ran <= workers, (ran, workers, os.getpid())
 
 
 def test_an_unreachable_scheduler_is_one_line(tmp_path, capsys):
