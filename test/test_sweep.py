@@ -373,30 +373,56 @@ def test_ctrl_c_inside_a_compiled_kernel_still_exits_130(tmp_path, monkeypatch, 
         cli.main(['run', str(spec), '-o', str(tmp_path / 'r.csv')])
 
 
+CTRL_C_MODULE = """
+import os
+import signal
+import time
+
+from gradnmpc_ros.core.systems import Satellite
+
+
+def satellite(ts=0.01):
+    \"\"\"The built-in satellite; the first case to start after 2 rows were written presses
+    Ctrl-C (SIGINT to the sweep's process group, as a terminal does) and waits for it.\"\"\"
+    rows, pressed = os.environ['SWEEP_ROWS'], os.environ['SWEEP_PRESSED']
+    if os.path.exists(rows):
+        with open(rows) as table:
+            written = sum(1 for _ in table) - 1
+        if written >= 2:
+            try:
+                os.close(os.open(pressed, os.O_CREAT | os.O_EXCL))
+            except FileExistsError:
+                return Satellite(ts)
+            os.killpg(os.getpgrp(), signal.SIGINT)
+            time.sleep(60)
+    return Satellite(ts)
+"""
+
+
 @pytest.mark.parametrize('jobs', ['1', '2'])
 def test_ctrl_c_exits_130_keeping_every_finished_row(tmp_path, jobs):
-    spec = {'model': 'satellite', 'max_time': 2.0,
+    # The sweep itself presses Ctrl-C once two rows are written: it cannot finish first.
+    (tmp_path / 'sweepctrlc.py').write_text(CTRL_C_MODULE)
+    spec = {'model': 'sweepctrlc:satellite', 'max_time': 2.0,
             'axes': {'horizon': [10, 30], 'u_max': 20.0, 'seed': {'range': [0, 12]}}}
     out = tmp_path / 'r.csv'
+    env = dict(os.environ, SWEEP_ROWS=str(out), SWEEP_PRESSED=str(tmp_path / 'pressed'),
+               PYTHONPATH=os.pathsep.join([str(tmp_path), os.environ.get('PYTHONPATH', '')]))
     argv = [sys.executable, '-m', 'gradnmpc_ros.sweep.cli', 'run', str(_write(tmp_path, spec)),
             '-o', str(out), '-j', jobs, '--progress', 'none']
     child = subprocess.Popen(argv, start_new_session=True, stdout=subprocess.PIPE,
-                             stderr=subprocess.PIPE, text=True)
-    deadline = time.monotonic() + 120
-    while time.monotonic() < deadline and (not out.exists() or len(_csv(out)) < 2):
-        assert child.poll() is None, child.communicate()
-        time.sleep(0.05)
-    os.killpg(child.pid, signal.SIGINT)  # the terminal sends it to the whole group
+                             stderr=subprocess.PIPE, text=True, env=env)
     try:
-        _, err = child.communicate(timeout=60)
+        _, err = child.communicate(timeout=300)
     finally:
         if child.poll() is None:
             os.killpg(child.pid, signal.SIGKILL)
+    assert (tmp_path / 'pressed').exists(), err
     assert child.returncode == 130, err
     assert 'sweep: interrupted; the rows written so far are kept' in err
     assert out.read_text().endswith('\n')
     rows = _csv(out)
-    assert len(rows) >= 2 and len({row['case_id'] for row in rows}) == len(rows)
+    assert 2 <= len(rows) < 24 and len({row['case_id'] for row in rows}) == len(rows)
 
 
 def test_two_local_processes_give_the_rows_of_one(tmp_path):
