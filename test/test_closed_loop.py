@@ -55,11 +55,11 @@ def stated_ticks(stem):
 
 
 # Spreads over rounding, measured (issue 17) on two machines, with GRADNMPC_BACKEND=numpy and
-# under OpenBLAS's Haswell and Sandybridge kernels, then widened: ticks of runs that spend
-# thousands of ticks saturated, where the last bits decide each Armijo halving. Short,
-# unsaturated runs are stated to the tick. Measured: chain 13755, 14937, 14998, 14235;
-# unicycle 2931, 2908, 3058, 2748; truncated chain 30444, 23409, 28319; |x| of the unicycle
-# at M = 10 after 100 s 3.8, 3.71.
+# under OpenBLAS's Haswell, Sandybridge, Nehalem and Prescott kernels, then widened: ticks of
+# runs that spend thousands of ticks saturated, where the last bits decide each Armijo halving.
+# Short, unsaturated runs are stated to the tick. Measured: chain 13755, 14937, 14998, 14235,
+# 13518, 15082; unicycle 2931, 2908, 3058, 2748, 3126, 2846; truncated chain 30444, 23409,
+# 28319, 25693, 29202; |x| of the unicycle at M = 10 after 100 s 3.8, 3.71, 3.70, 3.73.
 CHAIN_TICKS = (12000, 16000)            # double chain, M = 10, u_max = 1
 UNICYCLE_TICKS = (2600, 3200)           # unicycle, M = 100, u_max = 0.3
 TRUNCATED_CHAIN_TICKS = (20000, 34000)  # the same chain with the pseudo-inverse cut at 1e-6
@@ -156,8 +156,8 @@ def test_grimm_at_horizon_2_with_the_full_step_stalls_under_noise():
 
 @pytest.mark.slow
 def test_constrained_unicycle_at_the_papers_horizon_is_still_far_after_100_s():
-    # README: |x| is 3.8 at 100 s (it parks only after 2137 s; too long to run here); 3.71
-    # under another BLAS kernel
+    # README: |x| is 3.8 at 100 s (it parks only after 2137 s; too long to run here); 3.70
+    # to 3.73 under other BLAS kernels
     traj = run('unicycle', u_max=(0.3, 0.3), steps=10000)
     assert 3.5 < traj.errors()[-1] < 4.1
 
@@ -363,7 +363,7 @@ def test_re_seeding_may_change_only_the_constrained_chain_of_the_shipped_example
     auto = run(row['example'], u_max=u_max, steps=README_STEPS[stem], horizon=int(row['M']),
                noise=float(row['noise']), reseed='auto')
     if stem == 'double_chain_constrained':
-        assert np.count_nonzero(auto.reseeded != '') <= 2  # measured: 2, 1, 1, 0 (numpy)
+        assert np.count_nonzero(auto.reseeded != '') <= 2  # measured: 2, 1, 1, 0, 0, 0
         tick = auto.converged_tick(1e-3)
         assert tick is not None and CHAIN_TICKS[0] <= tick <= CHAIN_TICKS[1], tick
     else:
