@@ -241,8 +241,8 @@ def test_a_noisy_case_draws_each_chunk_of_1000_ticks_from_its_own_seed():
         inputs.append(part.inputs)
     assert float(np.linalg.norm(state)) == row['final_error']
     assert float(np.abs(np.concatenate(inputs)).max()) == row['max_abs_u']
-    one_call = closed_loop(model, GradientNMPC(model, 1, initial_sequence=case['initial_sequence'],
-                                               seed=3), case['x0'], 2500, process_noise=0.1, seed=3)
+    fresh = GradientNMPC(model, 1, initial_sequence=case['initial_sequence'], seed=3)
+    one_call = closed_loop(model, fresh, case['x0'], 2500, process_noise=0.1, seed=3)
     assert float(np.linalg.norm(one_call.states[-1])) != row['final_error']
 
 
