@@ -410,8 +410,11 @@ def test_ctrl_c_exits_130_keeping_every_finished_row(tmp_path, jobs):
                PYTHONPATH=os.pathsep.join([str(tmp_path), os.environ.get('PYTHONPATH', '')]))
     argv = [sys.executable, '-m', 'gradnmpc_ros.sweep.cli', 'run', str(_write(tmp_path, spec)),
             '-o', str(out), '-j', jobs, '--progress', 'none']
+    # A job started in the background by a non-interactive shell ignores SIGINT, and its
+    # children inherit that: the sweep starts with the default, as at a terminal.
     child = subprocess.Popen(argv, start_new_session=True, stdout=subprocess.PIPE,
-                             stderr=subprocess.PIPE, text=True, env=env)
+                             stderr=subprocess.PIPE, text=True, env=env,
+                             preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     try:
         _, err = child.communicate(timeout=300)
     finally:
