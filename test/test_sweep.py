@@ -123,6 +123,32 @@ def test_random_axes_are_fixed_by_the_sweep_seed():
     assert all(0.5 <= h <= 1.0 for h in first.axes['h0'])
 
 
+def test_a_case_id_is_what_defines_the_case_not_the_last_bits_of_its_drawn_values(monkeypatch):
+    # Drawn starts (a ball) and geomspace go through numpy's vector maths, whose last bits
+    # differ between machines: the id hashes the rule, seed and index instead.
+    from gradnmpc_ros.sweep import spec as spec_module
+    spec = {'model': 'unicycle', 'axes': {
+        'h0': {'geomspace': [0.5, 1.0, 2]}, 'seed': [0, 1],
+        'x0': {'ball': {'center': [0, 0, 0], 'radius': 2.0}, 'count': 3}}}
+    first = parse_sweep(spec)
+    plain = spec_module._plain
+    monkeypatch.setattr(spec_module, '_plain',
+                        lambda values: [float(np.nextafter(v, np.inf)) for v in plain(values)])
+    nudged = parse_sweep(spec)
+    assert nudged.axes['x0'] != first.axes['x0'] and nudged.axes['h0'] != first.axes['h0']
+    ids = [c['case_id'] for c in first.cases]
+    assert [c['case_id'] for c in nudged.cases] == ids and len(set(ids)) == 12
+    monkeypatch.setattr(spec_module, '_plain', plain)
+    reseeded = [c['case_id'] for c in parse_sweep(dict(spec, seed=1)).cases]
+    assert not set(reseeded) & set(ids)  # another draw of the starts
+    written = dict(spec, axes=dict(spec['axes'], x0=first.axes['x0']))
+    assert [c['case_id'] for c in parse_sweep(written).cases] != ids  # values as written
+    nudged_by_hand = [[float(np.nextafter(v, np.inf)) for v in x] for x in first.axes['x0']]
+    again = parse_sweep(dict(spec, axes=dict(spec['axes'], x0=nudged_by_hand)))
+    assert not {c['case_id'] for c in again.cases} & {c['case_id'] for c in parse_sweep(
+        written).cases}  # a state written in the file is hashed as written
+
+
 def test_a_grid_of_initial_states_spans_the_slice():
     sweep = parse_sweep({'model': 'unicycle', 'axes': {
         'x0': {'grid': [{'linspace': [-1, 1, 3]}, [2.0, 3.0], 0.5]}}})
@@ -198,6 +224,28 @@ def test_a_noisy_case_is_fixed_by_its_seed():
     assert rows[0]['final_error'] != rows[2]['final_error']
 
 
+def test_a_noisy_case_draws_each_chunk_of_1000_ticks_from_its_own_seed():
+    # README: chunk j > 0 draws its noise from the seed SeedSequence((seed, j)) gives.
+    spec = {'model': 'grimm', 'max_time': 25.0, 'tolerance': 0.1,
+            'axes': {'horizon': 1, 'process_noise': 0.1, 'seed': 3}}
+    case = parse_sweep(spec).cases[0]
+    row = run_case(case)
+    assert not row['converged'] and row['ticks'] == 2500  # the noise floor: never settles
+    model = get_model('grimm', ts=0.01)
+    ctrl = GradientNMPC(model, 1, initial_sequence=case['initial_sequence'], seed=3)
+    state, inputs = case['x0'], []
+    for chunk, steps in enumerate((CHUNK_TICKS, CHUNK_TICKS, 2500 - 2 * CHUNK_TICKS)):
+        seed = 3 if chunk == 0 else int(np.random.SeedSequence((3, chunk)).generate_state(1)[0])
+        part = closed_loop(model, ctrl, state, steps, process_noise=0.1, seed=seed)
+        state = part.states[-1]
+        inputs.append(part.inputs)
+    assert float(np.linalg.norm(state)) == row['final_error']
+    assert float(np.abs(np.concatenate(inputs)).max()) == row['max_abs_u']
+    fresh = GradientNMPC(model, 1, initial_sequence=case['initial_sequence'], seed=3)
+    one_call = closed_loop(model, fresh, case['x0'], 2500, process_noise=0.1, seed=3)
+    assert float(np.linalg.norm(one_call.states[-1])) != row['final_error']
+
+
 def test_a_case_the_controller_cannot_finish_gives_a_row_with_the_reason(monkeypatch):
     case = parse_sweep({'model': 'satellite', 'max_time': 1.0}).cases[0]
 
@@ -244,6 +292,15 @@ def test_rows_are_written_as_cases_finish_and_read_back(tmp_path):
     again = run_sweep(sweep, tmp_path / 'r.csv', jobs=1, progress='none')
     assert again.ran == 0 and again.already_done == 8
     assert len(_csv(tmp_path / 'r.csv')) == 8
+
+
+def test_a_case_id_of_digits_reads_back_as_the_same_text(tmp_path):
+    from gradnmpc_ros.sweep import ResultsFile
+    with ResultsFile(tmp_path / 'r.csv', ('case', 'case_id')) as results:
+        for index, case_id in enumerate(('0123456789012345', '1234e56789012345')):
+            results.append({'case': index, 'case_id': case_id})
+    assert [row['case_id'] for row in read_rows(tmp_path / 'r.csv')] == [
+        '0123456789012345', '1234e56789012345']
 
 
 def test_a_partial_last_row_is_dropped_and_its_case_run_again(tmp_path, capsys):
@@ -316,30 +373,59 @@ def test_ctrl_c_inside_a_compiled_kernel_still_exits_130(tmp_path, monkeypatch, 
         cli.main(['run', str(spec), '-o', str(tmp_path / 'r.csv')])
 
 
+CTRL_C_MODULE = """
+import os
+import signal
+import time
+
+from gradnmpc_ros.core.systems import Satellite
+
+
+def satellite(ts=0.01):
+    \"\"\"The built-in satellite; the first case to start after 2 rows were written presses
+    Ctrl-C (SIGINT to the sweep's process group, as a terminal does) and waits for it.\"\"\"
+    rows, pressed = os.environ['SWEEP_ROWS'], os.environ['SWEEP_PRESSED']
+    if os.path.exists(rows):
+        with open(rows) as table:
+            written = sum(1 for _ in table) - 1
+        if written >= 2:
+            try:
+                os.close(os.open(pressed, os.O_CREAT | os.O_EXCL))
+            except FileExistsError:
+                return Satellite(ts)
+            os.killpg(os.getpgrp(), signal.SIGINT)
+            time.sleep(60)
+    return Satellite(ts)
+"""
+
+
 @pytest.mark.parametrize('jobs', ['1', '2'])
 def test_ctrl_c_exits_130_keeping_every_finished_row(tmp_path, jobs):
-    spec = {'model': 'satellite', 'max_time': 2.0,
+    # The sweep itself presses Ctrl-C once two rows are written: it cannot finish first.
+    (tmp_path / 'sweepctrlc.py').write_text(CTRL_C_MODULE)
+    spec = {'model': 'sweepctrlc:satellite', 'max_time': 2.0,
             'axes': {'horizon': [10, 30], 'u_max': 20.0, 'seed': {'range': [0, 12]}}}
     out = tmp_path / 'r.csv'
+    env = dict(os.environ, SWEEP_ROWS=str(out), SWEEP_PRESSED=str(tmp_path / 'pressed'),
+               PYTHONPATH=os.pathsep.join([str(tmp_path), os.environ.get('PYTHONPATH', '')]))
     argv = [sys.executable, '-m', 'gradnmpc_ros.sweep.cli', 'run', str(_write(tmp_path, spec)),
             '-o', str(out), '-j', jobs, '--progress', 'none']
+    # A job started in the background by a non-interactive shell ignores SIGINT, and its
+    # children inherit that: the sweep starts with the default, as at a terminal.
     child = subprocess.Popen(argv, start_new_session=True, stdout=subprocess.PIPE,
-                             stderr=subprocess.PIPE, text=True)
-    deadline = time.monotonic() + 120
-    while time.monotonic() < deadline and (not out.exists() or len(_csv(out)) < 2):
-        assert child.poll() is None, child.communicate()
-        time.sleep(0.05)
-    os.killpg(child.pid, signal.SIGINT)  # the terminal sends it to the whole group
+                             stderr=subprocess.PIPE, text=True, env=env,
+                             preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     try:
-        _, err = child.communicate(timeout=60)
+        _, err = child.communicate(timeout=300)
     finally:
         if child.poll() is None:
             os.killpg(child.pid, signal.SIGKILL)
+    assert (tmp_path / 'pressed').exists(), err
     assert child.returncode == 130, err
     assert 'sweep: interrupted; the rows written so far are kept' in err
     assert out.read_text().endswith('\n')
     rows = _csv(out)
-    assert len(rows) >= 2 and len({row['case_id'] for row in rows}) == len(rows)
+    assert 2 <= len(rows) < 24 and len({row['case_id'] for row in rows}) == len(rows)
 
 
 def test_two_local_processes_give_the_rows_of_one(tmp_path):
@@ -361,6 +447,44 @@ def test_a_dask_cluster_gives_the_rows_of_a_local_run_bit_for_bit(tmp_path):
     local, remote = _csv(tmp_path / 'local.csv'), _csv(tmp_path / 'dask.csv')
     assert _deterministic(local) == _deterministic(remote)
     assert {row['process_noise'] for row in remote} == {'0.0', '0.001'}
+
+
+WHERE_MODULE = """
+import os
+import pathlib
+
+from gradnmpc_ros.core.systems import Satellite
+
+
+def satellite(ts=0.01):
+    \"\"\"The built-in satellite; each call leaves a file named by the calling process.\"\"\"
+    folder = os.environ.get('SWEEP_WHERE')
+    if folder:
+        pathlib.Path(folder, str(os.getpid())).touch()
+    return Satellite(ts)
+"""
+
+
+def test_a_dask_sweep_runs_its_cases_on_the_cluster_not_in_the_client(tmp_path, monkeypatch):
+    from distributed import Client, LocalCluster
+    (tmp_path / 'sweepwhere.py').write_text(WHERE_MODULE)
+    monkeypatch.syspath_prepend(str(tmp_path))
+    monkeypatch.setenv('PYTHONPATH', os.pathsep.join(
+        [str(tmp_path)] + [p for p in os.environ.get('PYTHONPATH', '').split(os.pathsep) if p]))
+    sweep = parse_sweep({'model': 'sweepwhere:satellite', 'max_time': 1.0,
+                         'axes': {'horizon': 10, 'u_max': 20.0, 'seed': [0, 1, 2, 3]}})
+    where = tmp_path / 'where'
+    where.mkdir()
+    monkeypatch.setenv('SWEEP_WHERE', str(where))
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                      dashboard_address=None) as cluster:
+        with Client(cluster) as client:
+            workers = set(client.run(os.getpid).values())
+        summary = run_sweep(sweep, tmp_path / 'dask.csv', scheduler=cluster.scheduler_address,
+                            progress='none')
+    assert summary.complete and summary.ran == 4
+    ran = {int(p.name) for p in where.iterdir()}
+    assert ran and os.getpid() not in ran and ran <= workers, (ran, workers, os.getpid())
 
 
 def test_an_unreachable_scheduler_is_one_line(tmp_path, capsys):
