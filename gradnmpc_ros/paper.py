@@ -14,7 +14,10 @@ draws each pair overlaid with :func:`gradnmpc_ros.logs.plot.plot_runs` into
 tolerance, measured from the log, next to the same number from the offline core
 (:func:`gradnmpc_ros.closed_loop`), which lockstep reproduces.
 
-Every run uses the paper's Algorithm 1 as printed: the controller's ``reseed`` is set to
+Each experiment runs on a private ROS domain of its own (named in ``experiments.log``), and an
+example whose log is incomplete (``experiment`` exit 3: messages lost, states missing, or a log
+that does not show the convergence) fails, named with what it lost. Every run uses the paper's
+Algorithm 1 as printed: the controller's ``reseed`` is set to
 ``off`` (the shipped configs keep the default ``auto``, which re-seeds a spent plan; it changes
 only the constrained double chain's run here, 13755 -> 13144 ticks).
 """
@@ -26,7 +29,7 @@ import time
 
 from gradnmpc_ros import closed_loop, get_model, GradientNMPC, processes
 from gradnmpc_ros.core.kernels import backend_label
-from gradnmpc_ros.experiment import Config, ConfigError, executable
+from gradnmpc_ros.experiment import Config, ConfigError, executable, EXIT_INCOMPLETE
 from gradnmpc_ros.logs.mcap_io import LogError, LogReader
 from gradnmpc_ros.logs.plot import convergence_table, plot_runs, PlotError
 from gradnmpc_ros.ros.cli import config_dir, help_parser
@@ -75,7 +78,11 @@ def paper_exact(config, runs):
 
 
 def run_example(stem, configs, runs, tolerance, log):
-    """Run one config in lockstep with the recorder; return (mcap path, exit code, seconds)."""
+    """
+    Run one config in lockstep with the recorder; return (mcap path, exit code, seconds, verdict).
+
+    ``verdict`` is the experiment's own first summary line (``experiment x.yaml: ...``).
+    """
     target = runs / f'{stem}.mcap'
     if target.exists():
         target.unlink()
@@ -83,17 +90,19 @@ def run_example(stem, configs, runs, tolerance, log):
     argv = [str(executable('experiment')), str(paper_exact(configs / f'{stem}.yaml', runs)),
             '--lockstep',
             '--tolerance', f'{tolerance:g}', '--output', str(target)]
-    log.flush()
-    child = processes.start(argv, stdout=log, stderr=subprocess.STDOUT,
-                            stdin=subprocess.DEVNULL)
+    child = processes.start(argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                            stdin=subprocess.DEVNULL, text=True)
     try:
-        code = child.wait()
+        output, _ = child.communicate()
     except processes.Interrupted as stop:
         # the experiment stops its own children (within INTERRUPT_TIMEOUT) on the same signal
         processes.ignore_signals()
         processes.stop([child], STOP_TIMEOUT, stop.signum)
         raise
-    return target, code, time.monotonic() - started
+    log.write(output)
+    said = [line for line in output.splitlines()
+            if line.startswith('experiment ') and not line.startswith('experiment: ')]
+    return target, child.returncode, time.monotonic() - started, (said or [''])[0]
 
 
 def expected(config, code):
@@ -108,8 +117,16 @@ def expected(config, code):
     return code == 0 or (code == 1 and disturbed)
 
 
-def verdict(config, code, tolerance):
-    """Return the one-line outcome of an example's experiment (see :func:`expected`)."""
+def verdict(config, code, tolerance, said=''):
+    """
+    Return the one-line outcome of an example's experiment (see :func:`expected`).
+
+    ``said`` is the experiment's first summary line: an incomplete log (exit 3) is named
+    with what it lost.
+    """
+    if code == EXIT_INCOMPLETE:
+        lost = said.split(': ', 1)[-1] if said else 'INCOMPLETE LOG'
+        return f'FAILED, the log is incomplete: {lost}'
     if code == 0:
         return 'converged'
     if code == 1 and expected(config, code):
@@ -132,10 +149,12 @@ def reproduce(output, runs, tolerance=1e-3, only=None, out=sys.stdout, rerun=Tru
             for stem in stems:
                 config = Config(configs / f'{stem}.yaml')
                 if rerun:
-                    path, code, seconds = run_example(stem, configs, runs, tolerance, log)
-                    print(f'{stem}: {verdict(config, code, tolerance)} in {seconds:.0f} s '
-                          f'(backend {logged_backend(path) if path.exists() else "-"}) '
-                          f'-> {path}', file=out, flush=True)
+                    path, code, seconds, said = run_example(stem, configs, runs, tolerance,
+                                                            log)
+                    print(f'{stem}: {verdict(config, code, tolerance, said)} in '
+                          f'{seconds:.0f} s (backend '
+                          f'{logged_backend(path) if path.exists() else "-"}) -> {path}',
+                          file=out, flush=True)
                     failures += not expected(config, code)
                 else:
                     path = runs / f'{stem}.mcap'

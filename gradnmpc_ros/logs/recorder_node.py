@@ -19,6 +19,7 @@ recorder took them in) are counted per topic and said: at once, and per topic at
 import argparse
 import datetime
 import importlib
+import math
 from pathlib import Path
 import queue
 import signal
@@ -32,7 +33,8 @@ from diagnostic_msgs.msg import DiagnosticArray
 from gradnmpc_ros.core.watchdog import Throttle
 from gradnmpc_ros.logs import mcap_io
 from gradnmpc_ros.logs.mcap_io import LogWriteError, LogWriter
-from gradnmpc_ros.ros import cli
+from gradnmpc_ros.ros import cli, PROGRESS_QOS, PROGRESS_TOPIC
+from gradnmpc_ros.ros.conversions import header_stamp_ns
 from gradnmpc_ros.ros.params import ParameterError
 from gradnmpc_ros.ros.spin import init_ros
 from rcl_interfaces.msg import ParameterDescriptor, ParameterEvent, ParameterType
@@ -45,6 +47,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
+from std_msgs.msg import Int64MultiArray
 
 #: Topics of a run (relative names resolve in the recorder's namespace).
 DEFAULT_TOPICS = (
@@ -227,12 +230,15 @@ class LogSink:
     """
 
     _STOP = object()
+    #: Messages written between two progress reports while the queue is not empty.
+    PROGRESS_BATCH = 32
 
-    def __init__(self, writer: LogWriter, logger):
+    def __init__(self, writer: LogWriter, logger, progress=None):
         self.writer = writer
         self.error: Optional[LogWriteError] = None
         self.dropped = 0
         self._logger = logger
+        self._progress = progress
         self._queue: 'queue.SimpleQueue' = queue.SimpleQueue()
         self._thread = threading.Thread(target=self._run, name='mcap-writer', daemon=True)
         self._thread.start()
@@ -266,6 +272,7 @@ class LogSink:
             self.writer.add_metadata(item[1], item[2])
 
     def _run(self) -> None:
+        unreported = 0
         while True:
             try:
                 item = self._queue.get(timeout=0.2)
@@ -279,6 +286,11 @@ class LogSink:
             try:
                 if item is not None:
                     self._handle(item)
+                    if item[0] == 'message' and self._progress is not None:
+                        unreported += self._progress.stored(item[1], item[3])
+                if unreported and (unreported >= self.PROGRESS_BATCH or self._queue.empty()):
+                    self._progress.report()  # once written: what the loop may go on from
+                    unreported = 0
                 self.writer.flush_if_due()
             except LogWriteError as exc:
                 self.error = exc
@@ -298,6 +310,48 @@ class LogSink:
             self._queue.put(self._STOP)
             self._thread.join(timeout)
         return self.error is None and not self._thread.is_alive()
+
+
+class StoredProgress:
+    """
+    What the recorder has written of a lockstep loop's streams, reported on ``recorder/stored``.
+
+    The report (``std_msgs/Int64MultiArray``, data = [stamp of the last stored ``state``
+    [ns], or -1; commands stored on ``cmd``/``cmd_vel``]) is published by the writer thread once
+    the messages are written, so a lockstep simulator that waits for it before its next step
+    (``sim`` in lockstep does when a recorder is matched) never outruns the log: nothing of the
+    loop is dropped by a writer's history while the recorder is busy or starved of CPU.
+    """
+
+    def __init__(self, publisher, state_topic: str, command_topics: Sequence[str]):
+        self._publisher = publisher
+        self._state_topic = state_topic
+        self._command_topics = frozenset(command_topics)
+        self.state_stamp_ns = -1
+        self.commands = 0
+
+    def stored(self, topic: str, data: bytes) -> int:
+        """Count one written message; return 1 if it is one of the loop's streams, else 0."""
+        if topic == self._state_topic:
+            stamp = header_stamp_ns(data)
+            if stamp is not None and stamp > self.state_stamp_ns:
+                self.state_stamp_ns = stamp
+            return 1
+        if topic in self._command_topics:
+            self.commands += 1
+            return 1
+        return 0
+
+    def report(self) -> None:
+        """Publish the progress to its readers, if any (a failure at shutdown is ignored)."""
+        try:
+            if self._publisher.get_subscription_count() == 0:
+                return  # no lockstep loop follows: the writer thread spends nothing on it
+            msg = Int64MultiArray()
+            msg.data = [int(self.state_stamp_ns), int(self.commands)]
+            self._publisher.publish(msg)
+        except Exception:  # noqa: BLE001 - the context is shutting down
+            pass
 
 
 class Recorder(Node):
@@ -353,7 +407,11 @@ class Recorder(Node):
         compression = str(self._param('compression'))
         writer = LogWriter(self.path, chunk_size=chunk_size, compression=compression,
                            library='gradnmpc_ros recorder')
-        self.sink = LogSink(writer, self.get_logger())
+        self.progress = StoredProgress(
+            self.create_publisher(Int64MultiArray, PROGRESS_TOPIC, PROGRESS_QOS),
+            self.resolve_topic_name('state'),
+            [self.resolve_topic_name(t) for t in ('cmd', 'cmd_vel')])
+        self.sink = LogSink(writer, self.get_logger(), self.progress)
         try:
             self._setup()
         except BaseException:
@@ -380,6 +438,17 @@ class Recorder(Node):
         self._conflicts: set = set()
         #: Messages the middleware reported lost (never received), by topic.
         self.lost: Dict[str, int] = {}
+        #: Send times of the controller's ticks (its latched state_error) and of the first
+        #: command received, for what a late recorder missed of the volatile commands.
+        self._tick_times: List[int] = []
+        #: Commands sent before the recorder matched (see _count_missed_commands), by topic.
+        self.missed: Dict[str, int] = {}
+        self._first_command: Dict[str, int] = {}
+        self._follow = {self.resolve_topic_name('controller/state_error'): self._tick_times.append}
+        for name in ('cmd', 'cmd_vel'):
+            topic = self.resolve_topic_name(name)
+            self._follow[topic] = lambda sent, topic=topic: self._first_command.setdefault(
+                topic, sent)
         #: The backend each controller reported on /diagnostics, by node.
         self.backends: Dict[str, str] = {}
         self._lost_throttle = Throttle(1.0)
@@ -500,13 +569,17 @@ class Recorder(Node):
         if offered is not None:
             register()
 
+        follow = self._follow.get(topic)
         backends = self._note_backends if topic == '/diagnostics' else None
 
         def on_message(data: bytes, info: Dict[str, Any]) -> None:
             if not registered[0]:
                 register()
             received = info.get('received_timestamp') or time.time_ns()
-            sink.message(topic, received, data, info.get('source_timestamp') or received)
+            sent = info.get('source_timestamp') or received
+            sink.message(topic, received, data, sent)
+            if follow is not None:
+                follow(sent)
             if backends is not None:
                 backends(data)
 
@@ -547,6 +620,28 @@ class Recorder(Node):
         if self._lost_throttle.ready(topic, time.monotonic()):
             self.get_logger().warning(f'{topic}: {_messages(self.lost[topic])} lost so far '
                                       f'before the recorder received them ({LOST_CAUSE})')
+
+    def _count_missed_commands(self) -> None:
+        """
+        Count as lost, and say, the commands of ticks sent before the first command received.
+
+        The commands are volatile (``COMMAND_QOS``): a recorder that matched after the
+        controller acted has none of the first ones, while it has the controller's latched
+        ``state_error`` of every tick. A tick's command goes out just before its outputs, so
+        each tick sent before the first recorded command is a command this log misses.
+        """
+        if not self._tick_times:
+            return
+        topic = min(self._first_command, key=self._first_command.get, default=None)
+        first = self._first_command.get(topic, math.inf)
+        topic = topic or self.resolve_topic_name('cmd')
+        missed = sum(1 for sent in self._tick_times if sent < first)
+        if missed:
+            self.missed[topic] = missed
+            self.get_logger().warning(
+                f'{topic}: the commands of the first {missed} controller ticks were sent '
+                'before the recorder matched (commands are volatile; start the recorder '
+                'before the controller to keep them)')
 
     def _fetch(self, target: str) -> None:
         list_client, get_client = self._param_clients[target]
@@ -593,12 +688,16 @@ class Recorder(Node):
         """
         Stop recording and finalize the file; return True if nothing was lost.
 
-        What the middleware lost is said per topic and stored in the log too, as the metadata
-        record :data:`~gradnmpc_ros.logs.mcap_io.LOST_METADATA` ({topic: count}).
+        What the middleware lost, and the commands sent before the recorder matched, are said
+        per topic and stored in the log too, as the metadata record
+        :data:`~gradnmpc_ros.logs.mcap_io.LOST_METADATA` ({topic: count}; ``{}`` when
+        nothing was lost: a log without it is one whose recorder did not finish).
         """
-        if self.lost:
-            self.sink.metadata(mcap_io.LOST_METADATA,
-                               {topic: str(count) for topic, count in sorted(self.lost.items())})
+        self._count_missed_commands()
+        gone = {topic: self.lost.get(topic, 0) + self.missed.get(topic, 0)
+                for topic in set(self.lost) | set(self.missed)}
+        self.sink.metadata(mcap_io.LOST_METADATA,
+                           {topic: str(count) for topic, count in sorted(gone.items())})
         ok = self.sink.close()
         for topic, count in sorted(self.lost.items()):
             self.get_logger().warning(f'{topic}: {_messages(count)} lost before the recorder '
