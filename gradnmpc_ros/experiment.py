@@ -14,9 +14,16 @@ index the way ``ros2 run`` finds them), each in its own process group with the c
 tolerance for ``settle_time`` simulated seconds, or when ``max_time`` simulated seconds passed.
 The recorder is stopped last, with SIGINT, so it finalizes its file.
 
-Exit status: 0 converged, 1 not converged (or a node failed), 2 bad config, missing executable
-or an existing ``--output`` (without ``--overwrite``), 130 interrupted (Ctrl-C or SIGTERM: every
-child is stopped within 2 s).
+Every run is on a private ROS domain of its own (:mod:`gradnmpc_ros.ros.isolation`, printed
+first), or on ``--domain ID``, where a second publisher of ``state``, ``cmd`` or ``/clock`` (a
+node of another run) stops it, refused. A recorded run's log is checked after it
+(:func:`log_losses`): what it lost is on the summary's ``log lost`` line, and a log that lost
+anything, or does not show the convergence the watcher saw, is INCOMPLETE LOG, never CONVERGED.
+
+Exit status: 0 converged, 1 not converged (or a node failed), 2 bad config, missing executable,
+an existing ``--output`` (without ``--overwrite``) or a refused shared domain, 3 an incomplete
+log, 130 interrupted by Ctrl-C (SIGINT), 143 by SIGTERM (every child is stopped
+within 2 s).
 """
 
 import datetime
@@ -30,13 +37,15 @@ import tempfile
 import textwrap
 import time
 
-from gradnmpc_ros import get_model
+from gradnmpc_ros import get_model, processes
 import numpy as np
 import yaml
 
 PACKAGE = 'gradnmpc_ros'
-EXIT_CONVERGED, EXIT_NOT_CONVERGED, EXIT_BAD_CONFIG, EXIT_INTERRUPTED = 0, 1, 2, 130
+EXIT_CONVERGED, EXIT_NOT_CONVERGED, EXIT_BAD_CONFIG = 0, 1, 2
+EXIT_INCOMPLETE = 3  # the run's log lost part of it, or does not show what the watcher saw
 INTERRUPT_TIMEOUT = 1.5  # [s] for every child to stop after Ctrl-C (then SIGKILL)
+REFUSED = 'refused: '  # how the reason of a refused run starts (exit 2)
 WATCH_DEPTH = 10000  # states the watcher's reader holds between two drains
 EXPERIMENT_DEFAULTS = {'tolerance': 0.01, 'settle_time': 0.5, 'max_time': 30.0,
                        'startup_timeout': 30.0, 'stall_timeout': 10.0}
@@ -51,6 +60,10 @@ EXPERIMENT_HELP = {
 
 class ConfigError(ValueError):
     """A config file that cannot drive an experiment (the message names the problem)."""
+
+
+class Refused(RuntimeError):
+    """The run's topics have a publisher that is not the run's: its results would be another's."""
 
 
 class Config:
@@ -160,15 +173,14 @@ def executable(name, env=None):
 
 
 class Child:
-    """One node process in its own process group, its output in a log file."""
+    """One node process in its own process group (:func:`gradnmpc_ros.processes.start`)."""
 
     def __init__(self, name, argv, log_dir):
         self.name = name
         self.log_path = pathlib.Path(log_dir, f'{name}.log')
         self._log = open(self.log_path, 'wb')
-        self.process = subprocess.Popen([str(a) for a in argv], stdout=self._log,
-                                        stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-                                        start_new_session=True)
+        self.process = processes.start(argv, stdout=self._log, stderr=subprocess.STDOUT,
+                                       stdin=subprocess.DEVNULL)
 
     def alive(self):
         """Whether the process still runs."""
@@ -177,13 +189,6 @@ class Child:
     def stop(self, timeout=10.0):
         """SIGINT the group, wait, then SIGKILL; return the exit code."""
         return stop_children([self], timeout)[0]
-
-    def send_signal(self, sig):
-        """Send ``sig`` to the child's process group (nothing if it is gone)."""
-        try:
-            os.killpg(self.process.pid, sig)
-        except ProcessLookupError:
-            pass
 
     def tail(self, lines=5):
         """Return the last lines of the process output."""
@@ -200,18 +205,10 @@ def stop_children(children, timeout=10.0):
 
     Returns their exit codes in order.
     """
+    codes = processes.stop([child.process for child in children], timeout)
     for child in children:
-        if child.alive():
-            child.send_signal(signal.SIGINT)
-    deadline = time.monotonic() + timeout
-    for child in children:
-        try:
-            child.process.wait(max(0.0, deadline - time.monotonic()))
-        except subprocess.TimeoutExpired:
-            child.send_signal(signal.SIGKILL)
-            child.process.wait(5.0)
         child._log.close()
-    return [child.process.returncode for child in children]
+    return codes
 
 
 class Watch:
@@ -226,6 +223,7 @@ class Watch:
         self.restart()
         self.last_state_wall = None
         self.diagnostics = {}
+        self.foreign = None  # why a state seen is not the run's (another model's)
 
     def restart(self):
         """Start the run afresh: the next state is tick 0."""
@@ -290,7 +288,7 @@ class Watch:
         return None if tick is None else (tick, self.times[tick])
 
 
-def _watcher(watch, labels, controller_name='/controller'):
+def _watcher(watch, labels, controller_name='/controller', config_name='the model'):
     """
     Make the rclpy node that feeds ``watch`` (imported lazily: no rclpy at import).
 
@@ -324,6 +322,11 @@ def _watcher(watch, labels, controller_name='/controller'):
             try:
                 stamp_ns, position, _ = reader.read(raw)
             except Exception:  # bytes that do not deserialize: not a state of this run
+                continue
+            if len(position) != len(watch.goal):  # another model's simulator
+                watch.foreign = (f'another node publishes /state on this domain (a state '
+                                 f'of {len(position)} values, where {config_name} has '
+                                 f'{len(watch.goal)})')
                 continue
             watch.on_state(stamp_ns * 1e-9, position)
         for msg in _take_all(diagnostics):
@@ -360,12 +363,30 @@ def default_output(config_path, output=None, now=None):
     return output if output.suffix == '.mcap' else output / name
 
 
-def summary(config, mode, watch, converged, log_path, reason):
-    """Format the one-screen summary."""
+def summary(config, mode, watch, converged, log_path, reason, lost=None):
+    """
+    Format the one-screen summary.
+
+    ``lost`` is what the log lost (:func:`log_losses`; None: not checked): anything in it makes
+    the verdict INCOMPLETE LOG, whatever the watcher saw.
+    """
     ctrl = config.controller
     found = watch.convergence() if converged else None
-    verdict = 'CONVERGED' if converged else (
-        'INTERRUPTED' if reason == 'interrupted' else f'NOT CONVERGED ({reason})')
+    if lost:
+        seen = 'converged as the watcher saw it' if converged else \
+            f'did not converge ({reason})'
+        verdict = f'INCOMPLETE LOG ({"; ".join(lost)}): the run {seen}, its log does not hold it'
+    elif converged:
+        verdict = 'CONVERGED'
+    elif reason == 'interrupted':
+        verdict = 'INTERRUPTED'
+    elif reason.startswith(REFUSED):
+        verdict = f'REFUSED ({reason[len(REFUSED):]})'
+    else:
+        verdict = f'NOT CONVERGED ({reason})'
+    if reason.startswith(REFUSED):  # what was seen may be the other run's: not shown
+        return f'experiment {config.path.name}: {verdict}\n  log              ' + (
+            f'{log_path} (not this run alone)' if log_path else 'not recorded')
     lines = [
         f'experiment {config.path.name}: {verdict}',
         f'  model            {config.model.name} (n={config.model.state_dim}, '
@@ -384,6 +405,8 @@ def summary(config, mode, watch, converged, log_path, reason):
         f'({watch.stat("overruns")} overran ts, {watch.stat("halvings")} halvings)',
         f'  log              {log_path or "not recorded"}',
     ]
+    if lost is not None:
+        lines.append(f'  log lost         {"; ".join(lost) or "nothing"}')
     return '\n'.join(lines)
 
 
@@ -397,14 +420,81 @@ def _pair_parameters(work_dir, lockstep, sim_readers, controller_readers):
     return str(path)
 
 
-def run(config, mode, record_path, work_dir, out=sys.stdout, one_process=False):
+def foreign_publishers(node, expected):
+    """
+    Return why the run's topics are not the run's own, or None.
+
+    ``expected`` maps a topic to how many publishers the run has on it so far; one more (a
+    ``sim`` or ``controller`` of another run on the same domain) is named with its node.
+    """
+    for topic, count in expected.items():
+        infos = node.get_publishers_info_by_topic(topic)
+        if len(infos) > count:
+            names = sorted({f'{i.node_namespace.rstrip("/")}/{i.node_name}' for i in infos})
+            return (f'another node publishes /{topic.lstrip("/")} on this domain (publishers: '
+                    f'{", ".join(names)}; the run has {count})')
+    return None
+
+
+def _join_domain(domain_id):
+    """
+    Put this process and its children on the run's domain; return (description, restore).
+
+    ``domain_id`` None holds a private domain (:mod:`gradnmpc_ros.ros.isolation`), else the
+    given ID is used as it is (shared: the foreign-publisher check guards it).
+    """
+    from gradnmpc_ros.ros import isolation
+    saved = {key: os.environ.get(key) for key in
+             ('ROS_DOMAIN_ID', 'ROS_AUTOMATIC_DISCOVERY_RANGE', 'ROS_STATIC_PEERS')}
+    if domain_id is None:
+        private = isolation.private_domain()
+        private.apply()
+        where = private.describe()
+    else:
+        private = None
+        os.environ['ROS_DOMAIN_ID'] = str(domain_id)
+        where = (f'ROS_DOMAIN_ID {domain_id} (shared: refused if another node publishes the '
+                 "run's topics)")
+
+    def restore():
+        for key, value in saved.items():
+            if value is None:
+                os.environ.pop(key, None)
+            else:
+                os.environ[key] = value
+        if private is not None:
+            private.release()
+    return where, restore
+
+
+def run(config, mode, record_path, work_dir, out=sys.stdout, one_process=False,
+        domain_id=None):
     """
     Bring the nodes up, watch to convergence or the limit, stop them; return the exit code.
 
     ``one_process`` runs the simulator and the controller in one ``fleet --robots 1 --prefix
     ''`` process (same node names, topics and parameters; still over DDS, without the hop
     between processes, which makes lockstep about twice as fast).
+
+    The run is on a private domain of its own (printed first), or on ``domain_id`` if given;
+    either way a second publisher of ``state``, ``cmd`` or ``/clock`` (another run's node)
+    stops it, refused with the reason (exit 2).
     """
+    from gradnmpc_ros.ros.isolation import NoFreeDomain
+    try:
+        where, restore_domain = _join_domain(domain_id)
+    except NoFreeDomain as error:
+        print(f'experiment: {error}', file=sys.stderr)
+        return EXIT_BAD_CONFIG
+    print(f'experiment: running on {where}', file=out, flush=True)
+    try:
+        return _run_nodes(config, mode, record_path, work_dir, out, one_process)
+    finally:
+        restore_domain()
+
+
+def _run_nodes(config, mode, record_path, work_dir, out, one_process):
+    """Run the experiment on the domain joined (:func:`run`); return the exit code."""
     import rclpy
     from rclpy.signals import SignalHandlerOptions
 
@@ -420,16 +510,28 @@ def run(config, mode, record_path, work_dir, out=sys.stdout, one_process=False):
     # Our own handlers: Ctrl-C (or SIGTERM) interrupts the main thread, which stops the
     # children; rclpy's handler would only shut the watcher down and leave them running.
     rclpy.init(args=[], signal_handler_options=SignalHandlerOptions.NO)
-    previous = {sig: signal.signal(sig, _interrupt) for sig in (signal.SIGINT, signal.SIGTERM)}
-    node, drain = _watcher(watch, config.model.state_labels)
+    previous = processes.raise_on_signals()
+    node, drain = _watcher(watch, config.model.state_labels,
+                           config_name=config.model.name)
     children = {}
     reason = 'time limit'
     converged = False
+    signum = None
     try:
+        def check_foreign():
+            expected = {'state': int('sim' in children or 'fleet' in children),
+                        'cmd': int('controller' in children or 'fleet' in children),
+                        '/clock': int(lockstep and ('sim' in children or 'fleet' in children))}
+            problem = watch.foreign or foreign_publishers(node, expected)
+            if problem is not None:
+                raise Refused(REFUSED + problem)
+
         def wait(predicate, timeout, what):
             deadline = time.monotonic() + timeout
             while True:
+                check_foreign()
                 drain()
+                check_foreign()
                 if predicate():
                     return
                 for child in children.values():
@@ -463,11 +565,14 @@ def run(config, mode, record_path, work_dir, out=sys.stdout, one_process=False):
                   + ['-p', f'wait_for_readers:={int(bool(record_path))}'])
             wait(lambda: node.count_subscribers('state') >= readers, exp['startup_timeout'],
                  'the controller')
-            start('sim', [exes['sim']] + sim_args + ['-p', f'wait_for_readers:={readers}'])
+            start('sim', [exes['sim']] + sim_args + ['-p', f'wait_for_readers:={readers}',
+                                                     '-p', 'wait_for_recorder:='
+                                                     f'{str(bool(record_path)).lower()}'])
         wait(lambda: watch.states > 0, exp['startup_timeout'], 'the first state of the run')
         while True:
             time.sleep(0.02)
             drain()
+            check_foreign()
             if watch.converged:
                 # the controller's statistics of the whole run come with its final /diagnostics
                 # report, published as it stops (ControllerNode.final_report) and drained after
@@ -483,47 +588,112 @@ def run(config, mode, record_path, work_dir, out=sys.stdout, one_process=False):
             if dead:
                 reason = f'{dead[0].name} exited ({dead[0].process.returncode}): {dead[0].tail()}'
                 break
-    except RuntimeError as error:
+    except RuntimeError as error:  # Refused too
         reason = str(error)
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as stop:
         reason = 'interrupted'
+        signum = getattr(stop, 'signum', signal.SIGINT)
     finally:
         # Interrupted: every child at once, within INTERRUPT_TIMEOUT. Otherwise the nodes
         # first, then the recorder, so it stores what they sent last.
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            signal.signal(sig, signal.SIG_IGN)
+        processes.ignore_signals()
         nodes = [children[n] for n in ('sim', 'controller', 'fleet') if n in children]
         recorder = [children['recorder']] if 'recorder' in children else []
+        recorded = []
         if reason == 'interrupted':
             stop_children(nodes + recorder, INTERRUPT_TIMEOUT)
         else:
             stop_children(nodes)
-            stop_children(recorder)
+            recorded = stop_children(recorder)
         drain()  # what came before and as the nodes stopped (the controller's final report)
         node.destroy_node()
         rclpy.try_shutdown()
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
-    print(summary(config, mode, watch, converged, record_path, reason), file=out)
-    if reason == 'interrupted':
-        return EXIT_INTERRUPTED
+        processes.restore_signals(previous)
+    lost = None
+    if recorder and reason != 'interrupted' and not reason.startswith(REFUSED):
+        lost = log_losses(record_path, lockstep, config.controller['ts'],
+                          watch if converged else None)
+        if recorded and recorded[0] != 0:
+            lost.insert(0, f'the recorder exited {recorded[0]}')
+    print(summary(config, mode, watch, converged, record_path, reason, lost), file=out)
+    if signum is not None:
+        return processes.exit_code(signum)
+    if reason.startswith(REFUSED):
+        return EXIT_BAD_CONFIG
+    if lost:
+        return EXIT_INCOMPLETE
     return EXIT_CONVERGED if converged else EXIT_NOT_CONVERGED
 
 
-def _interrupt(signum, frame):
-    """SIGINT/SIGTERM handler: end the watch loop in the main thread."""
-    raise KeyboardInterrupt
+def log_losses(path, lockstep, ts, watch=None):
+    """
+    Return what a run's log lost, as short phrases (an empty list: nothing).
+
+    Read from the log alone: its ``gradnmpc_ros/lost_messages`` record (what the middleware
+    dropped before the recorder took it in; the recorder writes it, ``{}`` if nothing, as it
+    finalizes, so a log without it is one whose recorder did not finish), and in lockstep the
+    state stamps (k * ts from 0: a missing k is a lost state) and the commands (one per state
+    but the last). Given the ``watch`` of a converged run, a log whose states do not converge
+    at the tick the watcher saw (the rule of ``plot --convergence``) is named too.
+    """
+    from gradnmpc_ros.logs.mcap_io import LogError, LogReader, LOST_METADATA
+    from gradnmpc_ros.logs.timeline import convergence_tick
+    from gradnmpc_ros.ros.conversions import header_stamp_ns
+    try:
+        log = LogReader(path)
+    except LogError as error:
+        return [f'the log is not readable in full ({error})']
+    records = [data for name, data in log.metadata if name == LOST_METADATA]
+    found = [] if records else ['no lost_messages record (the recorder did not finish)']
+    for data in records:
+        found += [f'{topic}: {count} lost' for topic, count in sorted(data.items())
+                  if count != '0']
+    states, commands = {}, 0
+    for raw in log.raw_messages(['/state', '/cmd', '/cmd_vel']):
+        if raw.topic != '/state':
+            commands += 1
+            continue
+        stamp = header_stamp_ns(raw.data)
+        if stamp is not None and stamp not in states:  # state 0 may be offered twice
+            states[stamp] = raw
+    if not states:
+        return found + ['/state: no state']
+    if lockstep:
+        ticks = {int(round(stamp / (ts * 1e9))) for stamp in states}
+        gaps = max(ticks) + 1 - len(ticks)
+        if gaps:
+            found.append(f'/state: {gaps} of {max(ticks) + 1} states missing')
+        if commands < len(ticks) - 1:
+            found.append(f'/cmd: {len(ticks) - 1 - commands} of {len(ticks) - 1} commands '
+                         'missing')
+    if watch is not None and not found and watch.convergence() is not None:
+        positions = [log.decode(raw).position for _, raw in sorted(states.items())]
+        errors = [float(np.linalg.norm(np.asarray(x, dtype=float) - watch.goal))
+                  if len(x) == len(watch.goal) else math.inf for x in positions]
+        logged, seen = convergence_tick(errors, watch.tolerance), watch.convergence()[0]
+        if logged is None:
+            found.append('the log does not show the convergence')
+        elif logged != seen:
+            found.append(f'the log converges at tick {logged}, the watcher saw tick {seen}')
+    return found
 
 
 def main(argv=None):
     """Parse the command line, run the experiment and exit with its status."""
+    # (an interrupt during the run is the run's own: it stops the nodes and prints the summary)
+    return processes.interruptible('experiment', _main, argv, note='before the run started')
+
+
+def _main(argv):
+    """Run the experiment of a command line; return the exit status."""
     from gradnmpc_ros.ros import cli
     experiment_keys = '\n'.join(
         f'  {key} (default {value:g}): {EXPERIMENT_HELP[key]}'
         for key, value in EXPERIMENT_DEFAULTS.items())
     parser = cli.help_parser(
-        'experiment', __doc__.split('\n')[1].strip() + ' Exit 0 converged, 1 not converged, '
-        '2 bad config or an existing --output, 130 interrupted.',
+        'experiment', __doc__.split('\n')[1].strip() + ' Each run on a private ROS domain of '
+        'its own (printed). Exit 0 converged, 1 not converged, 2 bad config, an existing '
+        '--output or a refused --domain, 3 an incomplete log, 130 interrupted (143: SIGTERM).',
         ['ros2 run gradnmpc_ros experiment unicycle.yaml            # a shipped config, by name',
          'ros2 run gradnmpc_ros experiment double_chain --lockstep --output runs/',
          'ros2 run gradnmpc_ros experiment my_robot.yaml --realtime --duration 60 --no-record'],
@@ -554,8 +724,14 @@ def main(argv=None):
     parser.add_argument('--one-process', action='store_true',
                         help='run sim and controller in one `fleet` process (same topics; '
                         'lockstep about twice as fast; with --no-record)')
+    parser.add_argument('--domain', type=int, metavar='ID',
+                        help='run on this ROS_DOMAIN_ID (e.g. yours, to watch the run live) '
+                        'instead of a private one; refused if another node publishes state, '
+                        'cmd or /clock there')
     args = parser.parse_args(argv)
     try:
+        if args.domain is not None and not 0 <= args.domain <= 232:
+            raise ConfigError(f'--domain must be a ROS domain ID 0..232 (got {args.domain})')
         config = Config(cli.resolve_config(args.config))
         for key, option, value in (('max_time', '--duration', args.duration),
                                    ('tolerance', '--tolerance', args.tolerance)):
@@ -584,7 +760,8 @@ def main(argv=None):
             return EXIT_BAD_CONFIG
         record_path.unlink()
     with tempfile.TemporaryDirectory(prefix='experiment-') as work_dir:
-        return run(config, mode, record_path, work_dir, one_process=args.one_process)
+        return run(config, mode, record_path, work_dir, one_process=args.one_process,
+                   domain_id=args.domain)
 
 
 if __name__ == '__main__':

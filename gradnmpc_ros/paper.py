@@ -14,7 +14,10 @@ draws each pair overlaid with :func:`gradnmpc_ros.logs.plot.plot_runs` into
 tolerance, measured from the log, next to the same number from the offline core
 (:func:`gradnmpc_ros.closed_loop`), which lockstep reproduces.
 
-Every run uses the paper's Algorithm 1 as printed: the controller's ``reseed`` is set to
+Each experiment runs on a private ROS domain of its own (named in ``experiments.log``), and an
+example whose log is incomplete (``experiment`` exit 3: messages lost, states missing, or a log
+that does not show the convergence) fails, named with what it lost. Every run uses the paper's
+Algorithm 1 as printed: the controller's ``reseed`` is set to
 ``off`` (the shipped configs keep the default ``auto``, which re-seeds a spent plan; of the
 shipped examples it changes only the constrained double chain's run).
 
@@ -29,15 +32,16 @@ import subprocess
 import sys
 import time
 
-from gradnmpc_ros import closed_loop, get_model, GradientNMPC
+from gradnmpc_ros import closed_loop, get_model, GradientNMPC, processes
 from gradnmpc_ros.core.kernels import backend_label
-from gradnmpc_ros.experiment import Config, ConfigError, executable
+from gradnmpc_ros.experiment import Config, ConfigError, executable, EXIT_INCOMPLETE
 from gradnmpc_ros.logs.mcap_io import LogError, LogReader
 from gradnmpc_ros.logs.plot import convergence_table, plot_runs, PlotError
 from gradnmpc_ros.ros.cli import config_dir, help_parser
 import numpy as np
 import yaml
 
+STOP_TIMEOUT = 1.8  # [s] for an interrupted experiment to stop its nodes and itself
 # Ticks (first, last) over which the saturated runs' convergence spreads with the rounding,
 # widened: the numba or the numpy backend, each with each OPENBLAS_CORETYPE an x86-64 OpenBLAS
 # offers, NUMBA_CPU_NAME=generic, a 1e-12 relative jitter of x0 (benchmarks/rounding.py;
@@ -114,7 +118,11 @@ def paper_exact(config, runs):
 
 
 def run_example(stem, configs, runs, tolerance, log):
-    """Run one config in lockstep with the recorder; return (mcap path, exit code, seconds)."""
+    """
+    Run one config in lockstep with the recorder; return (mcap path, exit code, seconds, verdict).
+
+    ``verdict`` is the experiment's own first summary line (``experiment x.yaml: ...``).
+    """
     target = runs / f'{stem}.mcap'
     if target.exists():
         target.unlink()
@@ -122,9 +130,19 @@ def run_example(stem, configs, runs, tolerance, log):
     argv = [str(executable('experiment')), str(paper_exact(configs / f'{stem}.yaml', runs)),
             '--lockstep',
             '--tolerance', f'{tolerance:g}', '--output', str(target)]
-    result = subprocess.run(argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    log.write(result.stdout)
-    return target, result.returncode, time.monotonic() - started
+    child = processes.start(argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                            stdin=subprocess.DEVNULL, text=True)
+    try:
+        output, _ = child.communicate()
+    except processes.Interrupted as stop:
+        # the experiment stops its own children (within INTERRUPT_TIMEOUT) on the same signal
+        processes.ignore_signals()
+        processes.stop([child], STOP_TIMEOUT, stop.signum)
+        raise
+    log.write(output)
+    said = [line for line in output.splitlines()
+            if line.startswith('experiment ') and not line.startswith('experiment: ')]
+    return target, child.returncode, time.monotonic() - started, (said or [''])[0]
 
 
 def expected(config, code):
@@ -139,8 +157,16 @@ def expected(config, code):
     return code == 0 or (code == 1 and disturbed)
 
 
-def verdict(config, code, tolerance):
-    """Return the one-line outcome of an example's experiment (see :func:`expected`)."""
+def verdict(config, code, tolerance, said=''):
+    """
+    Return the one-line outcome of an example's experiment (see :func:`expected`).
+
+    ``said`` is the experiment's first summary line: an incomplete log (exit 3) is named
+    with what it lost.
+    """
+    if code == EXIT_INCOMPLETE:
+        lost = said.split(': ', 1)[-1] if said else 'INCOMPLETE LOG'
+        return f'FAILED, the log is incomplete: {lost}'
     if code == 0:
         return 'converged'
     if code == 1 and expected(config, code):
@@ -163,10 +189,12 @@ def reproduce(output, runs, tolerance=1e-3, only=None, out=sys.stdout, rerun=Tru
             for stem in stems:
                 config = Config(configs / f'{stem}.yaml')
                 if rerun:
-                    path, code, seconds = run_example(stem, configs, runs, tolerance, log)
-                    print(f'{stem}: {verdict(config, code, tolerance)} in {seconds:.0f} s '
-                          f'(backend {logged_backend(path) if path.exists() else "-"}) '
-                          f'-> {path}', file=out, flush=True)
+                    path, code, seconds, said = run_example(stem, configs, runs, tolerance,
+                                                            log)
+                    print(f'{stem}: {verdict(config, code, tolerance, said)} in '
+                          f'{seconds:.0f} s (backend '
+                          f'{logged_backend(path) if path.exists() else "-"}) -> {path}',
+                          file=out, flush=True)
                     failures += not expected(config, code)
                 else:
                     path = runs / f'{stem}.mcap'
@@ -247,7 +275,8 @@ def main(argv=None):
     parser = help_parser(
         'paper', __doc__.strip().splitlines()[0] + ' Exit 0 when every example behaves as '
         'expected (the noisy grimm_disturbed is expected not to reach the tolerance), 1 if one '
-        'does not, 2 on a bad argument.',
+        'does not, 2 on a bad argument, 130 interrupted by Ctrl-C (143: SIGTERM; the running '
+        'experiment and its nodes are stopped).',
         ['ros2 run gradnmpc_ros paper --output docs                # all examples, ~5 min',
          'ros2 run gradnmpc_ros paper --only grimm --output /tmp/paper --runs /tmp/paper/runs',
          'ros2 run gradnmpc_ros paper --no-run                      # re-plot the kept logs'])
@@ -262,6 +291,12 @@ def main(argv=None):
     parser.add_argument('--no-run', action='store_true',
                         help='do not run the experiments: plot and tabulate the logs in --runs')
     args = parser.parse_args(argv)
+    return processes.interruptible('paper', _reproduce, args,
+                                   note=f'the logs of the finished runs are kept in {args.runs}')
+
+
+def _reproduce(args):
+    """Reproduce what the command line asks for; return the exit status."""
     try:
         failures = reproduce(args.output, args.runs, args.tolerance, args.only,
                              rerun=not args.no_run)

@@ -26,10 +26,9 @@ import os
 import pathlib
 import re
 import signal
-import subprocess
 import sys
 import tempfile
-import time
+import threading
 
 from gradnmpc_ros.ros import cli
 
@@ -37,6 +36,7 @@ NODE_KINDS = ('sim', 'controller')
 # Robots one process is given by default: one process kept five unicycles at 100 Hz with room
 # to spare and fell behind near ten on a 2-core machine (README, Measured).
 ROBOTS_PER_PROCESS = 5
+STOP_TIMEOUT = 1.5  # [s] for the processes of a fleet to stop after a signal (then SIGKILL)
 
 
 def default_processes(robots, cpus=None):
@@ -222,33 +222,33 @@ def _param_rules_to_file(argv, directory):
 
 def _run_processes(args, argv):
     """
-    Start one child per slot, forward SIGINT/SIGTERM, return the worst exit code (or 0).
+    Start one child per slot, pass SIGINT/SIGTERM on, return the worst exit code (or 0).
 
-    A child that fails (a bad configuration: exit 2) stops the others: half a fleet is not
-    what was asked for.
+    Each child runs in its own process group (:func:`gradnmpc_ros.processes.start`: a Ctrl-C
+    in the terminal reaches this process, which passes it on once) and is SIGKILLed if it has
+    not stopped within ``STOP_TIMEOUT`` s. A child that fails (a bad configuration: exit 2)
+    stops the others: half a fleet is not what was asked for.
     """
+    from gradnmpc_ros import processes
     own = [a for a in argv if not a.startswith('--slot')]  # a later --processes wins
-    children = [subprocess.Popen([sys.executable, '-m', 'sim_nodes.fleet', f'--slot={slot}',
-                                  f'--processes={args.processes}', *own])
+    children = [processes.start([sys.executable, '-m', 'sim_nodes.fleet', f'--slot={slot}',
+                                 f'--processes={args.processes}', *own])
                 for slot in range(args.processes)]
-
-    def forward(signum, frame):
-        for child in children:
-            if child.poll() is None:
-                child.send_signal(signum)
-    signal.signal(signal.SIGINT, forward)
-    signal.signal(signal.SIGTERM, forward)
-    while any(child.poll() is None for child in children):
+    stop = threading.Event()
+    signals = processes.SignalFlag(stop).install()
+    while any(child.poll() is None for child in children) and not stop.is_set():
         if any(child.poll() not in (None, 0) for child in children):
-            forward(signal.SIGINT, None)
             break
-        time.sleep(0.1)
-    codes = [child.wait() for child in children]
+        stop.wait(0.1)
+    codes = processes.stop(children, STOP_TIMEOUT, signals.signum or signal.SIGINT)
     return max((code for code in codes if code > 0), default=0)  # < 0: stopped by a signal
 
 
 def main(argv=None):
     """Run the fleet until Ctrl-C or SIGTERM; exit 2 on a bad configuration."""
+    from gradnmpc_ros.processes import end_program
+    from gradnmpc_ros.ros.spin import run_nodes
+    as_program = argv is None
     argv = list(sys.argv if argv is None else argv)
     args = parse_args(cli.split_ros_args(argv[1:])[0])
     with tempfile.TemporaryDirectory(prefix='fleet-') as directory:
@@ -260,12 +260,12 @@ def main(argv=None):
             return cli.EXIT_BAD_ARGUMENTS
         if args.processes > 1 and args.slot is None:
             return _run_processes(args, argv[1:])
-        from gradnmpc_ros.ros.spin import run_nodes
         slot = args.slot or 0
         processes = args.processes if args.slot is not None else 1
         kinds = NODE_KINDS if args.nodes == 'both' else (args.nodes,)
         namespaces = robot_namespaces(args.robots, args.prefix, processes, slot, args.namespace)
-        return run_nodes(_make_nodes(namespaces, kinds), argv, 'fleet', ValueError)
+        code = run_nodes(_make_nodes(namespaces, kinds), argv, 'fleet', ValueError)
+    return end_program(code, as_program)
 
 
 if __name__ == '__main__':

@@ -47,6 +47,24 @@ def run_readme_row(stem, steps):
                noise=float(row['noise']))
 
 
+def stated_ticks(stem):
+    """Return the README's ticks of a run as (first, last): a spread '12000-16000' or one tick."""
+    cell = README_ROWS[stem]['core: tick']
+    first, _, last = cell.partition('-')
+    return int(first), int(last or first)
+
+
+# Spreads over rounding, measured (issue 17) on two machines, with GRADNMPC_BACKEND=numpy and
+# under OpenBLAS's Haswell, Sandybridge, Nehalem and Prescott kernels, then widened: ticks of
+# runs that spend thousands of ticks saturated, where the last bits decide each Armijo halving.
+# Short, unsaturated runs are stated to the tick. Measured: chain 13755, 14937, 14998, 14235,
+# 13518, 15082; unicycle 2931, 2908, 3058, 2748, 3126, 2846; truncated chain 30444, 23409,
+# 28319, 25693, 29202; |x| of the unicycle at M = 10 after 100 s 3.8, 3.71, 3.70, 3.73.
+CHAIN_TICKS = (12000, 16000)            # double chain, M = 10, u_max = 1
+UNICYCLE_TICKS = (2600, 3200)           # unicycle, M = 100, u_max = 0.3
+TRUNCATED_CHAIN_TICKS = (20000, 34000)  # the same chain with the pseudo-inverse cut at 1e-6
+
+
 # run -> ticks to simulate: well past the README's tick, as long as the config's max_time at most
 README_STEPS = {'unicycle': 300, 'double_chain': 300, 'satellite': 300,
                 'satellite_constrained': 300, 'grimm': 300, 'grimm_disturbed': 2000,
@@ -64,7 +82,11 @@ def test_the_core_reproduces_each_row_of_the_readme_convergence_table(stem):
     row = README_ROWS[stem]
     traj = run_readme_row(stem, README_STEPS[stem])
     tick = traj.converged_tick(1e-3)
-    assert ('-' if tick is None else str(tick)) == row['core: tick']
+    if '-' in row['core: tick'].strip('-'):  # a saturated run: the spread over rounding
+        first, last = stated_ticks(stem)
+        assert tick is not None and first <= tick <= last, (stem, tick)
+    else:
+        assert ('-' if tick is None else str(tick)) == row['core: tick']
     # lockstep over ROS reproduces the core, so the table's ROS tick is the core's
     assert row['ROS: tick'] == row['core: tick']
     assert f'{np.abs(traj.inputs).max():.3g}' == row['max abs u']
@@ -95,11 +117,12 @@ def test_constrained_satellite_converges_within_its_bound():
 
 
 @pytest.mark.slow
-def test_constrained_chain_converges_within_its_bound_in_about_two_and_a_half_minutes():
+def test_constrained_chain_converges_within_its_bound_in_two_to_three_minutes():
     traj = run_readme_row('double_chain_constrained', README_STEPS['double_chain_constrained'])
     assert np.all(np.abs(traj.inputs) <= 1.0)
     assert_predicted_error_never_increases(traj)
-    assert 135.0 < traj.converged_tick(1e-3) * 0.01 < 140.0   # README: 137.55 s
+    tick = traj.converged_tick(1e-3)
+    assert tick is not None and CHAIN_TICKS[0] <= tick <= CHAIN_TICKS[1], tick
 
 
 def test_constrained_unicycle_at_m_10_respects_the_bound_and_never_increases_the_error():
@@ -113,7 +136,8 @@ def test_constrained_unicycle_at_m_10_respects_the_bound_and_never_increases_the
 def test_constrained_unicycle_parks_with_a_long_horizon():
     traj = run_readme_row('unicycle_constrained', README_STEPS['unicycle_constrained'])
     assert np.all(np.abs(traj.inputs) <= 0.3)
-    assert 29.0 < traj.converged_tick(1e-3) * 0.01 < 29.6   # README: 29.3 s
+    tick = traj.converged_tick(1e-3)
+    assert tick is not None and UNICYCLE_TICKS[0] <= tick <= UNICYCLE_TICKS[1], tick
 
 
 @pytest.mark.parametrize('horizon, h0, seed', [(1, 1.0, 4), (1, 1.0, 0), (2, 0.5, 0)])
@@ -132,9 +156,10 @@ def test_grimm_at_horizon_2_with_the_full_step_stalls_under_noise():
 
 @pytest.mark.slow
 def test_constrained_unicycle_at_the_papers_horizon_is_still_far_after_100_s():
-    # README: |x| is 3.8 at 100 s (it parks only after 2137 s; too long to run here)
+    # README: |x| is 3.8 at 100 s (it parks only after 2137 s; too long to run here); 3.70
+    # to 3.73 under other BLAS kernels
     traj = run('unicycle', u_max=(0.3, 0.3), steps=10000)
-    assert 3.7 < traj.errors()[-1] < 3.9
+    assert 3.5 < traj.errors()[-1] < 4.1
 
 
 @pytest.mark.slow
@@ -316,27 +341,31 @@ def test_converged_tick_is_the_first_tick_from_which_the_error_stays_inside(erro
 
 
 @pytest.mark.slow
-def test_truncating_the_pseudo_inverse_at_1e_6_doubles_the_constrained_chain(monkeypatch):
-    # README: numpy's machine-precision cut-off, not 1e-6 (about 296 s instead of 138 s)
+def test_truncating_the_pseudo_inverse_at_1e_6_slows_the_constrained_chain(monkeypatch):
+    # README: numpy's machine-precision cut-off, not 1e-6 (1.5 to 2 times the time)
     from gradnmpc_ros.core import small_linalg
     monkeypatch.setattr(small_linalg, 'lstsq',
                         lambda a, b: np.linalg.lstsq(a, b, rcond=1e-6)[0])
-    traj = run('double_chain', u_max=(1.0, 1.0, 1.0), steps=32000)
-    assert 290.0 < traj.converged_tick(1e-3) * 0.01 < 300.0
+    traj = run('double_chain', u_max=(1.0, 1.0, 1.0), steps=TRUNCATED_CHAIN_TICKS[1])
+    tick = traj.converged_tick(1e-3)
+    assert tick is not None and TRUNCATED_CHAIN_TICKS[0] <= tick, tick
+    assert TRUNCATED_CHAIN_TICKS[0] > CHAIN_TICKS[1]  # longer than any untruncated run
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize('stem', sorted(README_STEPS))
-def test_re_seeding_changes_only_the_constrained_chain_of_the_shipped_examples(stem):
-    # README: only the constrained double chain changes (two stalls re-seeded, 13144 ticks)
+def test_re_seeding_may_change_only_the_constrained_chain_of_the_shipped_examples(stem):
+    # README: only the constrained double chain may change (up to two stalls re-seeded, as
+    # rounding has it; it still converges within its spread)
     row = README_ROWS[stem]
     paper = run_readme_row(stem, README_STEPS[stem])
     u_max = None if row['u_max'] == 'none' else tuple(float(u) for u in row['u_max'].split(','))
     auto = run(row['example'], u_max=u_max, steps=README_STEPS[stem], horizon=int(row['M']),
                noise=float(row['noise']), reseed='auto')
     if stem == 'double_chain_constrained':
-        assert np.count_nonzero(auto.reseeded != '') == 2
-        assert auto.converged_tick(1e-3) == 13144
+        assert np.count_nonzero(auto.reseeded != '') <= 2  # measured: 2, 1, 1, 0, 0, 0
+        tick = auto.converged_tick(1e-3)
+        assert tick is not None and CHAIN_TICKS[0] <= tick <= CHAIN_TICKS[1], tick
     else:
         assert np.all(auto.reseeded == '')
         np.testing.assert_array_equal(auto.states, paper.states)

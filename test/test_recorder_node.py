@@ -509,3 +509,132 @@ def test_a_recorder_keeps_the_whole_run_with_default_parameters(probe, tmp_path,
     assert got['controller/state_error'][0].data == pytest.approx(np.linalg.norm(x0))
     for name in ('controller/state_error', 'controller/predicted_error'):
         assert [m.data for m in got[name]] == [m.data for m in want[name]], name
+
+
+def test_a_lockstep_loop_waits_for_its_recorder(probe, tmp_path, ns):
+    # The recorder is stopped (SIGSTOP) for 3 s in the middle of a lockstep run: the simulator
+    # must not step meanwhile (without it the loop ran on and the controller's history of 10
+    # commands overwrote what the recorder had not taken), and the log holds the whole run.
+    from ros_harness import package_prefix
+    config = package_prefix() / 'share' / 'gradnmpc_ros' / 'config' / 'unicycle.yaml'
+    path = tmp_path / 'run.mcap'
+    states = probe.collect(f'{ns}/state', JointState)
+    with NodeProcess('record', args=['-o', str(path)], namespace=ns) as rec, \
+            NodeProcess('controller', ros_args=['--params-file', config,
+                                                '-p', 'tick_on_state:=true'],
+                        namespace=ns) as ctrl, \
+            NodeProcess('sim', ros_args=['--params-file', config, '-p', 'lockstep:=true',
+                                         '-p', 'wait_for_readers:=3',
+                                         '-p', 'wait_for_recorder:=true',
+                                         '-p', 'lockstep_timeout:=0.0'], namespace=ns) as sim:
+        nodes = [rec, ctrl, sim]
+        probe.wait_for(lambda: len(states) > 200, 120, 'the loop running', alive=nodes)
+        os.killpg(rec.pid, signal.SIGSTOP)
+        try:
+            time.sleep(1.0)  # the loop had 1 s to overrun the recorder
+            paused = len(states)
+            time.sleep(2.0)
+            during = len(states) - paused
+        finally:
+            os.killpg(rec.pid, signal.SIGCONT)
+        probe.wait_for(lambda: len(states) > paused + 200, 60, 'the loop resuming',
+                       alive=nodes)
+        assert sim.stop(signal.SIGINT) == 0 and ctrl.stop(signal.SIGINT) == 0
+        assert rec.stop(signal.SIGINT) == 0
+    assert during == 0, f'{during} steps while the recorder was stopped'
+    log = LogReader(path)
+    with open(path, 'rb') as stream:
+        records = {m.name: dict(m.metadata) for m in make_reader(stream).iter_metadata()}
+    assert records[mcap_io.LOST_METADATA] == {}, records
+    stamps = sorted({m.msg.header.stamp.sec * 10**9 + m.msg.header.stamp.nanosec
+                     for m in log.messages([f'{ns}/state'])})
+    ticks = [round(s / 1e7) for s in stamps]
+    assert ticks == list(range(len(ticks))) and len(ticks) > 400, ticks[:5]
+    commands = sum(1 for _ in log.raw_messages([f'{ns}/cmd']))
+    assert commands in (len(ticks) - 1, len(ticks)), (commands, len(ticks))
+
+
+def _max_input(log, ns):
+    """Return the controller's own max |u| of the run: its final /diagnostics report."""
+    found = None
+    for message in log.messages(['/diagnostics']):
+        for status in message.msg.status:
+            if status.name.startswith(f'{ns}/controller:'):
+                values = {kv.key: kv.value for kv in status.values}
+                found = float(values['max |u|'])
+    return found
+
+
+@pytest.mark.parametrize('start', ['first', 'together', 'late'])
+def test_a_recorder_keeps_every_command_from_the_first(probe, tmp_path, ns, start):
+    # The documented manual path (README): `record`, then sim and controller, in real time.
+    # The log holds the run's biggest command (the first ticks') whenever the recorder was
+    # started before or with the nodes; started late, it says how many commands it missed.
+    from ros_harness import package_prefix
+    config = package_prefix() / 'share' / 'gradnmpc_ros' / 'config' / 'unicycle.yaml'
+    path = tmp_path / 'run.mcap'
+    errors = probe.collect(f'{ns}/controller/state_error', Float64)
+    rec = NodeProcess('record', args=['-o', str(path)], namespace=ns)
+    nodes = [NodeProcess(exe, ros_args=['--params-file', config], namespace=ns)
+             for exe in ('sim', 'controller')]
+    try:
+        if start != 'late':
+            rec.start()
+        if start == 'first':
+            probe.wait_for(lambda: 'recording to' in rec.output(), 30, 'the recorder',
+                           alive=[rec])
+        for node in nodes:
+            node.start()
+        if start == 'late':
+            probe.wait_for(lambda: len(errors) > 100, 60, 'the run', alive=nodes)
+            rec.start()
+        probe.wait_for(lambda: _count(path) > 0, 60, 'a log', alive=nodes + [rec])
+        begun = len(errors)
+        probe.wait_for(lambda: len(errors) > begun + 200, 60, 'the run going on',
+                       alive=nodes + [rec])
+        for node in reversed(nodes):
+            assert node.stop(signal.SIGINT) == 0
+        assert rec.stop(signal.SIGINT) == 0
+    finally:
+        for process in nodes + [rec]:
+            if process.proc is not None:
+                process.stop()
+    log = LogReader(path)
+    with open(path, 'rb') as stream:
+        records = {m.name: dict(m.metadata) for m in make_reader(stream).iter_metadata()}
+    lost = int(records[mcap_io.LOST_METADATA].get(f'{ns}/cmd', 0))
+    logged = max(np.abs(m.msg.data).max() for m in log.messages([f'{ns}/cmd']))
+    biggest = _max_input(log, ns)
+    assert biggest is not None and biggest > 10.0, rec.output()
+    if start == 'late' and lost:
+        assert 'before the recorder matched' in rec.output(), rec.output()
+    else:
+        assert lost == 0 and logged == pytest.approx(biggest, rel=1e-4), (lost, logged, biggest)
+
+
+def test_the_first_command_waits_for_an_announced_recorder(probe, ns):
+    # A node `recorder` in the namespace that has not subscribed to cmd yet (a recorder still
+    # matching): the controller does not act until it has, so its first command is received.
+    import rclpy
+    from ros_harness import package_prefix
+    config = package_prefix() / 'share' / 'gradnmpc_ros' / 'config' / 'unicycle.yaml'
+    errors = probe.collect(f'{ns}/controller/state_error', Float64)
+    recorder = rclpy.create_node('recorder', namespace=ns)
+    probe.executor.add_node(recorder)
+    commands = []
+    try:
+        with NodeProcess('sim', ros_args=['--params-file', config], namespace=ns) as sim, \
+                NodeProcess('controller', ros_args=['--params-file', config],
+                            namespace=ns) as ctrl:
+            probe.wait_for(lambda: 'waiting for the recorder to subscribe' in ctrl.output(),
+                           60, 'the controller holding for the recorder', alive=[sim, ctrl])
+            assert not errors, 'the controller acted before the recorder subscribed'
+            recorder.create_subscription(
+                Float64MultiArray, 'cmd', lambda m: commands.append(np.abs(m.data).max()),
+                QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE))
+            probe.wait_for(lambda: len(errors) > 50, 60, 'the run', alive=[sim, ctrl])
+    finally:
+        probe.executor.remove_node(recorder)
+        recorder.destroy_node()
+    acting = [u for u in commands if u > 0.0]
+    assert acting and max(acting[:3]) > 10.0, commands[:20]
