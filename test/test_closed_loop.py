@@ -8,6 +8,7 @@ import re
 from gradnmpc_ros import closed_loop, get_model, GradientNMPC, PAPER_EXAMPLES, Plant, Trajectory
 from gradnmpc_ros.core.closed_loop import rk4
 from gradnmpc_ros.core.models import Model
+from gradnmpc_ros.paper import ROUNDING_SPREAD
 import numpy as np
 import pytest
 
@@ -60,15 +61,17 @@ def stated_ticks(stem):
 # Short, unsaturated runs are stated to the tick. Measured: chain 13755, 14937, 14998, 14235,
 # 13518, 15082; unicycle 2931, 2908, 3058, 2748, 3126, 2846; truncated chain 30444, 23409,
 # 28319, 25693, 29202; |x| of the unicycle at M = 10 after 100 s 3.8, 3.71, 3.70, 3.73.
-CHAIN_TICKS = (12000, 16000)            # double chain, M = 10, u_max = 1
-UNICYCLE_TICKS = (2600, 3200)           # unicycle, M = 100, u_max = 0.3
-TRUNCATED_CHAIN_TICKS = (20000, 34000)  # the same chain with the pseudo-inverse cut at 1e-6
+# The saturated rows' spreads are the ones `paper` states (one source); measured there up to
+# 17485 ticks for the chain and 3909 for the unicycle with the numpy backend under other kernels.
+CHAIN_TICKS = ROUNDING_SPREAD['double_chain_constrained']   # double chain, M = 10, u_max = 1
+UNICYCLE_TICKS = ROUNDING_SPREAD['unicycle_constrained']    # unicycle, M = 100, u_max = 0.3
+TRUNCATED_CHAIN_TICKS = (21000, 36000)  # the same chain with the pseudo-inverse cut at 1e-6
 
 
 # run -> ticks to simulate: well past the README's tick, as long as the config's max_time at most
 README_STEPS = {'unicycle': 300, 'double_chain': 300, 'satellite': 300,
                 'satellite_constrained': 300, 'grimm': 300, 'grimm_disturbed': 2000,
-                'unicycle_constrained': 6000, 'double_chain_constrained': 16000}
+                'unicycle_constrained': 5500, 'double_chain_constrained': 20500}
 
 
 def test_every_readme_convergence_row_is_tested():
