@@ -2,9 +2,9 @@
 
 import collections
 import functools
-import pathlib
 import re
 
+import docs_text
 from gradnmpc_ros import closed_loop, get_model, GradientNMPC, PAPER_EXAMPLES, Plant, Trajectory
 from gradnmpc_ros.core.closed_loop import rk4
 from gradnmpc_ros.core.models import Model
@@ -12,7 +12,7 @@ from gradnmpc_ros.paper import ROUNDING_SPREAD
 import numpy as np
 import pytest
 
-README = (pathlib.Path(__file__).resolve().parents[1] / 'README.md').read_text()
+README = docs_text.DOCS  # the front page and doc/
 
 
 def readme_convergence_rows():

@@ -5,6 +5,7 @@ import pathlib
 import re
 import subprocess
 
+import docs_text
 from gradnmpc_ros.experiment import Config
 from gradnmpc_ros.logs import mcap_io
 from gradnmpc_ros.paper import error_cell, expected, format_table, logged_backend, paper_exact, \
@@ -104,7 +105,7 @@ def test_a_saturated_run_outside_its_stated_spread_is_printed_as_it_is_and_fails
 
 def readme_convergence_row(stem):
     """Return the README's convergence-table row of a run, by column name."""
-    readme = (CONFIGS.parent / 'README.md').read_text()
+    readme = docs_text.DOCS
     lines = readme.split('<!-- convergence -->\n')[1].split('<!-- end')[0].strip().splitlines()
     names = [cell.strip() for cell in lines[0].strip('|').split('|')]
     for line in lines[2:]:

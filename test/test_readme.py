@@ -3,12 +3,14 @@
 import pathlib
 import re
 
+import docs_text
 from gradnmpc_ros.ros.params import markdown_table
 import numpy as np
 import pytest
 
 REPO = pathlib.Path(__file__).resolve().parents[1]
-README = (REPO / 'README.md').read_text()
+FRONT = docs_text.README
+README = docs_text.DOCS  # the claims live on the front page or in doc/
 
 
 def section(name):
@@ -30,7 +32,7 @@ def test_readme_convergence_table_is_the_one_paper_wrote():
 
 
 def test_readme_opens_with_the_two_commands_and_ci_runs_the_test_one():
-    first_block = README.split('```')[1]
+    first_block = FRONT.split('```')[1]
     assert 'scripts/demo' in first_block and 'scripts/test' in first_block
     assert 'scripts/test' in (REPO / '.ci' / 'run').read_text()
 
@@ -41,7 +43,7 @@ def test_readme_figures_exist():
 
 
 def test_the_python_api_example_runs_as_printed(capsys):
-    block = re.search(r'## The Python API\n.*?```python\n(.*?)```', README, re.S).group(1)
+    block = re.search(r'# The Python API\n.*?```python\n(.*?)```', README, re.S).group(1)
     lines = block.splitlines()
     # the last line is a placeholder for the reader's own package
     assert 'mypkg.models:bicycle' in lines[-1]
@@ -59,7 +61,7 @@ def blocks(language='bash'):
 
 def ros_install_blocks():
     """Return the bash blocks of the 'On a ROS 2 Jazzy install' section."""
-    part = README.split('## On a ROS 2 Jazzy install')[1].split('\n## ')[0]
+    part = docs_text.PAGES['install'].split('## On a ROS 2 Jazzy install')[1].split('\n## ')[0]
     return re.findall(r'```bash\n(.*?)```', part, re.S)
 
 
@@ -104,7 +106,7 @@ def test_readme_install_is_pep668_safe_and_pip_installs_exactly_the_skipped_keys
 
 
 def test_readme_by_hand_block_runs_the_first_node_in_the_background():
-    part = README.split('## In a plain venv')[1].split('\n## ')[0]
+    part = docs_text.PAGES['install'].split('## In a plain venv')[1].split('\n## ')[0]
     (block,) = re.findall(r'```bash\n(.*?)```', part, re.S)
     nodes = [line for line in block.splitlines() if '/controller ' in line or '/sim ' in line]
     assert len(nodes) == 2 and nodes[0].split('#')[0].rstrip().endswith('&'), nodes
@@ -112,7 +114,7 @@ def test_readme_by_hand_block_runs_the_first_node_in_the_background():
 
 
 def test_readme_says_what_the_demo_needs_and_how_long_it_took():
-    intro = README.split('## Contents')[0]
+    intro = FRONT.split('## Three uses')[0]
     for need in ('python3.11', 'GRADNMPC_PYTHON', 'package index', '`flock`', 'of disk for'):
         assert need in intro, need
     assert re.search(r'took \d+-\d+ s', intro), 'a measured range of the first demo'
@@ -129,7 +131,7 @@ def test_the_demo_is_one_command_for_the_main_job():
     steps = [demo.index(step) for step in ('scripts/bootstrap"', '/experiment" unicycle.yaml',
                                            '/plot" "$mcap"')]
     assert steps == sorted(steps)
-    assert 'experiment unicycle.yaml' in README.split('## Contents')[0]
+    assert 'experiment unicycle.yaml' in FRONT.split('## Three uses')[0]
 
 
 # -- the figures of the README, recomputed from the core ---------------------------------------

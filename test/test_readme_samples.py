@@ -9,6 +9,7 @@ domain a tool draws, wall-clock timings, and figures at the level of rounding (a
 of 1e-33 is rounding noise; test_paper and test_readme state those as bounds).
 """
 
+import difflib
 import os
 import pathlib
 import re
@@ -47,7 +48,8 @@ def normalized(text, volatile=VOLATILE):
     out = []
     for line in text.rstrip('\n').splitlines():
         line = re.sub(r'^\[(INFO|WARN|ERROR)\] \[[0-9.]+\]', r'[\1] [T]', line.rstrip())
-        if line.lstrip().startswith(volatile) or any(v in line for v in VOLATILE_ANYWHERE):
+        if line.lstrip().startswith(tuple(v.strip() for v in volatile)) or \
+                any(v in line for v in VOLATILE_ANYWHERE):
             line = re.sub(r'[-+]?\d+(\.\d+)?(e[-+]?\d+)?', '#', line)
         out.append(line)
     return '\n'.join(out)
@@ -74,7 +76,9 @@ def run_commands(commands, cwd, timeout=600):
 def test_record_replay_plot_prints_what_the_readme_shows(tmp_path):
     commands, shown = sample('record-replay-plot')
     got = run_commands(commands, tmp_path)
-    assert normalized(got) == normalized(shown)
+    assert normalized(got) == normalized(shown), '\n'.join(difflib.unified_diff(
+        normalized(shown).splitlines(), normalized(got).splitlines(), 'README', 'printed',
+        lineterm=''))
     # and what the commands said they wrote is there
     for path in re.findall(r'(runs/\S+\.(?:mcap|png))', got):
         assert (tmp_path / path).is_file(), path
@@ -91,7 +95,9 @@ def test_the_demo_prints_what_the_readme_shows():
             label = line[len('[demo] '):].split()[0].rstrip(':')
             assert f'[demo] {label}' in demo, line
     _, lockstep = sample('record-replay-plot')
-    summary = [line for line in normalized(shown).splitlines() if line.startswith('  ')]
+    # (the log's path is the demo's own folder)
+    summary = [line for line in normalized(shown).splitlines()
+               if line.startswith('  ') and not line.startswith('  log              ')]
     reference = normalized(lockstep.replace('lockstep', 'real time')).splitlines()
     assert summary and all(line in reference for line in summary), summary
 

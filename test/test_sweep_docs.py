@@ -10,15 +10,17 @@ ticks).
 """
 
 import pathlib
+import re
 import statistics
 
+import docs_text
 from gradnmpc_ros.sweep import load_sweep, read_rows, run_case
 from gradnmpc_ros.sweep.cli import RERUN_SPREAD, rounding_note
 import pytest
 
 REPO = pathlib.Path(__file__).resolve().parents[1]
 DOCS = REPO / 'docs' / 'sweeps'
-README = ' '.join((REPO / 'README.md').read_text().split())
+README = ' '.join(docs_text.DOCS.split())  # the front page and doc/
 
 
 def rows(name, **match):
@@ -107,7 +109,10 @@ def test_the_tight_bound_and_the_looser_bound_figures():
     said(f'M = 10 spends {share} % of its ticks open loop')
     said('is not parked after 400 s')
     long = one('unicycle_horizon_bound', horizon=100, u_max=0.3)
-    said(f"M = 100 parks in {long['convergence_time']:.0f} s")
+    # a saturated run of thousands of ticks: the docs state its spread over rounding
+    spread = re.search(r'M = 100 parks in (\d+)-(\d+) s', README)
+    assert spread, 'the docs no longer state how long M = 100 takes to park'
+    assert int(spread.group(1)) <= long['convergence_time'] <= int(spread.group(2))
 
     def time(model, bound):
         return one(f'{model}_horizon_bound', horizon=10, u_max=bound)['convergence_time']
