@@ -11,6 +11,12 @@ import pytest
 NAMES = sorted(PAPER_EXAMPLES)
 
 
+@pytest.fixture(autouse=True)
+def numba_path(monkeypatch):
+    """This file tests the compiled path itself: GRADNMPC_BACKEND=numpy (a CI run) is lifted."""
+    monkeypatch.delenv(kernels.FORCE_VARIABLE, raising=False)
+
+
 @pytest.fixture
 def fresh(monkeypatch):
     """Build the kernels anew for the test (not the ones an earlier test compiled)."""

@@ -5,6 +5,7 @@ import warnings
 
 from gradnmpc_ros import (closed_loop, get_model, GradientNMPC, PAPER_EXAMPLES, Saturation,
                           sensitivity_matrix, UserModel)
+from gradnmpc_ros.core import kernels
 from gradnmpc_ros.core.models import Model
 import numpy as np
 import pytest
@@ -488,7 +489,8 @@ def test_the_defaults_are_the_documented_ones():
     assert (ctrl.h0, ctrl.h_min, ctrl.error_tolerance) == (1.0, 1e-6, 0.0)
     assert (ctrl.refinement, ctrl.initial_sequence, ctrl.seed) == ('newton', 'zeros', 0)
     assert (ctrl.initial_scale, ctrl.lm_damping) == (0.1, 1e-3)
-    assert ctrl.u_max is None and ctrl.backend == 'numba'
+    # backend 'auto': numba for a built-in model, unless GRADNMPC_BACKEND=numpy forces numpy
+    assert ctrl.u_max is None and ctrl.backend == ('numpy' if kernels.forced_numpy() else 'numba')
     np.testing.assert_array_equal(ctrl.goal, np.zeros(5))
 
 
