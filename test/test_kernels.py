@@ -13,7 +13,7 @@ NAMES = sorted(PAPER_EXAMPLES)
 
 @pytest.fixture(autouse=True)
 def numba_path(monkeypatch):
-    """This file tests the compiled path itself: GRADNMPC_BACKEND=numpy (a CI run) is lifted."""
+    """Lift GRADNMPC_BACKEND=numpy (a CI run): this file tests the compiled path itself."""
     monkeypatch.delenv(kernels.FORCE_VARIABLE, raising=False)
 
 
