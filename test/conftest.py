@@ -66,6 +66,22 @@ def ros_env():
         ros_harness.restore_environ(previous)
 
 
+@pytest.fixture(scope='module')
+def controller_table_node(ros_env):
+    """
+    Return a node with the controller's parameter table declared and installed (not spun).
+
+    Its set-parameters callback is the controller's (a unicycle's sizes: n = 3, m = 2).
+    """
+    from gradnmpc_ros.ros.params import CONTROLLER_PARAMS
+    from rclpy.node import Node
+    node = Node('controller_table', start_parameter_services=False)
+    CONTROLLER_PARAMS.declare(node)
+    CONTROLLER_PARAMS.install(node, lambda: CONTROLLER_PARAMS.values(node), {'n': 3, 'm': 2})
+    yield node
+    node.destroy_node()
+
+
 @pytest.fixture
 def probe(ros_env):
     """Return a fresh :class:`ros_harness.Probe`, destroyed after the test."""

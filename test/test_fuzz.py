@@ -89,25 +89,14 @@ def test_any_rclpy_parameter_is_validated_or_refused_with_its_reason(spec, param
         assert error.name == spec.name and '\n' not in str(error)
 
 
-@pytest.fixture(scope='module')
-def controller_node(ros_env):
-    """Return one controller node whose parameters are installed (not spun)."""
-    from rclpy.node import Node
-    node = Node('fuzz_params', start_parameter_services=False)
-    P.CONTROLLER_PARAMS.declare(node)
-    P.CONTROLLER_PARAMS.install(node, lambda: P.CONTROLLER_PARAMS.values(node), DIMS)
-    yield node
-    node.destroy_node()
-
-
 @FUZZ
 @given(spec=st.sampled_from(list(P.CONTROLLER_PARAMS)), param=parameters)
 def test_set_parameters_refuses_any_wrong_value_with_a_reason_and_keeps_the_old(
-        controller_node, spec, param):
+        controller_table_node, spec, param):
     kind, value = param
-    before = P.CONTROLLER_PARAMS.values(controller_node)
-    result = controller_node.set_parameters([Parameter(spec.name, kind, value)])[0]
-    after = P.CONTROLLER_PARAMS.values(controller_node)
+    before = P.CONTROLLER_PARAMS.values(controller_table_node)
+    result = controller_table_node.set_parameters([Parameter(spec.name, kind, value)])[0]
+    after = P.CONTROLLER_PARAMS.values(controller_table_node)
     if result.successful:
         assert P.CONTROLLER_PARAMS.check_values(after, DIMS) is None
     else:

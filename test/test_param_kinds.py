@@ -19,7 +19,6 @@ import ros_harness
 import yaml
 
 REPO = pathlib.Path(__file__).resolve().parents[1]
-DIMS = {'n': 3, 'm': 2}
 
 # What rcl reads from `-p name:=TEXT` (and YAML `name: TEXT`), by kind, for each table type:
 # every kind but the parameter's own (an integer for a double and [] for an array are the
@@ -113,33 +112,23 @@ def test_a_scalar_for_a_list_says_it_takes_a_list_one_element_per_input():
         'publish_predicted: must be of type bool: true or false (got integer 1)'
 
 
-@pytest.fixture(scope='module')
-def live_controller(ros_env):
-    """Return a node with the controller's table declared and installed (not spun)."""
-    node = Node('kinds_live', start_parameter_services=False)
-    P.CONTROLLER_PARAMS.declare(node)
-    P.CONTROLLER_PARAMS.install(node, lambda: P.CONTROLLER_PARAMS.values(node), DIMS)
-    yield node
-    node.destroy_node()
-
-
 @pytest.mark.parametrize('name, kind, value', LIVE_CASES)
 def test_set_parameters_refuses_a_wrong_kind_naming_it_and_keeps_the_value(
-        live_controller, name, kind, value):
+        controller_table_node, name, kind, value):
     spec = P.CONTROLLER_PARAMS[name]
-    before = P.CONTROLLER_PARAMS.values(live_controller)
-    result = live_controller.set_parameters([Parameter(name, kind, value)])[0]
+    before = P.CONTROLLER_PARAMS.values(controller_table_node)
+    result = controller_table_node.set_parameters([Parameter(name, kind, value)])[0]
     assert not result.successful
     if spec.read_only:
         assert result.reason == f'Trying to set a read-only parameter: {name}.'
     else:
         assert result.reason.startswith(_expects(spec)) and '(got ' in result.reason, \
             result.reason
-    assert P.CONTROLLER_PARAMS.values(live_controller) == before
+    assert P.CONTROLLER_PARAMS.values(controller_table_node) == before
     # the callbacks are not left in a refusing state: a good value is taken right after
     if not spec.read_only:
-        assert live_controller.set_parameters(
-            [Parameter(name, value=live_controller.get_parameter(name).value)])[0].successful
+        assert controller_table_node.set_parameters(
+            [Parameter(name, value=controller_table_node.get_parameter(name).value)])[0].successful
 
 
 # -- through the executables ---------------------------------------------------------------------
