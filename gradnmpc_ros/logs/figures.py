@@ -1,0 +1,211 @@
+"""
+The figures of ``plot``, each built by a function that returns its matplotlib Figure.
+
+``errors`` (predicted error ``e_{k,M}`` vs actual state error on a log scale, the paper's Figs. 2
+and 4-6), ``inputs`` (each input over time with its bounds ``u_max`` when the run was
+constrained, Fig. 3), ``states`` (each state, labelled by the JointState names), ``path`` (x-y
+path, unicycle only) and ``step`` (step size and sigma_min(D_k)). Tests and ``paper`` check what
+was drawn on the returned figures.
+"""
+
+import math
+from typing import Any, Callable, Dict, Optional, Sequence, Tuple
+
+from gradnmpc_ros.logs.layout import (
+    axis_label, broken, colors_of, column_titles, error_floor, GAP_PERIODS, grid, input_labels,
+    legend_below, panels, positive, run_handles, time_axis, units_of)
+from gradnmpc_ros.logs.runs import distinct, Run, run_period, Series
+from matplotlib.figure import Figure
+import numpy as np
+
+
+def error_figure(runs: Sequence[Run]) -> Figure:
+    """
+    Draw predicted ``||e_{k,M}||`` (solid) vs actual state error (dashed), log scale.
+
+    The paper's Figs. 2 and 4-6. One panel per group of runs of similar duration; the error
+    axis is floored at :data:`ERROR_FLOOR` times the largest error (values below are drawn on
+    the floor), and lines break where no sample came.
+    """
+    from matplotlib.lines import Line2D
+    groups = panels(runs) or [[]]
+    colors = colors_of(runs)
+    fig, axes = grid(len(groups), 1, height=3.2, sharex=False)
+    for ax, group in zip(axes[:, 0], groups):
+        drawn = []
+        for run in group:
+            gap = GAP_PERIODS * run_period(run)
+            series = []
+            if 'predicted_error' in run.metrics:
+                series.append((run.metrics['predicted_error'], '-', 'predicted'))
+            actual = run.state_error()
+            if actual is not None:
+                series.append((actual, '--', 'actual'))
+            for (t, v), style, what in series:
+                t, v = broken(t, positive(v), gap)
+                ax.plot(t, v, linestyle=style, color=colors[id(run)],
+                        label=f'{run.name}: {what}')
+                drawn.append(v)
+        floor = error_floor(drawn)
+        ax.set_yscale('log')
+        if floor is not None:
+            for line in ax.lines:
+                line.set_ydata(np.where(np.asarray(line.get_ydata()) < floor, floor,
+                                        line.get_ydata()))
+            ax.set_ylim(bottom=floor / 2.0)
+            if any(np.nanmin(v) < floor for v in drawn if np.isfinite(v).any()):
+                ax.text(0.99, 0.97, f'floor {floor:.0e}: lower values are rounding noise, '
+                        'drawn on it', transform=ax.transAxes, ha='right', va='top',
+                        fontsize='x-small', color='0.35')
+        ax.set_ylabel('error norm')
+        time_axis(ax, group)
+        ax.grid(True, which='major', alpha=0.3)
+        if len(groups) > 1:
+            ax.set_title(', '.join(run.name for run in group), fontsize='medium')
+    fig.suptitle('Predicted vs actual state error')
+    handles = run_handles(runs, colors) + [
+        Line2D([], [], color='0.3', label='predicted ||e_k,M||'),
+        Line2D([], [], color='0.3', linestyle='--', label='actual ||x - x_d||')]
+    legend_below(fig, handles if runs else [])
+    return fig
+
+
+def _component_figure(runs: Sequence[Run], title: str, count: int,
+                      draw: Callable[[Any, Run, int, str], None],
+                      ylabel: Callable[[int], str]) -> Tuple[Figure, np.ndarray]:
+    """Draw one row per component and one column per group of runs (own time axes)."""
+    groups = panels(runs) or [[]]
+    colors = colors_of(runs)
+    fig, axes = grid(count, len(groups))
+    for column, group in enumerate(groups):
+        for row in range(count):
+            ax = axes[row, column]
+            for run in group:
+                draw(ax, run, row, colors[id(run)])
+            if column == 0:
+                ax.set_ylabel(ylabel(row))
+            ax.grid(True, alpha=0.3)
+            time_axis(ax, group)
+            if row < count - 1:
+                ax.set_xlabel('')
+    column_titles(axes, groups)
+    fig.suptitle(title)
+    legend_below(fig, run_handles(runs, colors) if len(runs) > 1 else [])
+    return fig, axes
+
+
+def input_figure(runs: Sequence[Run]) -> Figure:
+    """Draw each input over time, with ``+-u_max`` dotted when a run was constrained (Fig. 3)."""
+    m = max([r.inputs.shape[1] for r in runs if len(r.input_t)] + [1])
+    names, units = input_labels(runs), units_of(runs, 1)
+
+    def draw(ax, run, j, color):
+        if len(run.input_t) and j < run.inputs.shape[1]:
+            t, v = broken(run.input_t, run.inputs[:, j], GAP_PERIODS * run_period(run))
+            ax.plot(t, v, color=color, label=run.name)
+            if run.u_max is not None and j < len(run.u_max):
+                for sign in (1.0, -1.0):
+                    ax.axhline(sign * run.u_max[j], color=color, linestyle=':', linewidth=1.0,
+                               label=f'{run.name}: u_max' if sign > 0 else None)
+
+    def ylabel(j):
+        name = names[j] if j < len(names) else f'u{j + 1}'
+        return axis_label(name, units[j] if j < len(units) else None)
+
+    fig, axes = _component_figure(runs, 'Inputs (dotted: +-u_max)' if any(
+        r.u_max is not None for r in runs) else 'Inputs', m, draw, ylabel)
+    return fig
+
+
+def state_figure(runs: Sequence[Run]) -> Figure:
+    """
+    Draw each state component over time, labelled by the JointState names and units.
+
+    An angle (unit rad) is drawn as the controller sees it, unwrapped: the goal is theta = 0,
+    not 0 modulo 2 pi. When it leaves [-2 pi, 2 pi] the panel says so and shows the turns on
+    a second axis.
+    """
+    n = max([r.states.shape[1] for r in runs if len(r.state_t)] + [1])
+    names = next((r.state_names for r in runs if len(r.state_names) == n), ())
+    units = units_of(runs, 0)
+
+    def draw(ax, run, i, color):
+        if len(run.state_t) and i < run.states.shape[1]:
+            t, v = broken(run.state_t, run.states[:, i], GAP_PERIODS * run_period(run))
+            ax.plot(t, v, color=color, label=run.name)
+
+    def ylabel(i):
+        return axis_label(names[i] if i < len(names) else f'x{i + 1}',
+                          units[i] if i < len(units) else None)
+
+    fig, axes = _component_figure(runs, 'States', n, draw, ylabel)
+    for i in range(n):
+        if i < len(units) and units[i] == 'rad':
+            for ax in axes[i]:
+                values = np.concatenate([np.asarray(x.get_ydata(), dtype=float)
+                                         for x in ax.lines] or [np.zeros(0)])
+                if len(values) and np.nanmax(np.abs(values)) > 2.0 * math.pi:
+                    turns = ax.secondary_yaxis(
+                        'right', functions=(lambda r: r / (2.0 * math.pi),
+                                            lambda k: k * 2.0 * math.pi))
+                    turns.set_ylabel('turns')
+                    ax.text(0.99, 0.97, 'unwrapped: the goal is 0 rad, not 0 mod 2π',
+                            transform=ax.transAxes, ha='right', va='top',
+                            fontsize='x-small', color='0.35')
+    return fig
+
+
+def _xy(run: Run) -> Optional[Series]:
+    names = list(run.state_names)
+    if len(run.state_t) and 'x' in names and 'y' in names:
+        return run.states[:, names.index('x')], run.states[:, names.index('y')]
+    return run.odom_xy
+
+
+def path_figure(runs: Sequence[Run]) -> Optional[Figure]:
+    """Return the x-y path of each unicycle run (from state x, y or odom), or None if none."""
+    paths = [(run, _xy(run)) for run in runs]
+    paths = [(run, xy) for run, xy in paths if xy is not None and len(xy[0])]
+    if not paths:
+        return None
+    colors = colors_of(runs)
+    fig, axes = grid(1, 1, height=5.0)
+    ax = axes[0, 0]
+    for run, (x, y) in paths:
+        ax.plot(x, y, color=colors[id(run)], label=run.name)
+        ax.plot(x[:1], y[:1], marker='o', color=colors[id(run)], linestyle='none')
+    ax.set_xlabel('x [m]')
+    ax.set_ylabel('y [m]')
+    ax.set_aspect('equal', adjustable='datalim')
+    ax.grid(True, alpha=0.3)
+    fig.suptitle('Path (o: start)')
+    legend_below(fig, run_handles([run for run, _ in paths], colors) if len(paths) > 1 else [])
+    return fig
+
+
+def step_figure(runs: Sequence[Run]) -> Figure:
+    """Draw the accepted step size h and sigma_min(D_k) per tick, log scale."""
+    metric_names = ('step_size', 'sigma_min')
+
+    def draw(ax, run, row, color):
+        name = metric_names[row]
+        if name in run.metrics:
+            t, v = run.metrics[name]
+            t, v = broken(t, positive(v), GAP_PERIODS * run_period(run))
+            ax.plot(t, v, color=color, label=run.name)
+        ax.set_yscale('log')
+
+    fig, axes = _component_figure(runs, 'Step size and smallest singular value of D_k', 2, draw,
+                                  lambda row: ('step size h', 'sigma_min(D_k)')[row])
+    return fig
+
+
+def make_figures(runs: Sequence[Run]) -> Dict[str, Figure]:
+    """Return every figure for the runs, by name (``path`` only for runs with x, y)."""
+    runs = distinct(runs)
+    figures = {'errors': error_figure(runs), 'inputs': input_figure(runs),
+               'states': state_figure(runs), 'step': step_figure(runs)}
+    path = path_figure(runs)
+    if path is not None:
+        figures['path'] = path
+    return figures
