@@ -9,7 +9,8 @@ above the rounding noise of float64.
 import math
 from typing import Any, Dict, List, Optional, Sequence, Tuple
 
-from gradnmpc_ros.logs.runs import Run, run_duration, run_model, Series
+from gradnmpc_ros.logs.runs import Run, run_duration, run_model, run_period, Series
+from gradnmpc_ros.logs.timeline import action_end
 from matplotlib.figure import Figure
 import numpy as np
 
@@ -75,10 +76,42 @@ def panels(runs: Sequence[Run]) -> List[List[Run]]:
 
 
 def time_axis(ax: Any, group: Sequence[Run]) -> None:
-    """Make a panel's time axis the run's whole time line: from its start (0) to its end."""
-    end = max([run_duration(run) for run in group] + [0.0])
-    ax.set_xlim(0.0, end * 1.02 if end > 0 else 1.0)
+    """Make a panel's time axis the runs' window: by default their whole time line from 0."""
+    left = min([run.window[0] for run in group if run.window is not None], default=0.0)
+    right = max([run.window[1] if run.window is not None else run_duration(run)
+                 for run in group] + [left])
+    span = right - left
+    ax.set_xlim(left, right + 0.02 * span if span > 0 else left + 1.0)
     ax.set_xlabel('time since the run started [s]')
+
+
+def windowed(runs: Sequence[Run], start: Optional[float] = None,
+             end: Optional[float] = None) -> List[Run]:
+    """
+    Return the runs cut to a time window: the one given, else the action of each panel.
+
+    With ``start`` or ``end`` given, every run keeps ``[start, end]`` (a missing bound: the
+    run's start or end). With neither, each panel (:func:`panels`) ends where its runs' action
+    ends (:func:`~gradnmpc_ros.logs.timeline.action_end`, the latest of the panel; the whole
+    panel when one of its runs never settles).
+    """
+    if start is not None or end is not None:
+        lo = 0.0 if start is None else float(start)
+        hi = math.inf if end is None else float(end)
+        return [run.within(lo, hi) for run in runs]
+    ends: Dict[int, float] = {}
+    for group in panels(runs):
+        found = [_action_end(run) for run in group]
+        if all(e is not None for e in found):
+            ends.update({id(run): max(found) for run in group})
+    return [run.within(0.0, ends[id(run)]) if id(run) in ends else run for run in runs]
+
+
+def _action_end(run: Run) -> Optional[float]:
+    series = run.distance_to_goal() or run.state_error()
+    if series is None:
+        return None
+    return action_end(series[0], series[1], run_period(run))
 
 
 def grid(rows: int, columns: int, height: float = 2.0,

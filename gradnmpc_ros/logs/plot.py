@@ -18,13 +18,15 @@ run was constrained, Fig. 3), ``states`` (each state, labelled by the JointState
 
 import argparse
 from dataclasses import dataclass
+import math
 from pathlib import Path
 import sys
 from typing import List, Optional, Sequence
 
 from gradnmpc_ros.logs.figures import make_figures
+from gradnmpc_ros.logs.layout import windowed
 from gradnmpc_ros.logs.mcap_io import LogError, LogTruncatedError
-from gradnmpc_ros.logs.runs import load_runs, PlotError, Run
+from gradnmpc_ros.logs.runs import distinct, load_runs, PlotError, Run
 from gradnmpc_ros.logs.timeline import convergence_tick
 import numpy as np
 
@@ -35,8 +37,8 @@ __all__ = ['Convergence', 'convergence_table', 'format_convergence', 'load_runs'
 FORMATS = ('png', 'svg', 'pdf')
 
 
-def plot_runs(paths: Sequence, out_dir, fmt: str = 'png',
-              allow_truncated: bool = False) -> List[Path]:
+def plot_runs(paths: Sequence, out_dir, fmt: str = 'png', allow_truncated: bool = False,
+              start: Optional[float] = None, end: Optional[float] = None) -> List[Path]:
     """
     Write the figures of one or more logs (overlaid) into ``out_dir``; return the files.
 
@@ -50,6 +52,10 @@ def plot_runs(paths: Sequence, out_dir, fmt: str = 'png',
         Output format.
     allow_truncated : bool
         Use the complete chunks of logs without footer instead of failing.
+    start, end : float, optional
+        The time window [s since the run started]; a missing bound is the run's start or end.
+        With neither, each panel zooms to its runs' action (see
+        :func:`~gradnmpc_ros.logs.layout.windowed`): up to three settling times.
 
     Raises
     ------
@@ -60,7 +66,12 @@ def plot_runs(paths: Sequence, out_dir, fmt: str = 'png',
         raise PlotError(f'format {fmt!r} is not one of {FORMATS}')
     if not paths:
         raise PlotError('no log given')
+    check_window(start, end)
     runs = [run for path in paths for run in load_runs(path, allow_truncated)]
+    runs = windowed(distinct(runs), start, end)
+    if all(run.empty for run in runs):
+        raise PlotError(f'nothing to plot between --from {start or 0:g} s and --to '
+                        f'{"the end" if end is None else f"{end:g} s"}')
     out = Path(out_dir)
     try:
         out.mkdir(parents=True, exist_ok=True)
@@ -125,6 +136,15 @@ def format_convergence(rows: Sequence[Convergence]) -> str:
     return '\n'.join(lines)
 
 
+def check_window(start: Optional[float], end: Optional[float]) -> None:
+    """Raise :class:`PlotError` unless the window bounds are finite, >= 0 and in order."""
+    for flag, value in (('--from', start), ('--to', end)):
+        if value is not None and not (math.isfinite(value) and value >= 0):
+            raise PlotError(f'{flag} {value:g} is not a time >= 0 s')
+    if start is not None and end is not None and not start < end:
+        raise PlotError(f'--from {start:g} s is not before --to {end:g} s')
+
+
 def build_parser() -> argparse.ArgumentParser:
     """Return the command line of ``plot``."""
     parser = argparse.ArgumentParser(
@@ -134,7 +154,12 @@ def build_parser() -> argparse.ArgumentParser:
         formatter_class=argparse.RawDescriptionHelpFormatter, epilog='examples:\n'
         '  ros2 run gradnmpc_ros plot runs/unicycle.mcap -o figs\n'
         '  ros2 run gradnmpc_ros plot runs/a.mcap runs/b.mcap -o figs/ab --format svg\n'
-        '  ros2 run gradnmpc_ros plot runs/unicycle.mcap -o figs --convergence 1e-3')
+        '  ros2 run gradnmpc_ros plot runs/unicycle.mcap -o figs --convergence 1e-3\n'
+        '  ros2 run gradnmpc_ros plot runs/unicycle.mcap -o figs --from 0   # the whole run\n'
+        '\ntime window: by default each panel zooms to the action, up to 3 times the time at\n'
+        'which the state error settles (stays below 1e-3 of its largest value), at least 20\n'
+        'ticks; a run that never settles is drawn whole. --from/--to set the window instead\n'
+        "(a missing bound is the run's start or end), so --from 0 draws the whole run.")
     parser.add_argument('logs', nargs='+', metavar='FILE.mcap', help='recorded runs')
     parser.add_argument('-o', '--output', required=True, metavar='DIR',
                         help='directory for the figures (created if missing)')
@@ -143,6 +168,10 @@ def build_parser() -> argparse.ArgumentParser:
                         help='plot the complete chunks of a log whose writer was killed')
     parser.add_argument('--convergence', type=float, metavar='TOL',
                         help='also print the convergence table for this tolerance')
+    parser.add_argument('--from', dest='start', type=float, metavar='S',
+                        help='draw from S seconds after the run started (default: the action)')
+    parser.add_argument('--to', dest='end', type=float, metavar='S',
+                        help='draw up to S seconds after the run started')
     return parser
 
 
@@ -157,7 +186,7 @@ def _plot(options) -> int:
     """Draw and tabulate what the command line asks for; return the exit status."""
     try:
         written = plot_runs(options.logs, options.output, options.format,
-                            options.allow_truncated)
+                            options.allow_truncated, options.start, options.end)
         if options.convergence is not None:
             rows = [row for path in options.logs
                     for row in convergence_table(path, options.convergence,

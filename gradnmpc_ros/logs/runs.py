@@ -6,7 +6,7 @@ controller, topics under ``whatif/``). Times are seconds of the run, on the simu
 when the states are stamped (a lockstep run goes faster than real time). No matplotlib here.
 """
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 import math
 from pathlib import Path
 import re
@@ -51,11 +51,34 @@ class Run:
     u_max: Optional[np.ndarray] = None
     parameters: Dict[str, Dict[str, Any]] = field(default_factory=dict)
     truncated: bool = False
+    odom_t: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    window: Optional[Tuple[float, float]] = None
+
+    def within(self, start: float, end: float) -> 'Run':
+        """
+        Return a copy holding only the samples in ``[start, end]`` seconds, with that window.
+
+        The figures draw the copy's time axes over the window (``end`` is cut to the run's last
+        sample); the goal, bounds and parameters are kept.
+        """
+        def cut(t: np.ndarray) -> np.ndarray:
+            return (t >= start) & (t <= end)
+
+        keep_s, keep_u, keep_o = cut(self.state_t), cut(self.input_t), cut(self.odom_t)
+        odom = None if self.odom_xy is None else tuple(
+            v[keep_o] if len(v) == len(keep_o) else v for v in self.odom_xy)
+        return replace(
+            self, state_t=self.state_t[keep_s], states=self.states[keep_s],
+            input_t=self.input_t[keep_u], inputs=self.inputs[keep_u], odom_xy=odom,
+            odom_t=self.odom_t[keep_o],
+            metrics={name: (t[cut(t)], v[cut(t)]) for name, (t, v) in self.metrics.items()},
+            window=(float(start), float(min(end, run_duration(self)))))
 
     @property
     def empty(self) -> bool:
         """Return whether the run has neither states, inputs nor metrics."""
-        return not (len(self.state_t) or len(self.input_t) or self.metrics)
+        return not (len(self.state_t) or len(self.input_t)
+                    or any(len(t) for t, _ in self.metrics.values()))
 
     def state_error(self) -> Optional[Series]:
         """
@@ -188,6 +211,7 @@ def load_runs(path, allow_truncated: bool = False) -> List[Run]:
             run.input_t = seconds['cmd']
             run.inputs = _as_rows([list(m.data) for _, m in found['cmd']])
         if 'odom' in found:
+            run.odom_t = seconds['odom']
             run.odom_xy = (np.array([m.pose.pose.position.x for _, m in found['odom']]),
                            np.array([m.pose.pose.position.y for _, m in found['odom']]))
         for name in METRICS:
