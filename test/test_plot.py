@@ -10,7 +10,8 @@ from gradnmpc_ros.logs import plot
 from gradnmpc_ros.logs.figures import error_figure
 from gradnmpc_ros.logs.mcap_io import LogWriter, MAGIC
 from gradnmpc_ros.logs.runs import load_runs
-from gradnmpc_ros.logs.timeline import convergence_tick
+from gradnmpc_ros.logs.timeline import (
+    ACTION_MIN_TICKS, ACTION_SPAN, convergence_tick, SETTLED_FRACTION)
 from mcap.reader import make_reader
 import numpy as np
 from plot_samples import (  # noqa: F401 - ament_prefix: autouse
@@ -143,3 +144,25 @@ def test_cli_plots_the_complete_chunks_of_a_truncated_log_when_allowed(tmp_path)
 def test_cli_help_exits_zero():
     done = _cli('--help')
     assert done.returncode == 0 and '--format' in done.stdout
+
+
+@pytest.mark.parametrize('window, message', [
+    (('--from', '0.3', '--to', '0.1'), r'--from 0.3 s is not before --to 0.1 s'),
+    (('--to', '-1'), r'--to -1 is not a time >= 0 s'),
+    (('--from', 'nan'), r'--from nan is not a time >= 0 s'),
+    (('--from', '100'), r'nothing to plot between --from 100 s and --to the end'),
+], ids=['reversed', 'negative', 'nan', 'after the end'])
+def test_cli_bad_window_is_one_line_and_exit_2(two_runs, tmp_path, window, message):
+    (a, _), _ = two_runs
+    done = _cli(a, '-o', tmp_path / 'out', *window)
+    assert done.returncode == 2, done.stdout
+    assert done.stderr.strip().splitlines() == [f'plot: error: {message}']
+    assert not (tmp_path / 'out').exists()
+
+
+def test_cli_help_states_the_window_rule():
+    text = _cli('--help').stdout
+    for part in ('--from S', '--to S', f'up to {ACTION_SPAN:g} times',
+                 f'{SETTLED_FRACTION:g} of its largest value', f'at least {ACTION_MIN_TICKS}',
+                 '--from 0 draws the whole run'):
+        assert part in ' '.join(text.split()), part

@@ -5,6 +5,7 @@ from gradnmpc_ros.logs.figures import (
 from gradnmpc_ros.logs.layout import ERROR_FLOOR
 from gradnmpc_ros.logs.mcap_io import LogWriter
 from gradnmpc_ros.logs.runs import load_runs
+from matplotlib.colors import to_hex
 import numpy as np
 from plot_samples import (  # noqa: F401 - ament_prefix: autouse
     ament_prefix, float_msg, line_of, run_data, START, state_msg, TICK, two_run_logs, write_run)
@@ -28,13 +29,20 @@ def test_error_figure_overlays_predicted_and_actual_on_a_log_scale(two_runs):
                                   first['state_error'])
     # The free run has no state_error topic: it is computed from state and the goal (origin).
     np.testing.assert_allclose(line_of(ax, 'free: actual').get_ydata(), second['state_error'])
-    assert line_of(ax, 'constrained: predicted').get_color() == \
-        line_of(ax, 'constrained: actual').get_color() != line_of(ax, 'free: actual').get_color()
-    # One short legend above the panels (covering no data): run names and the two line styles.
+    # Predicted and actual error of a run in two colours (its own and a lighter partner), so
+    # they stay apart where they overlap; every line its own colour.
+    colors = {x.get_label(): to_hex(x.get_color()) for x in ax.lines}
+    assert len(set(colors.values())) == 4, colors
+    assert colors['constrained: predicted'] == to_hex('C0')
+    # One legend below the panels (covering no data): each run's two lines.
     assert ax.get_legend() is None
     (legend,) = fig.legends
     assert [t.get_text() for t in legend.get_texts()] == [
-        'constrained', 'free', 'predicted ||e_k,M||', 'actual ||x - x_d||']
+        'constrained: predicted ||e_k,M||', 'constrained: actual ||x - x_d||',
+        'free: predicted ||e_k,M||', 'free: actual ||x - x_d||']
+    assert [to_hex(h.get_color()) for h in legend.legend_handles] == [
+        colors['constrained: predicted'], colors['constrained: actual'],
+        colors['free: predicted'], colors['free: actual']]
 
 
 def test_runs_of_very_different_durations_get_their_own_time_axes(tmp_path):
@@ -149,3 +157,35 @@ def test_every_figure_of_a_run_spans_the_same_time_line_from_its_start(tmp_path)
     limits = {name: fig.axes[0].get_xlim() for name, fig in make_figures(runs).items()
               if name != 'path'}
     assert set(limits.values()) == {limits['states']} and limits['errors'][0] == 0.0
+
+
+def test_overlaid_paths_have_a_legend_and_each_run_its_goal(tmp_path):
+    # Runs of very different durations: own panels in the time figures (titled there), but the
+    # path figure overlays them and its legend names them; the goal is the one each log holds.
+    short = write_run(tmp_path / 'near.mcap', run_data(ticks=13), goal=(1.0, 0.5, 0.0))
+    long = write_run(tmp_path / 'far.mcap', run_data(ticks=400), goal=(-2.0, 3.0, 0.0))
+    fig = path_figure(load_runs(short) + load_runs(long))
+    (ax,) = fig.axes
+    for name, goal in (('near', (1.0, 0.5)), ('far', (-2.0, 3.0))):
+        star = line_of(ax, f'{name}: goal')
+        assert star.get_marker() == '*' and star.get_color() == line_of(ax, name).get_color()
+        assert (star.get_xdata()[0], star.get_ydata()[0]) == goal
+    (legend,) = fig.legends
+    assert [t.get_text() for t in legend.get_texts()] == ['near', 'far', 'start', 'goal']
+    (alone,) = path_figure(load_runs(short)).legends   # one run: the markers only
+    assert [t.get_text() for t in alone.get_texts()] == ['start', 'goal']
+
+
+def test_open_loop_ticks_are_marked_on_the_step_size_panel(tmp_path):
+    data = run_data()
+    data['step_size'][[5, 6, 30]] = 0.0   # h = 0: no point on the log axis
+    (run,) = load_runs(write_run(tmp_path / 'held.mcap', data))
+    fig = step_figure([run])
+    marks = line_of(fig.axes[0], 'held: open loop (h = 0)')
+    assert marks.get_marker() == 'x'
+    np.testing.assert_allclose(marks.get_xdata(), [0.05, 0.06, 0.30], atol=1e-6)
+    (legend,) = fig.legends
+    assert [t.get_text() for t in legend.get_texts()] == ['open loop, h = 0 (3 ticks)']
+    assert not fig.axes[1].lines[1:]   # sigma_min has no marks
+    (plain,) = load_runs(write_run(tmp_path / 'plain.mcap', run_data()))
+    assert not step_figure([plain]).legends

@@ -13,7 +13,7 @@ from typing import Any, Callable, Dict, Optional, Sequence, Tuple
 
 from gradnmpc_ros.logs.layout import (
     axis_label, broken, colors_of, column_titles, error_floor, GAP_PERIODS, grid, input_labels,
-    legend_below, panels, positive, run_handles, time_axis, units_of)
+    legend_below, panels, partner_colors_of, positive, run_handles, time_axis, units_of)
 from gradnmpc_ros.logs.runs import distinct, Run, run_period, Series
 from matplotlib.figure import Figure
 import numpy as np
@@ -29,7 +29,7 @@ def error_figure(runs: Sequence[Run]) -> Figure:
     """
     from matplotlib.lines import Line2D
     groups = panels(runs) or [[]]
-    colors = colors_of(runs)
+    colors, partners = colors_of(runs), partner_colors_of(runs)
     fig, axes = grid(len(groups), 1, height=3.2, sharex=False)
     for ax, group in zip(axes[:, 0], groups):
         drawn = []
@@ -37,13 +37,13 @@ def error_figure(runs: Sequence[Run]) -> Figure:
             gap = GAP_PERIODS * run_period(run)
             series = []
             if 'predicted_error' in run.metrics:
-                series.append((run.metrics['predicted_error'], '-', 'predicted'))
+                series.append((run.metrics['predicted_error'], '-', colors, 'predicted'))
             actual = run.state_error()
             if actual is not None:
-                series.append((actual, '--', 'actual'))
-            for (t, v), style, what in series:
+                series.append((actual, '--', partners, 'actual'))
+            for (t, v), style, color, what in series:
                 t, v = broken(t, positive(v), gap)
-                ax.plot(t, v, linestyle=style, color=colors[id(run)],
+                ax.plot(t, v, linestyle=style, color=color[id(run)],
                         label=f'{run.name}: {what}')
                 drawn.append(v)
         floor = error_floor(drawn)
@@ -63,16 +63,20 @@ def error_figure(runs: Sequence[Run]) -> Figure:
         if len(groups) > 1:
             ax.set_title(', '.join(run.name for run in group), fontsize='medium')
     fig.suptitle('Predicted vs actual state error')
-    handles = run_handles(runs, colors) + [
-        Line2D([], [], color='0.3', label='predicted ||e_k,M||'),
-        Line2D([], [], color='0.3', linestyle='--', label='actual ||x - x_d||')]
-    legend_below(fig, handles if runs else [])
+    handles = []
+    for run in runs:
+        name = f'{run.name}: ' if len(runs) > 1 else ''
+        handles += [Line2D([], [], color=colors[id(run)], label=f'{name}predicted ||e_k,M||'),
+                    Line2D([], [], color=partners[id(run)], linestyle='--',
+                           label=f'{name}actual ||x - x_d||')]
+    legend_below(fig, handles, columns=2)
     return fig
 
 
 def _component_figure(runs: Sequence[Run], title: str, count: int,
                       draw: Callable[[Any, Run, int, str], None],
-                      ylabel: Callable[[int], str]) -> Tuple[Figure, np.ndarray]:
+                      ylabel: Callable[[int], str],
+                      extra_handles: Sequence[Any] = ()) -> Tuple[Figure, np.ndarray]:
     """Draw one row per component and one column per group of runs (own time axes)."""
     groups = panels(runs) or [[]]
     colors = colors_of(runs)
@@ -90,7 +94,8 @@ def _component_figure(runs: Sequence[Run], title: str, count: int,
                 ax.set_xlabel('')
     column_titles(axes, groups)
     fig.suptitle(title)
-    legend_below(fig, run_handles(runs, colors) if len(runs) > 1 else [])
+    legend_below(fig, (run_handles(runs, colors) if len(runs) > 1 else []) +
+                 list(extra_handles))
     return fig, axes
 
 
@@ -162,8 +167,24 @@ def _xy(run: Run) -> Optional[Series]:
     return run.odom_xy
 
 
+def _goal_xy(run: Run) -> Optional[Tuple[float, float]]:
+    """Return the x, y of the run's goal (recorded topic or parameter), or None."""
+    goal, names = run.goal, list(run.state_names)
+    if goal is None:
+        return None
+    if 'x' in names and 'y' in names and len(goal) == len(names):
+        return float(goal[names.index('x')]), float(goal[names.index('y')])
+    return (float(goal[0]), float(goal[1])) if not names and len(goal) >= 2 else None
+
+
 def path_figure(runs: Sequence[Run]) -> Optional[Figure]:
-    """Return the x-y path of each unicycle run (from state x, y or odom), or None if none."""
+    """
+    Return the x-y path of each unicycle run (from state x, y or odom), or None if none.
+
+    Each path starts at a dot and its goal (the one the log recorded) is a star; a legend
+    below names the runs when several are overlaid.
+    """
+    from matplotlib.lines import Line2D
     paths = [(run, _xy(run)) for run in runs]
     paths = [(run, xy) for run, xy in paths if xy is not None and len(xy[0])]
     if not paths:
@@ -171,21 +192,55 @@ def path_figure(runs: Sequence[Run]) -> Optional[Figure]:
     colors = colors_of(runs)
     fig, axes = grid(1, 1, height=5.0)
     ax = axes[0, 0]
+    goals = 0
     for run, (x, y) in paths:
         ax.plot(x, y, color=colors[id(run)], label=run.name)
         ax.plot(x[:1], y[:1], marker='o', color=colors[id(run)], linestyle='none')
+        goal = _goal_xy(run)
+        if goal is not None:
+            goals += 1
+            ax.plot([goal[0]], [goal[1]], marker='*', markersize=14, color=colors[id(run)],
+                    markeredgecolor='black', linestyle='none', label=f'{run.name}: goal')
     ax.set_xlabel('x [m]')
     ax.set_ylabel('y [m]')
     ax.set_aspect('equal', adjustable='datalim')
     ax.grid(True, alpha=0.3)
-    fig.suptitle('Path (o: start)')
-    legend_below(fig, run_handles([run for run, _ in paths], colors) if len(paths) > 1 else [])
+    fig.suptitle('Path')
+    handles = [Line2D([], [], color=colors[id(run)], label=run.name) for run, _ in paths] \
+        if len(paths) > 1 else []
+    handles.append(Line2D([], [], color='0.3', marker='o', linestyle='none', label='start'))
+    if goals:
+        handles.append(Line2D([], [], color='0.7', marker='*', markersize=12,
+                              markeredgecolor='black', linestyle='none', label='goal'))
+    legend_below(fig, handles)
     return fig
 
 
+def open_loop_times(run: Run) -> np.ndarray:
+    """
+    Return the times of the run's open-loop ticks (h = 0: no Armijo step decreased the error).
+
+    From the controller's ``open_loop`` topic, else the ticks whose step size is 0.
+    """
+    if 'open_loop' in run.metrics:
+        t, v = run.metrics['open_loop']
+        return np.asarray(t)[np.asarray(v) > 0.5]
+    if 'step_size' in run.metrics:
+        t, v = run.metrics['step_size']
+        return np.asarray(t)[np.asarray(v) == 0]
+    return np.zeros(0)
+
+
 def step_figure(runs: Sequence[Run]) -> Figure:
-    """Draw the accepted step size h and sigma_min(D_k) per tick, log scale."""
+    """
+    Draw the accepted step size h and sigma_min(D_k) per tick, log scale.
+
+    An open-loop tick (h = 0) has no point on the log axis: it is marked by an ``x`` at the
+    bottom of the step-size panel, and the legend says how many there were.
+    """
+    from matplotlib.lines import Line2D
     metric_names = ('step_size', 'sigma_min')
+    open_loop = {id(run): open_loop_times(run) for run in runs}
 
     def draw(ax, run, row, color):
         name = metric_names[row]
@@ -193,10 +248,18 @@ def step_figure(runs: Sequence[Run]) -> Figure:
             t, v = run.metrics[name]
             t, v = broken(t, positive(v), GAP_PERIODS * run_period(run))
             ax.plot(t, v, color=color, label=run.name)
+        ticks = open_loop[id(run)]
+        if row == 0 and len(ticks):
+            ax.plot(ticks, np.full(len(ticks), 0.04), transform=ax.get_xaxis_transform(),
+                    marker='x', color=color, linestyle='none', clip_on=False,
+                    label=f'{run.name}: open loop (h = 0)')
         ax.set_yscale('log')
 
+    count = sum(len(t) for t in open_loop.values())
+    extra = [Line2D([], [], color='0.3', marker='x', linestyle='none',
+                    label=f'open loop, h = 0 ({count} ticks)')] if count else []
     fig, axes = _component_figure(runs, 'Step size and smallest singular value of D_k', 2, draw,
-                                  lambda row: ('step size h', 'sigma_min(D_k)')[row])
+                                  lambda row: ('step size h', 'sigma_min(D_k)')[row], extra)
     return fig
 
 

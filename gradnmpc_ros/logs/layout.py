@@ -128,10 +128,23 @@ def colors_of(runs: Sequence[Run]) -> Dict[int, str]:
     return {id(run): f'C{i % 10}' for i, run in enumerate(runs)}
 
 
-def legend_below(fig: Figure, handles: List[Any]) -> None:
+def partner_colors_of(runs: Sequence[Run]) -> Dict[int, str]:
+    """
+    Return a second colour of each run, by ``id``: the light partner of its colour in tab20.
+
+    The actual error is drawn in it next to the predicted error in the run's colour, so that
+    the two stay apart where they overlap (tab20's even entries are the colours of the cycle).
+    """
+    from matplotlib import colormaps
+    from matplotlib.colors import to_hex
+    tab20 = colormaps['tab20']
+    return {id(run): to_hex(tab20(2 * (i % 10) + 1)) for i, run in enumerate(runs)}
+
+
+def legend_below(fig: Figure, handles: List[Any], columns: int = 4) -> None:
     """Put one short legend below the panels, where it covers no data."""
     if handles:
-        fig.legend(handles=handles, loc='outside lower center', ncols=min(len(handles), 4),
+        fig.legend(handles=handles, loc='outside lower center', ncols=min(len(handles), columns),
                    fontsize='small', frameon=False)
 
 

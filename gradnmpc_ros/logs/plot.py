@@ -27,7 +27,8 @@ from gradnmpc_ros.logs.figures import make_figures
 from gradnmpc_ros.logs.layout import windowed
 from gradnmpc_ros.logs.mcap_io import LogError, LogTruncatedError
 from gradnmpc_ros.logs.runs import distinct, load_runs, PlotError, Run
-from gradnmpc_ros.logs.timeline import convergence_tick
+from gradnmpc_ros.logs.timeline import (
+    ACTION_MIN_TICKS, ACTION_SPAN, convergence_tick, SETTLED_FRACTION)
 import numpy as np
 
 __all__ = ['Convergence', 'convergence_table', 'format_convergence', 'load_runs', 'main',
@@ -156,10 +157,11 @@ def build_parser() -> argparse.ArgumentParser:
         '  ros2 run gradnmpc_ros plot runs/a.mcap runs/b.mcap -o figs/ab --format svg\n'
         '  ros2 run gradnmpc_ros plot runs/unicycle.mcap -o figs --convergence 1e-3\n'
         '  ros2 run gradnmpc_ros plot runs/unicycle.mcap -o figs --from 0   # the whole run\n'
-        '\ntime window: by default each panel zooms to the action, up to 3 times the time at\n'
-        'which the state error settles (stays below 1e-3 of its largest value), at least 20\n'
-        'ticks; a run that never settles is drawn whole. --from/--to set the window instead\n'
-        "(a missing bound is the run's start or end), so --from 0 draws the whole run.")
+        f'\ntime window: by default each panel zooms to the action, up to {ACTION_SPAN:g} times\n'
+        f'the time at which the state error settles (stays below {SETTLED_FRACTION:g} of its\n'
+        f'largest value), at least {ACTION_MIN_TICKS} ticks; a run that never settles is drawn\n'
+        "whole. --from/--to set the window instead (a missing bound is the run's start or\n"
+        'end), so --from 0 draws the whole run.')
     parser.add_argument('logs', nargs='+', metavar='FILE.mcap', help='recorded runs')
     parser.add_argument('-o', '--output', required=True, metavar='DIR',
                         help='directory for the figures (created if missing)')
