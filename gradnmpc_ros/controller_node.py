@@ -39,7 +39,7 @@ ODOM_FRAME = 'odom'
 BASE_FRAME = 'base_link'
 RECENT_TICKS = 10000  # ticks kept for the compute-time percentile on /diagnostics
 HOLD_LOG_PERIOD = 5.0  # [s, wall] between repeated warnings for the same reason
-RECORDER_WAIT = 5.0  # [s, wall] longest wait for the announced readers before the first act
+READER_WAIT = 5.0  # [s, wall] longest wait for the discovered readers before the first act
 CLOCK_CHECK_PERIOD = 0.25  # [s, wall] how often the node clock is looked at (clock_timeout)
 
 
@@ -130,11 +130,6 @@ class _TickStats:
             self.window_overruns += 1
 
 
-def _reader_rule(waiting):
-    """Return the hold rule of a wait for readers: the recorder's is said on its own."""
-    return 'recorder' if 'the recorder' in waiting else 'readers'
-
-
 class ControllerNode(Node):
     """
     Gradient-based NMPC of Wen & Jung as a ROS 2 node.
@@ -178,7 +173,7 @@ class ControllerNode(Node):
         self._tick_on_state = bool(values['tick_on_state'])
         self._wait_for_readers = int(values['wait_for_readers'])
         self._acting = False              # the outputs had their readers once: act from now
-        self._recorder_wait_since = None  # when an announced reader was first waited for
+        self._reader_wait_since = None  # when a discovered reader was first waited for
         self._sigma_warn = float(values['sigma_min_warn'])
         self._publish_predicted = bool(values['publish_predicted'])
         self._pending = {}
@@ -352,7 +347,7 @@ class ControllerNode(Node):
             return True
         waiting = None if self._acting else self._not_followed()
         if waiting is not None:
-            self._hold_log(_reader_rule(waiting), f'{waiting} before the first answer')
+            self._hold_log('readers', f'{waiting} before the first answer')
             return True
         key = (stamp_ns, tuple(values))
         if key == self._answered_key:
@@ -364,13 +359,11 @@ class ControllerNode(Node):
         """
         Return what the first tick waits for (None: it may act): its announced readers.
 
-        The command and every per-tick output need ``wait_for_readers`` matched readers; the
-        command also every reader the graph shows (discovered, so its match is moments away),
-        and a subscription of every recorder in the graph (a node ``recorder`` of this
-        namespace, as ``record`` names itself): the commands are volatile, so what goes out
-        before a recorder matched is not in its log. Announced readers that have not
-        subscribed or matched within ``RECORDER_WAIT`` s (a reader of an incompatible QoS
-        never matches) are not waited for any longer (with a warning).
+        The command and every per-tick output need ``wait_for_readers`` matched readers, and
+        the command every reader the graph shows (discovered, so its match is moments away).
+        Readers that have not matched within ``READER_WAIT`` s (a reader of an incompatible
+        QoS never matches) are not waited for any longer (with a warning). A recorder needs no
+        wait: the commands are latched (``COMMAND_QOS``), it is sent them from the first.
         """
         readers = self._wait_for_readers
         outputs = [self._cmd_pub, self._open_loop_pub, *self._metric_pubs.values()]
@@ -379,23 +372,16 @@ class ControllerNode(Node):
                     '(wait_for_readers)')
         topic = self._cmd_pub.topic_name
         infos = self.get_subscriptions_info_by_topic(topic)
-        namespace = self.get_namespace()
-        recorders = {name for name, ns in self.get_node_names_and_namespaces()
-                     if name == 'recorder' and ns == namespace}
-        if recorders - {i.node_name for i in infos if i.node_namespace == namespace}:
-            waiting = (f'waiting for the recorder to subscribe to {topic} (commands are '
-                       'volatile: it would miss the first ones)')
-        elif self._cmd_pub.get_subscription_count() < len(infos):
-            waiting = f'waiting for the {len(infos)} subscriber(s) of {topic} to match'
-        else:
+        if self._cmd_pub.get_subscription_count() >= len(infos):
             return None
-        if self._recorder_wait_since is None:
-            self._recorder_wait_since = time.monotonic()
-        if time.monotonic() - self._recorder_wait_since < RECORDER_WAIT:
+        waiting = f'waiting for the {len(infos)} subscriber(s) of {topic} to match'
+        if self._reader_wait_since is None:
+            self._reader_wait_since = time.monotonic()
+        if time.monotonic() - self._reader_wait_since < READER_WAIT:
             return waiting
-        if self._recorder_wait_since > 0.0:
-            self._recorder_wait_since = -math.inf  # said once
-            self.get_logger().warning(f'{waiting}: given up after {RECORDER_WAIT:g} s, '
+        if self._reader_wait_since > 0.0:
+            self._reader_wait_since = -math.inf  # said once
+            self.get_logger().warning(f'{waiting}: given up after {READER_WAIT:g} s, '
                                       'acting without it')
         return None
 
@@ -584,7 +570,7 @@ class ControllerNode(Node):
         if not self._acting:
             waiting = self._not_followed()
             if waiting is not None:
-                self._hold(_reader_rule(waiting), f'{waiting} before acting')
+                self._hold('readers', f'{waiting} before acting')
                 return
             self._acting = True
         now = self._now()

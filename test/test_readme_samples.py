@@ -17,6 +17,7 @@ import shlex
 import subprocess
 import sys
 
+from gradnmpc_ros.logs.mcap_io import LogReader
 import pytest
 import ros_harness
 from ros_harness import NodeProcess
@@ -24,8 +25,10 @@ from ros_harness import NodeProcess
 REPO = pathlib.Path(__file__).resolve().parents[1]
 README = (REPO / 'README.md').read_text()
 # Lines whose numbers differ from run to run (wall clock, drawn domains, rounding level, the
-# state a real-time loop happens to be in), as the start of the line or anywhere in it.
-VOLATILE = ('experiment: running on', 'replay: what-if on', '  final error', '  tick compute',
+# state a real-time loop happens to be in, the states a lockstep run takes after its stop rule
+# held before the nodes stop), as the start of the line or anywhere in it.
+VOLATILE = ('experiment: running on', 'replay: what-if on', 'replay: what-if log',
+            '  final error', '  tick compute',
             '  convergence      tick', '  max |u|', '  log ', '[demo]', 'sec:', 'nanosec:',
             'sensor_msgs.msg.JointState(')
 VOLATILE_ANYWHERE = ('loaded from the disk cache in', 'compiled in')
@@ -82,6 +85,13 @@ def test_record_replay_plot_prints_what_the_readme_shows(tmp_path):
     # and what the commands said they wrote is there
     for path in re.findall(r'(runs/\S+\.(?:mcap|png))', got):
         assert (tmp_path / path).is_file(), path
+    # the what-if answered every state of the log, and the log holds every state seen
+    seen = int(re.search(r'\((\d+) states seen\)', got).group(1))
+    replayed, answered = map(int, re.search(
+        r'\((\d+) states of /state replayed, (\d+) what-if commands', got).groups())
+    logged = sum(1 for _ in LogReader(tmp_path / 'runs' / 'unicycle.mcap').raw_messages(
+        ['/state']))
+    assert seen == replayed == answered == logged, (seen, replayed, answered, logged)
 
 
 def test_the_demo_prints_what_the_readme_shows():

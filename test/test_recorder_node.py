@@ -565,11 +565,17 @@ def _max_input(log, ns):
     return found
 
 
-@pytest.mark.parametrize('start', ['first', 'together', 'late'])
+#: Ticks after which the recorder starts in the late cases: within the commands' latched
+#: history (COMMAND_QOS keeps 1000), and past it.
+LATE_TICKS = {'late': 100, 'past_the_history': 1300}
+
+
+@pytest.mark.parametrize('start', ['first', 'together', 'late', 'past_the_history'])
 def test_a_recorder_keeps_every_command_from_the_first(probe, tmp_path, ns, start):
     # The documented manual path (README): `record`, then sim and controller, in real time.
     # The log holds the run's biggest command (the first ticks') whenever the recorder was
-    # started before or with the nodes; started late, it says how many commands it missed.
+    # started before, with, or up to 1000 ticks after the nodes, whatever discovery told the
+    # controller first; started later, it says how many commands it missed, and counts them.
     from ros_harness import package_prefix
     config = package_prefix() / 'share' / 'gradnmpc_ros' / 'config' / 'unicycle.yaml'
     path = tmp_path / 'run.mcap'
@@ -578,15 +584,15 @@ def test_a_recorder_keeps_every_command_from_the_first(probe, tmp_path, ns, star
     nodes = [NodeProcess(exe, ros_args=['--params-file', config], namespace=ns)
              for exe in ('sim', 'controller')]
     try:
-        if start != 'late':
+        if start in ('first', 'together'):
             rec.start()
         if start == 'first':
             probe.wait_for(lambda: 'recording to' in rec.output(), 30, 'the recorder',
                            alive=[rec])
         for node in nodes:
             node.start()
-        if start == 'late':
-            probe.wait_for(lambda: len(errors) > 100, 60, 'the run', alive=nodes)
+        if start in LATE_TICKS:
+            probe.wait_for(lambda: len(errors) > LATE_TICKS[start], 60, 'the run', alive=nodes)
             rec.start()
         probe.wait_for(lambda: _count(path) > 0, 60, 'a log', alive=nodes + [rec])
         begun = len(errors)
@@ -603,38 +609,13 @@ def test_a_recorder_keeps_every_command_from_the_first(probe, tmp_path, ns, star
     with open(path, 'rb') as stream:
         records = {m.name: dict(m.metadata) for m in make_reader(stream).iter_metadata()}
     lost = int(records[mcap_io.LOST_METADATA].get(f'{ns}/cmd', 0))
-    logged = max(np.abs(m.msg.data).max() for m in log.messages([f'{ns}/cmd']))
+    logged = [m.msg.data for m in log.messages([f'{ns}/cmd'])]
     biggest = _max_input(log, ns)
     assert biggest is not None and biggest > 10.0, rec.output()
-    if start == 'late' and lost:
+    if start == 'past_the_history':
+        # 1300 ticks and more before the match, the last 1000 commands latched: the first missed
+        assert lost > 0, (lost, rec.output())
         assert 'before the recorder matched' in rec.output(), rec.output()
     else:
-        assert lost == 0 and logged == pytest.approx(biggest, rel=1e-4), (lost, logged, biggest)
-
-
-def test_the_first_command_waits_for_an_announced_recorder(probe, ns):
-    # A node `recorder` in the namespace that has not subscribed to cmd yet (a recorder still
-    # matching): the controller does not act until it has, so its first command is received.
-    import rclpy
-    from ros_harness import package_prefix
-    config = package_prefix() / 'share' / 'gradnmpc_ros' / 'config' / 'unicycle.yaml'
-    errors = probe.collect(f'{ns}/controller/state_error', Float64)
-    recorder = rclpy.create_node('recorder', namespace=ns)
-    probe.executor.add_node(recorder)
-    commands = []
-    try:
-        with NodeProcess('sim', ros_args=['--params-file', config], namespace=ns) as sim, \
-                NodeProcess('controller', ros_args=['--params-file', config],
-                            namespace=ns) as ctrl:
-            probe.wait_for(lambda: 'waiting for the recorder to subscribe' in ctrl.output(),
-                           60, 'the controller holding for the recorder', alive=[sim, ctrl])
-            assert not errors, 'the controller acted before the recorder subscribed'
-            recorder.create_subscription(
-                Float64MultiArray, 'cmd', lambda m: commands.append(np.abs(m.data).max()),
-                QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE))
-            probe.wait_for(lambda: len(errors) > 50, 60, 'the run', alive=[sim, ctrl])
-    finally:
-        probe.executor.remove_node(recorder)
-        recorder.destroy_node()
-    acting = [u for u in commands if u > 0.0]
-    assert acting and max(acting[:3]) > 10.0, commands[:20]
+        assert lost == 0, (lost, rec.output())
+        assert max(np.abs(u).max() for u in logged) == pytest.approx(biggest, rel=1e-4)

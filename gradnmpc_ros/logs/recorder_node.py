@@ -78,18 +78,17 @@ KNOWN_TYPES = {
     '/clock': 'rosgraph_msgs/msg/Clock',
 }
 #: Topics the run's nodes publish transient local (their per-tick outputs, see
-#: ``gradnmpc_ros.ros.OUTPUT_QOS``): subscribed transient local at start, so that a recorder
-#: started before or after the nodes is sent their history from the first sample on. The
-#: other known topics (inputs a user publishes, the commands and the predicted trajectories,
-#: which are volatile: ``COMMAND_QOS``, ``PREDICTED_QOS``) are subscribed volatile: a
-#: transient-local reader does not match a volatile writer, and what it sends before the
-#: recorder resubscribes is lost.
-NODE_OUTPUTS = frozenset(('state', 'odom', '/clock') + tuple(
+#: ``gradnmpc_ros.ros.OUTPUT_QOS``, and the commands, ``COMMAND_QOS``): subscribed transient
+#: local at start, so that a recorder started before or after the nodes is sent their history
+#: from the first sample on. The other known topics (inputs a user publishes and the predicted
+#: trajectories, ``PREDICTED_QOS``) are subscribed volatile: a transient-local reader does not
+#: match a volatile writer, and what it sends before the recorder resubscribes is lost.
+NODE_OUTPUTS = frozenset(('state', 'odom', 'cmd', 'cmd_vel', '/clock') + tuple(
     t for t in KNOWN_TYPES if t.startswith('controller/')
     and t not in ('controller/predicted_path', 'controller/predicted_states')))
 DEFAULT_PARAMETER_NODES = ('sim', 'controller')
-#: Why the middleware loses a message of a reliable writer: its keep-last history (10 commands,
-#: ``COMMAND_QOS``) dropped it before this reader, busy or starved of CPU, took it in.
+#: Why the middleware loses a message of a reliable writer: its keep-last history (1000
+#: commands, ``COMMAND_QOS``) dropped it before this reader, busy or starved of CPU, took it in.
 LOST_CAUSE = "the writer's history overwrote them while the recorder fell behind"
 DISCOVERY_PERIOD = 0.25
 QUEUE_DEPTH = 1000
@@ -625,9 +624,9 @@ class Recorder(Node):
         """
         Count as lost, and say, the commands of ticks sent before the first command received.
 
-        The commands are volatile (``COMMAND_QOS``): a recorder that matched after the
-        controller acted has none of the first ones, while it has the controller's latched
-        ``state_error`` of every tick. A tick's command goes out just before its outputs, so
+        The commands are latched for 1000 ticks (``COMMAND_QOS``): a recorder that matched
+        later than that after the controller acted has none of the first ones, while it has
+        the controller's latched ``state_error`` of the first 2000 ticks (``OUTPUT_QOS``). A tick's command goes out just before its outputs, so
         each tick sent before the first recorded command is a command this log misses.
         """
         if not self._tick_times:
@@ -640,8 +639,8 @@ class Recorder(Node):
             self.missed[topic] = missed
             self.get_logger().warning(
                 f'{topic}: the commands of the first {missed} controller ticks were sent '
-                'before the recorder matched (commands are volatile; start the recorder '
-                'before the controller to keep them)')
+                'before the recorder matched (the commands keep the last 1000; start the '
+                'recorder before the controller, or within 1000 ticks, to keep them)')
 
     def _fetch(self, target: str) -> None:
         list_client, get_client = self._param_clients[target]
