@@ -626,8 +626,9 @@ class Recorder(Node):
 
         The commands are latched for 1000 ticks (``COMMAND_QOS``): a recorder that matched
         later than that after the controller acted has none of the first ones, while it has
-        the controller's latched ``state_error`` of the first 2000 ticks (``OUTPUT_QOS``). A tick's command goes out just before its outputs, so
-        each tick sent before the first recorded command is a command this log misses.
+        the controller's latched ``state_error`` of the first 2000 ticks (``OUTPUT_QOS``). A
+        tick's command goes out just before its outputs, so each tick sent before the first
+        recorded command is a command this log misses.
         """
         if not self._tick_times:
             return
