@@ -199,7 +199,6 @@ class ControllerNode(Node):
         # ticks) must queue, not drop; on a timer only the latest state matters.
         state_depth = OUTPUT_DEPTH if values['tick_on_state'] else 10
         if self._interface == 'vector':
-            self._cmd_bytes = conversions.VectorWriter(self._model.input_dim)
             self._cmd_pub = self.create_publisher(Float64MultiArray, 'cmd', COMMAND_QOS)
             self._state_reader = conversions.JointStateReader(self._model.state_labels)
             self.create_subscription(JointState, 'state', self._on_state, state_depth, raw=True)
@@ -210,6 +209,9 @@ class ControllerNode(Node):
         self._metric_pubs = {name: self.create_publisher(Float64, '~/' + name, OUTPUT_QOS)
                              for name in METRICS}
         self._open_loop_pub = self.create_publisher(Bool, '~/open_loop', OUTPUT_QOS)
+        # The commands' latched history (cmd is volatile: COMMAND_QOS), for late recorders.
+        self._command_bytes = conversions.VectorWriter(self._model.input_dim)
+        self._command_pub = self.create_publisher(Float64MultiArray, '~/command', OUTPUT_QOS)
         self._states_pub = self.create_publisher(Float64MultiArray, '~/predicted_states',
                                                  PREDICTED_QOS)
         self._path_pub = (self.create_publisher(Path, '~/predicted_path', PREDICTED_QOS)
@@ -614,10 +616,12 @@ class ControllerNode(Node):
         self._hold_reason = (rule, reason)
 
     def _publish_command(self, u, sent=None):
-        """Publish u on ``cmd`` (vector) or as a twist on ``cmd_vel`` (diff_drive)."""
+        """Publish u on ``cmd`` (vector) or as a twist on ``cmd_vel``, and on ``~/command``."""
         self._history.record(self._now() if sent is None else sent, u)
+        command = self._command_bytes(u)
+        self._command_pub.publish(command)
         if self._interface == 'vector':
-            self._cmd_pub.publish(self._cmd_bytes(u))
+            self._cmd_pub.publish(command)
         elif self._cmd_pub.msg_type is Twist:
             self._cmd_pub.publish(conversions.input_to_twist(u))
         else:

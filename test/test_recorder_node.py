@@ -565,34 +565,34 @@ def _max_input(log, ns):
     return found
 
 
-#: Ticks after which the recorder starts in the late cases: within the commands' latched
-#: history (COMMAND_QOS keeps 1000), and past it.
-LATE_TICKS = {'late': 100, 'past_the_history': 1300}
+#: The late cases: the recorder starts after 100 ticks, with the default topics or only with
+#: the volatile commands (no ``controller/command``, the commands' latched history).
+LATE = {'late': [], 'late_cmd_only': ['--topics', 'cmd', 'controller/state_error', '/diagnostics']}
 
 
-@pytest.mark.parametrize('start', ['first', 'together', 'late', 'past_the_history'])
+@pytest.mark.parametrize('start', ['first', 'together', *LATE])
 def test_a_recorder_keeps_every_command_from_the_first(probe, tmp_path, ns, start):
     # The documented manual path (README): `record`, then sim and controller, in real time.
-    # The log holds the run's biggest command (the first ticks') whenever the recorder was
-    # started before, with, or up to 1000 ticks after the nodes, whatever discovery told the
-    # controller first; started later, it says how many commands it missed, and counts them.
+    # The log holds the run's biggest command (the first ticks') in controller/command whether
+    # the recorder started before, with or after the nodes, whatever discovery told the
+    # controller first; with only cmd, a late recorder says how many commands it missed.
     from ros_harness import package_prefix
     config = package_prefix() / 'share' / 'gradnmpc_ros' / 'config' / 'unicycle.yaml'
     path = tmp_path / 'run.mcap'
     errors = probe.collect(f'{ns}/controller/state_error', Float64)
-    rec = NodeProcess('record', args=['-o', str(path)], namespace=ns)
+    rec = NodeProcess('record', args=['-o', str(path), *LATE.get(start, [])], namespace=ns)
     nodes = [NodeProcess(exe, ros_args=['--params-file', config], namespace=ns)
              for exe in ('sim', 'controller')]
     try:
-        if start in ('first', 'together'):
+        if start not in LATE:
             rec.start()
         if start == 'first':
             probe.wait_for(lambda: 'recording to' in rec.output(), 30, 'the recorder',
                            alive=[rec])
         for node in nodes:
             node.start()
-        if start in LATE_TICKS:
-            probe.wait_for(lambda: len(errors) > LATE_TICKS[start], 60, 'the run', alive=nodes)
+        if start in LATE:
+            probe.wait_for(lambda: len(errors) > 100, 60, 'the run', alive=nodes)
             rec.start()
         probe.wait_for(lambda: _count(path) > 0, 60, 'a log', alive=nodes + [rec])
         begun = len(errors)
@@ -609,13 +609,17 @@ def test_a_recorder_keeps_every_command_from_the_first(probe, tmp_path, ns, star
     with open(path, 'rb') as stream:
         records = {m.name: dict(m.metadata) for m in make_reader(stream).iter_metadata()}
     lost = int(records[mcap_io.LOST_METADATA].get(f'{ns}/cmd', 0))
-    logged = [m.msg.data for m in log.messages([f'{ns}/cmd'])]
     biggest = _max_input(log, ns)
     assert biggest is not None and biggest > 10.0, rec.output()
-    if start == 'past_the_history':
-        # 1300 ticks and more before the match, the last 1000 commands latched: the first missed
-        assert lost > 0, (lost, rec.output())
-        assert 'before the recorder matched' in rec.output(), rec.output()
-    else:
-        assert lost == 0, (lost, rec.output())
-        assert max(np.abs(u).max() for u in logged) == pytest.approx(biggest, rel=1e-4)
+    if start == 'late_cmd_only':
+        assert lost > 0 and 'before the recorder matched' in rec.output(), rec.output()
+        return
+    # (a late recorder taking in the histories in a burst may lose some of the volatile cmd,
+    # which keeps 10: COMMAND_QOS; said and counted)
+    assert start == 'late' or lost == 0, (lost, rec.output())
+    assert f'{ns}/controller/command' not in records[mcap_io.LOST_METADATA], records
+    history = [(m.publish_time_ns, log.decode(m).data)
+               for m in log.raw_messages([f'{ns}/controller/command'])]
+    ticks = [m.publish_time_ns for m in log.raw_messages([f'{ns}/controller/state_error'])]
+    assert history and history[0][0] <= ticks[0], 'the command history starts after the run'
+    assert max(np.abs(u).max() for _t, u in history) == pytest.approx(biggest, rel=1e-4)

@@ -98,7 +98,7 @@ def _role(topic: str, whatif: bool) -> Optional[str]:
     if (WHATIF in parts) != whatif:
         return None
     if len(parts) >= 2 and parts[-2] in ('controller', 'whatif_controller') and \
-            parts[-1] in METRICS:
+            parts[-1] in METRICS + ('command',):
         return parts[-1]
     if parts and parts[-1] in ('state', 'cmd', 'odom', 'goal') and \
             (len(parts) < 2 or parts[-2] != 'controller'):
@@ -199,9 +199,12 @@ def load_runs(path, allow_truncated: bool = False) -> List[Run]:
             run.state_t = seconds['state']
             run.states = _as_rows([list(m.position) for _, m in found['state']])
             run.state_names = tuple(found['state'][-1][1].name)
-        if 'cmd' in found:
-            run.input_t = seconds['cmd']
-            run.inputs = _as_rows([list(m.data) for _, m in found['cmd']])
+        # the inputs: the controller's latched history of its commands (every one from the
+        # first, however late the recorder matched), else what the log holds of cmd
+        source = 'command' if 'command' in found else 'cmd'
+        if source in found:
+            run.input_t = seconds[source]
+            run.inputs = _as_rows([list(m.data) for _, m in found[source]])
         if 'odom' in found:
             run.odom_xy = (np.array([m.pose.pose.position.x for _, m in found['odom']]),
                            np.array([m.pose.pose.position.y for _, m in found['odom']]))

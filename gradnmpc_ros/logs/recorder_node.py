@@ -54,8 +54,8 @@ DEFAULT_TOPICS = (
     'state', 'cmd', 'odom', 'cmd_vel', 'goal', 'goal_pose',
     'controller/predicted_error', 'controller/predicted_error_before', 'controller/state_error',
     'controller/step_size', 'controller/sigma_min', 'controller/compute_time',
-    'controller/open_loop', 'controller/predicted_path', 'controller/predicted_states',
-    '/diagnostics', '/parameter_events', '/clock',
+    'controller/open_loop', 'controller/command', 'controller/predicted_path',
+    'controller/predicted_states', '/diagnostics', '/parameter_events', '/clock',
 )
 #: Types the contract fixes; these topics are subscribed at start (before a publisher exists) so
 #: that the first messages of a run are not lost to discovery. ``cmd_vel`` is left out (Twist or
@@ -71,6 +71,7 @@ KNOWN_TYPES = {
     'controller/sigma_min': 'std_msgs/msg/Float64',
     'controller/compute_time': 'std_msgs/msg/Float64',
     'controller/open_loop': 'std_msgs/msg/Bool',
+    'controller/command': 'std_msgs/msg/Float64MultiArray',
     'controller/predicted_path': 'nav_msgs/msg/Path',
     'controller/predicted_states': 'std_msgs/msg/Float64MultiArray',
     '/diagnostics': 'diagnostic_msgs/msg/DiagnosticArray',
@@ -78,19 +79,22 @@ KNOWN_TYPES = {
     '/clock': 'rosgraph_msgs/msg/Clock',
 }
 #: Topics the run's nodes publish transient local (their per-tick outputs, see
-#: ``gradnmpc_ros.ros.OUTPUT_QOS``, and the commands, ``COMMAND_QOS``): subscribed transient
+#: ``gradnmpc_ros.ros.OUTPUT_QOS``, ``controller/command`` among them): subscribed transient
 #: local at start, so that a recorder started before or after the nodes is sent their history
-#: from the first sample on. The other known topics (inputs a user publishes and the predicted
-#: trajectories, ``PREDICTED_QOS``) are subscribed volatile: a transient-local reader does not
-#: match a volatile writer, and what it sends before the recorder resubscribes is lost.
-NODE_OUTPUTS = frozenset(('state', 'odom', 'cmd', 'cmd_vel', '/clock') + tuple(
+#: from the first sample on. The other known topics (inputs a user publishes, the commands and
+#: the predicted trajectories, which are volatile: ``COMMAND_QOS``, ``PREDICTED_QOS``) are
+#: subscribed volatile: a transient-local reader does not match a volatile writer, and what it
+#: sends before the recorder resubscribes is lost.
+NODE_OUTPUTS = frozenset(('state', 'odom', '/clock') + tuple(
     t for t in KNOWN_TYPES if t.startswith('controller/')
     and t not in ('controller/predicted_path', 'controller/predicted_states')))
 DEFAULT_PARAMETER_NODES = ('sim', 'controller')
-#: Why the middleware loses a message of a reliable writer: its keep-last history (1000
-#: commands, ``COMMAND_QOS``) dropped it before this reader, busy or starved of CPU, took it in.
+#: Why the middleware loses a message of a reliable writer: its keep-last history (10 commands,
+#: ``COMMAND_QOS``) dropped it before this reader, busy or starved of CPU, took it in.
 LOST_CAUSE = "the writer's history overwrote them while the recorder fell behind"
 DISCOVERY_PERIOD = 0.25
+#: The controller's latched history of the commands it sent (the u of each tick).
+COMMAND_HISTORY = 'controller/command'
 QUEUE_DEPTH = 1000
 
 _NODE_PARAMETERS = (
@@ -444,7 +448,7 @@ class Recorder(Node):
         self.missed: Dict[str, int] = {}
         self._first_command: Dict[str, int] = {}
         self._follow = {self.resolve_topic_name('controller/state_error'): self._tick_times.append}
-        for name in ('cmd', 'cmd_vel'):
+        for name in ('cmd', 'cmd_vel', COMMAND_HISTORY):
             topic = self.resolve_topic_name(name)
             self._follow[topic] = lambda sent, topic=topic: self._first_command.setdefault(
                 topic, sent)
@@ -624,24 +628,31 @@ class Recorder(Node):
         """
         Count as lost, and say, the commands of ticks sent before the first command received.
 
-        The commands are latched for 1000 ticks (``COMMAND_QOS``): a recorder that matched
-        later than that after the controller acted has none of the first ones, while it has
-        the controller's latched ``state_error`` of the first 2000 ticks (``OUTPUT_QOS``). A
-        tick's command goes out just before its outputs, so each tick sent before the first
-        recorded command is a command this log misses.
+        The commands are volatile (``COMMAND_QOS``): a recorder that matched after the
+        controller acted has none of the first ones on ``cmd``/``cmd_vel``, while it has the
+        controller's latched ``state_error`` of every tick and, from our controller, the
+        latched ``controller/command`` history (the same u each tick): the commands it holds
+        there are not lost. A tick's command goes out just before its outputs, so each tick
+        sent before the first command recorded on either is a command this log misses.
         """
         if not self._tick_times:
             return
-        topic = min(self._first_command, key=self._first_command.get, default=None)
-        first = self._first_command.get(topic, math.inf)
+        first = min(self._first_command.values(), default=math.inf)
+        history = self.resolve_topic_name(COMMAND_HISTORY)
+        topic = min((t for t in self._first_command if t != history),
+                    key=self._first_command.get, default=None)
         topic = topic or self.resolve_topic_name('cmd')
         missed = sum(1 for sent in self._tick_times if sent < first)
         if missed:
             self.missed[topic] = missed
             self.get_logger().warning(
                 f'{topic}: the commands of the first {missed} controller ticks were sent '
-                'before the recorder matched (the commands keep the last 1000; start the '
-                'recorder before the controller, or within 1000 ticks, to keep them)')
+                'before the recorder matched (commands are volatile; start the recorder '
+                f'before the controller, or record {history}, to keep them)')
+        elif self._first_command.get(topic, math.inf) > self._first_command.get(history, 0):
+            self.get_logger().info(
+                f'{topic}: the first commands were sent before the recorder matched; '
+                f'{history} holds them all')
 
     def _fetch(self, target: str) -> None:
         list_client, get_client = self._param_clients[target]

@@ -17,17 +17,18 @@ OUTPUT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=OUTPUT_DEPTH,
                         reliability=ReliabilityPolicy.RELIABLE,
                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
-#: QoS of the commands (``cmd``, ``cmd_vel``): reliable, transient local, keep last 1000 (10 s
-#: at 100 Hz). The history is for recorders (``record``, ``ros2 bag record``, which ask for
-#: transient local when every writer offers it): one that matched after the controller acted,
-#: because discovery told the controller of the plant before it told it of the recorder, is
-#: still sent the commands from the first. Plants subscribe volatile (the ROS default; the
-#: simulator does), and a volatile reader is sent nothing of the history: old commands are
-#: never acted on, and a plant that (re)joins late gets the next command at once (checked by
-#: test_retargeting's simulator restart).
-COMMAND_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
+#: QoS of the commands (``cmd``, ``cmd_vel``): reliable, volatile, keep last 10, the ROS
+#: default for actuation. A transient-local history is wrong here: a plant that (re)joins late
+#: (a simulator restarted, a driver started after the controller) made Fast DDS hold back the new
+#: commands for seconds behind the hundreds of old ones (measured: the unicycle stood still 3 s
+#: after state 0, 305 ticks to converge instead of 14), and old commands are never to be acted
+#: on. A recorder gets the command history from the controller's ``~/command`` instead (the
+#: same u each tick, transient local like the other outputs, ``OUTPUT_QOS``): one that matched
+#: late, or after the controller acted because discovery told the controller of the plant
+#: before it told it of the recorder, still has every command from the first.
+COMMAND_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                          reliability=ReliabilityPolicy.RELIABLE,
-                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+                         durability=DurabilityPolicy.VOLATILE)
 
 #: QoS of the predicted trajectories (``~/predicted_states``, ``~/predicted_path``): M+1 states a
 #: tick, so a long transient-local history would hold hundreds of MB at M = 2000; reliable,
