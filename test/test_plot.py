@@ -166,3 +166,11 @@ def test_cli_help_states_the_window_rule():
                  f'{SETTLED_FRACTION:g} of its largest value', f'at least {ACTION_MIN_TICKS}',
                  '--from 0 draws the whole run'):
         assert part in ' '.join(text.split()), part
+
+
+def test_the_reference_page_states_the_window_rule_of_the_code():
+    text = ' '.join((REPO / 'doc' / 'record_replay_plot.md').read_text().split())
+    for part in (f'each panel ends at {ACTION_SPAN:g} times the time at which',
+                 f'stays below {SETTLED_FRACTION:g} of its largest value',
+                 f'at least {ACTION_MIN_TICKS} ticks', '`--from 0` draws the whole run'):
+        assert part in text, part

@@ -7,8 +7,10 @@ Tables and figures of sweep results (the CSVs of :func:`~gradnmpc_ros.sweep.run_
   converged, the median and worst convergence time, the median final error and tick time; and,
   when the sweep varies the horizon M, the table of convergence time against M per bound and
   controller;
-- ``convergence_vs_horizon``: convergence time against M, one line per bound and controller,
-  cases not converged drawn at the time cap with an x;
+- ``convergence_vs_horizon``: convergence time against M, a panel per controller and a line
+  per bound (and tolerance, ...), each with its colour and marker and set a little apart at
+  each M so that equal times stay visible; cases not converged drawn at the labelled time cap
+  with an x; the legend below the panels;
 - ``starts``: success and convergence time over the initial states, as heat maps when the starts
   are a grid over two state components, else as a scatter of the two that vary most;
 - ``distribution``: convergence time over seeds and starts, a box per group, with the share that
@@ -24,7 +26,8 @@ import numpy as np
 from .results import read_rows
 from .spec import SweepError
 
-__all__ = ['choosing_table', 'group_rows', 'horizon_table', 'report', 'summary_table']
+__all__ = ['choosing_table', 'convergence_rule', 'group_rows', 'horizon_table', 'report',
+           'summary_table', 'sweep_figures']
 
 # Columns that tell cases apart without being a condition worth a row of the summary.
 _SAMPLES = ('seed',)
@@ -200,6 +203,19 @@ def _cell(rows):
     return f"> {s['cap']:g} s (\\|x\\| {final})"
 
 
+def convergence_rule(rows):
+    """
+    Return what "converged" meant in the rows: ``|x - x_d| < tol for T s``.
+
+    A sweep that ran several tolerances (or settle times) names each, as its table does.
+    """
+    def each(key, unit=''):
+        values = sorted({row[key] for row in rows}, reverse=True)
+        text = ' or '.join(f'{v:g}{unit}' for v in values)
+        return text if len(values) == 1 else f'{text} (the {key} of the case)'
+    return f"|x - x_d| < {each('tolerance')} for {each('settle_time', ' s')}"
+
+
 def report(paths, output, fmt='png'):
     """Write summary.md and the figures of the sweep CSVs ``paths`` into ``output``."""
     paths = [paths] if isinstance(paths, (str, pathlib.Path)) else list(paths)
@@ -217,14 +233,13 @@ def report(paths, output, fmt='png'):
     except OSError as exc:
         raise SweepError(f'{out}: cannot create the output directory: {exc.strerror}') from None
     written = []
-    for name, fig in _figures(rows).items():
+    for name, fig in sweep_figures(rows).items():
         target = out / f'{name}.{fmt}'
         fig.savefig(target, format=fmt, dpi=110)
         written.append(target)
     text = [f'# Sweep of {models[0]}: {len(rows)} cases', '',
             'From ' + ', '.join(f'`{pathlib.Path(p).name}`' for p in paths) +
-            f"; converged: |x - x_d| < {rows[0]['tolerance']:g} for "
-            f"{rows[0]['settle_time']:g} s (the rule of `experiment` and `plot`), "
+            f'; converged: {convergence_rule(rows)} (the rule of `experiment` and `plot`), '
             'time from the start; not settled by the cap: not converged.', '',
             summary_table(rows), '']
     pivot = horizon_table(rows)
@@ -235,7 +250,8 @@ def report(paths, output, fmt='png'):
     return [out / 'summary.md'] + written
 
 
-def _figures(rows):
+def sweep_figures(rows):
+    """Return the figures of a sweep's rows by name (those its conditions call for)."""
     from matplotlib.figure import Figure
     figures = {}
     varying, groups = group_rows(rows)
@@ -250,37 +266,84 @@ def _figures(rows):
     return figures
 
 
+#: Markers of the series of convergence_vs_horizon, in turn (with the colour cycle).
+_MARKERS = ('o', 's', '^', 'D', 'v', 'P', '<', '>')
+#: The series of a panel are set apart at each M by at most this share of the gap between two
+#: horizons on the log M axis, so that series with equal times (two tolerances reached on the
+#: same tick) stay visible side by side.
+_DODGE = 0.3
+#: A panel holds at most this many series: past it, the first condition splits the panels.
+_PANEL_SERIES = 4
+
+
 def _vs_horizon(Figure, rows):
+    """
+    Draw the median convergence time against M: a panel per controller, a series per condition.
+
+    Without several controllers, the first condition splits the panels when one panel would
+    hold more than :data:`_PANEL_SERIES` series. The other conditions (bound, tolerance, ...)
+    keep their colour and marker across the panels; the legend and the cap's label sit
+    outside the data.
+    """
+    from matplotlib.lines import Line2D
     varying, groups = group_rows(rows)
     others = [name for name in varying if name != 'horizon']
-    lines = {}
+    split = 'controller' if 'controller' in others else others[0] if others and len(
+        {tuple(dict(zip(varying, key))[n] for n in others) for key, _ in groups}) > \
+        _PANEL_SERIES else None
+    others = [name for name in others if name != split]
+    series, controllers = {}, []
     for key, members in groups:
         named = dict(zip(varying, key))
-        lines.setdefault(tuple(named[n] for n in others), []).append(
+        panel = named.get(split, (1, 0.0, ''))
+        if panel not in controllers:
+            controllers.append(panel)
+        condition = tuple(named[n] for n in others)
+        series.setdefault(condition, {}).setdefault(panel, []).append(
             (_value(named['horizon']), _stats(members)))
-    fig = Figure(figsize=(7, 4.5), layout='constrained')
-    ax = fig.add_subplot()
-    for other, points in lines.items():
-        points.sort(key=lambda p: p[0])
-        horizon = [p[0] for p in points]
-        median = [p[1]['median'] if p[1]['median'] is not None else np.nan for p in points]
-        style = '--' if 'ipopt' in other else '-'
-        line, = ax.plot(horizon, median, 'o' + style, label=_label(others, other))
-        missed = [(m, s['cap']) for m, s in points if s['converged'] < s['n']]
-        if missed:
-            ax.plot(*zip(*missed), 'x', color=line.get_color(), markersize=10)
-    cap = max(row['max_time'] for row in rows)
-    ax.axhline(cap, color='0.6', linestyle=':', linewidth=1)
-    ax.set_xscale('log')
-    ax.set_yscale('log')
+    controllers.sort()
     horizons = sorted({row['horizon'] for row in rows})
-    ax.set_xticks(horizons, [str(m) for m in horizons])
-    ax.minorticks_off()
-    ax.set_xlabel('horizon M')
-    ax.set_ylabel('time to converge [s] (x: not within the cap)')
-    ax.set_title(f"{rows[0]['model']}: convergence time against M")
-    ax.legend(fontsize='small')
-    ax.grid(True, which='both', alpha=0.3)
+    gaps = np.diff(np.log10(horizons))
+    step = _DODGE * (float(gaps.min()) if len(gaps) else 1.0) / max(len(series) - 1, 1)
+    cap = max(row['max_time'] for row in rows)
+    fig = Figure(figsize=(5.5 * len(controllers) + 1.5, 4.8 + 0.22 * ((len(series) + 1) // 2)),
+                 layout='constrained')
+    axes = fig.subplots(1, len(controllers), sharey=True, squeeze=False)[0]
+    handles = []
+    for i, (condition, by_controller) in enumerate(series.items()):
+        color, marker = f'C{i % 10}', _MARKERS[i % len(_MARKERS)]
+        shift = 10 ** (step * (i - (len(series) - 1) / 2))
+        handles.append(Line2D([], [], color=color, marker=marker,
+                              label=_label(others, condition)))
+        for ax, controller in zip(axes, controllers):
+            points = sorted(by_controller.get(controller, []), key=lambda p: p[0])
+            if not points:
+                continue
+            ax.plot([m * shift for m, _ in points],
+                    [s['median'] if s['median'] is not None else np.nan for _, s in points],
+                    color=color, marker=marker, label=_label(others, condition))
+            missed = [(m * shift, cap) for m, s in points if s['converged'] < s['n']]
+            if missed:
+                ax.plot(*zip(*missed), 'x', color=color, markersize=10)
+    for ax, controller in zip(axes, controllers):
+        ax.axhline(cap, color='0.6', linestyle=':', linewidth=1)
+        ax.annotate(f'cap {cap:g} s', (1.0, cap), xycoords=('axes fraction', 'data'),
+                    xytext=(-4, -10), textcoords='offset points', ha='right',
+                    fontsize='x-small', color='0.35')
+        ax.set_xscale('log')
+        ax.set_yscale('log')
+        ax.set_xticks(horizons, [str(m) for m in horizons])
+        ax.minorticks_off()
+        ax.set_xlabel('horizon M')
+        ax.set_title(_label([split], (controller,)) if len(controllers) > 1 else '',
+                     fontsize='medium')
+        ax.grid(True, which='both', alpha=0.3)
+    axes[0].set_ylabel('median time to converge [s]')
+    fig.suptitle(f"{rows[0]['model']}: convergence time against M")
+    handles.append(Line2D([], [], color='0.3', marker='x', markersize=8, linestyle=':',
+                          label=f'not converged within the cap ({cap:g} s)'))
+    fig.legend(handles=handles, loc='outside lower center', ncols=2, fontsize='small',
+               frameon=False)
     return fig
 
 
