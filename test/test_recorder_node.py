@@ -1,6 +1,5 @@
 """Tests of the recorder node (``record``): what it writes, how it ends, how it fails."""
 
-import itertools
 import os
 from pathlib import Path
 import re
@@ -17,77 +16,13 @@ import numpy as np
 import pytest
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-from ros_harness import executable, NodeProcess
+from record_samples import message_count, own_namespace, state_msg
+from ros_harness import NodeProcess
 from rosbags.highlevel import AnyReader
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64, Float64MultiArray
 
-_namespaces = itertools.count()
-
-
-@pytest.fixture
-def ns():
-    """Return a namespace of this test's own, so tests never see each other's topics."""
-    return f'/rec{next(_namespaces)}'
-
-
-def _count(path):
-    """Return how many messages the log holds so far (0 if it has no complete chunk yet)."""
-    try:
-        return LogReader(path, allow_truncated=True).message_count
-    except mcap_io.LogError:
-        return 0
-
-
-def _state(i):
-    msg = JointState()
-    msg.header.stamp.sec = i
-    msg.name = ['x', 'y', 'theta']
-    msg.position = [float(i), 2.0 * i, -0.5 * i]
-    return msg
-
-
-def test_cli_sets_the_node_parameters():
-    args = recorder_node.build_parser().parse_args(
-        ['--output', 'a.mcap', '--topics', 'state', '/clock', '--compression', 'lz4'])
-    found = {p.name: p.value for p in recorder_node.overrides(args)}
-    assert found == {'output': 'a.mcap', 'topics': ['state', '/clock'], 'compression': 'lz4'}
-
-
-def test_cli_help_exits_zero(capsys):
-    with pytest.raises(SystemExit) as info:
-        recorder_node.build_parser().parse_args(['--help'])
-    assert info.value.code == 0
-    assert '--topics' in capsys.readouterr().out
-
-
-def test_subscription_qos_matches_every_publisher():
-    latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
-    volatile = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
-    both = recorder_node.subscription_qos([latched, volatile])
-    assert both.reliability == ReliabilityPolicy.BEST_EFFORT
-    assert both.durability == DurabilityPolicy.VOLATILE
-    only = recorder_node.subscription_qos([latched])
-    assert only.reliability == ReliabilityPolicy.RELIABLE
-    assert only.durability == DurabilityPolicy.TRANSIENT_LOCAL
-    assert only.depth >= 100
-
-
-def test_default_output_is_a_fresh_timestamped_file(tmp_path):
-    first = recorder_node.default_output(tmp_path)
-    first.write_bytes(b'')
-    second = recorder_node.default_output(tmp_path)
-    assert first.name.startswith('run-') and first.suffix == '.mcap' and second != first
-    assert recorder_node.resolve_output(str(tmp_path)).parent == tmp_path
-
-
-def test_output_rule_is_experiments_a_path_ending_in_mcap_is_the_file_else_a_directory(tmp_path):
-    file = tmp_path / 'a' / 'x.mcap'
-    assert recorder_node.resolve_output(str(file)) == file
-    into = recorder_node.resolve_output(str(tmp_path / 'new'))
-    assert into.parent == tmp_path / 'new' and into.name.startswith('run-')
-    assert recorder_node.resolve_output('').parent == recorder_node.Path('runs')
+ns = pytest.fixture(name='ns')(own_namespace)
 
 
 def test_recorder_writes_the_run_topics_and_parameters(probe, tmp_path, ns):
@@ -106,14 +41,14 @@ def test_recorder_writes_the_run_topics_and_parameters(probe, tmp_path, ns):
 
     def publish(indices):
         for i in indices:
-            state.publish(_state(i))
+            state.publish(state_msg(i))
             cmd.publish(Float64MultiArray(data=[0.1 * i, -0.1 * i]))
             error.publish(Float64(data=0.5 ** i))
     publish(range(20))
     cmd_vel.publish(TwistStamped())
     with NodeProcess('record', args=['--output', str(path)], namespace=ns) as rec:
         publish(range(20, 40))
-        probe.wait_for(lambda: _count(path) >= 121, 20, '121 messages in the log',
+        probe.wait_for(lambda: message_count(path) >= 121, 20, '121 messages in the log',
                        alive=[rec])
         probe.set_parameters(f'{ns}/controller', {'horizon': 20})
         probe.wait_for(lambda: len(LogReader(path, allow_truncated=True).parameter_history())
@@ -169,9 +104,9 @@ def record_then_signal(probe, path, ns, count, sig):
     with NodeProcess('record', args=['-o', str(path), '--topics', 'state'],
                      namespace=ns) as rec:
         def publish_and_count():
-            state.publish(_state(len(sent)))
+            state.publish(state_msg(len(sent)))
             sent.append(time.monotonic())
-            return _count(path) >= count
+            return message_count(path) >= count
         probe.wait_for(publish_and_count, 20, f'{count} states in the log', alive=[rec])
         return rec.stop(sig), sent
 
@@ -243,23 +178,6 @@ def test_unwritable_output_is_one_error_line_and_exit_1(ros_env, tmp_path, where
         assert 'pass overwrite' not in errors[0]
 
 
-def test_full_disk_during_the_run_is_logged_and_exits_1(probe, tmp_path, ns):
-    path = tmp_path / 'run.mcap'
-    cmd = probe.publisher(f'{ns}/cmd', Float64MultiArray)
-    # 'ulimit -f' makes writes past 64 KiB fail with EFBIG, as a full disk fails with ENOSPC.
-    limited = ['bash', '-c', 'ulimit -f 64 && exec "$0" "$@"', str(executable('record'))]
-    with NodeProcess(limited, args=['-o', str(path), '--topics', 'cmd',
-                                    '--compression', 'none'], namespace=ns) as rec:
-        probe.wait_for_subscription(cmd, timeout=20)
-
-        def publish_until_exit():
-            cmd.publish(Float64MultiArray(data=[float(i) for i in range(1000)]))
-            return not rec.alive()
-        probe.wait_for(publish_until_exit, 30, 'the recorder to stop on the write failure')
-    assert rec.returncode == 1
-    assert 'recording failed' in rec.output() and 'File too large' in rec.output()
-
-
 def _publish_until_recorded(probe, path, rec, pubs, what):
     """Publish on every (publisher, message) until each topic has a message in the log."""
     def recorded():
@@ -284,7 +202,7 @@ def test_recorder_resubscribes_to_the_qos_the_publishers_offer(probe, tmp_path, 
     with NodeProcess('record', args=['-o', str(path)], namespace=ns) as rec:
         state = probe.publisher(f'{ns}/state', JointState, best_effort)
         error = probe.publisher(f'{ns}/controller/state_error', Float64, volatile)
-        _publish_until_recorded(probe, path, rec, [(state, _state(1)), (error, Float64())],
+        _publish_until_recorded(probe, path, rec, [(state, state_msg(1)), (error, Float64())],
                                 'the best-effort state and the volatile state_error in the log')
         assert rec.stop(signal.SIGINT) == 0
     assert rec.output().count('resubscribing with the QoS its publishers offer') == 2
@@ -345,8 +263,8 @@ def test_messages_the_middleware_loses_are_counted_and_said(probe, tmp_path, ns)
         return [int(m.msg.data[0]) for m in LogReader(path, allow_truncated=True).messages()]
     with NodeProcess('record', args=['-o', str(path), '--topics', 'cmd'], namespace=ns) as rec:
         probe.wait_for_subscription(cmd, timeout=20)
-        probe.wait_for(lambda: publish() or _count(path) > 0, 20, 'a first command in the log',
-                       alive=[rec])
+        probe.wait_for(lambda: publish() or message_count(path) > 0, 20,
+                       'a first command in the log', alive=[rec])
         os.killpg(rec.pid, signal.SIGSTOP)
         for _ in range(2000):
             publish()
@@ -511,49 +429,6 @@ def test_a_recorder_keeps_the_whole_run_with_default_parameters(probe, tmp_path,
         assert [m.data for m in got[name]] == [m.data for m in want[name]], name
 
 
-def test_a_lockstep_loop_waits_for_its_recorder(probe, tmp_path, ns):
-    # The recorder is stopped (SIGSTOP) for 3 s in the middle of a lockstep run: the simulator
-    # must not step meanwhile (without it the loop ran on and the controller's history of 10
-    # commands overwrote what the recorder had not taken), and the log holds the whole run.
-    from ros_harness import package_prefix
-    config = package_prefix() / 'share' / 'gradnmpc_ros' / 'config' / 'unicycle.yaml'
-    path = tmp_path / 'run.mcap'
-    states = probe.collect(f'{ns}/state', JointState)
-    with NodeProcess('record', args=['-o', str(path)], namespace=ns) as rec, \
-            NodeProcess('controller', ros_args=['--params-file', config,
-                                                '-p', 'tick_on_state:=true'],
-                        namespace=ns) as ctrl, \
-            NodeProcess('sim', ros_args=['--params-file', config, '-p', 'lockstep:=true',
-                                         '-p', 'wait_for_readers:=3',
-                                         '-p', 'wait_for_recorder:=true',
-                                         '-p', 'lockstep_timeout:=0.0'], namespace=ns) as sim:
-        nodes = [rec, ctrl, sim]
-        probe.wait_for(lambda: len(states) > 200, 120, 'the loop running', alive=nodes)
-        os.killpg(rec.pid, signal.SIGSTOP)
-        try:
-            time.sleep(1.0)  # the loop had 1 s to overrun the recorder
-            paused = len(states)
-            time.sleep(2.0)
-            during = len(states) - paused
-        finally:
-            os.killpg(rec.pid, signal.SIGCONT)
-        probe.wait_for(lambda: len(states) > paused + 200, 60, 'the loop resuming',
-                       alive=nodes)
-        assert sim.stop(signal.SIGINT) == 0 and ctrl.stop(signal.SIGINT) == 0
-        assert rec.stop(signal.SIGINT) == 0
-    assert during == 0, f'{during} steps while the recorder was stopped'
-    log = LogReader(path)
-    with open(path, 'rb') as stream:
-        records = {m.name: dict(m.metadata) for m in make_reader(stream).iter_metadata()}
-    assert records[mcap_io.LOST_METADATA] == {}, records
-    stamps = sorted({m.msg.header.stamp.sec * 10**9 + m.msg.header.stamp.nanosec
-                     for m in log.messages([f'{ns}/state'])})
-    ticks = [round(s / 1e7) for s in stamps]
-    assert ticks == list(range(len(ticks))) and len(ticks) > 400, ticks[:5]
-    commands = sum(1 for _ in log.raw_messages([f'{ns}/cmd']))
-    assert commands in (len(ticks) - 1, len(ticks)), (commands, len(ticks))
-
-
 def _max_input(log, ns):
     """Return the controller's own max |u| of the run: its final /diagnostics report."""
     found = None
@@ -594,7 +469,7 @@ def test_a_recorder_keeps_every_command_from_the_first(probe, tmp_path, ns, star
         if start in LATE:
             probe.wait_for(lambda: len(errors) > 100, 60, 'the run', alive=nodes)
             rec.start()
-        probe.wait_for(lambda: _count(path) > 0, 60, 'a log', alive=nodes + [rec])
+        probe.wait_for(lambda: message_count(path) > 0, 60, 'a log', alive=nodes + [rec])
         begun = len(errors)
         probe.wait_for(lambda: len(errors) > begun + 200, 60, 'the run going on',
                        alive=nodes + [rec])

@@ -13,7 +13,7 @@ from typing import Any, Dict, Optional, Sequence
 
 from gradnmpc_ros.logs import mcap_io
 from gradnmpc_ros.logs.mcap_io import LogReader
-from gradnmpc_ros.logs.recorder_node import message_class
+from gradnmpc_ros.logs.recording import message_class
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock

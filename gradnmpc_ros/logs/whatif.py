@@ -21,9 +21,9 @@ from typing import Any, Dict, List, Optional, Sequence, Tuple
 from gradnmpc_ros import processes
 from gradnmpc_ros.logs import mcap_io
 from gradnmpc_ros.logs.mcap_io import LogReader
-from gradnmpc_ros.logs.recorder_node import (
-    LogSink, message_class, offered_profile, subscription_qos)
+from gradnmpc_ros.logs.recording import message_class, offered_profile, subscription_qos
 from gradnmpc_ros.logs.replayer import MATCH_GRACE, Replayer, ReplayError, wait_until
+from gradnmpc_ros.logs.sink import LogSink
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 import yaml
