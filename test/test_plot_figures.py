@@ -34,6 +34,10 @@ def test_error_figure_overlays_predicted_and_actual_on_a_log_scale(two_runs):
     colors = {x.get_label(): to_hex(x.get_color()) for x in ax.lines}
     assert len(set(colors.values())) == 4, colors
     assert colors['constrained: predicted'] == to_hex('C0')
+    # Where they coincide, the thin predicted line shows on the wide band of the actual error.
+    predicted, actual = line_of(ax, 'free: predicted'), line_of(ax, 'free: actual')
+    assert predicted.get_zorder() > actual.get_zorder()
+    assert predicted.get_linewidth() < actual.get_linewidth()
     # One legend below the panels (covering no data): each run's two lines.
     assert ax.get_legend() is None
     (legend,) = fig.legends

@@ -19,9 +19,15 @@ from matplotlib.figure import Figure
 import numpy as np
 
 
+#: How the errors are drawn: the actual error as a wide light band, the predicted one as a thin
+#: line on top of it, so that both show where they coincide (a constrained run).
+PREDICTED = {'linestyle': '-', 'linewidth': 1.2, 'zorder': 3}
+ACTUAL = {'linestyle': '--', 'linewidth': 2.6, 'zorder': 2}
+
+
 def error_figure(runs: Sequence[Run]) -> Figure:
     """
-    Draw predicted ``||e_{k,M}||`` (solid) vs actual state error (dashed), log scale.
+    Draw predicted ``||e_{k,M}||`` (thin, solid) on actual state error (wide, dashed), log scale.
 
     The paper's Figs. 2 and 4-6. One panel per group of runs of similar duration; the error
     axis is floored at :data:`ERROR_FLOOR` times the largest error (values below are drawn on
@@ -37,14 +43,13 @@ def error_figure(runs: Sequence[Run]) -> Figure:
             gap = GAP_PERIODS * run_period(run)
             series = []
             if 'predicted_error' in run.metrics:
-                series.append((run.metrics['predicted_error'], '-', colors, 'predicted'))
+                series.append((run.metrics['predicted_error'], PREDICTED, colors, 'predicted'))
             actual = run.state_error()
             if actual is not None:
-                series.append((actual, '--', partners, 'actual'))
+                series.append((actual, ACTUAL, partners, 'actual'))
             for (t, v), style, color, what in series:
                 t, v = broken(t, positive(v), gap)
-                ax.plot(t, v, linestyle=style, color=color[id(run)],
-                        label=f'{run.name}: {what}')
+                ax.plot(t, v, **style, color=color[id(run)], label=f'{run.name}: {what}')
                 drawn.append(v)
         floor = error_floor(drawn)
         ax.set_yscale('log')
@@ -66,8 +71,9 @@ def error_figure(runs: Sequence[Run]) -> Figure:
     handles = []
     for run in runs:
         name = f'{run.name}: ' if len(runs) > 1 else ''
-        handles += [Line2D([], [], color=colors[id(run)], label=f'{name}predicted ||e_k,M||'),
-                    Line2D([], [], color=partners[id(run)], linestyle='--',
+        handles += [Line2D([], [], **PREDICTED, color=colors[id(run)],
+                           label=f'{name}predicted ||e_k,M||'),
+                    Line2D([], [], **ACTUAL, color=partners[id(run)],
                            label=f'{name}actual ||x - x_d||')]
     legend_below(fig, handles, columns=2)
     return fig
