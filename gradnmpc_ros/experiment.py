@@ -46,6 +46,8 @@ EXIT_CONVERGED, EXIT_NOT_CONVERGED, EXIT_BAD_CONFIG = 0, 1, 2
 EXIT_INCOMPLETE = 3  # the run's log lost part of it, or does not show what the watcher saw
 INTERRUPT_TIMEOUT = 1.5  # [s] for every child to stop after Ctrl-C (then SIGKILL)
 REFUSED = 'refused: '  # how the reason of a refused run starts (exit 2)
+#: [s, wall] a real-time run's longest wait at its end for the recorder to store the last state
+RECORDER_CATCH_UP = 10.0
 WATCH_DEPTH = 10000  # states the watcher's reader holds between two drains
 EXPERIMENT_DEFAULTS = {'tolerance': 0.01, 'settle_time': 0.5, 'max_time': 30.0,
                        'startup_timeout': 30.0, 'stall_timeout': 10.0}
@@ -222,6 +224,8 @@ class Watch:
         self.max_time = float(max_time)
         self.restart()
         self.last_state_wall = None
+        self.last_stamp_ns = None  # the stamp of the last state seen, as sent [ns]
+        self.stored_stamp_ns = -1  # the last state's stamp the recorder has stored [ns]
         self.diagnostics = {}
         self.foreign = None  # why a state seen is not the run's (another model's)
 
@@ -288,7 +292,8 @@ class Watch:
         return None if tick is None else (tick, self.times[tick])
 
 
-def _watcher(watch, labels, controller_name='/controller', config_name='the model'):
+def _watcher(watch, labels, controller_name='/controller', config_name='the model',
+             follow_recorder=False):
     """
     Make the rclpy node that feeds ``watch`` (imported lazily: no rclpy at import).
 
@@ -299,13 +304,17 @@ def _watcher(watch, labels, controller_name='/controller', config_name='the mode
     arrived (the middleware's threads receive and acknowledge meanwhile), a batch at a time,
     so that the watcher costs a lockstep run on a small machine no wake-up per step: as a
     callback per state it took 0.3 ms of the two cores for every step of the loop.
+    ``follow_recorder`` also takes the recorder's reports of what it has stored
+    (``recorder/stored``) into ``watch.stored_stamp_ns``.
     """
     from diagnostic_msgs.msg import DiagnosticArray
     from rclpy.node import Node
     from rclpy.qos import QoSProfile
     from sensor_msgs.msg import JointState
 
-    from gradnmpc_ros.ros import conversions, OUTPUT_QOS
+    from std_msgs.msg import Int64MultiArray
+
+    from gradnmpc_ros.ros import conversions, OUTPUT_QOS, PROGRESS_QOS, PROGRESS_TOPIC
 
     node = Node('experiment', start_parameter_services=False)
     reader = conversions.JointStateReader(labels)
@@ -316,6 +325,8 @@ def _watcher(watch, labels, controller_name='/controller', config_name='the mode
                            durability=OUTPUT_QOS.durability)
     states = node.create_subscription(JointState, 'state', _taken_only, state_qos, raw=True)
     diagnostics = node.create_subscription(DiagnosticArray, '/diagnostics', _taken_only, 100)
+    stored = node.create_subscription(Int64MultiArray, PROGRESS_TOPIC, _taken_only,
+                                      PROGRESS_QOS) if follow_recorder else None
 
     def drain():
         for raw in _take_all(states):
@@ -329,6 +340,9 @@ def _watcher(watch, labels, controller_name='/controller', config_name='the mode
                                  f'{len(watch.goal)})')
                 continue
             watch.on_state(stamp_ns * 1e-9, position)
+            watch.last_stamp_ns = stamp_ns
+        for msg in _take_all(stored) if stored is not None else ():
+            watch.stored_stamp_ns = max(watch.stored_stamp_ns, int(msg.data[0]))
         for msg in _take_all(diagnostics):
             for status in msg.status:
                 if status.name.startswith(controller_name + ':'):
@@ -511,8 +525,11 @@ def _run_nodes(config, mode, record_path, work_dir, out, one_process):
     # children; rclpy's handler would only shut the watcher down and leave them running.
     rclpy.init(args=[], signal_handler_options=SignalHandlerOptions.NO)
     previous = processes.raise_on_signals()
+    # In real time the recorder is not in the loop: the run waits at its end until the
+    # recorder has stored the last state seen (at most RECORDER_CATCH_UP s), then stops.
+    catch_up = bool(record_path) and not lockstep
     node, drain = _watcher(watch, config.model.state_labels,
-                           config_name=config.model.name)
+                           config_name=config.model.name, follow_recorder=catch_up)
     children = {}
     reason = 'time limit'
     converged = False
@@ -588,6 +605,16 @@ def _run_nodes(config, mode, record_path, work_dir, out, one_process):
             if dead:
                 reason = f'{dead[0].name} exited ({dead[0].process.returncode}): {dead[0].tail()}'
                 break
+        started, target = time.monotonic(), watch.last_stamp_ns or 0
+        said = False
+        while catch_up and watch.stored_stamp_ns < target and \
+                time.monotonic() < started + RECORDER_CATCH_UP and children['recorder'].alive():
+            if not said and time.monotonic() > started + 0.5:
+                said = True
+                print(f'experiment: waiting for the recorder to store the last state (at most '
+                      f'{RECORDER_CATCH_UP:g} s)', file=out, flush=True)
+            time.sleep(0.02)
+            drain()
     except RuntimeError as error:  # Refused too
         reason = str(error)
     except KeyboardInterrupt as stop:

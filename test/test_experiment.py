@@ -245,6 +245,39 @@ def _gone(pid):
 
 
 @pytest.mark.slow
+def test_a_real_time_run_waits_at_its_end_for_a_recorder_that_fell_behind(probe, tmp_path):
+    # The recorder is frozen (SIGSTOP) once the error is below the tolerance: the run settles
+    # meanwhile, and the experiment keeps the nodes running (and says so) until the recorder,
+    # resumed, has stored the last state it saw; its log then shows the convergence (exit 0).
+    # (Frozen earlier, its reliable readers hold the loop back: that is not what this checks.)
+    env = {**os.environ, **ros_harness.isolated_environ()}
+    printed = tmp_path / 'printed.txt'
+    with open(printed, 'w') as stream:
+        proc = subprocess.Popen([str(ros_harness.executable('experiment')), str(_config()),
+                                 '--realtime', '--output', str(tmp_path / 'run.mcap'),
+                                 '--domain', env['ROS_DOMAIN_ID']],
+                                env=env, stdout=stream, stderr=subprocess.STDOUT,
+                                start_new_session=True)
+    errors = probe.collect('/controller/state_error', Float64)
+    recorder = None
+    try:
+        probe.wait_for(lambda: proc.poll() is None and errors and errors[-1].data < 0.01, 60,
+                       'the run below the tolerance')
+        recorder = next(pid for pid in _children(proc.pid)
+                        if b'record' in pathlib.Path(f'/proc/{pid}/cmdline').read_bytes())
+        os.kill(recorder, signal.SIGSTOP)
+        probe.wait_for(lambda: proc.poll() is not None or
+                       'waiting for the recorder' in printed.read_text(), 90,
+                       'the run at its end, waiting for the recorder')
+        assert proc.poll() is None, printed.read_text()
+    finally:
+        if recorder is not None:
+            os.kill(recorder, signal.SIGCONT)
+        proc.wait(timeout=120)
+    assert proc.returncode == 0 and 'CONVERGED' in printed.read_text(), printed.read_text()
+
+
+@pytest.mark.slow
 def test_ctrl_c_stops_every_child_within_2_s_and_exits_130(probe, tmp_path):
     env = dict(os.environ)
     env.update(ros_harness.isolated_environ())
