@@ -381,12 +381,13 @@ def summary(config, mode, watch, converged, log_path, reason, lost=None):
     """
     Format the one-screen summary.
 
-    ``lost`` is what the log lost (:func:`log_losses`; None: not checked): anything in it makes
-    the verdict INCOMPLETE LOG, whatever the watcher saw.
+    ``lost`` is what the log lost (:func:`log_losses`; None: not checked): anything in it but
+    commands kept in the controller's history makes the verdict INCOMPLETE LOG, whatever the
+    watcher saw.
     """
     ctrl = config.controller
     found = watch.convergence() if converged else None
-    if lost:
+    if incomplete(lost):
         seen = 'converged as the watcher saw it' if converged else \
             f'did not converge ({reason})'
         verdict = f'INCOMPLETE LOG ({"; ".join(lost)}): the run {seen}, its log does not hold it'
@@ -647,7 +648,7 @@ def _run_nodes(config, mode, record_path, work_dir, out, one_process):
         return processes.exit_code(signum)
     if reason.startswith(REFUSED):
         return EXIT_BAD_CONFIG
-    if lost:
+    if incomplete(lost):
         return EXIT_INCOMPLETE
     return EXIT_CONVERGED if converged else EXIT_NOT_CONVERGED
 
@@ -672,9 +673,14 @@ def log_losses(path, lockstep, ts, watch=None):
         return [f'the log is not readable in full ({error})']
     records = [data for name, data in log.metadata if name == LOST_METADATA]
     found = [] if records else ['no lost_messages record (the recorder did not finish)']
+    # commands the middleware dropped on the volatile cmd are in the log all the same when the
+    # controller's latched history of them (controller/command) lost nothing
+    history = next((t for t in log.channels if t.endswith('/controller/command')), None)
+    kept = history is not None and not any(data.get(history, '0') != '0' for data in records)
     for data in records:
-        found += [f'{topic}: {count} lost' for topic, count in sorted(data.items())
-                  if count != '0']
+        found += [f'{topic}: {count} lost' + (f' (kept in {history})' if kept and
+                                              topic.endswith(('/cmd', '/cmd_vel')) else '')
+                  for topic, count in sorted(data.items()) if count != '0']
     states, commands = {}, 0
     for raw in log.raw_messages(['/state', '/cmd', '/cmd_vel']):
         if raw.topic != '/state':
@@ -693,7 +699,7 @@ def log_losses(path, lockstep, ts, watch=None):
         if commands < len(ticks) - 1:
             found.append(f'/cmd: {len(ticks) - 1 - commands} of {len(ticks) - 1} commands '
                          'missing')
-    if watch is not None and not found and watch.convergence() is not None:
+    if watch is not None and not incomplete(found) and watch.convergence() is not None:
         positions = [log.decode(raw).position for _, raw in sorted(states.items())]
         errors = [float(np.linalg.norm(np.asarray(x, dtype=float) - watch.goal))
                   if len(x) == len(watch.goal) else math.inf for x in positions]
@@ -703,6 +709,11 @@ def log_losses(path, lockstep, ts, watch=None):
         elif logged != seen:
             found.append(f'the log converges at tick {logged}, the watcher saw tick {seen}')
     return found
+
+
+def incomplete(lost):
+    """Return whether the phrases of :func:`log_losses` make a log incomplete (not all kept)."""
+    return any(not phrase.endswith('/controller/command)') for phrase in lost or ())
 
 
 def main(argv=None):

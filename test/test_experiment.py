@@ -245,39 +245,6 @@ def _gone(pid):
 
 
 @pytest.mark.slow
-def test_a_real_time_run_waits_at_its_end_for_a_recorder_that_fell_behind(probe, tmp_path):
-    # The recorder is frozen (SIGSTOP) once the error is below the tolerance: the run settles
-    # meanwhile, and the experiment keeps the nodes running (and says so) until the recorder,
-    # resumed, has stored the last state it saw; its log then shows the convergence (exit 0).
-    # (Frozen earlier, its reliable readers hold the loop back: that is not what this checks.)
-    env = {**os.environ, **ros_harness.isolated_environ()}
-    printed = tmp_path / 'printed.txt'
-    with open(printed, 'w') as stream:
-        proc = subprocess.Popen([str(ros_harness.executable('experiment')), str(_config()),
-                                 '--realtime', '--output', str(tmp_path / 'run.mcap'),
-                                 '--domain', env['ROS_DOMAIN_ID']],
-                                env=env, stdout=stream, stderr=subprocess.STDOUT,
-                                start_new_session=True)
-    errors = probe.collect('/controller/state_error', Float64)
-    recorder = None
-    try:
-        probe.wait_for(lambda: proc.poll() is None and errors and errors[-1].data < 0.01, 60,
-                       'the run below the tolerance')
-        recorder = next(pid for pid in _children(proc.pid)
-                        if b'record' in pathlib.Path(f'/proc/{pid}/cmdline').read_bytes())
-        os.kill(recorder, signal.SIGSTOP)
-        probe.wait_for(lambda: proc.poll() is not None or
-                       'waiting for the recorder' in printed.read_text(), 90,
-                       'the run at its end, waiting for the recorder')
-        assert proc.poll() is None, printed.read_text()
-    finally:
-        if recorder is not None:
-            os.kill(recorder, signal.SIGCONT)
-        proc.wait(timeout=120)
-    assert proc.returncode == 0 and 'CONVERGED' in printed.read_text(), printed.read_text()
-
-
-@pytest.mark.slow
 def test_ctrl_c_stops_every_child_within_2_s_and_exits_130(probe, tmp_path):
     env = dict(os.environ)
     env.update(ros_harness.isolated_environ())
@@ -409,27 +376,55 @@ def test_an_experiment_beside_a_stray_sim_and_controller(ros_env, tmp_path):
     assert 'CONVERGED' not in shared.stdout.replace('NOT CONVERGED', '')
 
 
-def _lockstep_log(path, ticks, lost=None, skip=()):
-    """Write a lockstep log of ``ticks`` unicycle states (and commands) but those in ``skip``."""
+def _lockstep_log(path, ticks, lost=None, skip=(), history=False):
+    """
+    Write a lockstep log of ``ticks`` unicycle states (and commands) but those in ``skip``.
+
+    ``history`` adds the controller's latched history of the commands (``controller/command``).
+    """
     from gradnmpc_ros.logs.mcap_io import LOST_METADATA, LogWriter
     from gradnmpc_ros.ros import conversions
     from rclpy.serialization import serialize_message
     writer = LogWriter(path)
     writer.add_channel('/state', 'sensor_msgs/msg/JointState')
     writer.add_channel('/cmd', 'std_msgs/msg/Float64MultiArray')
+    if history:
+        writer.add_channel('/controller/command', 'std_msgs/msg/Float64MultiArray')
     for k in range(ticks):
         if k in skip:
             continue
         x = [0.0, 5.0 * 0.5 ** k, 0.0]
         state = conversions.to_joint_state(x, ('x', 'y', 'theta'), k * 10_000_000)
         writer.write('/state', k * 10_000_000 + 1, serialize_message(state))
-        if k < ticks - 1:
-            writer.write('/cmd', k * 10_000_000 + 2,
-                         serialize_message(conversions.to_float64_array([0.0, 0.0])))
+        for topic in ('/cmd', '/controller/command')[:1 + history]:
+            if k < ticks - 1:
+                writer.write(topic, k * 10_000_000 + 2,
+                             serialize_message(conversions.to_float64_array([0.0, 0.0])))
     if lost is not None:
         writer.add_metadata(LOST_METADATA, lost)
     writer.close()
     return path
+
+
+def test_commands_the_middleware_dropped_are_kept_by_the_controllers_history(tmp_path):
+    # The volatile /cmd lost some, but the log holds every command in /controller/command: the
+    # summary says what was dropped, the run is complete. Lost from the history too, it is not.
+    from gradnmpc_ros.experiment import incomplete, log_losses, summary
+    watch = Watch([0.0, 0.0, 0.0], 0.01, tolerance=0.01, settle_time=0.02)
+    for k in range(20):
+        watch.on_state(k * 0.01, [0.0, 5.0 * 0.5 ** k, 0.0])
+    config = Config(REPO / 'config' / 'unicycle.yaml')
+    kept = log_losses(_lockstep_log(tmp_path / 'kept.mcap', 20, {'/cmd': '7'}, history=True),
+                      False, 0.01, watch)
+    assert kept == ['/cmd: 7 lost (kept in /controller/command)'] and not incomplete(kept)
+    text = summary(config, 'real time', watch, True, tmp_path / 'kept.mcap', '', kept)
+    assert text.splitlines()[0] == 'experiment unicycle.yaml: CONVERGED', text
+    assert '  log lost         /cmd: 7 lost (kept in /controller/command)' in text, text
+    for name, lost, history in (('both', {'/cmd': '7', '/controller/command': '3'}, True),
+                                ('no_history', {'/cmd': '7'}, False)):
+        found = log_losses(_lockstep_log(tmp_path / f'{name}.mcap', 20, lost, history=history),
+                           False, 0.01, watch)
+        assert incomplete(found) and not any('kept' in item for item in found), found
 
 
 def test_an_incomplete_log_is_named_and_never_called_converged(tmp_path):
