@@ -11,6 +11,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .reference import wrap_angles
+
 __all__ = ['INTEGRATORS', 'Plant', 'Trajectory', 'closed_loop']
 
 INTEGRATORS = ('euler', 'rk4')
@@ -130,6 +132,11 @@ class Trajectory:
     commands : ndarray, shape (steps, m)
         The controller's output at tick k; equal to ``inputs`` without actuation delay, else
         ``inputs[k + delay] == commands[k]`` (the plant applies u_d before the first arrives).
+    reference : None or ndarray, shape (steps + 1, n)
+        r(t_k) of a tracking run (None for a set-point run); ``times`` are then the
+        reference's times t_k.
+    angular_states : tuple of int
+        The model's angle states (taken modulo 2 pi by :meth:`tracking_errors`).
 
     """
 
@@ -148,10 +155,19 @@ class Trajectory:
     compute_time: np.ndarray
     reseeded: np.ndarray = None
     commands: np.ndarray = None
+    reference: np.ndarray = None
+    angular_states: tuple = ()
 
     def errors(self):
         """|x_k - x_d| for every state, shape (steps + 1,)."""
         return np.linalg.norm(self.states - self.goal, axis=1)
+
+    def tracking_errors(self):
+        """|x_k - r(t_k)| for every state (angles modulo 2 pi), shape (steps + 1,)."""
+        if self.reference is None:
+            raise ValueError('tracking_errors: this run had no reference')
+        return np.linalg.norm(wrap_angles(self.states - self.reference, self.angular_states),
+                              axis=1)
 
     def converged_tick(self, tolerance=1e-3):
         """First k from which |x_j - x_d| < tolerance for every j >= k, or None."""
@@ -167,7 +183,7 @@ _TICK_FIELDS = ('predicted_error', 'predicted_error_before', 'state_error', 'ste
 
 
 def closed_loop(model, controller, x0, steps, process_noise=0.0, seed=0, integrator='euler',
-                substeps=1, delay=0, compensate=True):
+                substeps=1, delay=0, compensate=True, reference=None):
     """
     Run the plant and the controller together for ``steps`` ticks.
 
@@ -179,6 +195,10 @@ def closed_loop(model, controller, x0, steps, process_noise=0.0, seed=0, integra
     before the first one arrives), as when a command reaches the plant late. With
     ``compensate`` the controller is told the d commands still in flight
     (``controller.step(x_k, pending)``), so it plans from the state its command will act on.
+
+    With a ``reference`` the loop tracks it: the controller's reference is set to it and tick
+    k plans at t_k = t_0 + k ts, t_0 the reference's start time
+    (``controller.step(x_k, pending, t=t_k)``, the predicted error against r(t_k + M ts)).
 
     Parameters
     ----------
@@ -200,6 +220,9 @@ def closed_loop(model, controller, x0, steps, process_noise=0.0, seed=0, integra
         Actuation delay d in ticks (0: the command acts at once).
     compensate : bool
         Pass the commands in flight to the controller (ignored for d = 0).
+    reference : None or Reference
+        What to track (:mod:`~gradnmpc_ros.core.reference`); None keeps the controller's
+        goal (or a reference it already has, on its own clock).
 
     Returns
     -------
@@ -212,6 +235,10 @@ def closed_loop(model, controller, x0, steps, process_noise=0.0, seed=0, integra
     if isinstance(delay, bool) or int(delay) != delay or delay < 0:
         raise ValueError(f'delay must be an integer >= 0 (got {delay!r})')
     delay = int(delay)
+    start = None
+    if reference is not None:
+        controller.reference = reference
+        start = reference.start_time
     plant = Plant(model, x0, integrator, substeps, process_noise, seed)
     states = np.empty((steps + 1, model.state_dim))
     inputs = np.empty((steps, model.input_dim))
@@ -220,8 +247,11 @@ def closed_loop(model, controller, x0, steps, process_noise=0.0, seed=0, integra
     ticks = {name: [] for name in _TICK_FIELDS + ('reseeded',)}
     states[0] = plant.state
     for k in range(steps):
-        if delay and compensate:
-            commands[k] = controller.step(states[k], np.array(in_flight))
+        pending = np.array(in_flight) if delay and compensate else None
+        if start is not None:
+            commands[k] = controller.step(states[k], pending, t=start + k * model.ts)
+        elif pending is not None:
+            commands[k] = controller.step(states[k], pending)
         else:  # any object with step(x) and last will do (e.g. a baseline controller)
             commands[k] = controller.step(states[k])
         for name in _TICK_FIELDS:
@@ -233,5 +263,11 @@ def closed_loop(model, controller, x0, steps, process_noise=0.0, seed=0, integra
     kinds = {'halvings': int, 'open_loop': bool, 'skipped': bool, 'reseeded': str}
     arrays = {name: np.array(values, dtype=kinds.get(name, float)).reshape(steps)
               for name, values in ticks.items()}
-    return Trajectory(times=np.arange(steps + 1) * model.ts, states=states, inputs=inputs,
-                      goal=controller.goal, commands=commands, **arrays)
+    times = np.arange(steps + 1) * model.ts
+    tracked = None
+    if start is not None:
+        times = times + start
+        tracked = np.array([reference.state(t) for t in times])
+    return Trajectory(times=times, states=states, inputs=inputs, goal=controller.goal,
+                      commands=commands, reference=tracked,
+                      angular_states=tuple(getattr(model, 'angular_states', ())), **arrays)

@@ -38,6 +38,9 @@ class Model:
     name = 'model'
     state_labels = ()
     input_labels = ()
+    #: Indices of the states that are angles [rad]: a reference unwraps them, and the tracking
+    #: error takes them modulo 2 pi (:mod:`~gradnmpc_ros.core.reference`).
+    angular_states = ()
     has_continuous = True
     batched = True
 
@@ -201,10 +204,10 @@ class UserModel(Model):
 
     The object needs ``f(x, u)`` (one state, one input) and ``state_dim``/``input_dim`` (or
     ``n``/``m``). Optional: ``jacobians(x, u)`` returning (A, B), ``continuous(x, u)``, ``ts``,
-    ``state_labels``, ``input_labels``, ``equilibrium_input``, ``default_goal``,
-    ``in_domain(x)``. Missing Jacobians fall back to central finite differences. Every call is
-    checked: wrong shapes or non-finite values, and an exception of any kind raised by the
-    user's code, raise :class:`ModelError` naming the model and the method.
+    ``state_labels``, ``input_labels``, ``angular_states``, ``equilibrium_input``,
+    ``default_goal``, ``in_domain(x)``. Missing Jacobians fall back to central finite
+    differences. Every call is checked: wrong shapes or non-finite values, and an exception of
+    any kind raised by the user's code, raise :class:`ModelError` naming the model and the method.
     """
 
     batched = False
@@ -231,6 +234,11 @@ class UserModel(Model):
         if (len(self.state_labels), len(self.input_labels)) != (n, m):
             raise ModelError(f"model '{name}': {len(self.state_labels)} state labels and "
                              f'{len(self.input_labels)} input labels for n={n}, m={m}')
+        angular = tuple(getattr(spec, 'angular_states', None) or ())
+        if not all(isinstance(i, int) and 0 <= i < n for i in angular):
+            raise ModelError(f"model '{name}': angular_states must be state indices "
+                             f'0..{n - 1} (got {angular!r})')
+        self.angular_states = angular
         self.has_continuous = callable(getattr(spec, 'continuous', None))
         super().__init__(getattr(spec, 'ts', 0.01))
 

@@ -3,7 +3,8 @@ Algorithm 1 of Wen & Jung: gradient-based NMPC on the M-step predicted state err
 
 Each tick, from the measured state x_k and the M-step-ahead input sequence u_{k,M} (5):
 
-1. roll out the predicted states and the predicted error e_{k,M} = phi_M(x_k, u_{k,M}) - x_d (6);
+1. roll out the predicted states and the predicted error e_{k,M} = phi_M(x_k, u_{k,M}) - x_d (6)
+   (tracking a reference r(t): e_{k,M} = phi_M(x_k, u_{k,M}) - r(t_k + M ts), below);
 2. build D_k = d phi_M / d u_{k,M} by the sensitivity recursion (13)-(14);
 3. refine the sequence, v_{k,M} = u_{k,M} + h Delta u (7), with the Newton direction (10) found by
    solving (12), D_k Delta u = -e_{k,M}, in minimum norm, and the step h from Armijo halving as
@@ -11,6 +12,14 @@ Each tick, from the measured state x_k and the M-step-ahead input sequence u_{k,
    h_min: the tick then runs open loop);
 4. apply the first block u_k = Lambda v_{k,M} (8);
 5. shift, u_{k+1,M} = Gamma v_{k,M} + Phi u~_k (9), with u~_k = u_d.
+
+Tracking (:mod:`~gradnmpc_ros.core.reference`): with a reference r(t) the target of the
+predicted error (6) is the reference where the horizon ends, x_d -> r(t_k + M ts) (and with d
+pending inputs, r(t_k + (d + M) ts)); the angle states of the error are taken modulo 2 pi.
+When the reference gives a feedforward input, u~_k of the shift (9) is the reference's input
+at the horizon's end (the input that keeps the predicted state on r, as u_d keeps it on x_d)
+and the initial sequence u_{0,M} starts from the reference's inputs. Newton step, Armijo rule,
+shift and saturation are unchanged; after the reference's last time its last point is the goal.
 
 Two additions keep a robot's controller alive after its first parking (both documented in
 :class:`GradientNMPC`, both off with ``reseed='off'`` and no ``pending``, the paper-exact rule):
@@ -32,6 +41,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from .reference import wrap_angles
 from .sensitivity import sensitivity_matrix, solve_min_norm
 from .settings import (  # noqa: F401 (re-exported: the public names of Algorithm 1)
     _positive, BACKENDS, ControllerSettings, INITIAL_SEQUENCES, MAGNITUDE_LIMIT,
@@ -53,7 +63,7 @@ class TickDiagnostics(NamedTuple):
     predicted_error : float
         |phi_M(x_k, v_{k,M}) - x_d| under the refined sequence (the left side of (21)).
     state_error : float
-        |x_k - x_d|.
+        |x_k - x_d|; tracking, |x_k - r(t_k)| (angles modulo 2 pi), the tracking error.
     step_size : float
         h, the Armijo step; 0 when the search failed (open loop) or was skipped.
     halvings : int
@@ -72,6 +82,8 @@ class TickDiagnostics(NamedTuple):
         ``reseed_threshold``) or ``'stall'`` (the search failed on such a plan).
     delay_steps : int
         d, the number of pending inputs applied to the measured state before planning.
+    reference_time : float
+        t_k on the reference's clock; NaN without a reference.
 
     """
 
@@ -86,6 +98,7 @@ class TickDiagnostics(NamedTuple):
     compute_time: float
     reseeded: str = ''
     delay_steps: int = 0
+    reference_time: float = math.nan
 
 
 class GradientNMPC(ControllerSettings):
@@ -177,6 +190,8 @@ class GradientNMPC(ControllerSettings):
         self._sequence = None
         self._horizon = None
         self._h0 = self._h_min = None
+        self._reference = None
+        self._clock = None
         self.horizon = horizon
         self.u_max = u_max
         self.goal = goal
@@ -206,10 +221,12 @@ class GradientNMPC(ControllerSettings):
         self.predicted_states = None
         self._expected = None
         self._repeat = None
+        if self._reference is not None:
+            self._clock = self._reference.start_time
 
     # -- Algorithm 1 -----------------------------------------------------------------------
 
-    def step(self, x, pending=None):
+    def step(self, x, pending=None, t=None):
         """
         Run one pass of Algorithm 1 from the measured state ``x`` and return u_k, eq. (8).
 
@@ -221,6 +238,10 @@ class GradientNMPC(ControllerSettings):
             Inputs already sent that will act on the plant, in order, before the input returned
             now does (actuation delay). The plan is made from x^ = phi_d(x_k, pending), the
             state this tick's input will act on; None or d = 0 plans from x_k.
+        t : None or float
+            t_k, the time of ``x`` on the reference's clock [s] (ignored without a
+            :attr:`reference`); None takes the reference's start time at the first tick after
+            it was set and adds ts at each tick after.
 
         Returns
         -------
@@ -243,40 +264,92 @@ class GradientNMPC(ControllerSettings):
             if not np.all(np.isfinite(origin)):
                 raise ValueError(f"model '{model.name}' predicted a non-finite state from "
                                  f'{x.tolist()} under the pending inputs')
-        inputs = self._tick_inputs(x, origin, delay)
+        now = self._reference_time(t)
+        target, now_target, hold, base = self._targets(now, delay)
+        inputs = self._tick_inputs(x, origin, delay, target, hold)
         if inputs is not None and self._repeat is not None and self._repeat[0] == inputs:
             return self._repeated(start)
         reseeded = ''
         if self._sequence is None:
-            sequence = self._initial(origin)
+            sequence = self._initial(origin, target, base)
         else:
             sequence = self._sequence
-            if self._initial_sequence == 'random' and self._may_reseed(origin) \
-                    and self._moved(origin) and self._spent(sequence, origin):
-                sequence, reseeded = self._reseeded(origin), 'spent plan'
-        result = self._refine(origin, sequence)
-        if result[0] and not reseeded and self._may_reseed(origin) \
-                and self._spent(sequence, origin):
-            sequence, reseeded = self._reseeded(origin), 'stall'
-            result = self._refine(origin, sequence)
+            if self._initial_sequence == 'random' and self._may_reseed(origin, target) \
+                    and self._moved(origin, target) and self._spent(sequence, origin, target):
+                sequence, reseeded = self._reseeded(origin, target, base), 'spent plan'
+        result = self._refine(origin, sequence, target)
+        if result[0] and not reseeded and self._may_reseed(origin, target) \
+                and self._spent(sequence, origin, target):
+            sequence, reseeded = self._reseeded(origin, target, base), 'stall'
+            result = self._refine(origin, sequence, target)
         open_loop, refined, states, error_norm, refined_norm, step_size, halvings, sigma_min, \
             skipped = result
         u_now = self._inputs(refined[0])
-        self._sequence = np.concatenate([refined[1:], self._hold[None, :]])
+        self._sequence = np.concatenate([refined[1:], hold[None, :]])
         self.predicted_states = states
-        self._expected = (states[1].copy(), self._goal)
+        self._expected = (states[1].copy(), self._target_key())
         self.last = TickDiagnostics(
             predicted_error_before=error_norm, predicted_error=float(refined_norm),
-            state_error=_norm(x - self._goal), step_size=float(step_size),
+            state_error=_norm(self._error(x, now_target)), step_size=float(step_size),
             halvings=int(halvings), sigma_min=float(sigma_min), open_loop=open_loop,
             skipped=skipped, compute_time=time.perf_counter() - start, reseeded=reseeded,
-            delay_steps=delay)
+            delay_steps=delay, reference_time=math.nan if now is None else now)
         # A tick that drew no random numbers is a function of its inputs: keep it for a repeat.
         self._repeat = None if reseeded or inputs is None else (
             inputs, u_now.copy(), self._sequence, states, self._expected, self.last)
         return u_now
 
-    def _tick_inputs(self, x, origin, delay):
+    def _reference_time(self, t):
+        """t_k on the reference's clock (None without a reference); advance the clock by ts."""
+        if self._reference is None:
+            return None
+        if t is not None:
+            t = float(t)
+            if not math.isfinite(t):
+                raise ValueError(f'reference time t must be finite (got {t})')
+            self._clock = t
+        now = self._clock
+        self._clock = now + self.model.ts
+        return now
+
+    def _targets(self, now, delay):
+        """
+        Return the predicted error's target (6), r(t_k), u~_k of (9) and the base of u_{0,M}.
+
+        Without a reference: x_d, x_d, u_d and None (u_d everywhere). Tracking from t_k = ``now``
+        with d pending inputs: r(t_k + (d + M) ts), r(t_k), the reference's input at
+        t_k + (d + M) ts (u_d where it has none), and its inputs at t_k + (d + j) ts,
+        j = 0 .. M - 1 (None where it has none); the first two in the planning variable.
+        """
+        if now is None:
+            return self._goal, self._goal, self._hold, None
+        reference, ts, horizon = self._reference, self.model.ts, self._horizon
+        end = now + (delay + horizon) * ts
+        feedforward = reference.feedforward(end)
+        hold = self._hold if feedforward is None else self._planning(feedforward)
+        base = None
+        if reference.inputs is not None:
+            u_d = self.model.equilibrium_input
+            rows = [reference.feedforward(now + (delay + j) * ts) for j in range(horizon)]
+            base = np.array([u_d if row is None else row for row in rows])
+        return reference.state(end), reference.state(now), hold, base
+
+    def _planning(self, inputs):
+        """Physical inputs in the planning variable v of the transform (28)."""
+        return inputs if self._sat is None else self._sat.inverse(inputs)
+
+    def _target_key(self):
+        """Return what the plan aims at: the goal object, or the reference while tracking."""
+        return self._goal if self._reference is None else self._reference
+
+    def _error(self, state, target):
+        """Return state - target, eq. (6); tracking, with the angle states modulo 2 pi."""
+        error = state - target
+        if self._reference is not None and self.model.angular_states:
+            error = wrap_angles(error, self.model.angular_states)
+        return error
+
+    def _tick_inputs(self, x, origin, delay, target, hold):
         """
         Everything a tick's result depends on, or None before the first tick.
 
@@ -291,7 +364,8 @@ class GradientNMPC(ControllerSettings):
         if self._sequence is None or self._expected is None:
             return None
         return (x.tobytes(), origin.tobytes(), delay, self._sequence.tobytes(),
-                self._expected[0].tobytes(), self._settings_version)
+                self._expected[0].tobytes(), target.tobytes(), hold.tobytes(),
+                self._settings_version)
 
     def _repeated(self, start):
         """Give the result of the last tick again, as its inputs repeat (:meth:`_tick_inputs`)."""
@@ -300,11 +374,11 @@ class GradientNMPC(ControllerSettings):
         self.last = last._replace(compute_time=time.perf_counter() - start)
         return u_now.copy()
 
-    def _refine(self, origin, sequence):
+    def _refine(self, origin, sequence, target):
         """Run steps 1-2 of Algorithm 1 from ``origin``: the predicted error, D_k, the search."""
         inputs = self._inputs(sequence)
         states = self._rollout(origin, inputs)
-        error = states[-1] - self._goal
+        error = self._error(states[-1], target)
         error_norm = _norm(error)
         if not np.isfinite(error_norm):
             raise ValueError(f"model '{self.model.name}' predicted a non-finite state from "
@@ -316,7 +390,7 @@ class GradientNMPC(ControllerSettings):
             direction, sigma_min = self._direction(states, sequence, inputs, error)
             found = None
             if np.all(np.isfinite(direction)):
-                found = self._line_search(origin, sequence, direction, error_norm)
+                found = self._line_search(origin, sequence, direction, error_norm, target)
             if found is not None:
                 step_size, halvings, refined, refined_norm, states = found
             else:
@@ -325,31 +399,32 @@ class GradientNMPC(ControllerSettings):
         return (open_loop, refined, states, error_norm, refined_norm, step_size, halvings,
                 sigma_min, skipped)
 
-    def _may_reseed(self, origin):
-        return self._reseed == 'auto' and _norm(origin - self._goal) > self._reseed_threshold
+    def _may_reseed(self, origin, target):
+        return self._reseed == 'auto' and \
+            _norm(self._error(origin, target)) > self._reseed_threshold
 
-    def _moved(self, origin):
+    def _moved(self, origin, target):
         """
         Tell whether the problem changed since the last tick.
 
-        It did for a new goal, or a state away from the one the last tick predicted by more
-        than half its distance to the goal (a push, a restart, a robot moved while the
-        controller was disabled).
+        It did for a new goal or reference, or a state away from the one the last tick
+        predicted by more than half its distance to the target (a push, a restart, a robot
+        moved while the controller was disabled).
         """
         if self._expected is None:
             return True
-        expected, goal = self._expected
-        if goal is not self._goal:
+        expected, key = self._expected
+        if key is not self._target_key():
             return True
-        return _norm(origin - expected) > 0.5 * _norm(origin - self._goal)
+        return _norm(origin - expected) > 0.5 * _norm(self._error(origin, target))
 
-    def _spent(self, sequence, origin):
+    def _spent(self, sequence, origin, target):
         """Whether every planned input is within reseed_spent a of u_d (a: fresh amplitude)."""
-        amplitude = self._initial_scale * _norm(origin - self._goal)
+        amplitude = self._initial_scale * _norm(self._error(origin, target))
         deviation = np.max(np.abs(self._inputs(sequence) - self.model.equilibrium_input))
         return bool(deviation <= self._reseed_spent * amplitude)
 
-    def _reseeded(self, origin):
+    def _reseeded(self, origin, target, base):
         """
         Draw ``reseed_candidates`` random sequences; return the one with the mildest loop.
 
@@ -361,13 +436,13 @@ class GradientNMPC(ControllerSettings):
             count = 1
         if count * self._horizon ** 2 > RESEED_LOOP_BUDGET:  # a real-time tick's worth at most
             count = 1
-        candidates = [self._initial(origin, 'random') for _ in range(count)]
+        candidates = [self._initial(origin, target, base, 'random') for _ in range(count)]
         if count == 1:
             return candidates[0]
-        scores = [self._predicted_loop(origin, candidate) for candidate in candidates]
+        scores = [self._predicted_loop(origin, candidate, target) for candidate in candidates]
         return candidates[min(range(count), key=scores.__getitem__)]
 
-    def _predicted_loop(self, origin, sequence):
+    def _predicted_loop(self, origin, sequence, target):
         """
         Run Algorithm 1 for M ticks on the model as the plant, from ``origin`` and ``sequence``.
 
@@ -375,13 +450,14 @@ class GradientNMPC(ControllerSettings):
         predicted error (21) is at rounding level, 1e-9 |origin - x_d|, with peak the largest
         |u_k - u_d| the loop commanded; else (1, that predicted error) (inf when the prediction
         left the finite numbers), so a plan that stalls is never preferred for its small inputs.
+        Tracking, the target stays the one of this tick (a ranking, not a forecast).
         """
         x, peak, u_d = origin, 0.0, self.model.equilibrium_input
-        tolerance = 1e-9 * _norm(origin - self._goal)
+        tolerance = 1e-9 * _norm(self._error(origin, target))
         refined_norm = math.inf
         for _ in range(self._horizon):
             try:
-                result = self._refine(x, sequence)
+                result = self._refine(x, sequence, target)
             except ValueError:  # a non-finite prediction
                 return 1, math.inf
             refined, refined_norm = result[1], result[4]
@@ -396,15 +472,23 @@ class GradientNMPC(ControllerSettings):
     def _inputs(self, sequence):
         return sequence if self._sat is None else self._sat(sequence)
 
-    def _initial(self, x, kind=None):
-        """u_{0,M}: u_d everywhere, or u_d + a n_j (remark after Theorem 1); kind overrides."""
+    def _initial(self, x, target, base=None, kind=None):
+        """
+        u_{0,M}: u_d everywhere, or u_d + a n_j (remark after Theorem 1); kind overrides.
+
+        Tracking with feedforward inputs, ``base`` (the reference's inputs over the horizon,
+        shape (M, m)) takes the place of u_d and the random part is added to it.
+        """
         horizon, m = self._horizon, self.model.input_dim
         inputs = np.tile(self.model.equilibrium_input, (horizon, 1))
+        if base is not None:
+            inputs = base
         if (kind or self._initial_sequence) == 'random':
             directions = self._rng.standard_normal((horizon, m))
             directions /= np.maximum(np.linalg.norm(directions, axis=1, keepdims=True), 1e-300)
             radii = self._rng.uniform(0.0, 1.0, (horizon, 1))
-            inputs = inputs + self._initial_scale * _norm(x - self._goal) * radii * directions
+            inputs = inputs + self._initial_scale * _norm(self._error(x, target)) * radii * \
+                directions
         return inputs if self._sat is None else self._sat.inverse(inputs)
 
     def _direction(self, states, sequence, inputs, error):
@@ -435,7 +519,7 @@ class GradientNMPC(ControllerSettings):
             return 0
         return int(math.floor(math.log2(self._h0 / self._h_min) + 1e-12)) + 1
 
-    def _line_search(self, x, sequence, direction, error_norm):
+    def _line_search(self, x, sequence, direction, error_norm, target):
         """
         Armijo halving of Section III: the largest h = h0 / 2^j with a smaller error.
 
@@ -446,7 +530,7 @@ class GradientNMPC(ControllerSettings):
         if count == 0:
             return None
         steps = self._h0 * 0.5 ** np.arange(count)
-        first = self._try(x, sequence + steps[0] * direction, error_norm)
+        first = self._try(x, sequence + steps[0] * direction, error_norm, target)
         if first is not None:
             return (steps[0], 0) + first
         if count == 1:
@@ -455,22 +539,22 @@ class GradientNMPC(ControllerSettings):
         if self.model.batched:
             rolled = self._rollout(x, self._inputs(candidates))
             with np.errstate(invalid='ignore', over='ignore'):
-                norms = np.linalg.norm(rolled[:, -1, :] - self._goal, axis=-1)
+                norms = np.linalg.norm(self._error(rolled[:, -1, :], target), axis=-1)
             better = np.flatnonzero(norms < error_norm)
             if better.size == 0:
                 return None
             j = better[0]
             return steps[j + 1], int(j + 1), candidates[j], float(norms[j]), rolled[j]
         for j, candidate in enumerate(candidates, start=1):
-            found = self._try(x, candidate, error_norm)
+            found = self._try(x, candidate, error_norm, target)
             if found is not None:
                 return (steps[j], j) + found
         return None
 
-    def _try(self, x, candidate, error_norm):
+    def _try(self, x, candidate, error_norm, target):
         states = self._rollout(x, self._inputs(candidate))
         with np.errstate(invalid='ignore', over='ignore'):
-            norm = _norm(states[-1] - self._goal)
+            norm = _norm(self._error(states[-1], target))
         if norm < error_norm:
             return candidate, norm, states
         return None

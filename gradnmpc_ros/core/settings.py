@@ -12,6 +12,7 @@ import copy
 import numpy as np
 
 from . import kernels
+from .reference import Reference
 from .saturation import Saturation
 from .sensitivity import sensitivity_matrix
 
@@ -36,7 +37,7 @@ RESEED_LOOP_BUDGET = 400
 
 #: The attributes a tick changes; setting any other one is a change of settings.
 _TICK_STATE = frozenset({'_sequence', '_expected', '_repeat', '_rng', 'last', 'predicted_states',
-                         '_settings_version'})
+                         '_settings_version', '_clock'})
 
 
 class ControllerSettings:
@@ -105,6 +106,26 @@ class ControllerSettings:
             raise ValueError(f'goal {goal.tolist()} is outside the domain of model '
                              f"{self.model.name}'")
         self._goal = goal
+
+    @property
+    def reference(self):
+        """
+        Get or set the :class:`~gradnmpc_ros.core.reference.Reference` tracked (None: goal).
+
+        Setting one starts its clock at its start time (see ``step(x, t=...)``) and keeps the
+        plan; None goes back to the set-point ``goal``.
+        """
+        return self._reference
+
+    @reference.setter
+    def reference(self, value):
+        if value is not None:
+            if not isinstance(value, Reference):
+                raise ValueError(f'reference must be a Reference or None (got '
+                                 f'{type(value).__name__})')
+            value.check_model(self.model)
+        self._reference = value
+        self._clock = None if value is None else value.start_time
 
     @property
     def h0(self):

@@ -39,6 +39,7 @@ class Unicycle(Model):
     name = 'unicycle'
     state_labels = ('x', 'y', 'theta')
     input_labels = ('v', 'omega')
+    angular_states = (2,)
 
     def continuous(self, x, u):
         """g(x) u of eq. (29)."""
