@@ -13,6 +13,7 @@ __all__ = [
     'closed_loop', 'CommandHistory', 'DoubleChain', 'Example', 'get_model', 'GradientNMPC',
     'Grimm', 'INTEGRATORS',
     'Model', 'model_names', 'ModelError', 'PAPER_EXAMPLES', 'path_reference', 'Plant',
-    'Reference', 'REFINEMENTS', 'register_model', 'Satellite', 'Saturation', 'sensitivity_matrix', 'StateWatchdog',
+    'Reference', 'REFINEMENTS', 'register_model', 'Satellite', 'Saturation',
+    'sensitivity_matrix', 'StateWatchdog',
     'TickDiagnostics', 'Trajectory', 'Unicycle', 'UserModel',
 ]

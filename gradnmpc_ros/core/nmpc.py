@@ -222,7 +222,7 @@ class GradientNMPC(ControllerSettings):
         self._expected = None
         self._repeat = None
         if self._reference is not None:
-            self._clock = self._reference.start_time
+            self._clock = (self._reference.start_time, 0)
 
     # -- Algorithm 1 -----------------------------------------------------------------------
 
@@ -300,17 +300,22 @@ class GradientNMPC(ControllerSettings):
         return u_now
 
     def _reference_time(self, t):
-        """t_k on the reference's clock (None without a reference); advance the clock by ts."""
+        """
+        Return t_k on the reference's clock (None without a reference) and advance the clock.
+
+        The clock is (t_0, j): t_k = t_0 + j ts after j ticks without a time since t_0 (the
+        reference's start, or the last ``t`` given), counted so that it does not drift.
+        """
         if self._reference is None:
             return None
         if t is not None:
             t = float(t)
             if not math.isfinite(t):
                 raise ValueError(f'reference time t must be finite (got {t})')
-            self._clock = t
-        now = self._clock
-        self._clock = now + self.model.ts
-        return now
+            self._clock = (t, 0)
+        origin, ticks = self._clock
+        self._clock = (origin, ticks + 1)
+        return origin + ticks * self.model.ts
 
     def _targets(self, now, delay):
         """

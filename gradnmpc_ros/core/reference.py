@@ -256,6 +256,9 @@ def path_reference(model, poses, speed, u_max=None, bound_fraction=0.8, corner_a
     if not math.isfinite(omega_cap):  # no bound on omega: corners turn as fast as it drives
         omega_cap = v_cap / resolution
     points = _resampled(poses[:, :2], resolution)
+    if len(points) == 1:  # a goal: the pose with its yaw (0 without one)
+        yaw = poses[-1, 2] if poses.shape[1] == 3 else 0.0
+        return Reference(model, [start_time], [[points[0, 0], points[0, 1], yaw]])
     headings = _vertex_headings(points, corner_angle)
     final_yaw = poses[-1, 2] if poses.shape[1] == 3 else None
     xy, theta = [], []
@@ -297,8 +300,6 @@ def _resampled(points, resolution):
 
 def _vertex_headings(points, corner_angle):
     """(arrival, departure) heading at each point: equal on a smooth curve, apart at a corner."""
-    if len(points) == 1:
-        return [(0.0, 0.0)]
     delta = np.diff(points, axis=0)
     directions = np.unwrap(np.arctan2(delta[:, 1], delta[:, 0]))
     headings = [(directions[0], directions[0])]

@@ -125,7 +125,7 @@ class ControllerSettings:
                                  f'{type(value).__name__})')
             value.check_model(self.model)
         self._reference = value
-        self._clock = None if value is None else value.start_time
+        self._clock = None if value is None else (value.start_time, 0)
 
     @property
     def h0(self):
