@@ -208,6 +208,20 @@ def test_a_circle_path_slows_to_the_omega_bound_times_its_radius(radius, expecte
     assert np.all(np.abs(reference.inputs[:, 1]) <= 0.8 * 2.0 * (1 + 1e-12))
 
 
+def test_with_an_acceleration_limit_the_speed_brakes_before_a_tight_curve():
+    # a 1 m straight, then a quarter circle of radius 0.1 m (speed cap 0.8 * 2 * 0.1 = 0.16):
+    # the speed of consecutive pieces changes by at most accel (dt_i + dt_{i+1}) / 2
+    arc = np.linspace(0.0, math.pi / 2, 50)
+    poses = np.vstack([[[0.0, 0.0]], np.column_stack([1.0 + 0.1 * np.sin(arc),
+                                                      0.1 - 0.1 * np.cos(arc)])])
+    reference = path_reference(unicycle(), poses, speed=0.5, u_max=[1.0, 2.0], accel=0.5,
+                               resolution=0.005)
+    speeds, durations = reference.inputs[:-1, 0], np.diff(reference.times)
+    allowed = 0.5 * (durations[:-1] + durations[1:]) / 2
+    assert np.all(np.abs(np.diff(speeds)) <= allowed * 1.001 + 1e-9)
+    assert speeds.max() > 0.45 and speeds[-20:].max() <= 0.16 * 1.001
+
+
 def test_a_square_path_stops_and_turns_in_place_at_each_corner():
     corners = [[0, 0], [1, 0], [1, 1], [0, 1], [0, 0]]
     reference = path_reference(unicycle(), corners, speed=0.5, u_max=[1.0, 2.0],
