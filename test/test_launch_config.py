@@ -20,6 +20,8 @@ REPO = pathlib.Path(__file__).resolve().parents[1]
 LAUNCH_FILES = sorted((REPO / 'launch').glob('*.launch.py'))
 SHARED = REPO / 'gradnmpc_ros' / 'launch_description.py'
 CONFIGS = sorted((REPO / 'config').glob('*.yaml'))
+# Tracking configs (issue 20) carry a reference section; test_tracks checks them.
+PAPER_CONFIGS = [p for p in CONFIGS if 'reference' not in yaml.safe_load(p.read_text())]
 TABLES = {'sim': SIM_PARAMS, 'controller': CONTROLLER_PARAMS}
 
 
@@ -84,7 +86,7 @@ def test_launch_file_describes_its_example_with_an_existing_config(path):
 @pytest.mark.parametrize('path', CONFIGS, ids=lambda p: p.name)
 def test_config_keys_are_declared_parameters_with_values_in_range(path):
     data = yaml.safe_load(path.read_text())
-    assert set(data) == {'/**/sim', '/**/controller', 'experiment'}
+    assert set(data) - {'reference'} == {'/**/sim', '/**/controller', 'experiment'}
     assert set(data['experiment']['ros__parameters']) <= set(EXPERIMENT_DEFAULTS)
     model = get_model(data['/**/controller']['ros__parameters']['model'])
     dims = {'n': model.state_dim, 'm': model.input_dim}
@@ -124,7 +126,7 @@ def _paper(stem):
     return PAPER_EXAMPLES[stem.replace('_constrained', '').replace('_disturbed', '')]
 
 
-@pytest.mark.parametrize('path', CONFIGS, ids=lambda p: p.name)
+@pytest.mark.parametrize('path', PAPER_CONFIGS, ids=lambda p: p.name)
 def test_configs_carry_the_paper_settings(path):
     config = Config(path)
     example = _paper(path.stem)
