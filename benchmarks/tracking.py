@@ -12,10 +12,12 @@ Euler, no noise, deterministic) from the config's x0, for the reference's durati
 unicycle, the whole state otherwise. RMS and max are taken after the first lap (paths of
 several laps: from end_time / laps), the first period (a sinusoid) or the first segment (a
 states reference: from its second time). "end" is when the state comes within ``--tolerance``
-of the reference's last point and stays (the reference ends at "ref end"). u_max is the config's,
-half of it, and none; a path is re-timed for each bound (its speed falls where the curvature
-asks more turning than 0.8 omega_max). "ref peak" is the largest feedforward |u| per channel,
-"cmd peak" the largest command; "open" counts ticks whose Armijo search found no decrease.
+of the reference's last point and stays (the reference ends at "ref end"). u_max takes the
+values of ``BOUNDS``; a path is timed for the bound in "timed for" (its speed falls where the
+curvature asks more turning than 0.8 omega_max), the same as the controller's except in the
+row that shows a reference too fast for the bound. "ref peak" is the largest feedforward |u|
+per channel, "cmd peak" the largest command; "open" counts ticks whose Armijo search found no
+decrease (parked after the end, mostly). ms/tick is wall time on a shared machine (noisy).
 Take figures under ``flock /work/wt/bench.lock``.
 """
 
@@ -30,6 +32,15 @@ import yaml
 
 REPO = pathlib.Path(__file__).resolve().parents[1]
 CONFIGS = ('unicycle_figure8', 'unicycle_square', 'double_chain_sinusoid', 'satellite_slew')
+# (controller bound, bound the path is timed for) per config: the config's, a tighter one, none;
+# for the paths also the tighter bound on the reference timed for the config's (not slowed).
+UNICYCLE = [((1.0, 2.0),) * 2, ((0.5, 1.0),) * 2, (None, None), ((0.5, 1.0), (1.0, 2.0))]
+BOUNDS = {
+    'unicycle_figure8': UNICYCLE,
+    'unicycle_square': UNICYCLE,
+    'double_chain_sinusoid': [(None, None), ((1.0, 1.0, 1.0), None), ((0.2, 0.2, 0.2), None)],
+    'satellite_slew': [((20.0, 20.0), None), ((0.2, 0.2), None), (None, None)],
+}
 
 
 def load(name):
@@ -52,12 +63,12 @@ def settled_from(reference, section):
     return float(reference.times[min(1, len(reference) - 1)])
 
 
-def measure(name, horizon, u_max, after, tolerance):
-    """Run one config at one M and bound; return the row's figures as a dict."""
+def measure(name, horizon, u_max, timed_for, after, tolerance):
+    """Run one config at one M and bound (path timed for ``timed_for``); return the figures."""
     from gradnmpc_ros import closed_loop, GradientNMPC
     from gradnmpc_ros.core.tracks import reference_from_config
     model, x0, controller, section = load(name)
-    reference = reference_from_config(model, section, u_max)
+    reference = reference_from_config(model, section, timed_for)
     ctrl = GradientNMPC(model, horizon, u_max=u_max,
                         initial_sequence=controller['initial_sequence'], seed=controller['seed'])
     steps = int(math.ceil((reference.end_time - reference.start_time + after) / model.ts))
@@ -80,14 +91,6 @@ def measure(name, horizon, u_max, after, tolerance):
         'tick_ms': 1e3 * wall / steps}
 
 
-def bounds(controller):
-    """The config's u_max, half of it, and none (a config without one: none only)."""
-    given = controller['u_max']
-    if not given:
-        return [None]
-    return [list(given), [0.5 * b for b in given], None]
-
-
 def cells(vector):
     return '(' + ', '.join(f'{v:.3g}' for v in vector) + ')'
 
@@ -105,18 +108,20 @@ def main(argv=None):
     from gradnmpc_ros.core import kernels
     print(f"backend: {'numpy' if kernels.forced_numpy() or not kernels.available() else 'numba'}"
           f'; error after the first lap, period or segment')
-    print('| config | M | u_max | RMS [m] | max [m] | end [s] | ref end [s] | ref peak |u| '
-          '| cmd peak |u| | open | ms/tick |')
-    print('| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |')
+    print('| config | M | u_max | timed for | RMS [m] | max [m] | end [s] | ref end [s] '
+          '| ref peak abs(u) | cmd peak abs(u) | open | ms/tick |')
+    print('| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |')
     for name in args.configs:
-        controller = load(name)[2]
-        for u_max in bounds(controller):
+        kind = load(name)[3]['ros__parameters']['kind']
+        for u_max, timed_for in BOUNDS[name]:
             for horizon in args.horizons:
-                r = measure(name, horizon, u_max, args.after, args.tolerance)
+                r = measure(name, horizon, u_max, timed_for, args.after, args.tolerance)
                 bound = 'none' if u_max is None else cells(u_max)
+                timing = '-' if kind not in ('path', 'lemniscate') else \
+                    'none' if timed_for is None else cells(timed_for)
                 end = '-' if math.isnan(r['end']) else f"{r['end']:.2f}"
-                print(f"| {name} | {horizon} | {bound} | {r['rms']:.2e} | {r['max']:.2e} | "
-                      f"{end} | {r['ref_end']:.2f} | {cells(r['ref_peak'])} | "
+                print(f"| {name} | {horizon} | {bound} | {timing} | {r['rms']:.2e} | "
+                      f"{r['max']:.2e} | {end} | {r['ref_end']:.2f} | {cells(r['ref_peak'])} | "
                       f"{cells(r['cmd_peak'])} | {r['open']} | {r['tick_ms']:.2f} |",
                       flush=True)
     return 0
