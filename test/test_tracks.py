@@ -111,3 +111,12 @@ def test_a_bad_reference_section_is_refused_with_one_line(section, message):
     with pytest.raises(ValueError, match=message) as info:
         reference_from_config(get_model('unicycle'), section)
     assert '\n' not in str(info.value)
+
+
+def test_the_python_example_of_the_tracking_page_runs(capsys):
+    page = (REPO / 'doc' / 'tracking.md').read_text()
+    code = page.split('```python\n')[1].split('```')[0]
+    exec(compile(code, 'doc/tracking.md', 'exec'), {})
+    printed = capsys.readouterr().out.splitlines()
+    assert printed[0].startswith("<Reference 'unicycle' ")
+    assert printed[1] == '0.0 0.0'
