@@ -92,6 +92,7 @@ def measure(name, horizon, u_max, timed_for, after, tolerance):
 
 
 def cells(vector):
+    """Format a vector as (a, b, ...) with three significant digits."""
     return '(' + ', '.join(f'{v:.3g}' for v in vector) + ')'
 
 

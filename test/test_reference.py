@@ -174,7 +174,8 @@ def test_angles_are_unwrapped_before_interpolation():
     # -3.0 follows 3.0 the short way round, through pi, not through 0
     np.testing.assert_allclose(reference.states[:, 2], [3.0, 2 * math.pi - 3.0, 3.0])
     np.testing.assert_allclose(reference.state(0.5)[2], math.pi)
-    chain = Reference(get_model('double_chain'), [0.0, 1.0], [[0, 0, 3.0, 0, 0], [0, 0, -3.0, 0, 0]])
+    chain = Reference(get_model('double_chain'), [0.0, 1.0],
+                      [[0, 0, 3.0, 0, 0], [0, 0, -3.0, 0, 0]])
     assert chain.state(0.5)[2] == 0.0  # no angles in the chain
 
 
@@ -305,11 +306,11 @@ def test_the_controller_refuses_a_reference_of_another_model_and_keeps_its_own()
 
 
 BAD_PATHS = [
-    ('speed', dict(poses=[[0, 0], [1, 0]], speed=0.0), 'speed must be positive'),
-    ('shape', dict(poses=[[0, 0, 0, 0]], speed=1.0), r'shape \(1, 4\)'),
-    ('nan', dict(poses=[[0, 0], [math.nan, 0]], speed=1.0), 'NaN or infinite'),
-    ('fraction', dict(poses=[[0, 0]], speed=1.0, bound_fraction=1.5), r'in \(0, 1\]'),
-    ('too many', dict(poses=np.zeros((MAX_REFERENCE_POINTS + 1, 2)), speed=1.0), 'at most'),
+    ('speed', {'poses': [[0, 0], [1, 0]], 'speed': 0.0}, 'speed must be positive'),
+    ('shape', {'poses': [[0, 0, 0, 0]], 'speed': 1.0}, r'shape \(1, 4\)'),
+    ('nan', {'poses': [[0, 0], [math.nan, 0]], 'speed': 1.0}, 'NaN or infinite'),
+    ('fraction', {'poses': [[0, 0]], 'speed': 1.0, 'bound_fraction': 1.5}, r'in \(0, 1\]'),
+    ('too many', {'poses': np.zeros((MAX_REFERENCE_POINTS + 1, 2)), 'speed': 1.0}, 'at most'),
 ]
 
 

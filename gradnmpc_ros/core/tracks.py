@@ -158,7 +158,7 @@ def _get(section, key):
 
 
 def _rows(section, key, width):
-    """A flat list of numbers as rows of ``width``."""
+    """Return a flat list of numbers as rows of ``width``."""
     values = np.asarray(_get(section, key), dtype=float).ravel()
     if values.size == 0 or values.size % width:
         raise ValueError(f"reference ({section['kind']}): {key} must hold {width} numbers per "
