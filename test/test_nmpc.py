@@ -264,7 +264,8 @@ def test_diagnostics_are_plain_python_numbers():
     assert kinds == {'predicted_error_before': float, 'predicted_error': float,
                      'state_error': float, 'step_size': float, 'halvings': int,
                      'sigma_min': float, 'open_loop': bool, 'skipped': bool,
-                     'compute_time': float, 'reseeded': str, 'delay_steps': int}
+                     'compute_time': float, 'reseeded': str, 'delay_steps': int,
+                     'reference_time': float}
 
 
 # -- the refinements of step 1 against independent formulas -------------------------------------

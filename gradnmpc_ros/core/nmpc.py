@@ -192,6 +192,7 @@ class GradientNMPC(ControllerSettings):
         self._h0 = self._h_min = None
         self._reference = None
         self._clock = None
+        self._aim = None
         self.horizon = horizon
         self.u_max = u_max
         self.goal = goal
@@ -221,6 +222,7 @@ class GradientNMPC(ControllerSettings):
         self.predicted_states = None
         self._expected = None
         self._repeat = None
+        self._aim = None
         if self._reference is not None:
             self._clock = (self._reference.start_time, 0)
 
@@ -265,27 +267,28 @@ class GradientNMPC(ControllerSettings):
                 raise ValueError(f"model '{model.name}' predicted a non-finite state from "
                                  f'{x.tolist()} under the pending inputs')
         now = self._reference_time(t)
-        target, now_target, hold, base = self._targets(now, delay)
-        inputs = self._tick_inputs(x, origin, delay, target, hold)
+        self._aim = None if now is None else self._targets(now, delay)
+        now_target = self._goal if now is None else self._aim[1]
+        inputs = self._tick_inputs(x, origin, delay)
         if inputs is not None and self._repeat is not None and self._repeat[0] == inputs:
             return self._repeated(start)
         reseeded = ''
         if self._sequence is None:
-            sequence = self._initial(origin, target, base)
+            sequence = self._initial(origin)
         else:
             sequence = self._sequence
-            if self._initial_sequence == 'random' and self._may_reseed(origin, target) \
-                    and self._moved(origin, target) and self._spent(sequence, origin, target):
-                sequence, reseeded = self._reseeded(origin, target, base), 'spent plan'
-        result = self._refine(origin, sequence, target)
-        if result[0] and not reseeded and self._may_reseed(origin, target) \
-                and self._spent(sequence, origin, target):
-            sequence, reseeded = self._reseeded(origin, target, base), 'stall'
-            result = self._refine(origin, sequence, target)
+            if self._initial_sequence == 'random' and self._may_reseed(origin) \
+                    and self._moved(origin) and self._spent(sequence, origin):
+                sequence, reseeded = self._reseeded(origin), 'spent plan'
+        result = self._refine(origin, sequence)
+        if result[0] and not reseeded and self._may_reseed(origin) \
+                and self._spent(sequence, origin):
+            sequence, reseeded = self._reseeded(origin), 'stall'
+            result = self._refine(origin, sequence)
         open_loop, refined, states, error_norm, refined_norm, step_size, halvings, sigma_min, \
             skipped = result
         u_now = self._inputs(refined[0])
-        self._sequence = np.concatenate([refined[1:], hold[None, :]])
+        self._sequence = np.concatenate([refined[1:], self._tail()[None, :]])
         self.predicted_states = states
         self._expected = (states[1].copy(), self._target_key())
         self.last = TickDiagnostics(
@@ -343,6 +346,14 @@ class GradientNMPC(ControllerSettings):
         """Physical inputs in the planning variable v of the transform (28)."""
         return inputs if self._sat is None else self._sat.inverse(inputs)
 
+    def _target(self):
+        """Return the target of this tick's predicted error (6): x_d, or r(t_k + (d + M) ts)."""
+        return self._goal if self._aim is None else self._aim[0]
+
+    def _tail(self):
+        """Return u~_k of the shift (9) in the planning variable: u_d or the feedforward."""
+        return self._hold if self._aim is None else self._aim[2]
+
     def _target_key(self):
         """Return what the plan aims at: the goal object, or the reference while tracking."""
         return self._goal if self._reference is None else self._reference
@@ -354,7 +365,7 @@ class GradientNMPC(ControllerSettings):
             error = wrap_angles(error, self.model.angular_states)
         return error
 
-    def _tick_inputs(self, x, origin, delay, target, hold):
+    def _tick_inputs(self, x, origin, delay):
         """
         Everything a tick's result depends on, or None before the first tick.
 
@@ -369,8 +380,8 @@ class GradientNMPC(ControllerSettings):
         if self._sequence is None or self._expected is None:
             return None
         return (x.tobytes(), origin.tobytes(), delay, self._sequence.tobytes(),
-                self._expected[0].tobytes(), target.tobytes(), hold.tobytes(),
-                self._settings_version)
+                self._expected[0].tobytes(), self._target().tobytes(),
+                self._tail().tobytes(), self._settings_version)
 
     def _repeated(self, start):
         """Give the result of the last tick again, as its inputs repeat (:meth:`_tick_inputs`)."""
@@ -379,11 +390,11 @@ class GradientNMPC(ControllerSettings):
         self.last = last._replace(compute_time=time.perf_counter() - start)
         return u_now.copy()
 
-    def _refine(self, origin, sequence, target):
+    def _refine(self, origin, sequence):
         """Run steps 1-2 of Algorithm 1 from ``origin``: the predicted error, D_k, the search."""
         inputs = self._inputs(sequence)
         states = self._rollout(origin, inputs)
-        error = self._error(states[-1], target)
+        error = self._error(states[-1], self._target())
         error_norm = _norm(error)
         if not np.isfinite(error_norm):
             raise ValueError(f"model '{self.model.name}' predicted a non-finite state from "
@@ -395,7 +406,7 @@ class GradientNMPC(ControllerSettings):
             direction, sigma_min = self._direction(states, sequence, inputs, error)
             found = None
             if np.all(np.isfinite(direction)):
-                found = self._line_search(origin, sequence, direction, error_norm, target)
+                found = self._line_search(origin, sequence, direction, error_norm)
             if found is not None:
                 step_size, halvings, refined, refined_norm, states = found
             else:
@@ -404,11 +415,11 @@ class GradientNMPC(ControllerSettings):
         return (open_loop, refined, states, error_norm, refined_norm, step_size, halvings,
                 sigma_min, skipped)
 
-    def _may_reseed(self, origin, target):
+    def _may_reseed(self, origin):
         return self._reseed == 'auto' and \
-            _norm(self._error(origin, target)) > self._reseed_threshold
+            _norm(self._error(origin, self._target())) > self._reseed_threshold
 
-    def _moved(self, origin, target):
+    def _moved(self, origin):
         """
         Tell whether the problem changed since the last tick.
 
@@ -421,15 +432,15 @@ class GradientNMPC(ControllerSettings):
         expected, key = self._expected
         if key is not self._target_key():
             return True
-        return _norm(origin - expected) > 0.5 * _norm(self._error(origin, target))
+        return _norm(origin - expected) > 0.5 * _norm(self._error(origin, self._target()))
 
-    def _spent(self, sequence, origin, target):
+    def _spent(self, sequence, origin):
         """Whether every planned input is within reseed_spent a of u_d (a: fresh amplitude)."""
-        amplitude = self._initial_scale * _norm(self._error(origin, target))
+        amplitude = self._initial_scale * _norm(self._error(origin, self._target()))
         deviation = np.max(np.abs(self._inputs(sequence) - self.model.equilibrium_input))
         return bool(deviation <= self._reseed_spent * amplitude)
 
-    def _reseeded(self, origin, target, base):
+    def _reseeded(self, origin):
         """
         Draw ``reseed_candidates`` random sequences; return the one with the mildest loop.
 
@@ -441,13 +452,13 @@ class GradientNMPC(ControllerSettings):
             count = 1
         if count * self._horizon ** 2 > RESEED_LOOP_BUDGET:  # a real-time tick's worth at most
             count = 1
-        candidates = [self._initial(origin, target, base, 'random') for _ in range(count)]
+        candidates = [self._initial(origin, 'random') for _ in range(count)]
         if count == 1:
             return candidates[0]
-        scores = [self._predicted_loop(origin, candidate, target) for candidate in candidates]
+        scores = [self._predicted_loop(origin, candidate) for candidate in candidates]
         return candidates[min(range(count), key=scores.__getitem__)]
 
-    def _predicted_loop(self, origin, sequence, target):
+    def _predicted_loop(self, origin, sequence):
         """
         Run Algorithm 1 for M ticks on the model as the plant, from ``origin`` and ``sequence``.
 
@@ -458,11 +469,11 @@ class GradientNMPC(ControllerSettings):
         Tracking, the target stays the one of this tick (a ranking, not a forecast).
         """
         x, peak, u_d = origin, 0.0, self.model.equilibrium_input
-        tolerance = 1e-9 * _norm(self._error(origin, target))
+        tolerance = 1e-9 * _norm(self._error(origin, self._target()))
         refined_norm = math.inf
         for _ in range(self._horizon):
             try:
-                result = self._refine(x, sequence, target)
+                result = self._refine(x, sequence)
             except ValueError:  # a non-finite prediction
                 return 1, math.inf
             refined, refined_norm = result[1], result[4]
@@ -477,23 +488,23 @@ class GradientNMPC(ControllerSettings):
     def _inputs(self, sequence):
         return sequence if self._sat is None else self._sat(sequence)
 
-    def _initial(self, x, target, base=None, kind=None):
+    def _initial(self, x, kind=None):
         """
         u_{0,M}: u_d everywhere, or u_d + a n_j (remark after Theorem 1); kind overrides.
 
-        Tracking with feedforward inputs, ``base`` (the reference's inputs over the horizon,
-        shape (M, m)) takes the place of u_d and the random part is added to it.
+        Tracking with feedforward inputs, the reference's inputs over the horizon take the
+        place of u_d and the random part is added to them.
         """
         horizon, m = self._horizon, self.model.input_dim
         inputs = np.tile(self.model.equilibrium_input, (horizon, 1))
-        if base is not None:
-            inputs = base
+        if self._aim is not None and self._aim[3] is not None:
+            inputs = self._aim[3]
         if (kind or self._initial_sequence) == 'random':
             directions = self._rng.standard_normal((horizon, m))
             directions /= np.maximum(np.linalg.norm(directions, axis=1, keepdims=True), 1e-300)
             radii = self._rng.uniform(0.0, 1.0, (horizon, 1))
-            inputs = inputs + self._initial_scale * _norm(self._error(x, target)) * radii * \
-                directions
+            inputs = inputs + self._initial_scale * _norm(self._error(x, self._target())) * \
+                radii * directions
         return inputs if self._sat is None else self._sat.inverse(inputs)
 
     def _direction(self, states, sequence, inputs, error):
@@ -524,7 +535,7 @@ class GradientNMPC(ControllerSettings):
             return 0
         return int(math.floor(math.log2(self._h0 / self._h_min) + 1e-12)) + 1
 
-    def _line_search(self, x, sequence, direction, error_norm, target):
+    def _line_search(self, x, sequence, direction, error_norm):
         """
         Armijo halving of Section III: the largest h = h0 / 2^j with a smaller error.
 
@@ -535,7 +546,7 @@ class GradientNMPC(ControllerSettings):
         if count == 0:
             return None
         steps = self._h0 * 0.5 ** np.arange(count)
-        first = self._try(x, sequence + steps[0] * direction, error_norm, target)
+        first = self._try(x, sequence + steps[0] * direction, error_norm)
         if first is not None:
             return (steps[0], 0) + first
         if count == 1:
@@ -544,22 +555,22 @@ class GradientNMPC(ControllerSettings):
         if self.model.batched:
             rolled = self._rollout(x, self._inputs(candidates))
             with np.errstate(invalid='ignore', over='ignore'):
-                norms = np.linalg.norm(self._error(rolled[:, -1, :], target), axis=-1)
+                norms = np.linalg.norm(self._error(rolled[:, -1, :], self._target()), axis=-1)
             better = np.flatnonzero(norms < error_norm)
             if better.size == 0:
                 return None
             j = better[0]
             return steps[j + 1], int(j + 1), candidates[j], float(norms[j]), rolled[j]
         for j, candidate in enumerate(candidates, start=1):
-            found = self._try(x, candidate, error_norm, target)
+            found = self._try(x, candidate, error_norm)
             if found is not None:
                 return (steps[j], j) + found
         return None
 
-    def _try(self, x, candidate, error_norm, target):
+    def _try(self, x, candidate, error_norm):
         states = self._rollout(x, self._inputs(candidate))
         with np.errstate(invalid='ignore', over='ignore'):
-            norm = _norm(self._error(states[-1], target))
+            norm = _norm(self._error(states[-1], self._target()))
         if norm < error_norm:
             return candidate, norm, states
         return None

@@ -37,7 +37,7 @@ RESEED_LOOP_BUDGET = 400
 
 #: The attributes a tick changes; setting any other one is a change of settings.
 _TICK_STATE = frozenset({'_sequence', '_expected', '_repeat', '_rng', 'last', 'predicted_states',
-                         '_settings_version', '_clock'})
+                         '_settings_version', '_clock', '_aim'})
 
 
 class ControllerSettings:
@@ -126,6 +126,7 @@ class ControllerSettings:
             value.check_model(self.model)
         self._reference = value
         self._clock = None if value is None else (value.start_time, 0)
+        self._aim = None
 
     @property
     def h0(self):
