@@ -324,3 +324,22 @@ def test_a_bad_path_is_refused_with_one_line(kwargs, message):
 def test_a_path_is_for_the_unicycle_only():
     with pytest.raises(ValueError, match="not model 'double_chain'"):
         path_reference(get_model('double_chain'), [[0, 0]], speed=1.0)
+
+
+def test_a_user_model_names_its_angle_states_and_they_are_unwrapped():
+    from gradnmpc_ros import UserModel
+    from gradnmpc_ros.core.models import ModelError
+
+    class Pendulum:
+        state_dim, input_dim, angular_states = 2, 1, (0,)
+
+        def f(self, x, u):
+            return np.array([x[0] + 0.01 * x[1], x[1] + 0.01 * u[0]])
+
+    model = UserModel(Pendulum(), 'pendulum')
+    assert model.angular_states == (0,)
+    reference = Reference(model, [0.0, 1.0], [[3.0, 0.0], [-3.0, 0.0]])
+    np.testing.assert_allclose(reference.state(0.5), [math.pi, 0.0])
+    Pendulum.angular_states = (2,)
+    with pytest.raises(ModelError, match=r'angular_states must be state indices 0..1'):
+        UserModel(Pendulum(), 'pendulum')
