@@ -16,7 +16,7 @@ def unicycle():
 
 
 def line(speed=0.5, heading=0.3, duration=4.0, feedforward=True):
-    """A straight line at constant speed from the origin, and its exact inputs (v, 0)."""
+    """Return a straight line at constant speed from the origin, with its inputs (v, 0)."""
     times = np.arange(0.0, duration + TS / 2, TS)
     states = np.column_stack([speed * times * math.cos(heading),
                               speed * times * math.sin(heading),
@@ -27,7 +27,7 @@ def line(speed=0.5, heading=0.3, duration=4.0, feedforward=True):
 
 def euler_circle(speed=0.5, radius=1.0, duration=6.0):
     """
-    A circle the Euler model (2) follows exactly under the constant input (v, v / R).
+    Return a circle the Euler model (2) follows exactly under the input (v, v / R).
 
     Under (v, omega) held, theta_k = omega k ts and the Euler steps ts v (cos, sin)(theta_k) are
     the chords of a circle of radius rho = v ts / (2 sin(omega ts / 2)): the points are
