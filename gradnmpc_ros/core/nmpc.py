@@ -3,7 +3,8 @@ Algorithm 1 of Wen & Jung: gradient-based NMPC on the M-step predicted state err
 
 Each tick, from the measured state x_k and the M-step-ahead input sequence u_{k,M} (5):
 
-1. roll out the predicted states and the predicted error e_{k,M} = phi_M(x_k, u_{k,M}) - x_d (6);
+1. roll out the predicted states and the predicted error e_{k,M} = phi_M(x_k, u_{k,M}) - x_d (6)
+   (tracking a reference r(t): e_{k,M} = phi_M(x_k, u_{k,M}) - r(t_k + M ts), below);
 2. build D_k = d phi_M / d u_{k,M} by the sensitivity recursion (13)-(14);
 3. refine the sequence, v_{k,M} = u_{k,M} + h Delta u (7), with the Newton direction (10) found by
    solving (12), D_k Delta u = -e_{k,M}, in minimum norm, and the step h from Armijo halving as
@@ -11,6 +12,14 @@ Each tick, from the measured state x_k and the M-step-ahead input sequence u_{k,
    h_min: the tick then runs open loop);
 4. apply the first block u_k = Lambda v_{k,M} (8);
 5. shift, u_{k+1,M} = Gamma v_{k,M} + Phi u~_k (9), with u~_k = u_d.
+
+Tracking (:mod:`~gradnmpc_ros.core.reference`): with a reference r(t) the target of the
+predicted error (6) is the reference where the horizon ends, x_d -> r(t_k + M ts) (and with d
+pending inputs, r(t_k + (d + M) ts)); the angle states of the error are taken modulo 2 pi.
+When the reference gives a feedforward input, u~_k of the shift (9) is the reference's input
+at the horizon's end (the input that keeps the predicted state on r, as u_d keeps it on x_d)
+and the initial sequence u_{0,M} starts from the reference's inputs. Newton step, Armijo rule,
+shift and saturation are unchanged; after the reference's last time its last point is the goal.
 
 Two additions keep a robot's controller alive after its first parking (both documented in
 :class:`GradientNMPC`, both off with ``reseed='off'`` and no ``pending``, the paper-exact rule):
@@ -32,6 +41,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from .reference import wrap_angles
 from .sensitivity import sensitivity_matrix, solve_min_norm
 from .settings import (  # noqa: F401 (re-exported: the public names of Algorithm 1)
     _positive, BACKENDS, ControllerSettings, INITIAL_SEQUENCES, MAGNITUDE_LIMIT,
@@ -53,7 +63,7 @@ class TickDiagnostics(NamedTuple):
     predicted_error : float
         |phi_M(x_k, v_{k,M}) - x_d| under the refined sequence (the left side of (21)).
     state_error : float
-        |x_k - x_d|.
+        |x_k - x_d|; tracking, |x_k - r(t_k)| (angles modulo 2 pi), the tracking error.
     step_size : float
         h, the Armijo step; 0 when the search failed (open loop) or was skipped.
     halvings : int
@@ -72,6 +82,8 @@ class TickDiagnostics(NamedTuple):
         ``reseed_threshold``) or ``'stall'`` (the search failed on such a plan).
     delay_steps : int
         d, the number of pending inputs applied to the measured state before planning.
+    reference_time : float
+        t_k on the reference's clock; NaN without a reference.
 
     """
 
@@ -86,6 +98,7 @@ class TickDiagnostics(NamedTuple):
     compute_time: float
     reseeded: str = ''
     delay_steps: int = 0
+    reference_time: float = math.nan
 
 
 class GradientNMPC(ControllerSettings):
@@ -177,6 +190,9 @@ class GradientNMPC(ControllerSettings):
         self._sequence = None
         self._horizon = None
         self._h0 = self._h_min = None
+        self._reference = None
+        self._clock = None
+        self._aim = None
         self.horizon = horizon
         self.u_max = u_max
         self.goal = goal
@@ -206,10 +222,13 @@ class GradientNMPC(ControllerSettings):
         self.predicted_states = None
         self._expected = None
         self._repeat = None
+        self._aim = None
+        if self._reference is not None:
+            self._clock = (self._reference.start_time, 0)
 
     # -- Algorithm 1 -----------------------------------------------------------------------
 
-    def step(self, x, pending=None):
+    def step(self, x, pending=None, t=None):
         """
         Run one pass of Algorithm 1 from the measured state ``x`` and return u_k, eq. (8).
 
@@ -221,6 +240,10 @@ class GradientNMPC(ControllerSettings):
             Inputs already sent that will act on the plant, in order, before the input returned
             now does (actuation delay). The plan is made from x^ = phi_d(x_k, pending), the
             state this tick's input will act on; None or d = 0 plans from x_k.
+        t : None or float
+            t_k, the time of ``x`` on the reference's clock [s] (ignored without a
+            :attr:`reference`); None takes the reference's start time at the first tick after
+            it was set and adds ts at each tick after.
 
         Returns
         -------
@@ -243,6 +266,9 @@ class GradientNMPC(ControllerSettings):
             if not np.all(np.isfinite(origin)):
                 raise ValueError(f"model '{model.name}' predicted a non-finite state from "
                                  f'{x.tolist()} under the pending inputs')
+        now = self._reference_time(t)
+        self._aim = None if now is None else self._targets(now, delay)
+        now_target = self._goal if now is None else self._aim[1]
         inputs = self._tick_inputs(x, origin, delay)
         if inputs is not None and self._repeat is not None and self._repeat[0] == inputs:
             return self._repeated(start)
@@ -262,19 +288,82 @@ class GradientNMPC(ControllerSettings):
         open_loop, refined, states, error_norm, refined_norm, step_size, halvings, sigma_min, \
             skipped = result
         u_now = self._inputs(refined[0])
-        self._sequence = np.concatenate([refined[1:], self._hold[None, :]])
+        self._sequence = np.concatenate([refined[1:], self._tail()[None, :]])
         self.predicted_states = states
-        self._expected = (states[1].copy(), self._goal)
+        self._expected = (states[1].copy(), self._target_key())
         self.last = TickDiagnostics(
             predicted_error_before=error_norm, predicted_error=float(refined_norm),
-            state_error=_norm(x - self._goal), step_size=float(step_size),
+            state_error=_norm(self._error(x, now_target)), step_size=float(step_size),
             halvings=int(halvings), sigma_min=float(sigma_min), open_loop=open_loop,
             skipped=skipped, compute_time=time.perf_counter() - start, reseeded=reseeded,
-            delay_steps=delay)
+            delay_steps=delay, reference_time=math.nan if now is None else now)
         # A tick that drew no random numbers is a function of its inputs: keep it for a repeat.
         self._repeat = None if reseeded or inputs is None else (
             inputs, u_now.copy(), self._sequence, states, self._expected, self.last)
         return u_now
+
+    def _reference_time(self, t):
+        """
+        Return t_k on the reference's clock (None without a reference) and advance the clock.
+
+        The clock is (t_0, j): t_k = t_0 + j ts after j ticks without a time since t_0 (the
+        reference's start, or the last ``t`` given), counted so that it does not drift.
+        """
+        if self._reference is None:
+            return None
+        if t is not None:
+            t = float(t)
+            if not math.isfinite(t):
+                raise ValueError(f'reference time t must be finite (got {t})')
+            self._clock = (t, 0)
+        origin, ticks = self._clock
+        self._clock = (origin, ticks + 1)
+        return origin + ticks * self.model.ts
+
+    def _targets(self, now, delay):
+        """
+        Return the predicted error's target (6), r(t_k), u~_k of (9) and the base of u_{0,M}.
+
+        Without a reference: x_d, x_d, u_d and None (u_d everywhere). Tracking from t_k = ``now``
+        with d pending inputs: r(t_k + (d + M) ts), r(t_k), the reference's input at
+        t_k + (d + M) ts (u_d where it has none), and its inputs at t_k + (d + j) ts,
+        j = 0 .. M - 1 (None where it has none); the first two in the planning variable.
+        """
+        if now is None:
+            return self._goal, self._goal, self._hold, None
+        reference, ts, horizon = self._reference, self.model.ts, self._horizon
+        end = now + (delay + horizon) * ts
+        feedforward = reference.feedforward(end)
+        hold = self._hold if feedforward is None else self._planning(feedforward)
+        base = None
+        if reference.inputs is not None:
+            u_d = self.model.equilibrium_input
+            rows = [reference.feedforward(now + (delay + j) * ts) for j in range(horizon)]
+            base = np.array([u_d if row is None else row for row in rows])
+        return reference.state(end), reference.state(now), hold, base
+
+    def _planning(self, inputs):
+        """Physical inputs in the planning variable v of the transform (28)."""
+        return inputs if self._sat is None else self._sat.inverse(inputs)
+
+    def _target(self):
+        """Return the target of this tick's predicted error (6): x_d, or r(t_k + (d + M) ts)."""
+        return self._goal if self._aim is None else self._aim[0]
+
+    def _tail(self):
+        """Return u~_k of the shift (9) in the planning variable: u_d or the feedforward."""
+        return self._hold if self._aim is None else self._aim[2]
+
+    def _target_key(self):
+        """Return what the plan aims at: the goal object, or the reference while tracking."""
+        return self._goal if self._reference is None else self._reference
+
+    def _error(self, state, target):
+        """Return state - target, eq. (6); tracking, with the angle states modulo 2 pi."""
+        error = state - target
+        if self._reference is not None and self.model.angular_states:
+            error = wrap_angles(error, self.model.angular_states)
+        return error
 
     def _tick_inputs(self, x, origin, delay):
         """
@@ -291,7 +380,8 @@ class GradientNMPC(ControllerSettings):
         if self._sequence is None or self._expected is None:
             return None
         return (x.tobytes(), origin.tobytes(), delay, self._sequence.tobytes(),
-                self._expected[0].tobytes(), self._settings_version)
+                self._expected[0].tobytes(), self._target().tobytes(),
+                self._tail().tobytes(), self._settings_version)
 
     def _repeated(self, start):
         """Give the result of the last tick again, as its inputs repeat (:meth:`_tick_inputs`)."""
@@ -304,7 +394,7 @@ class GradientNMPC(ControllerSettings):
         """Run steps 1-2 of Algorithm 1 from ``origin``: the predicted error, D_k, the search."""
         inputs = self._inputs(sequence)
         states = self._rollout(origin, inputs)
-        error = states[-1] - self._goal
+        error = self._error(states[-1], self._target())
         error_norm = _norm(error)
         if not np.isfinite(error_norm):
             raise ValueError(f"model '{self.model.name}' predicted a non-finite state from "
@@ -326,26 +416,27 @@ class GradientNMPC(ControllerSettings):
                 sigma_min, skipped)
 
     def _may_reseed(self, origin):
-        return self._reseed == 'auto' and _norm(origin - self._goal) > self._reseed_threshold
+        return self._reseed == 'auto' and \
+            _norm(self._error(origin, self._target())) > self._reseed_threshold
 
     def _moved(self, origin):
         """
         Tell whether the problem changed since the last tick.
 
-        It did for a new goal, or a state away from the one the last tick predicted by more
-        than half its distance to the goal (a push, a restart, a robot moved while the
-        controller was disabled).
+        It did for a new goal or reference, or a state away from the one the last tick
+        predicted by more than half its distance to the target (a push, a restart, a robot
+        moved while the controller was disabled).
         """
         if self._expected is None:
             return True
-        expected, goal = self._expected
-        if goal is not self._goal:
+        expected, key = self._expected
+        if key is not self._target_key():
             return True
-        return _norm(origin - expected) > 0.5 * _norm(origin - self._goal)
+        return _norm(origin - expected) > 0.5 * _norm(self._error(origin, self._target()))
 
     def _spent(self, sequence, origin):
         """Whether every planned input is within reseed_spent a of u_d (a: fresh amplitude)."""
-        amplitude = self._initial_scale * _norm(origin - self._goal)
+        amplitude = self._initial_scale * _norm(self._error(origin, self._target()))
         deviation = np.max(np.abs(self._inputs(sequence) - self.model.equilibrium_input))
         return bool(deviation <= self._reseed_spent * amplitude)
 
@@ -375,9 +466,10 @@ class GradientNMPC(ControllerSettings):
         predicted error (21) is at rounding level, 1e-9 |origin - x_d|, with peak the largest
         |u_k - u_d| the loop commanded; else (1, that predicted error) (inf when the prediction
         left the finite numbers), so a plan that stalls is never preferred for its small inputs.
+        Tracking, the target stays the one of this tick (a ranking, not a forecast).
         """
         x, peak, u_d = origin, 0.0, self.model.equilibrium_input
-        tolerance = 1e-9 * _norm(origin - self._goal)
+        tolerance = 1e-9 * _norm(self._error(origin, self._target()))
         refined_norm = math.inf
         for _ in range(self._horizon):
             try:
@@ -397,14 +489,22 @@ class GradientNMPC(ControllerSettings):
         return sequence if self._sat is None else self._sat(sequence)
 
     def _initial(self, x, kind=None):
-        """u_{0,M}: u_d everywhere, or u_d + a n_j (remark after Theorem 1); kind overrides."""
+        """
+        u_{0,M}: u_d everywhere, or u_d + a n_j (remark after Theorem 1); kind overrides.
+
+        Tracking with feedforward inputs, the reference's inputs over the horizon take the
+        place of u_d and the random part is added to them.
+        """
         horizon, m = self._horizon, self.model.input_dim
         inputs = np.tile(self.model.equilibrium_input, (horizon, 1))
+        if self._aim is not None and self._aim[3] is not None:
+            inputs = self._aim[3]
         if (kind or self._initial_sequence) == 'random':
             directions = self._rng.standard_normal((horizon, m))
             directions /= np.maximum(np.linalg.norm(directions, axis=1, keepdims=True), 1e-300)
             radii = self._rng.uniform(0.0, 1.0, (horizon, 1))
-            inputs = inputs + self._initial_scale * _norm(x - self._goal) * radii * directions
+            inputs = inputs + self._initial_scale * _norm(self._error(x, self._target())) * \
+                radii * directions
         return inputs if self._sat is None else self._sat.inverse(inputs)
 
     def _direction(self, states, sequence, inputs, error):
@@ -455,7 +555,7 @@ class GradientNMPC(ControllerSettings):
         if self.model.batched:
             rolled = self._rollout(x, self._inputs(candidates))
             with np.errstate(invalid='ignore', over='ignore'):
-                norms = np.linalg.norm(rolled[:, -1, :] - self._goal, axis=-1)
+                norms = np.linalg.norm(self._error(rolled[:, -1, :], self._target()), axis=-1)
             better = np.flatnonzero(norms < error_norm)
             if better.size == 0:
                 return None
@@ -470,7 +570,7 @@ class GradientNMPC(ControllerSettings):
     def _try(self, x, candidate, error_norm):
         states = self._rollout(x, self._inputs(candidate))
         with np.errstate(invalid='ignore', over='ignore'):
-            norm = _norm(states[-1] - self._goal)
+            norm = _norm(self._error(states[-1], self._target()))
         if norm < error_norm:
             return candidate, norm, states
         return None
