@@ -712,7 +712,7 @@ def log_losses(path, lockstep, ts, watch=None):
 
 
 def incomplete(lost):
-    """Say whether the phrases of :func:`log_losses` make a log incomplete (not all kept)."""
+    """Say whether the phrases of :func:`log_losses` name a loss not kept elsewhere in the log."""
     return any(not phrase.endswith('/controller/command)') for phrase in lost or ())
 
 
