@@ -16,6 +16,7 @@ from geometry_msgs.msg import Quaternion
 from geometry_msgs.msg import Twist
 from geometry_msgs.msg import TwistStamped
 from gradnmpc_ros.ros import conversions as cv
+from gradnmpc_ros.ros import param_table
 from gradnmpc_ros.ros import params as P
 from hypothesis import given, HealthCheck, settings
 from hypothesis import strategies as st
@@ -84,7 +85,7 @@ def test_any_rclpy_parameter_is_validated_or_refused_with_its_reason(spec, param
     result = table.validate([Parameter(spec.name, kind, value)], table.defaults(), DIMS)
     assert result.successful or result.reason.startswith(f'{spec.name}: ')
     try:
-        P._check_override(spec, P.coerce(spec, Parameter(spec.name, kind, value)))
+        param_table._check_override(spec, P.coerce(spec, Parameter(spec.name, kind, value)))
     except P.ParameterError as error:
         assert error.name == spec.name and '\n' not in str(error)
 

@@ -11,6 +11,7 @@ import os
 import pathlib
 import subprocess
 
+from gradnmpc_ros.ros import param_kinds
 from gradnmpc_ros.ros import params as P
 import pytest
 from rclpy.node import Node
@@ -57,7 +58,21 @@ def _expects(spec):
 
 
 def test_every_type_of_the_table_has_wrong_kinds_to_try():
-    assert set(WRONG) == set(WRONG_PARAMETERS) == set(P._TYPES)
+    assert set(WRONG) == set(WRONG_PARAMETERS) == set(param_kinds.TYPES)
+
+
+@pytest.mark.parametrize('param, expected', [
+    (Parameter('ts', Parameter.Type.INTEGER, 1), (Parameter.Type.DOUBLE, 1.0)),
+    (Parameter('x0', Parameter.Type.INTEGER_ARRAY, [0, 5, 0]),
+     (Parameter.Type.DOUBLE_ARRAY, [0.0, 5.0, 0.0])),
+    (Parameter('x0', Parameter.Type.NOT_SET), (Parameter.Type.DOUBLE_ARRAY, [])),
+    (Parameter('x0', Parameter.Type.BOOL_ARRAY, []), (Parameter.Type.DOUBLE_ARRAY, [])),
+    (Parameter('ts', Parameter.Type.STRING, 'fast'), (Parameter.Type.STRING, 'fast')),
+])
+def test_coerce_takes_the_lenient_yaml_forms(param, expected):
+    out = param_kinds.coerce(P.SIM_PARAMS[param.name], param)
+    assert (out.type_, list(out.value) if isinstance(out.value, (list, tuple))
+            else out.value) == expected
 
 
 @pytest.fixture

@@ -1,4 +1,4 @@
-"""Tests of gradnmpc_ros.ros.params: the table, descriptors, validation and README rendering."""
+"""Tests of gradnmpc_ros.ros.params and param_table: tables, descriptors, validation, Markdown."""
 
 import itertools
 import math
@@ -106,20 +106,6 @@ def test_check_values_names_the_rule_and_the_value(name, value, dims, reason):
 
 def test_empty_u_max_passes_any_length_rule():
     assert P.CONTROLLER_PARAMS.check_values({'u_max': []}, {'n': 3, 'm': 2}) is None
-
-
-@pytest.mark.parametrize('param, expected', [
-    (Parameter('ts', Parameter.Type.INTEGER, 1), (Parameter.Type.DOUBLE, 1.0)),
-    (Parameter('x0', Parameter.Type.INTEGER_ARRAY, [0, 5, 0]),
-     (Parameter.Type.DOUBLE_ARRAY, [0.0, 5.0, 0.0])),
-    (Parameter('x0', Parameter.Type.NOT_SET), (Parameter.Type.DOUBLE_ARRAY, [])),
-    (Parameter('x0', Parameter.Type.BOOL_ARRAY, []), (Parameter.Type.DOUBLE_ARRAY, [])),
-    (Parameter('ts', Parameter.Type.STRING, 'fast'), (Parameter.Type.STRING, 'fast')),
-])
-def test_coerce_takes_the_lenient_yaml_forms(param, expected):
-    out = P.coerce(P.SIM_PARAMS[param.name], param)
-    assert (out.type_, list(out.value) if isinstance(out.value, (list, tuple))
-            else out.value) == expected
 
 
 def test_declare_without_overrides_gives_the_defaults_with_static_types(make_node):

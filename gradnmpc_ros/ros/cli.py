@@ -257,10 +257,10 @@ def resolve_config(name: str) -> pathlib.Path:
 
 def parameter_help(table) -> str:
     """Render a :class:`~gradnmpc_ros.ros.params.ParamTable` for ``--help`` (plain text)."""
-    from gradnmpc_ros.ros.params import _show
+    from gradnmpc_ros.ros.param_kinds import show
     lines = []
     for spec in table:
-        default = spec.default if spec.type == 'string' else _show(spec.default)
+        default = spec.default if spec.type == 'string' else show(spec.default)
         flags = ', read-only' if spec.read_only else ''
         head = f'  {spec.name} ({spec.type}{flags}, default {default}'
         rule = spec.rule()
