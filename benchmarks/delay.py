@@ -32,7 +32,7 @@ TICK = re.compile(r'convergence\s+tick (\d+)')
 
 def experiment_tick(config, mode, extra=None, work=None):
     """Run ``experiment`` on a config (with controller overrides); return its tick or None."""
-    from gradnmpc_ros.experiment import executable
+    from gradnmpc_ros.processes import executable
     path = pathlib.Path(config)
     if extra:
         data = yaml.safe_load(path.read_text())

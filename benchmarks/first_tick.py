@@ -27,7 +27,7 @@ def first_ticks(config_path, cache_dir, work_dir, ticks=5):
     from rclpy.executors import SingleThreadedExecutor
     from std_msgs.msg import Float64
 
-    from gradnmpc_ros.experiment import Child, executable
+    from gradnmpc_ros.processes import Child, executable
     from gradnmpc_ros.ros import OUTPUT_QOS
 
     seen = []

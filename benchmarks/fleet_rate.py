@@ -141,7 +141,7 @@ class Watcher:
 
 def _start(layout, robots, processes, config, overrides, work_dir):
     """Start the fleet; return (list of Child, namespaces)."""
-    from gradnmpc_ros.experiment import Child, executable
+    from gradnmpc_ros.processes import Child, executable
     ros = ['--ros-args', '--params-file', str(config)]
     for item in overrides:
         ros += ['-p', item]

@@ -42,7 +42,8 @@ def measure(config_path, steps, skip, work_dir, tick=('-p', 'tick_on_state:=true
     from rclpy.qos import QoSProfile
     from sensor_msgs.msg import JointState
 
-    from gradnmpc_ros.experiment import Child, Config, executable
+    from gradnmpc_ros.experiment import Config
+    from gradnmpc_ros.processes import Child, executable
     from gradnmpc_ros.ros.spin import make_executor
 
     namespace = '/robot1' if fleet else ''

@@ -36,7 +36,8 @@ def measure(config_path, offset, run_time, work_dir):
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64, Float64MultiArray
 
-    from gradnmpc_ros.experiment import Child, Config, executable
+    from gradnmpc_ros.experiment import Config
+    from gradnmpc_ros.processes import Child, executable
     from gradnmpc_ros.logs.mcap_io import LogReader
     from gradnmpc_ros.ros import COMMAND_QOS, OUTPUT_QOS
 
@@ -105,7 +106,7 @@ def measure_replay(path, work_dir):
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64MultiArray
 
-    from gradnmpc_ros.experiment import Child, executable
+    from gradnmpc_ros.processes import Child, executable
     from gradnmpc_ros.logs.mcap_io import LogReader
 
     log = LogReader(path)

@@ -34,7 +34,7 @@ import time
 
 from gradnmpc_ros import closed_loop, get_model, GradientNMPC, processes
 from gradnmpc_ros.core.kernels import backend_label
-from gradnmpc_ros.experiment import Config, ConfigError, executable, EXIT_INCOMPLETE
+from gradnmpc_ros.experiment import Config, ConfigError, EXIT_INCOMPLETE
 from gradnmpc_ros.logs.mcap_io import LogError, LogReader
 from gradnmpc_ros.logs.plot import convergence_table, plot_runs, PlotError
 from gradnmpc_ros.ros.cli import config_dir, help_parser
@@ -127,8 +127,8 @@ def run_example(stem, configs, runs, tolerance, log):
     if target.exists():
         target.unlink()
     started = time.monotonic()
-    argv = [str(executable('experiment')), str(paper_exact(configs / f'{stem}.yaml', runs)),
-            '--lockstep',
+    argv = [str(processes.executable('experiment')),
+            str(paper_exact(configs / f'{stem}.yaml', runs)), '--lockstep',
             '--tolerance', f'{tolerance:g}', '--output', str(target)]
     child = processes.start(argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                             stdin=subprocess.DEVNULL, text=True)

@@ -6,7 +6,9 @@ Every tool that starts processes (``experiment``, ``paper``, ``replay --what-if`
 terminal reaches only the tool, which stops its children in the order it needs), and it is asked
 to stop with SIGTERM by the kernel the moment the tool dies (``PR_SET_PDEATHSIG``), so a child
 does not outlive a tool killed with SIGKILL. :func:`stop` signals the groups, waits, and
-SIGKILLs whatever is left of each group, the leader's own children included.
+SIGKILLs whatever is left of each group, the leader's own children included. :class:`Child` is
+one node process of a tool with its output in a file, and :func:`executable` finds a node's
+executable in the ament index, as ``ros2 run`` does.
 
 On SIGINT or SIGTERM a tool stops its children and exits ``128 + signal`` (130 for Ctrl-C, 143
 for SIGTERM), as a shell reports a process killed by that signal, after one line saying so and
@@ -19,6 +21,7 @@ import atexit
 import ctypes
 import ctypes.util
 import os
+import pathlib
 import signal
 import subprocess
 import sys
@@ -27,6 +30,7 @@ import time
 #: the signals a tool treats as a request to stop
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 _PR_SET_PDEATHSIG = 1
+PACKAGE = 'gradnmpc_ros'
 
 
 def exit_code(signum):
@@ -248,3 +252,62 @@ def end_program(code, as_program=True):
         except (OSError, ValueError):
             pass
     os._exit(code if isinstance(code, int) else 1)
+
+
+def package_prefix(env=None):
+    """Return the AMENT_PREFIX_PATH entry that holds the package marker, as ros2 run does."""
+    env = os.environ if env is None else env
+    for prefix in env.get('AMENT_PREFIX_PATH', '').split(os.pathsep):
+        marker = pathlib.Path(prefix, 'share', 'ament_index', 'resource_index', 'packages',
+                              PACKAGE)
+        if prefix and marker.is_file():
+            return pathlib.Path(prefix)
+    raise FileNotFoundError(f'package {PACKAGE} not found on AMENT_PREFIX_PATH (build it and '
+                            'source install/setup.bash)')
+
+
+def executable(name, env=None):
+    """Return ``<prefix>/lib/gradnmpc_ros/<name>`` (FileNotFoundError naming it if missing)."""
+    path = package_prefix(env) / 'lib' / PACKAGE / name
+    if not os.access(path, os.X_OK):
+        raise FileNotFoundError(f'executable {path} is missing (rebuild the package)')
+    return path
+
+
+class Child:
+    """One node process in its own process group (:func:`gradnmpc_ros.processes.start`)."""
+
+    def __init__(self, name, argv, log_dir):
+        self.name = name
+        self.log_path = pathlib.Path(log_dir, f'{name}.log')
+        self._log = open(self.log_path, 'wb')
+        self.process = start(argv, stdout=self._log, stderr=subprocess.STDOUT,
+                             stdin=subprocess.DEVNULL)
+
+    def alive(self):
+        """Whether the process still runs."""
+        return self.process.poll() is None
+
+    def stop(self, timeout=10.0):
+        """SIGINT the group, wait, then SIGKILL; return the exit code."""
+        return stop_children([self], timeout)[0]
+
+    def tail(self, lines=5):
+        """Return the last lines of the process output."""
+        try:
+            text = self.log_path.read_text(errors='replace').splitlines()
+        except OSError:
+            return ''
+        return '\n'.join(text[-lines:])
+
+
+def stop_children(children, timeout=10.0):
+    """
+    SIGINT every child's group at once, wait up to ``timeout`` s in all, SIGKILL the rest.
+
+    Returns their exit codes in order.
+    """
+    codes = stop([child.process for child in children], timeout)
+    for child in children:
+        child._log.close()
+    return codes

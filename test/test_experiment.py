@@ -1,4 +1,4 @@
-"""Tests of the experiment runner: config checks, output naming, and end-to-end runs over DDS."""
+"""Tests of the experiment tool (cli, run): exit status, output naming, end-to-end runs."""
 
 import collections
 import datetime
@@ -10,7 +10,7 @@ import subprocess
 import time
 
 from gradnmpc_ros import closed_loop, get_model, GradientNMPC
-from gradnmpc_ros.experiment import Config, ConfigError, default_output, main, Watch
+from gradnmpc_ros.experiment import Config, default_output, main
 from gradnmpc_ros.logs.mcap_io import LogReader
 from gradnmpc_ros.logs.plot import convergence_table
 import numpy as np
@@ -29,32 +29,6 @@ def write(tmp_path, text, name='case.yaml'):
     return path
 
 
-BAD_CONFIGS = [
-    ('missing', None, 'no such file'),
-    ('not yaml', 'a: [b', 'not valid YAML'),
-    ('not a mapping', '- 1\n', 'mapping'),
-    ('no controller', GOOD.split('/**/controller:')[0], 'no /\\*\\*/controller section'),
-    ('unknown parameter', GOOD.replace('    horizon: 10', '    horizon: 10\n    horizn: 3'),
-     "unknown parameter 'horizn'"),
-    ('out of range', GOOD.replace('    horizon: 10', '    horizon: 0'), 'horizon'),
-    ('wrong length', GOOD.replace('    x0: [0.0, 5.0, 0.0]', '    x0: [0.0, 5.0]'), 'x0'),
-    ('models differ', GOOD.replace('/**/controller:\n  ros__parameters:\n    model: unicycle',
-                                   '/**/controller:\n  ros__parameters:\n    model: grimm'),
-     'differ'),
-    ('unknown experiment key', GOOD.replace('    tolerance: 0.01', '    tolerence: 0.01'),
-     'unknown experiment keys'),
-    ('bad experiment value', GOOD.replace('    tolerance: 0.01', '    tolerance: -1'),
-     'tolerance must be a number > 0'),
-]
-
-
-@pytest.mark.parametrize('case, text, match', BAD_CONFIGS, ids=[c[0] for c in BAD_CONFIGS])
-def test_a_bad_config_is_refused_with_its_reason(tmp_path, case, text, match):
-    path = tmp_path / 'missing.yaml' if text is None else write(tmp_path, text)
-    with pytest.raises(ConfigError, match=match):
-        Config(path)
-
-
 def test_a_bad_config_exits_2_with_one_line(tmp_path, capsys):
     path = write(tmp_path, GOOD.replace('    horizon: 10', '    horizon: -3'))
     assert main([str(path), '--no-record']) == 2
@@ -67,34 +41,12 @@ def test_a_bad_option_value_exits_2(tmp_path, capsys):
     assert '--tolerance must be a number > 0' in capsys.readouterr().err
 
 
-def test_every_shipped_config_is_accepted():
-    for path in sorted((REPO / 'config').glob('*.yaml')):
-        config = Config(path)
-        assert config.experiment['max_time'] > 0 and config.goal.shape == (
-            config.model.state_dim,)
-
-
 def test_the_recording_goes_to_runs_or_the_output_option():
     when = datetime.datetime(2026, 1, 2, 3, 4, 5)
     assert default_output('config/unicycle.yaml', None, when) == pathlib.Path(
         'runs/unicycle-20260102-030405.mcap')
     assert default_output('c/x.yaml', 'out', when) == pathlib.Path('out/x-20260102-030405.mcap')
     assert default_output('c/x.yaml', 'out/y.mcap', when) == pathlib.Path('out/y.mcap')
-
-
-def test_convergence_needs_the_error_below_tolerance_for_the_settle_time():
-    watch = Watch([0.0, 0.0], 0.01, tolerance=0.1, settle_time=0.04)
-    for k, error in enumerate([1.0, 0.05, 0.2, 0.05, 0.05, 0.05, 0.05, 0.05]):
-        watch.on_state(100.0 + 0.01 * k, [error, 0.0])
-        assert watch.converged == (k == 7), k
-    assert watch.below_since == pytest.approx(0.03)
-
-
-def test_states_after_the_time_limit_do_not_count():
-    watch = Watch([0.0, 0.0], 0.01, tolerance=0.1, settle_time=0.02, max_time=0.03)
-    for k, error in enumerate([1.0, 1.0, 1.0, 1.0, 0.05, 0.05, 0.05, 0.05]):
-        watch.on_state(0.01 * k, [error, 0.0])
-    assert watch.time == pytest.approx(0.03) and watch.states == 4 and not watch.converged
 
 
 def run_experiment(args, timeout=240, cwd=None, env=None):
@@ -374,52 +326,3 @@ def test_an_experiment_beside_a_stray_sim_and_controller(ros_env, tmp_path):
     assert re.search(r'REFUSED \(another node publishes /(state|cmd) on this domain',
                      shared.stdout), shared.stdout
     assert 'CONVERGED' not in shared.stdout.replace('NOT CONVERGED', '')
-
-
-def _lockstep_log(path, ticks, lost=None, skip=()):
-    """Write a lockstep log of ``ticks`` unicycle states (and commands) but those in ``skip``."""
-    from gradnmpc_ros.logs.mcap_io import LOST_METADATA, LogWriter
-    from gradnmpc_ros.ros import conversions
-    from rclpy.serialization import serialize_message
-    writer = LogWriter(path)
-    writer.add_channel('/state', 'sensor_msgs/msg/JointState')
-    writer.add_channel('/cmd', 'std_msgs/msg/Float64MultiArray')
-    for k in range(ticks):
-        if k in skip:
-            continue
-        x = [0.0, 5.0 * 0.5 ** k, 0.0]
-        state = conversions.to_joint_state(x, ('x', 'y', 'theta'), k * 10_000_000)
-        writer.write('/state', k * 10_000_000 + 1, serialize_message(state))
-        if k < ticks - 1:
-            writer.write('/cmd', k * 10_000_000 + 2,
-                         serialize_message(conversions.to_float64_array([0.0, 0.0])))
-    if lost is not None:
-        writer.add_metadata(LOST_METADATA, lost)
-    writer.close()
-    return path
-
-
-def test_an_incomplete_log_is_named_and_never_called_converged(tmp_path):
-    from gradnmpc_ros.experiment import log_losses, summary
-    watch = Watch([0.0, 0.0, 0.0], 0.01, tolerance=0.01, settle_time=0.02)
-    for k in range(20):
-        watch.on_state(k * 0.01, [0.0, 5.0 * 0.5 ** k, 0.0])
-    assert watch.converged
-    whole = _lockstep_log(tmp_path / 'whole.mcap', 20, lost={})
-    assert log_losses(whole, True, 0.01, watch) == []
-    cases = [
-        ('gap', {'lost': {}, 'skip': {5, 6}}, '/state: 2 of 20 states missing'),
-        ('lost', {'lost': {'/cmd': '269', '/state': '0'}}, '/cmd: 269 lost'),
-        ('no record', {}, 'no lost_messages record'),
-        ('cut short', {'lost': {}, 'skip': set(range(9, 20))}, 'does not show the convergence'),
-    ]
-    config = Config(REPO / 'config' / 'unicycle.yaml')
-    for name, kwargs, words in cases:
-        lost = log_losses(_lockstep_log(tmp_path / f'{name}.mcap', 20, **kwargs), True, 0.01,
-                          watch)
-        assert any(words in item for item in lost), (name, lost)
-        text = summary(config, 'lockstep', watch, True, tmp_path / f'{name}.mcap', '', lost)
-        first = text.splitlines()[0]
-        assert first.startswith('experiment unicycle.yaml: INCOMPLETE LOG (') and \
-            words in first, text
-        assert 'CONVERGED' not in text, text

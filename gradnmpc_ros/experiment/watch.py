@@ -1,0 +1,172 @@
+"""
+What the experiment's watcher sees of a run: states by simulated time, the controller's reports.
+
+:class:`Watch` holds what was seen and applies the stop rule (no ROS); :func:`watcher` makes the
+rclpy node that feeds it, and :func:`foreign_publishers` tells whether the run's topics have a
+publisher that is not the run's.
+"""
+
+import math
+import time
+
+import numpy as np
+
+WATCH_DEPTH = 10000  # states the watcher's reader holds between two drains
+
+
+class Watch:
+    """What the watcher saw: state errors by simulated time, commands, compute times."""
+
+    def __init__(self, goal, ts, tolerance, settle_time, max_time=math.inf):
+        self.goal = np.asarray(goal, dtype=float)
+        self.ts = float(ts)
+        self.tolerance = float(tolerance)
+        self.settle_time = float(settle_time)
+        self.max_time = float(max_time)
+        self.restart()
+        self.last_state_wall = None
+        self.diagnostics = {}
+        self.foreign = None  # why a state seen is not the run's (another model's)
+
+    def restart(self):
+        """Start the run afresh: the next state is tick 0."""
+        self.t0 = None
+        self.time = None
+        self.error = math.nan
+        self.states = 0
+        self.below_since = None
+        self.times = []
+        self.errors = []
+
+    def on_state(self, stamp_s, x):
+        """
+        Record a state stamped ``stamp_s`` [s]; times count from the run's first state.
+
+        States after ``max_time`` are not taken: the verdict is the one at the limit, however
+        late the caller looks (a lockstep run outpaces a polling loop).
+        """
+        if self.time is not None and self.time >= self.max_time:
+            return
+        if self.t0 is None:
+            self.t0 = stamp_s
+        stamp_s -= self.t0
+        self.states += 1
+        self.last_state_wall = time.monotonic()
+        self.time = stamp_s
+        self.error = float(np.linalg.norm(np.asarray(x, dtype=float) - self.goal))
+        self.times.append(stamp_s)
+        self.errors.append(self.error)
+        if self.error < self.tolerance:
+            if self.below_since is None:
+                self.below_since = stamp_s
+        else:
+            self.below_since = None
+
+    def on_diagnostics(self, values):
+        """Record the controller's latest /diagnostics key-values."""
+        self.diagnostics = values
+
+    def stat(self, prefix):
+        """Return the controller's diagnostics value whose key starts with ``prefix``."""
+        for key, value in self.diagnostics.items():
+            if key.startswith(prefix):
+                return value
+        return '-'
+
+    @property
+    def converged(self):
+        """Whether the error has stayed below the tolerance for ``settle_time`` (stop rule)."""
+        return (self.below_since is not None
+                and self.time - self.below_since >= self.settle_time - 1e-9)
+
+    def convergence(self):
+        """
+        Return (tick, time [s]) of convergence by the rule ``plot --convergence`` uses, or None.
+
+        Tick k is the k-th state seen (state 0 = x0), its time the state's stamp since state
+        0: :func:`gradnmpc_ros.logs.timeline.convergence_tick` over the errors seen.
+        """
+        from gradnmpc_ros.logs.timeline import convergence_tick
+        tick = convergence_tick(self.errors, self.tolerance)
+        return None if tick is None else (tick, self.times[tick])
+
+
+def watcher(watch, labels, controller_name='/controller', config_name='the model'):
+    """
+    Make the rclpy node that feeds ``watch`` (imported lazily: no rclpy at import).
+
+    Returns ``(node, drain)``. The node subscribes to ``state`` (every message: the convergence
+    test; raw, the simulator's layout for the model's state ``labels`` read in place) and to
+    ``/diagnostics`` (about 1 Hz: the controller's own compute-time and input statistics), and
+    to nothing at the tick rate besides. No executor spins it: ``drain()`` takes what has
+    arrived (the middleware's threads receive and acknowledge meanwhile), a batch at a time,
+    so that the watcher costs a lockstep run on a small machine no wake-up per step: as a
+    callback per state it took 0.3 ms of the two cores for every step of the loop.
+    """
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rclpy.node import Node
+    from rclpy.qos import QoSProfile
+    from sensor_msgs.msg import JointState
+
+    from gradnmpc_ros.ros import conversions, OUTPUT_QOS
+
+    node = Node('experiment', start_parameter_services=False)
+    reader = conversions.JointStateReader(labels)
+    # Transient local: state 0 arrives even if this reader's side of the match completes late.
+    # The history holds what arrives between two drains (WATCH_DEPTH states; a drain every
+    # 20 ms, or after a stop, while lockstep runs up to a few thousand steps a second).
+    state_qos = QoSProfile(depth=WATCH_DEPTH, reliability=OUTPUT_QOS.reliability,
+                           durability=OUTPUT_QOS.durability)
+    states = node.create_subscription(JointState, 'state', _taken_only, state_qos, raw=True)
+    diagnostics = node.create_subscription(DiagnosticArray, '/diagnostics', _taken_only, 100)
+
+    def drain():
+        for raw in _take_all(states):
+            try:
+                stamp_ns, position, _ = reader.read(raw)
+            except Exception:  # bytes that do not deserialize: not a state of this run
+                continue
+            if len(position) != len(watch.goal):  # another model's simulator
+                watch.foreign = (f'another node publishes /state on this domain (a state '
+                                 f'of {len(position)} values, where {config_name} has '
+                                 f'{len(watch.goal)})')
+                continue
+            watch.on_state(stamp_ns * 1e-9, position)
+        for msg in _take_all(diagnostics):
+            for status in msg.status:
+                if status.name.startswith(controller_name + ':'):
+                    watch.on_diagnostics({kv.key: kv.value for kv in status.values})
+
+    return node, drain
+
+
+def _taken_only(msg):
+    """Refuse a callback: the watcher's subscriptions are taken from by ``drain`` alone."""
+    raise AssertionError('the watcher is not spun')
+
+
+def _take_all(subscription):
+    """Return every message waiting in ``subscription`` (raw bytes for a raw one), in order."""
+    taken = []
+    with subscription.handle:
+        while True:
+            item = subscription.handle.take_message(subscription.msg_type, subscription.raw)
+            if item is None:
+                return taken
+            taken.append(item[0])
+
+
+def foreign_publishers(node, expected):
+    """
+    Return why the run's topics are not the run's own, or None.
+
+    ``expected`` maps a topic to how many publishers the run has on it so far; one more (a
+    ``sim`` or ``controller`` of another run on the same domain) is named with its node.
+    """
+    for topic, count in expected.items():
+        infos = node.get_publishers_info_by_topic(topic)
+        if len(infos) > count:
+            names = sorted({f'{i.node_namespace.rstrip("/")}/{i.node_name}' for i in infos})
+            return (f'another node publishes /{topic.lstrip("/")} on this domain (publishers: '
+                    f'{", ".join(names)}; the run has {count})')
+    return None
