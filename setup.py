@@ -3,24 +3,15 @@
 from glob import glob
 import os
 
+from gradnmpc_ros_entry import TOOLS
 from setuptools import find_packages, setup
 
 PACKAGE = 'gradnmpc_ros'
 HERE = os.path.dirname(os.path.abspath(__file__))
 
-# Executables installed to lib/gradnmpc_ros/ (setup.cfg), where `ros2 run` looks for them.
-ENTRY_POINTS = {
-    'sim': 'sim_nodes.simulator_node:main',
-    'controller': 'gradnmpc_ros.controller_node:main',
-    'fleet': 'sim_nodes.fleet:main',
-    'experiment': 'gradnmpc_ros.experiment:main',
-    'record': 'gradnmpc_ros.logs.recorder_node:main',
-    'replay': 'gradnmpc_ros.logs.replay_node:main',
-    'plot': 'gradnmpc_ros.logs.plot:main',
-    'reindex': 'gradnmpc_ros.logs.reindex:main',
-    'paper': 'gradnmpc_ros.paper:main',
-    'sweep': 'gradnmpc_ros.sweep.cli:main',
-}
+# Executables installed to lib/gradnmpc_ros/ (setup.cfg), where `ros2 run` looks for them: each
+# one's main is loaded through gradnmpc_ros_entry, so that a Ctrl-C while it loads is quiet.
+ENTRY_POINTS = {name: f'gradnmpc_ros_entry:{name}' for name in TOOLS}
 
 
 def _share(pattern):
@@ -34,6 +25,7 @@ setup(
     name=PACKAGE,
     version='0.1.0',
     packages=find_packages(include=[PACKAGE, PACKAGE + '.*', 'sim_nodes', 'sim_nodes.*']),
+    py_modules=['gradnmpc_ros_entry'],
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + PACKAGE]),
         ('share/' + PACKAGE, ['package.xml']),

@@ -1,12 +1,12 @@
 """Every executable's --help, and bad start-up arguments as one line and exit 2."""
 
-import ast
 import os
 import pathlib
 import subprocess
 
 from gradnmpc_ros.ros import cli
 from gradnmpc_ros.ros.params import CONTROLLER_PARAMS, SIM_PARAMS
+import gradnmpc_ros_entry
 import pytest
 import ros_harness
 
@@ -14,12 +14,8 @@ REPO = pathlib.Path(__file__).resolve().parents[1]
 
 
 def _executables():
-    """Return the names of setup.py's ENTRY_POINTS (every executable, also future ones)."""
-    for node in ast.parse((REPO / 'setup.py').read_text()).body:
-        if isinstance(node, ast.Assign) and any(
-                getattr(t, 'id', None) == 'ENTRY_POINTS' for t in node.targets):
-            return sorted(ast.literal_eval(node.value))
-    raise AssertionError('setup.py has no ENTRY_POINTS')
+    """Return the names of every executable (setup.py installs these, also future ones)."""
+    return sorted(gradnmpc_ros_entry.TOOLS)
 
 
 EXECUTABLES = _executables()

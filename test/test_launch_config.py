@@ -13,6 +13,7 @@ import pathlib
 from gradnmpc_ros import get_model, PAPER_EXAMPLES
 from gradnmpc_ros.experiment import Config, EXPERIMENT_DEFAULTS
 from gradnmpc_ros.ros.params import CONTROLLER_PARAMS, SIM_PARAMS
+import gradnmpc_ros_entry
 import pytest
 import yaml
 
@@ -24,13 +25,8 @@ TABLES = {'sim': SIM_PARAMS, 'controller': CONTROLLER_PARAMS}
 
 
 def entry_points():
-    """Return the executable names of setup.py's ENTRY_POINTS (read, not executed)."""
-    tree = ast.parse((REPO / 'setup.py').read_text())
-    for node in ast.walk(tree):
-        if isinstance(node, ast.Assign) and any(
-                isinstance(t, ast.Name) and t.id == 'ENTRY_POINTS' for t in node.targets):
-            return set(ast.literal_eval(node.value))
-    raise AssertionError('setup.py has no ENTRY_POINTS')
+    """Return the names of every executable (setup.py installs these)."""
+    return set(gradnmpc_ros_entry.TOOLS)
 
 
 def keyword_strings(tree, call, keyword):

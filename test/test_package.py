@@ -7,6 +7,7 @@ import subprocess
 import sys
 
 from catkin_pkg.package import parse_package
+import gradnmpc_ros_entry
 import pytest
 import ros_harness
 
@@ -101,18 +102,8 @@ def test_import_scan_sees_real_imports(tmp_path):
     assert _imports(source) == {'numpy', 'rclpy', 'os'}
 
 
-def _setup_entry_points():
-    """Return the ENTRY_POINTS dict literal of setup.py."""
-    tree = ast.parse((REPO / 'setup.py').read_text())
-    for node in tree.body:
-        if isinstance(node, ast.Assign) and any(
-                getattr(t, 'id', None) == 'ENTRY_POINTS' for t in node.targets):
-            return ast.literal_eval(node.value)
-    raise AssertionError('setup.py has no ENTRY_POINTS')
-
-
 def test_setup_entry_points_match_the_contract():
-    assert _setup_entry_points() == CONTRACT
+    assert gradnmpc_ros_entry.TOOLS == CONTRACT
 
 
 def test_setup_cfg_installs_scripts_to_lib_package():
@@ -159,10 +150,10 @@ def test_config_and_launch_files_are_installed(folder, pattern):
 
 
 def _module_file(target):
-    """Return the source file of an entry point's module."""
+    """Return the source file of an entry point's module (a package's ``__init__.py``)."""
     module = target.split(':')[0]
     path = REPO.joinpath(*module.split('.'))
-    return path.with_suffix('.py')
+    return path / '__init__.py' if path.is_dir() else path.with_suffix('.py')
 
 
 def _run_python(code):
