@@ -314,6 +314,7 @@ def test_whatif_answers_every_recorded_state_once_on_the_original_time_line(ros_
     (['horizn:=5'], r'--set horizn: not a controller parameter \(parameters: .*horizon'),
     (['horizon:=0'], r'horizon'),
     (['u_max:=[0.1]'], r'u_max'),
+    (['u_max:=0.3'], r'--set u_max: must be of type double_array: .*\(got double 0\.3\)$'),
 ])
 def test_whatif_refuses_a_bad_set_in_one_line_and_leaves_no_file(
         ros_env, tmp_path, option, message):
@@ -326,6 +327,26 @@ def test_whatif_refuses_a_bad_set_in_one_line_and_leaves_no_file(
     assert len(lines) == 1 and lines[0].startswith('replay: error: '), rep.output()
     assert re.search(message, lines[0]), lines[0]
     assert not out.exists()
+
+
+@pytest.mark.parametrize('item, value', [
+    ('u_max:=0.3', 0.3), ('goal:=1', 1), ('horizon:=[5]', [5]), ('h0:=true', True),
+    ('refinement:=[newton]', ['newton']),
+])
+def test_a_set_of_the_wrong_kind_is_refused_in_the_words_the_nodes_use(item, value):
+    # the controller refuses `-p u_max:=0.3` (a scalar for an array) with this line, exit 2;
+    # --set is not more lenient: no scalar is wrapped into a list
+    from gradnmpc_ros.ros.params import CONTROLLER_PARAMS
+    name = item.partition(':=')[0]
+    with pytest.raises(replay_node.ReplayError) as refused:
+        replay_node.set_overrides([item])
+    assert str(refused.value) == f'--set {CONTROLLER_PARAMS[name].refusal(value)}'
+    assert 'must be of type' in str(refused.value)
+
+
+def test_a_set_of_the_right_kind_is_taken_as_the_tables_type():
+    assert replay_node.set_overrides(['u_max:=[0.3, 1]', 'ts:=1', 'goal:=[]']) == {
+        'u_max': [0.3, 1.0], 'ts': 1.0, 'goal': []}
 
 
 def test_a_log_naming_an_import_string_is_not_imported(ros_env, tmp_path, monkeypatch):

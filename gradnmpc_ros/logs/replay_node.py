@@ -489,7 +489,7 @@ FORCED = {'tick_on_state': True, 'wait_for_readers': 0}
 
 def set_overrides(overrides: Sequence[str]) -> Dict[str, Any]:
     """Return ``--set name:=value`` items as table-typed values (ReplayError naming a bad one)."""
-    from gradnmpc_ros.ros.params import CONTROLLER_PARAMS
+    from gradnmpc_ros.ros.params import CONTROLLER_PARAMS, plain_value
     given = {}
     for item in overrides or ():
         name, sep, text = item.partition(':=')
@@ -502,9 +502,10 @@ def set_overrides(overrides: Sequence[str]) -> Dict[str, Any]:
             value = yaml.safe_load(text)
         except yaml.YAMLError as exc:
             raise ReplayError(f'--set {item!r}: value is not YAML ({exc})') from None
-        if CONTROLLER_PARAMS[name].type == 'double_array' and \
-                isinstance(value, (int, float)) and not isinstance(value, bool):
-            value = [value]
+        # a value of the wrong kind (0.3 for u_max) is refused in the nodes' words, as `-p` is
+        problem = CONTROLLER_PARAMS[name].refusal(plain_value(CONTROLLER_PARAMS[name].type, value))
+        if problem is not None:
+            raise ReplayError(f'--set {problem}')
         given[name] = value
     return _plain_values(given)
 
