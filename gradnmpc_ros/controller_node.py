@@ -321,8 +321,9 @@ class ControllerNode(Node):
         """
         try:
             stamp_ns, position, msg = self._state_reader.read(raw)
-        except Exception as error:  # bytes that do not deserialize
-            self._watchdog.reject(f'state: cannot read the message: {describe_error(error)}')
+        except Exception as error:  # bytes that do not deserialize: the reader's ValueError
+            self._watchdog.reject(str(error) if isinstance(error, ValueError) else  # names them
+                                  f'state: cannot read the message: {describe_error(error)}')
             return
         if self._tick_on_state and self._skip(stamp_ns, position):
             return

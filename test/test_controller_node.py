@@ -78,6 +78,21 @@ def test_odometry_yaw_is_unwrapped_across_pi():
     assert unwrap_angle(3.1, -3.1 + 2 * math.pi * 3) == pytest.approx(3.1 + 2 * math.pi * 2)
 
 
+@pytest.mark.parametrize('raw', [b'\x00\x01\x00\x00' + b'\xff' * 9, b'', b'not cdr'])
+def test_bytes_that_are_no_state_are_named_once_and_hold_u_d(ros_env, raw):
+    from gradnmpc_ros.controller_node import ControllerNode
+    node = ControllerNode(cli_args=['--ros-args', '-p', 'state_timeout:=0.0'],
+                          start_parameter_services=False)
+    try:
+        node._on_state(raw)  # what the raw subscription hands over
+        state, reason = node._watchdog.decide(0.0)
+    finally:
+        node.destroy_node()
+    assert state is None and reason.startswith('dropped a malformed state: state: cannot read '
+                                               'the message ('), reason
+    assert reason.count('cannot read') == 1, reason
+
+
 def test_the_diff_drive_input_sees_a_continuous_heading_as_odometry_wraps_at_pi(probe):
     # The probe plays a robot turning through +-pi twice (theta 2.9 .. 9.8 rad): its odometry
     # yaw jumps by -2 pi twice, the heading the controller plans from must not. Every twist
