@@ -4,6 +4,7 @@ Actuation delay: convergence ticks in real time against lockstep, and a one-tick
     benchmarks/delay.py                          # both tables, every config, 1 real-time run each
     benchmarks/delay.py --offline                # only the offline table (seconds)
     benchmarks/delay.py config/unicycle.yaml --runs 3
+    benchmarks/delay.py --quick --runs 2         # no real-time runs of the constrained ones
 
 Real time: the installed ``experiment`` runs each config in lockstep once (the reference tick),
 then ``--runs`` times in real time with the controller's ``delay_compensation`` true and false
@@ -24,10 +25,12 @@ import sys
 import tempfile
 
 from gradnmpc_ros.ros.isolation import private_domain
+import machine
 import yaml
 
 REPO = pathlib.Path(__file__).resolve().parents[1]
 TICK = re.compile(r'convergence\s+tick (\d+)')
+QUICK_SECONDS = 5.0  # [simulated s] --quick runs in real time only the configs faster than this
 
 
 def experiment_tick(config, mode, extra=None, work=None):
@@ -47,22 +50,56 @@ def experiment_tick(config, mode, extra=None, work=None):
     return int(found.group(1)) if found else None
 
 
-def real_time_table(configs, runs):
-    """Print lockstep tick, real-time ticks with and without compensation, and the ratio."""
+def real_time_table(configs, runs, quick=False):
+    """
+    Print lockstep tick, real-time ticks with and without compensation, and the ratio.
+
+    Then the same runs as times: each config's lockstep time (tick x ts; the stated spread of
+    a saturated run, ``paper.ROUNDING_SPREAD``) and its real-time runs as a multiple of the
+    lockstep run of the same benchmark. ``quick``: no real-time runs of a config whose lockstep
+    run takes more than ``QUICK_SECONDS`` simulated seconds (its cells say so).
+    """
+    from gradnmpc_ros.experiment import Config
+    from gradnmpc_ros.paper import ROUNDING_SPREAD
     print('| config | lockstep tick | real time, compensated | ratio (max) | real time, '
           'uncompensated |')
     print('| --- | --- | --- | --- | --- |')
+    times = []
     with tempfile.TemporaryDirectory() as work:
         for config in configs:
+            stem, settings = pathlib.Path(config).stem, Config(config)
+            ts = settings.controller['ts']
             lockstep = experiment_tick(config, 'lockstep')
-            on = [experiment_tick(config, 'realtime', {'delay_compensation': True}, work)
-                  for _ in range(runs)]
-            off = [experiment_tick(config, 'realtime', {'delay_compensation': False}, work)
-                   for _ in range(runs)]
-            ratio = ('n/a' if lockstep in (None, 0) or None in on
+            if quick and (lockstep is None or lockstep * ts > QUICK_SECONDS):
+                on = off = None
+            else:
+                on = [experiment_tick(config, 'realtime', {'delay_compensation': True}, work)
+                      for _ in range(runs)]
+                off = [experiment_tick(config, 'realtime', {'delay_compensation': False}, work)
+                       for _ in range(runs)]
+            ratio = ('n/a' if lockstep in (None, 0) or not on or None in on
                      else f'{max(on) / lockstep:.2f}')
-            print(f'| {pathlib.Path(config).stem} | {lockstep} | {_ticks(on)} | {ratio} | '
-                  f'{_ticks(off)} |', flush=True)
+            print(f'| {stem} | {lockstep} | {_ticks(on)} | {ratio} | {_ticks(off)} |',
+                  flush=True)
+            label = stem + (f", M = {settings.controller['horizon']}" if stem in ROUNDING_SPREAD
+                            else '') + f" (to {settings.experiment['tolerance']:g})"
+            if stem in ROUNDING_SPREAD:
+                first, last = ROUNDING_SPREAD[stem]
+                stated = f'{first * ts:g}-{last * ts:g} s'
+            else:
+                stated = 'not converged' if lockstep is None else f'{lockstep * ts:.3g} s'
+            if on is None:
+                real = f'not run (--quick: lockstep over {QUICK_SECONDS:g} s)'
+            elif lockstep in (None, 0) or None in on:
+                real = 'ticks ' + _ticks(on)
+            else:
+                low, high = min(on) / lockstep, max(on) / lockstep
+                real = (f'{low:.2f}' if low == high else f'{low:.2f}-{high:.2f}') + \
+                    ' x lockstep'
+            times.append(f'| {label} | {real} | {stated} |')
+    print('\n| config | real time | lockstep |')
+    print('| --- | ---: | ---: |')
+    print('\n'.join(times))
 
 
 def _ticks(values):
@@ -100,6 +137,9 @@ def main(argv=None):
     parser.add_argument('configs', nargs='*', help='params files (default: config/*.yaml)')
     parser.add_argument('--runs', type=int, default=1, help='real-time runs per setting')
     parser.add_argument('--offline', action='store_true', help='only the offline table')
+    parser.add_argument('--quick', action='store_true',
+                        help=f'real-time runs only for configs whose lockstep run takes at most '
+                        f'{QUICK_SECONDS:g} simulated s')
     args = parser.parse_args(argv)
     offline_table()
     if not args.offline:
@@ -109,9 +149,9 @@ def main(argv=None):
         print(f'delay: on {domain.describe()}')
         print()
         configs = args.configs or sorted(str(p) for p in (REPO / 'config').glob('*.yaml'))
-        real_time_table(configs, args.runs)
+        real_time_table(configs, args.runs, args.quick)
     return 0
 
 
 if __name__ == '__main__':
-    sys.exit(main())
+    sys.exit(machine.measured(main))

@@ -19,6 +19,7 @@ import threading
 import time
 
 from gradnmpc_ros.ros.isolation import private_domain
+import machine
 
 
 def first_ticks(config_path, cache_dir, work_dir, ticks=5):
@@ -82,4 +83,4 @@ def main(argv=None):
 
 
 if __name__ == '__main__':
-    sys.exit(main())
+    sys.exit(machine.measured(main))

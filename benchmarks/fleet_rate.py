@@ -29,6 +29,7 @@ import tempfile
 import time
 
 from gradnmpc_ros.ros.isolation import private_domain
+import machine
 
 REPO = pathlib.Path(__file__).resolve().parents[1]
 CLOCK_TICKS = os.sysconf('SC_CLK_TCK')
@@ -291,4 +292,4 @@ def main(argv=None):
 
 
 if __name__ == '__main__':
-    sys.exit(main())
+    sys.exit(machine.measured(main))

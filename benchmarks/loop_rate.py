@@ -31,6 +31,7 @@ import time
 
 from fleet_rate import cpu_seconds, descendants
 from gradnmpc_ros.ros.isolation import private_domain
+import machine
 import yaml
 
 
@@ -185,4 +186,4 @@ def main(argv=None):
 
 
 if __name__ == '__main__':
-    sys.exit(main())
+    sys.exit(machine.measured(main))

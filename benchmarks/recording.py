@@ -24,6 +24,7 @@ import threading
 import time
 
 from gradnmpc_ros.ros.isolation import private_domain
+import machine
 
 PER_TICK = ('predicted_error', 'state_error', 'step_size', 'compute_time')
 
@@ -171,4 +172,4 @@ def main(argv=None):
 
 
 if __name__ == '__main__':
-    sys.exit(main())
+    sys.exit(machine.measured(main))

@@ -29,6 +29,7 @@ import copy
 import sys
 import time
 
+import machine
 import numpy as np
 
 # Start states inside each model's domain, away from the goal (the origin) in every direction.
@@ -115,4 +116,4 @@ def main(argv=None):
 
 
 if __name__ == '__main__':
-    sys.exit(main())
+    sys.exit(machine.measured(main))

@@ -22,6 +22,7 @@ import pathlib
 import sys
 import time
 
+import machine
 import numpy as np
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1] / 'test'))
@@ -124,4 +125,4 @@ def main(argv=None):
 
 
 if __name__ == '__main__':
-    sys.exit(main())
+    sys.exit(machine.measured(main))

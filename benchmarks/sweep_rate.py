@@ -22,6 +22,7 @@ import tempfile
 import time
 
 from gradnmpc_ros.sweep import parse_sweep, read_rows, run_sweep
+import machine
 
 
 def workload(cases, max_time):
@@ -82,4 +83,4 @@ def main(argv=None):
 
 
 if __name__ == '__main__':
-    sys.exit(main())
+    sys.exit(machine.measured(main))

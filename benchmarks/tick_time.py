@@ -11,12 +11,15 @@ tick of the converging phase again and again (the fourth, from the same state an
 replayed) and takes the best mean of five rounds: the number least disturbed by other load on
 the machine. The backend column says whether
 the compiled kernels (numba) or the numpy reference ran; ``--backend numpy`` forces the latter.
+"steady ×" is each row's steady time over the first row's (the unicycle at the paper's M = 10),
+timed in the same run: on a shared machine the ratio holds where the microseconds do not.
 """
 
 import argparse
 import timeit
 
 from gradnmpc_ros import closed_loop, get_model, GradientNMPC, PAPER_EXAMPLES
+import machine
 import numpy as np
 
 
@@ -68,18 +71,21 @@ def main(argv=None):
     rows = [(name, ex.horizon, None) for name, ex in PAPER_EXAMPLES.items()]
     rows += [(name, ex.horizon, ex.u_max) for name, ex in PAPER_EXAMPLES.items() if ex.u_max]
     rows += [('unicycle', horizon, None) for horizon in (20, 50, 100, 200, 500)]
-    print('| example | M | u_max | backend | steady µs | converging median µs '
+    print('| example | M | u_max | backend | steady µs | steady × | converging median µs '
           '| converging p99 µs | all median µs | all p99 µs | all median µs, tolerance 1e-9 |')
-    print('| --- | ---: | --- | --- | ---: | ---: | ---: | ---: | ---: | ---: |')
+    print('| --- | ---: | --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |')
+    anchor = None
     for name, horizon, u_max in rows:
         backend, stats = measure(name, horizon, u_max, args.ticks, args.repeat,
                                  backend=args.backend)
         tolerant = measure(name, horizon, u_max, args.ticks, args.repeat, 1e-9, args.backend)[1]
         bound = 'none' if u_max is None else ', '.join(f'{u:g}' for u in u_max)
         steady = steady_tick(name, horizon, u_max, args.backend)
+        anchor = anchor or steady
         print(f'| {name} | {horizon} | {bound} | {backend} | {steady:.0f} | '
+              f'{steady / anchor:.2f} | '
               + ' | '.join(f'{v:.0f}' for v in stats) + f' | {tolerant[2]:.0f} |', flush=True)
 
 
 if __name__ == '__main__':
-    main()
+    machine.measured(main)
