@@ -22,7 +22,10 @@ OUTPUT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=OUTPUT_DEPTH,
 #: (a simulator restarted, a driver started after the controller) made Fast DDS hold back the new
 #: commands for seconds behind the hundreds of old ones (measured: the unicycle stood still 3 s
 #: after state 0, 305 ticks to converge instead of 14), and old commands are never to be acted
-#: on. A late recorder therefore gets the commands from when it joined on.
+#: on. A recorder gets the command history from the controller's ``~/command`` instead (the
+#: same u each tick, transient local like the other outputs, ``OUTPUT_QOS``): one that matched
+#: late, or after the controller acted because discovery told the controller of the plant
+#: before it told it of the recorder, still has every command from the first.
 COMMAND_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                          reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.VOLATILE)
