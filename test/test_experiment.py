@@ -19,21 +19,6 @@ import ros_harness
 from std_msgs.msg import Float64
 
 REPO = pathlib.Path(__file__).resolve().parents[1]
-GOOD = (REPO / 'config' / 'unicycle.yaml').read_text()
-
-
-def write(tmp_path, text, name='case.yaml'):
-    """Write a config file and return its path."""
-    path = tmp_path / name
-    path.write_text(text)
-    return path
-
-
-def test_a_bad_config_exits_2_with_one_line(tmp_path, capsys):
-    path = write(tmp_path, GOOD.replace('    horizon: 10', '    horizon: -3'))
-    assert main([str(path), '--no-record']) == 2
-    err = capsys.readouterr().err
-    assert err.startswith('experiment: ') and 'horizon' in err and err.count('\n') == 1
 
 
 def test_a_bad_option_value_exits_2(tmp_path, capsys):

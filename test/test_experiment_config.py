@@ -2,6 +2,7 @@
 
 import pathlib
 
+from gradnmpc_ros.experiment import main
 from gradnmpc_ros.experiment.config import Config, ConfigError
 import pytest
 
@@ -47,3 +48,10 @@ def test_every_shipped_config_is_accepted():
         config = Config(path)
         assert config.experiment['max_time'] > 0 and config.goal.shape == (
             config.model.state_dim,)
+
+
+def test_a_bad_config_exits_2_with_one_line(tmp_path, capsys):
+    path = write(tmp_path, GOOD.replace('    horizon: 10', '    horizon: -3'))
+    assert main([str(path), '--no-record']) == 2
+    err = capsys.readouterr().err
+    assert err.startswith('experiment: ') and 'horizon' in err and err.count('\n') == 1
