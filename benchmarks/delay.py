@@ -57,7 +57,8 @@ def real_time_table(configs, runs, quick=False):
     Then the same runs as times: each config's lockstep time (tick x ts; the stated spread of
     a saturated run, ``paper.ROUNDING_SPREAD``) and its real-time runs as a multiple of the
     lockstep run of the same benchmark. ``quick``: no real-time runs of a config whose lockstep
-    run takes more than ``QUICK_SECONDS`` simulated seconds (its cells say so).
+    run takes more than ``QUICK_SECONDS`` simulated seconds, nor of the saturated ones (the
+    stated spread of ``paper``, minutes in lockstep too): their cells say so.
     """
     from gradnmpc_ros.experiment import Config
     from gradnmpc_ros.paper import ROUNDING_SPREAD
@@ -69,7 +70,9 @@ def real_time_table(configs, runs, quick=False):
         for config in configs:
             stem, settings = pathlib.Path(config).stem, Config(config)
             ts = settings.controller['ts']
-            lockstep = experiment_tick(config, 'lockstep')
+            # --quick: a saturated run (the stated spread, minutes in lockstep too) is not run
+            lockstep = None if quick and stem in ROUNDING_SPREAD else \
+                experiment_tick(config, 'lockstep')
             if quick and (lockstep is None or lockstep * ts > QUICK_SECONDS):
                 on = off = None
             else:
@@ -79,8 +82,8 @@ def real_time_table(configs, runs, quick=False):
                        for _ in range(runs)]
             ratio = ('n/a' if lockstep in (None, 0) or not on or None in on
                      else f'{max(on) / lockstep:.2f}')
-            print(f'| {stem} | {lockstep} | {_ticks(on)} | {ratio} | {_ticks(off)} |',
-                  flush=True)
+            shown = 'not run (--quick)' if lockstep is None and on is None else lockstep
+            print(f'| {stem} | {shown} | {_ticks(on)} | {ratio} | {_ticks(off)} |', flush=True)
             label = stem + (f", M = {settings.controller['horizon']}" if stem in ROUNDING_SPREAD
                             else '') + f" (to {settings.experiment['tolerance']:g})"
             if stem in ROUNDING_SPREAD:
@@ -89,7 +92,7 @@ def real_time_table(configs, runs, quick=False):
             else:
                 stated = 'not converged' if lockstep is None else f'{lockstep * ts:.3g} s'
             if on is None:
-                real = f'not run (--quick: lockstep over {QUICK_SECONDS:g} s)'
+                real = f'not run (--quick: over {QUICK_SECONDS:g} simulated s)'
             elif lockstep in (None, 0) or None in on:
                 real = 'ticks ' + _ticks(on)
             else:
@@ -103,6 +106,8 @@ def real_time_table(configs, runs, quick=False):
 
 
 def _ticks(values):
+    if values is None:
+        return 'not run (--quick)'
     return ', '.join('not converged' if v is None else str(v) for v in values)
 
 

@@ -18,6 +18,7 @@ run on the machine shares it).
 import argparse
 import contextlib
 import io
+import os
 import pathlib
 import sys
 import time
@@ -36,6 +37,11 @@ def _stats_ms(values_ns):
     return arr.mean(), arr.std(), arr.min(), np.percentile(arr, 99), arr.max()
 
 
+def _domain():
+    """Return the benchmark's private domain for a child (the harness's own is another)."""
+    return {'ROS_DOMAIN_ID': os.environ['ROS_DOMAIN_ID']}
+
+
 def real_time(probe, ts, seconds):
     """Run the sim in real time for ``seconds``; return (ticks, period stats, delay stats)."""
     from sensor_msgs.msg import JointState
@@ -46,7 +52,7 @@ def real_time(probe, ts, seconds):
                                                         time.time_ns())), 100)
     try:
         with contextlib.redirect_stdout(io.StringIO()), ros_harness.NodeProcess(
-                'sim', params={'model': 'unicycle', 'ts': ts}) as sim:
+                'sim', params={'model': 'unicycle', 'ts': ts}, env=_domain()) as sim:
             probe.wait_for(lambda: len(arrivals) >= 10, 30, 'first states', alive=[sim])
             start = len(arrivals)
             time.sleep(seconds)
@@ -75,7 +81,7 @@ def lockstep(probe, seconds):
     try:
         with contextlib.redirect_stdout(io.StringIO()), ros_harness.NodeProcess(
                 'sim', params={'model': 'unicycle', 'lockstep': True,
-                               'lockstep_timeout': 0.0}) as sim:
+                               'lockstep_timeout': 0.0}, env=_domain()) as sim:
             probe.wait_for(lambda: len(seen) >= 50, 30, 'lockstep steps', alive=[sim])
             k0, t0 = len(seen), time.monotonic()
             time.sleep(seconds)
