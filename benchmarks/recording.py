@@ -148,9 +148,9 @@ def main(argv=None):
     domain = private_domain()  # held (and printed) while the benchmark runs
     domain.apply()
     print(f'recording: on {domain.describe()}')
-    print(f'| recorder start | states | commands | per-tick outputs (min) | reference states '
-          f'| first state = x0 | first tick kept |  ({args.config}, real time, '
-          f'{args.run_time:g} s runs)')
+    print(f'{args.config}, real time, {args.run_time:g} s runs\n')  # (a table row has no tail)
+    print('| recorder start | states | commands | per-tick outputs (min) | reference states '
+          '| first state = x0 | first tick kept |')
     print('| ---: | ---: | ---: | ---: | ---: | --- | --- |')
     replayed = None
     for offset in args.offsets:
