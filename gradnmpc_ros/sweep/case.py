@@ -1,11 +1,11 @@
 """
 One sweep case: the core's offline closed loop to convergence or the time cap, one row.
 
-The rule is the one of ``experiment`` and ``plot``: the run stops once the state error
-|x_k - x_d| has stayed below ``tolerance`` (strictly) for ``settle_time`` simulated seconds
-(experiment's stop rule, :attr:`gradnmpc_ros.experiment.watch.Watch.converged`), and the
-convergence tick is :func:`gradnmpc_ros.logs.timeline.convergence_tick` of the errors up to there,
-the function ``experiment`` and ``plot --convergence`` share. A case not settled by ``max_time`` is not
+The rule is the one of ``experiment`` and ``plot``: the run stops once the state error |x_k - x_d|
+has stayed below ``tolerance`` (strictly) for ``settle_time`` simulated seconds (experiment's stop
+rule, :attr:`gradnmpc_ros.experiment.watch.Watch.converged`), and the convergence tick is
+:func:`gradnmpc_ros.logs.timeline.convergence_tick` of the errors up to there, the function
+``experiment`` and ``plot --convergence`` share. A case not settled by ``max_time`` is not
 converged.
 """
 
