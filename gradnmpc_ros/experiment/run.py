@@ -20,6 +20,8 @@ from gradnmpc_ros.processes import Child, executable, stop_children
 import yaml
 
 INTERRUPT_TIMEOUT = 1.5  # [s] for every child to stop after Ctrl-C (then SIGKILL)
+#: [s, wall] a real-time run's longest wait at its end for the recorder to store the last state
+RECORDER_CATCH_UP = 10.0
 
 
 class Refused(RuntimeError):
@@ -111,7 +113,11 @@ def _run_nodes(config, mode, record_path, work_dir, out, one_process):
     # children; rclpy's handler would only shut the watcher down and leave them running.
     rclpy.init(args=[], signal_handler_options=SignalHandlerOptions.NO)
     previous = processes.raise_on_signals()
-    node, drain = watcher(watch, config.model.state_labels, config_name=config.model.name)
+    # In real time the recorder is not in the loop: the run waits at its end until the
+    # recorder has stored the last state seen (at most RECORDER_CATCH_UP s), then stops.
+    catch_up = bool(record_path) and not lockstep
+    node, drain = watcher(watch, config.model.state_labels, config_name=config.model.name,
+                          follow_recorder=catch_up)
     children = {}
     reason = 'time limit'
     converged = False
@@ -187,6 +193,16 @@ def _run_nodes(config, mode, record_path, work_dir, out, one_process):
             if dead:
                 reason = f'{dead[0].name} exited ({dead[0].process.returncode}): {dead[0].tail()}'
                 break
+        started, target = time.monotonic(), watch.last_stamp_ns or 0
+        said = False
+        while catch_up and watch.stored_stamp_ns < target and \
+                time.monotonic() < started + RECORDER_CATCH_UP and children['recorder'].alive():
+            if not said and time.monotonic() > started + 0.5:
+                said = True
+                print(f'experiment: waiting for the recorder to store the last state (at most '
+                      f'{RECORDER_CATCH_UP:g} s)', file=out, flush=True)
+            time.sleep(0.02)
+            drain()
     except RuntimeError as error:  # Refused too
         reason = str(error)
     except KeyboardInterrupt as stop:

@@ -25,6 +25,8 @@ class Watch:
         self.max_time = float(max_time)
         self.restart()
         self.last_state_wall = None
+        self.last_stamp_ns = None  # the stamp of the last state seen, as sent [ns]
+        self.stored_stamp_ns = -1  # the last state's stamp the recorder has stored [ns]
         self.diagnostics = {}
         self.foreign = None  # why a state seen is not the run's (another model's)
 
@@ -91,7 +93,8 @@ class Watch:
         return None if tick is None else (tick, self.times[tick])
 
 
-def watcher(watch, labels, controller_name='/controller', config_name='the model'):
+def watcher(watch, labels, controller_name='/controller', config_name='the model',
+            follow_recorder=False):
     """
     Make the rclpy node that feeds ``watch`` (imported lazily: no rclpy at import).
 
@@ -102,13 +105,17 @@ def watcher(watch, labels, controller_name='/controller', config_name='the model
     arrived (the middleware's threads receive and acknowledge meanwhile), a batch at a time,
     so that the watcher costs a lockstep run on a small machine no wake-up per step: as a
     callback per state it took 0.3 ms of the two cores for every step of the loop.
+    ``follow_recorder`` also takes the recorder's reports of what it has stored
+    (``recorder/stored``) into ``watch.stored_stamp_ns``.
     """
     from diagnostic_msgs.msg import DiagnosticArray
     from rclpy.node import Node
     from rclpy.qos import QoSProfile
     from sensor_msgs.msg import JointState
 
-    from gradnmpc_ros.ros import conversions, OUTPUT_QOS
+    from std_msgs.msg import Int64MultiArray
+
+    from gradnmpc_ros.ros import conversions, OUTPUT_QOS, PROGRESS_QOS, PROGRESS_TOPIC
 
     node = Node('experiment', start_parameter_services=False)
     reader = conversions.JointStateReader(labels)
@@ -119,6 +126,8 @@ def watcher(watch, labels, controller_name='/controller', config_name='the model
                            durability=OUTPUT_QOS.durability)
     states = node.create_subscription(JointState, 'state', _taken_only, state_qos, raw=True)
     diagnostics = node.create_subscription(DiagnosticArray, '/diagnostics', _taken_only, 100)
+    stored = node.create_subscription(Int64MultiArray, PROGRESS_TOPIC, _taken_only,
+                                      PROGRESS_QOS) if follow_recorder else None
 
     def drain():
         for raw in _take_all(states):
@@ -132,6 +141,9 @@ def watcher(watch, labels, controller_name='/controller', config_name='the model
                                  f'{len(watch.goal)})')
                 continue
             watch.on_state(stamp_ns * 1e-9, position)
+            watch.last_stamp_ns = stamp_ns
+        for msg in _take_all(stored) if stored is not None else ():
+            watch.stored_stamp_ns = max(watch.stored_stamp_ns, int(msg.data[0]))
         for msg in _take_all(diagnostics):
             for status in msg.status:
                 if status.name.startswith(controller_name + ':'):
