@@ -11,7 +11,7 @@ import gradnmpc_ros_entry
 import pytest
 
 REPO = pathlib.Path(__file__).resolve().parents[1]
-SLOW_TOOL = '''
+SLOW_TOOL = """
 print('loading', flush=True)
 import time
 time.sleep(120)  # a tool whose imports take long (numpy, rclpy, numba on a busy machine)
@@ -19,7 +19,7 @@ time.sleep(120)  # a tool whose imports take long (numpy, rclpy, numba on a busy
 
 def main():
     return 0
-'''
+"""
 
 
 @pytest.mark.parametrize('sig, status', [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
