@@ -11,11 +11,12 @@ from gradnmpc_ros.experiment.cli import default_output, main
 from gradnmpc_ros.experiment.config import Config, ConfigError, EXPERIMENT_DEFAULTS
 from gradnmpc_ros.experiment.run import run
 from gradnmpc_ros.experiment.verdict import (EXIT_BAD_CONFIG, EXIT_CONVERGED, EXIT_INCOMPLETE,
-                                             EXIT_NOT_CONVERGED, log_losses, summary)
+                                             EXIT_NOT_CONVERGED, incomplete, log_losses,
+                                             summary)
 from gradnmpc_ros.experiment.watch import Watch
 
 __all__ = [
     'Config', 'ConfigError', 'default_output', 'EXIT_BAD_CONFIG', 'EXIT_CONVERGED',
-    'EXIT_INCOMPLETE', 'EXIT_NOT_CONVERGED', 'EXPERIMENT_DEFAULTS', 'log_losses', 'main', 'run',
-    'summary', 'Watch',
+    'EXIT_INCOMPLETE', 'EXIT_NOT_CONVERGED', 'EXPERIMENT_DEFAULTS', 'incomplete', 'log_losses',
+    'main', 'run', 'summary', 'Watch',
 ]

@@ -14,7 +14,8 @@ import time
 
 from gradnmpc_ros import processes
 from gradnmpc_ros.experiment.verdict import (EXIT_BAD_CONFIG, EXIT_CONVERGED, EXIT_INCOMPLETE,
-                                             EXIT_NOT_CONVERGED, log_losses, REFUSED, summary)
+                                             EXIT_NOT_CONVERGED, incomplete, log_losses, REFUSED,
+                                             summary)
 from gradnmpc_ros.experiment.watch import foreign_publishers, Watch, watcher
 from gradnmpc_ros.processes import Child, executable, stop_children
 import yaml
@@ -235,6 +236,6 @@ def _run_nodes(config, mode, record_path, work_dir, out, one_process):
         return processes.exit_code(signum)
     if reason.startswith(REFUSED):
         return EXIT_BAD_CONFIG
-    if lost:
+    if incomplete(lost):
         return EXIT_INCOMPLETE
     return EXIT_CONVERGED if converged else EXIT_NOT_CONVERGED
