@@ -24,6 +24,7 @@ import threading
 import time
 
 from gradnmpc_ros.ros.isolation import private_domain
+import machine
 
 PER_TICK = ('predicted_error', 'state_error', 'step_size', 'compute_time')
 
@@ -36,7 +37,8 @@ def measure(config_path, offset, run_time, work_dir):
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64, Float64MultiArray
 
-    from gradnmpc_ros.experiment import Child, Config, executable
+    from gradnmpc_ros.experiment import Config
+    from gradnmpc_ros.processes import Child, executable
     from gradnmpc_ros.logs.mcap_io import LogReader
     from gradnmpc_ros.ros import COMMAND_QOS, OUTPUT_QOS
 
@@ -105,7 +107,7 @@ def measure_replay(path, work_dir):
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64MultiArray
 
-    from gradnmpc_ros.experiment import Child, executable
+    from gradnmpc_ros.processes import Child, executable
     from gradnmpc_ros.logs.mcap_io import LogReader
 
     log = LogReader(path)
@@ -146,9 +148,9 @@ def main(argv=None):
     domain = private_domain()  # held (and printed) while the benchmark runs
     domain.apply()
     print(f'recording: on {domain.describe()}')
-    print(f'| recorder start | states | commands | per-tick outputs (min) | reference states '
-          f'| first state = x0 | first tick kept |  ({args.config}, real time, '
-          f'{args.run_time:g} s runs)')
+    print(f'{args.config}, real time, {args.run_time:g} s runs\n')  # (a table row has no tail)
+    print('| recorder start | states | commands | per-tick outputs (min) | reference states '
+          '| first state = x0 | first tick kept |')
     print('| ---: | ---: | ---: | ---: | ---: | --- | --- |')
     replayed = None
     for offset in args.offsets:
@@ -170,4 +172,4 @@ def main(argv=None):
 
 
 if __name__ == '__main__':
-    sys.exit(main())
+    sys.exit(machine.measured(main))
