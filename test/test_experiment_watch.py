@@ -17,3 +17,16 @@ def test_states_after_the_time_limit_do_not_count():
     for k, error in enumerate([1.0, 1.0, 1.0, 1.0, 0.05, 0.05, 0.05, 0.05]):
         watch.on_state(0.01 * k, [error, 0.0])
     assert watch.time == pytest.approx(0.03) and watch.states == 4 and not watch.converged
+
+
+def test_a_state_offered_again_is_not_another_tick():
+    # The lockstep simulator re-publishes state 0 until the first command: the convergence tick
+    # counts plant steps, so it is the same with state 0 seen once or three times.
+    ticks = []
+    for repeats in (1, 3):
+        watch = Watch([0.0, 0.0], 0.01, tolerance=0.1, settle_time=0.02)
+        for k, error in enumerate([1.0, 0.5, 0.05, 0.05, 0.05]):
+            for _ in range(repeats if k == 0 else 1):
+                watch.on_state(0.01 * k, [error, 0.0])
+        ticks.append((watch.convergence(), watch.states))
+    assert ticks[0] == ticks[1] == ((2, pytest.approx(0.02)), 5), ticks

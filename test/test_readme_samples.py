@@ -85,13 +85,16 @@ def test_record_replay_plot_prints_what_the_readme_shows(tmp_path):
     # and what the commands said they wrote is there
     for path in re.findall(r'(runs/\S+\.(?:mcap|png))', got):
         assert (tmp_path / path).is_file(), path
-    # the what-if answered every state of the log, and the log holds every state seen
+    # the what-if answered every state of the log, and the log holds every state seen (state 0
+    # may be offered twice before the first command: one state, one tick, one answer)
     seen = int(re.search(r'\((\d+) states seen\)', got).group(1))
     replayed, answered = map(int, re.search(
         r'\((\d+) states of /state replayed, (\d+) what-if commands', got).groups())
-    logged = sum(1 for _ in LogReader(tmp_path / 'runs' / 'unicycle.mcap').raw_messages(
-        ['/state']))
-    assert seen == replayed == answered == logged, (seen, replayed, answered, logged)
+    log = LogReader(tmp_path / 'runs' / 'unicycle.mcap')
+    stamps = {(m.msg.header.stamp.sec, m.msg.header.stamp.nanosec)
+              for m in log.messages(['/state'])}
+    assert seen == answered == len(stamps) <= replayed <= seen + 1, \
+        (seen, replayed, answered, len(stamps))
 
 
 def test_the_demo_prints_what_the_readme_shows():

@@ -45,13 +45,18 @@ class Watch:
         Record a state stamped ``stamp_s`` [s]; times count from the run's first state.
 
         States after ``max_time`` are not taken: the verdict is the one at the limit, however
-        late the caller looks (a lockstep run outpaces a polling loop).
+        late the caller looks (a lockstep run outpaces a polling loop). A state stamped as the
+        last one taken is the same state offered again (the lockstep simulator re-publishes
+        state 0 until the first command arrives): not another tick.
         """
         if self.time is not None and self.time >= self.max_time:
             return
         if self.t0 is None:
             self.t0 = stamp_s
         stamp_s -= self.t0
+        if self.times and stamp_s == self.times[-1]:
+            self.last_state_wall = time.monotonic()
+            return
         self.states += 1
         self.last_state_wall = time.monotonic()
         self.time = stamp_s
