@@ -5,17 +5,17 @@
 #       -p tick_on_state:=true
 """The controller node: one pass of Algorithm 1 (Wen & Jung) per tick, over ROS 2 topics."""
 
-import collections
 import math
 import sys
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped, Twist, TwistStamped
-from gradnmpc_ros import CommandHistory, get_model, GradientNMPC
+from gradnmpc_ros import get_model, GradientNMPC
 from gradnmpc_ros.core import kernels
+from gradnmpc_ros.core.diagnostics import diagnostic_text
 from gradnmpc_ros.core.models import describe_error
-from gradnmpc_ros.core.watchdog import ClockMonitor, DivergenceMonitor, StateWatchdog, Throttle
+from gradnmpc_ros.core.supervisor import Clocks, SUPERVISION_SETTINGS, Supervisor
 from gradnmpc_ros.processes import end_program
 from gradnmpc_ros.ros import cli, COMMAND_QOS, conversions, OUTPUT_DEPTH, OUTPUT_QOS
 from gradnmpc_ros.ros import PREDICTED_QOS
@@ -37,8 +37,6 @@ METRICS = ('predicted_error', 'predicted_error_before', 'state_error', 'step_siz
            'compute_time')
 ODOM_FRAME = 'odom'
 BASE_FRAME = 'base_link'
-RECENT_TICKS = 10000  # ticks kept for the compute-time percentile on /diagnostics
-HOLD_LOG_PERIOD = 5.0  # [s, wall] between repeated warnings for the same reason
 RECORDER_WAIT = 5.0  # [s, wall] longest wait for the announced readers before the first act
 CLOCK_CHECK_PERIOD = 0.25  # [s, wall] how often the node clock is looked at (clock_timeout)
 
@@ -71,81 +69,18 @@ def _core_settings(values):
     }
 
 
-class _TickStats:
-    """Counters for /diagnostics: totals since start and a window since the last report."""
-
-    def __init__(self):
-        self.ticks = 0
-        self.overruns = 0
-        self.halvings = 0
-        self.open_loop = 0
-        self.held = 0
-        self.failed = 0
-        self.failure = None               # the last failed step's reason, while failing
-        self.reseeds = 0
-        self.last_reseed = None           # the reason of the last re-seed of the plan
-        self.last = None
-        self.max_input = 0.0
-        self.recent_times = collections.deque(maxlen=RECENT_TICKS)
-        self.new_window()
-
-    def new_window(self):
-        """Start a new reporting window."""
-        self.window_times = []
-        self.window_sigma = math.inf
-        self.window_overruns = 0
-        self.window_failed = 0
-        self.window_reseeds = 0
-
-    def fail(self, reason):
-        """Count a tick whose step raised."""
-        self.failed += 1
-        self.window_failed += 1
-        self.failure = reason
-
-    def add(self, diag, tick_time, period, u):
-        """
-        Count one tick: core diagnostics, wall time of the whole tick [s], the command.
-
-        The compute times kept are those of the whole tick (state checks, Algorithm 1, the
-        command and every per-tick output), not only the core's step (``diag.compute_time``,
-        on ``~/compute_time``): that is what must fit in ts.
-        """
-        self.ticks += 1
-        self.failure = None
-        self.last = diag
-        self.max_input = max(self.max_input, float(np.max(np.abs(u))) if len(u) else 0.0)
-        self.recent_times.append(float(tick_time))
-        self.halvings += int(diag.halvings)
-        self.open_loop += int(bool(diag.open_loop))
-        if diag.reseeded:
-            self.reseeds += 1
-            self.window_reseeds += 1
-            self.last_reseed = diag.reseeded
-        self.window_times.append(float(tick_time))
-        if math.isfinite(diag.sigma_min):
-            self.window_sigma = min(self.window_sigma, float(diag.sigma_min))
-        if tick_time > period:
-            self.overruns += 1
-            self.window_overruns += 1
-
-
-def _reader_rule(waiting):
-    """Return the hold rule of a wait for readers: the recorder's is said on its own."""
-    return 'recorder' if 'the recorder' in waiting else 'readers'
-
-
 class ControllerNode(Node):
     """
     Gradient-based NMPC of Wen & Jung as a ROS 2 node.
 
-    Each tick takes the latest state, asks :class:`StateWatchdog` whether it may act on it,
-    runs one pass of Algorithm 1 (:meth:`GradientNMPC.step`, eqs. (7)-(12) and the shift (9))
-    and publishes the command; otherwise it publishes u_d and says why. Parameters come from
-    the shared table (``gradnmpc_ros.ros.params``); ``horizon``, ``u_max``, ``goal``, ``h0``,
-    ``h_min``, ``error_tolerance`` and ``refinement`` apply at the next tick, ``model``, ``ts``,
-    ``interface``, ``stamped_cmd_vel`` and ``tick_on_state`` are read-only (restart the node),
-    ``initial_sequence`` and ``seed`` apply at the next ``~/reset``.
+    Each tick asks the :class:`~gradnmpc_ros.core.supervisor.Supervisor` whether it may act
+    on the latest state, runs one pass of Algorithm 1 (:meth:`GradientNMPC.step`, eqs.
+    (7)-(12) and the shift (9)) and publishes the command; otherwise it publishes u_d and says
+    why. Parameters come from the shared table (``gradnmpc_ros.ros.params``); ``horizon``,
+    ``u_max``, ``goal``, ``h0``, ``h_min``, ``error_tolerance`` and ``refinement`` apply at the
+    next tick, ``model``, ``ts``, ``interface``, ``stamped_cmd_vel`` and ``tick_on_state`` are
+    read-only (restart the node), ``initial_sequence`` and ``seed`` apply at the next
+    ``~/reset``.
 
     With ``tick_on_state`` (the simulator in lockstep) a tick runs when a state arrives, so
     each state is answered exactly once with the command computed from it; a state is not
@@ -170,35 +105,24 @@ class ControllerNode(Node):
         if self._interface == 'diff_drive' and self._model.name != 'unicycle':
             raise ValueError(f"interface 'diff_drive' needs the unicycle model "
                              f'(got {self._model.name!r})')
-        self._ctrl = self._build(values)
+        controller = self._build(values)
         # Compile (or load) the numba kernels now, before any tick: never in the control loop.
         self.get_logger().info(kernels.warm_up(self._model))
-        self._u_d = np.asarray(self._model.equilibrium_input, dtype=float)
-        self._watchdog = StateWatchdog(self._checked_state, values['state_timeout'])
         self._tick_on_state = bool(values['tick_on_state'])
         self._wait_for_readers = int(values['wait_for_readers'])
-        self._acting = False              # the outputs had their readers once: act from now
         self._recorder_wait_since = None  # when an announced reader was first waited for
-        self._sigma_warn = float(values['sigma_min_warn'])
         self._publish_predicted = bool(values['publish_predicted'])
         self._pending = {}
         self._reset_requested = False
-        self._hold_reason = None          # (rule, text) of the hold in force, None when acting
-        self._throttle = Throttle(HOLD_LOG_PERIOD)
-        self._divergence = DivergenceMonitor(values['divergence_time'])
-        self._clock_watch = ClockMonitor(values['clock_timeout'])
-        self._clock_stopped = 0.0         # wall seconds the node clock has stood still
-        self._diagnostics_wall = -math.inf  # when the clock watch last published /diagnostics
-        self._next_due = -math.inf        # sim time: the time base of the next state tick
-        self._last_tick = -math.inf       # sim time: node-clock time of the last tick
-        self._stats = _TickStats()
         self._is_unicycle = self._model.name == 'unicycle'
         self._last_yaw = None
-        self._answered_key = None
-        self._history = CommandHistory(self._u_d)
-        self._delay_compensation = bool(values['delay_compensation'])
-        self._actuation_delay = float(values['actuation_delay'])
-        self._measured_at = None          # when the plant measured the latest state [s]
+        clocks = Clocks(now=lambda: self._now(), wall=lambda: time.monotonic(),
+                        stopwatch=lambda: time.perf_counter(),
+                        simulated=lambda: self.get_parameter('use_sim_time').value)
+        self._supervisor = Supervisor(
+            controller, clocks, self.get_logger(), self._ts, readers=self._not_followed,
+            lockstep=self._tick_on_state, magnitude=SENSIBLE_MAGNITUDE,
+            **{name: values[name] for name in SUPERVISION_SETTINGS})
 
         # tick_on_state answers every state, so a burst (a replayed lockstep log, slow first
         # ticks) must queue, not drop; on a timer only the latest state matters.
@@ -238,7 +162,7 @@ class ControllerNode(Node):
             self.create_timer(values['diagnostics_period'], self._publish_diagnostics)
         mode = 'on every state' if self._tick_on_state else f'every {self._ts:g} s'
         self.get_logger().info(
-            f'{self._model.name}: horizon {self._ctrl.horizon}, '
+            f'{self._model.name}: horizon {controller.horizon}, '
             f'u_max {values["u_max"] or "none"}, '
             f'interface {self._interface}, ticking {mode}')
 
@@ -264,34 +188,21 @@ class ControllerNode(Node):
         for param in parameters:
             if param.name in CORE_PARAMETERS:
                 self._pending[param.name] = CONTROLLER_PARAMS.values(self)[param.name]
-            elif param.name == 'state_timeout':
-                self._watchdog.timeout = param.value
-            elif param.name == 'sigma_min_warn':
-                self._sigma_warn = float(param.value)
-            elif param.name == 'divergence_time':
-                self._divergence.window = param.value
-            elif param.name == 'clock_timeout':
-                self._clock_watch.timeout = param.value
+            elif param.name in SUPERVISION_SETTINGS:
+                self._supervisor.apply(param.name, param.value)
             elif param.name == 'publish_predicted':
                 self._publish_predicted = bool(param.value)
-            elif param.name == 'delay_compensation':
-                self._delay_compensation = bool(param.value)
-            elif param.name == 'actuation_delay':
-                self._actuation_delay = float(param.value)
 
     def _apply_pending(self):
         """Hand staged parameter changes and a requested reset to the core."""
         if self._reset_requested:
-            self._ctrl = self._build(CONTROLLER_PARAMS.values(self))
+            self._supervisor.restart(self._build(CONTROLLER_PARAMS.values(self)))
             self._pending.clear()
             self._reset_requested = False
-            self._divergence.clear()
         if not self._pending:
             return
         settings = _core_settings({**CONTROLLER_PARAMS.values(self), **self._pending})
-        if 'goal' in self._pending:
-            self._divergence.clear()      # the state error jumps with the goal, by design
-        self._ctrl.configure(**{name: settings[name] for name in self._pending})
+        self._supervisor.configure({name: settings[name] for name in self._pending})
         for name in list(self._pending):
             self.get_logger().info(f'{name} is now {self._pending.pop(name)}')
 
@@ -300,17 +211,6 @@ class ControllerNode(Node):
     def _now(self):
         """Node-clock time [s] (simulated time under use_sim_time)."""
         return self.get_clock().now().nanoseconds * 1e-9
-
-    def _checked_state(self, x):
-        """Return ``x`` as a valid state or raise ValueError naming the problem."""
-        x = self._model.check_state(x)
-        if np.max(np.abs(x)) > SENSIBLE_MAGNITUDE:
-            raise ValueError(f'state {np.array2string(np.asarray(x), precision=4)} has a '
-                             f'component beyond +-{SENSIBLE_MAGNITUDE:g}')
-        if not self._model.in_domain(x):
-            raise ValueError(f'state {np.array2string(np.asarray(x), precision=4)} is outside '
-                             f'the domain of model {self._model.name!r}')
-        return x
 
     def _on_state(self, raw):
         """
@@ -322,43 +222,22 @@ class ControllerNode(Node):
         try:
             stamp_ns, position, msg = self._state_reader.read(raw)
         except Exception as error:  # bytes that do not deserialize
-            self._watchdog.reject(f'state: cannot read the message: {describe_error(error)}')
+            self._supervisor.reject(f'state: cannot read the message: {describe_error(error)}')
             return
         if self._tick_on_state and self._skip(stamp_ns, position):
             return
         try:
             x = self._state_reader.state(position, msg)
         except ValueError as error:
-            self._watchdog.reject(str(error))
+            self._supervisor.reject(str(error))
         else:
-            self._accept_state(x, stamp_ns)
+            self._supervisor.offer(x, stamp_ns)
         self._after_state(stamp_ns)
 
     def _skip(self, stamp_ns, values):
-        """
-        tick_on_state: whether not to answer this state (rules in the class docstring).
-
-        A state is not answered while nobody subscribes to the command (the answer would be
-        lost and the plan advanced for nothing; the lockstep simulator re-publishes state 0
-        until its first command arrives), nor when it repeats the state answered last (same
-        stamp and values): its command is already on its way, and stepping again would
-        advance the plan twice for one plant step. The first state is also left unanswered
-        until every per-tick output has ``wait_for_readers`` subscribers (a recorder that
-        matched late would miss the first ticks).
-        """
-        if self._cmd_pub.get_subscription_count() == 0:
-            self._hold_log('no_reader', 'waiting for a subscriber on the command topic before '
-                           'answering')
-            return True
-        waiting = None if self._acting else self._not_followed()
-        if waiting is not None:
-            self._hold_log(_reader_rule(waiting), f'{waiting} before the first answer')
-            return True
-        key = (stamp_ns, tuple(values))
-        if key == self._answered_key:
-            return True
-        self._answered_key = key
-        return False
+        """tick_on_state: whether not to answer this state (:meth:`Supervisor.answers`)."""
+        readers = self._cmd_pub.get_subscription_count()
+        return not self._supervisor.answers(stamp_ns, values, readers)
 
     def _not_followed(self):
         """
@@ -410,69 +289,21 @@ class ControllerNode(Node):
         try:
             x = conversions.from_odometry(msg)
         except ValueError as error:
-            self._watchdog.reject(str(error))
+            self._supervisor.reject(str(error))
         else:
             x[2] = unwrap_angle(x[2], self._last_yaw)
-            if self._accept_state(x, stamp_ns):
+            if self._supervisor.offer(x, stamp_ns):
                 self._last_yaw = float(x[2])
         self._after_state(stamp_ns)
 
     def _after_state(self, stamp_ns):
         """Tick now if this state is awaited: tick_on_state, or a sim-time tick waiting."""
-        if self._tick_on_state:
-            self._tick()
-            return
-        if not self.get_parameter('use_sim_time').value:
-            return
-        now = self._now()
-        state_time = max(stamp_ns * 1e-9, now)
-        if state_time >= self._next_due - 0.5 * self._ts:
-            self._next_due = state_time + self._ts
-            self._last_tick = now
+        if self._supervisor.state_ticks(stamp_ns):
             self._tick()
 
-    def _accept_state(self, x, stamp_ns):
-        """
-        Offer a state to the watchdog; keep when the plant measured it (for the delay).
-
-        The header stamp is taken when it is plausible on this node's clock (not ahead of now,
-        not older than a second; on simulated time up to a tick ahead, as when the simulator's
-        /clock for it is still on its way); otherwise the receipt time stands in for it.
-        """
-        now = self._now()
-        if self._watchdog.offer(x, now) is not None:
-            return False
-        measured = stamp_ns * 1e-9
-        ahead = 1e-3 + (self._ts if self.get_parameter('use_sim_time').value else 0.0)
-        self._measured_at = measured if now - 1.0 <= measured <= now + ahead else now
-        return True
-
-    def _tick_time(self, now):
-        """
-        Return the time of this tick's command: now, on simulated time no earlier than the state.
-
-        A sim-time tick runs on the state's arrival, which can come before the /clock of its
-        time (the simulator sends the state first): the command answers that time.
-        """
-        if self._measured_at is not None and self.get_parameter('use_sim_time').value:
-            return max(now, self._measured_at)
-        return now
-
-    def _pending_inputs(self, now):
-        """
-        List the commands already sent that the plant applies before this tick's (sent ``now``).
-
-        The command goes out after this tick's computation: the last tick's whole time (as
-        /diagnostics counts it) stands in for it, plus ``actuation_delay``.
-        """
-        if self._tick_on_state or not self._delay_compensation or self._measured_at is None:
-            return None
-        recent = self._stats.recent_times
-        # On simulated time the clock waits for the plant: wall compute time does not count.
-        sim_time = self.get_parameter('use_sim_time').value
-        compute = recent[-1] if recent and not sim_time else 0.0
-        return self._history.pending(self._measured_at, now, self._ts,
-                                     compute + self._actuation_delay)
+    def _pending_inputs(self, sent):
+        """List the commands already sent that the plant applies before this tick's."""
+        return self._supervisor.pending_inputs(sent)
 
     def _request_goal(self, goal, source):
         """Set the ``goal`` parameter (so it is validated once and visible to ros2 param)."""
@@ -520,116 +351,48 @@ class ControllerNode(Node):
 
     def _on_enable(self, request, response):
         """Enable (true) or disable (false: publish u_d) the controller."""
-        self._watchdog.enabled = bool(request.data)
-        self._divergence.clear()
+        response.message = self._supervisor.enable(request.data)
         response.success = True
-        response.message = 'enabled' if request.data else 'disabled: publishing u_d'
-        self.get_logger().info(response.message)
         return response
 
     # -- the tick ------------------------------------------------------------------------------
 
     def _on_timer(self):
-        """
-        Run a timer tick; on simulated time, tick on the states instead while they come.
-
-        With ``use_sim_time`` a tick runs when a state arrives whose time (the later of its
-        stamp and its receipt on the node clock) has reached the next tick time, ts after
-        the time of the state ticked last (within half a period; the first state at once).
-        Against the lockstep simulator, which publishes /clock k ts and then state k, each
-        state is thus answered once with the command computed from it, whichever of the two
-        messages is taken first, and as fast as the pair can go: a timer on simulated time
-        only wakes on the wall clock. The timer still ticks when no state has ticked for one
-        and a half periods of simulated time (the watchdog then holds on a stale state).
-        """
-        if not self.get_parameter('use_sim_time').value:
-            self._tick()
-            return
-        now = self._now()
-        if now - self._last_tick >= 1.5 * self._ts:
-            self._last_tick = now
+        """Run a timer tick; on simulated time, tick on the states instead while they come."""
+        if self._supervisor.timer_ticks():
             self._tick()
 
     def _watch_clock(self):
         """Wall-clock timer: a node clock that stopped gives u_d, a log line and ERROR."""
-        wall = time.monotonic()
-        self._clock_stopped = self._clock_watch.stopped_for(
-            self.get_clock().now().nanoseconds, wall)
-        if not self._clock_stopped:
+        verdict = self._supervisor.watch_clock(self.get_clock().now().nanoseconds)
+        if verdict is None:
             return
-        reason = (f'the node clock has stood at {self._now():.3f} s for '
-                  f'{self._clock_stopped:.1f} s of wall time (clock_timeout '
-                  f'{self._clock_watch.timeout:g} s; use_sim_time '
-                  f"{str(self.get_parameter('use_sim_time').value).lower()}: is /clock "
-                  'published?)')
-        if self._stats.ticks or self._stats.held:
-            self._hold('clock', reason)   # it ticked before: the clock was lost
-        else:
-            self._hold_log('clock', reason)
-        if self._diagnostics_due(wall):
+        self._send(verdict)
+        if self._supervisor.diagnostics_due(self.get_parameter('diagnostics_period').value):
             self._publish_diagnostics()
 
-    def _diagnostics_due(self, wall):
-        """Whether the clock watch publishes /diagnostics now (the node-clock timer is dead)."""
-        period = float(self.get_parameter('diagnostics_period').value)
-        if period <= 0.0 or wall - self._diagnostics_wall < period:
-            return False
-        self._diagnostics_wall = wall
-        return True
-
     def _tick(self):
-        """One tick: the watchdog's verdict, then Algorithm 1 or u_d."""
-        started = time.perf_counter()
+        """One tick: the supervisor's verdict, then Algorithm 1's command or u_d."""
+        supervisor = self._supervisor
+        supervisor.begin_tick()
         self._apply_pending()
-        if not self._acting:
-            waiting = self._not_followed()
-            if waiting is not None:
-                self._hold(_reader_rule(waiting), f'{waiting} before acting')
-                return
-            self._acting = True
-        now = self._now()
-        state, reason = self._watchdog.decide(now)
-        if state is None:
-            self._hold(self._watchdog.held_by, reason)
-            return
-        sent = self._tick_time(now)
-        try:
-            u = self._ctrl.step(state, self._pending_inputs(sent))
-        except Exception as error:  # the model may be user code: any failure holds u_d
-            reason = (f'the controller step failed (model {self._model.name!r}): '
-                      f'{describe_error(error)}; the plan is reset')
-            self._ctrl.reset()        # a plan that made the step fail must not be kept
-            self._stats.fail(reason)
-            self._hold('step_failed', reason)
-            return
-        self._publish_command(u, sent)
-        if self._hold_reason is not None:
-            self.get_logger().info(f'acting again after: {self._hold_reason[1]}')
-            self._hold_reason = None
-        self._publish_outputs()
-        if self._ctrl.last.reseeded and self._throttle.ready('reseeded', time.monotonic()):
-            self.get_logger().info(
-                f're-seeded the plan ({self._ctrl.last.reseeded}): state error '
-                f'{self._ctrl.last.state_error:.3g}, a fresh random sequence (reseed: auto)')
-        self._stats.add(self._ctrl.last, time.perf_counter() - started, self._ts, u)
-        self._divergence.add(now, self._ctrl.last.state_error)
+        verdict = supervisor.decide()
+        if verdict.acts:
+            verdict = supervisor.step(verdict, self._pending_inputs(verdict.sent))
+        self._send(verdict)
+        if verdict.acts:
+            self._publish_outputs()
+            supervisor.end_tick(verdict)
 
-    def _hold(self, rule, reason):
-        """Publish u_d and say why (at once when the rule changes, then throttled)."""
-        self._publish_command(self._u_d)
-        self._stats.held += 1
-        self._hold_log(rule, f'publishing u_d: {reason}')
-
-    def _hold_log(self, rule, reason):
-        """Warn about ``reason`` at once when its ``rule`` changes, then each HOLD_LOG_PERIOD s."""
-        changed = self._hold_reason is None or self._hold_reason[0] != rule
-        if self._throttle.ready(rule, time.monotonic(), changed):
-            self.get_logger().warning(reason)
-        self._hold_reason = (rule, reason)
+    def _send(self, verdict):
+        """Publish the verdict's command (if any), then let the supervisor say it."""
+        if verdict.command is not None:
+            self._publish_command(verdict.command, verdict.sent)
+        self._supervisor.announce(verdict)
 
     def _publish_command(self, u, sent=None):
         """Publish u on ``cmd`` (vector) or as a twist on ``cmd_vel`` (diff_drive)."""
-        self._history.record(self._now() if sent is None else sent, u)
+        self._supervisor.record(u, sent)
         if self._interface == 'vector':
             self._cmd_pub.publish(self._cmd_bytes(u))
         elif self._cmd_pub.msg_type is Twist:
@@ -648,7 +411,8 @@ class ControllerNode(Node):
         paths of M = 2000 would be 320 MB), and the path goes out pre-serialized
         (:func:`conversions.serialized_path`) so that it costs little at any horizon.
         """
-        diag = self._ctrl.last
+        controller = self._supervisor.controller
+        diag = controller.last
         for name, pub in self._metric_pubs.items():
             pub.publish(conversions.serialized_float64(getattr(diag, name)))
         self._open_loop_pub.publish(conversions.serialized_bool(diag.open_loop))
@@ -656,113 +420,27 @@ class ControllerNode(Node):
             return
         states = None
         if self._states_pub.get_subscription_count():
-            states = np.asarray(self._ctrl.predicted_states, dtype=float)
+            states = np.asarray(controller.predicted_states, dtype=float)
             self._states_pub.publish(conversions.to_float64_array(states))
         if self._path_pub is not None and self._path_pub.get_subscription_count():
             if states is None:
-                states = np.asarray(self._ctrl.predicted_states, dtype=float)
+                states = np.asarray(controller.predicted_states, dtype=float)
             self._path_pub.publish(conversions.serialized_path(
                 states, self.get_clock().now().nanoseconds, self._ts, ODOM_FRAME))
 
     # -- diagnostics ---------------------------------------------------------------------------
 
-    def health(self):
-        """
-        Aggregate status: (level, message, key-values) for /diagnostics.
-
-        ERROR while the watchdog holds for a state reason (missing, stale, malformed), while
-        the steps fail (every tick of the last window failed; WARN if some did), while the node
-        clock stands still (``clock_timeout``) and when the state error grew ten-fold over
-        ``divergence_time``; WARN when disabled, when the state error grew two-fold over
-        ``divergence_time``, when sigma_min(D_k) fell below ``sigma_min_warn`` or a tick
-        overran ts in the last window; OK otherwise.
-        """
-        stats = self._stats
-        now = self._now()
-        state, reason = self._watchdog.decide(now)
-        warnings = []
-        level = DiagnosticStatus.OK
-        if state is None and not self._watchdog.enabled:
-            level = DiagnosticStatus.WARN
-            warnings.append('disabled: publishing u_d')
-        elif state is None:
-            level = DiagnosticStatus.ERROR
-            warnings.append(f'publishing u_d: {reason}')
-        if self._clock_stopped:
-            level = DiagnosticStatus.ERROR
-            warnings.append(f'node clock stopped for {self._clock_stopped:.1f} s (wall): '
-                            'publishing u_d')
-        if stats.window_failed or stats.failure:
-            every = stats.failure is not None and not stats.window_times
-            level = max(level, DiagnosticStatus.ERROR if every else DiagnosticStatus.WARN)
-            text = f'{stats.window_failed} step(s) failed' + (', none succeeded' if every else '')
-            warnings.append(text + (f'; last: {stats.failure}' if stats.failure else ''))
-        growth = self._divergence.growth(now) if state is not None else None
-        if growth is not None:
-            ratio, first, last = growth
-            error = ratio >= DivergenceMonitor.ERROR_GROWTH
-            level = max(level, DiagnosticStatus.ERROR if error else DiagnosticStatus.WARN)
-            text = (f'diverging: the state error grew from {first:.3g} to {last:.3g} over '
-                    f'{self._divergence.window:g} s (divergence_time)')
-            warnings.append(text)
-            if self._throttle.ready('diverging', time.monotonic()):
-                self.get_logger().warning(text)
-        if self._sigma_warn > 0.0 and stats.window_sigma < self._sigma_warn:
-            level = max(level, DiagnosticStatus.WARN)
-            warnings.append(f'D_k near-singular: sigma_min {stats.window_sigma:.3g} < '
-                            f'{self._sigma_warn:g}')
-        if stats.window_overruns:
-            level = max(level, DiagnosticStatus.WARN)
-            warnings.append(f'{stats.window_overruns} tick(s) overran the period {self._ts:g} s')
-        last = stats.last
-        if not warnings:
-            warnings.append('controlling' if last is None else
-                            f'controlling: predicted error {last.predicted_error:.3g}')
-        if stats.window_reseeds:          # a note, not a fault (the remark after Theorem 1)
-            warnings.append(f're-seeded the plan {stats.window_reseeds} time(s): '
-                            f'{stats.last_reseed}')
-        times = stats.window_times
-        recent = list(stats.recent_times)
-        age = self._watchdog.age(self._now())
-        values = {
-            'model': self._model.name,
-            'backend': kernels.backend_label(self._ctrl.backend, self._model),
-            'horizon': self._ctrl.horizon,
-            'predicted error': None if last is None else last.predicted_error,
-            'state error': None if last is None else last.state_error,
-            'sigma_min': None if last is None else last.sigma_min,
-            'mean compute time [ms]': 1e3 * float(np.mean(times)) if times else None,
-            'max compute time [ms]': 1e3 * float(np.max(times)) if times else None,
-            f'mean compute time, last {RECENT_TICKS} ticks [ms]':
-                1e3 * float(np.mean(recent)) if recent else None,
-            f'p99 compute time, last {RECENT_TICKS} ticks [ms]':
-                1e3 * float(np.percentile(recent, 99)) if recent else None,
-            'max |u|': stats.max_input,
-            'ticks': stats.ticks,
-            'overruns': stats.overruns,
-            'halvings': stats.halvings,
-            'open-loop ticks': stats.open_loop,
-            'held ticks (u_d)': stats.held,
-            're-seeds': stats.reseeds,
-            'last re-seed': stats.last_reseed,
-            'failed steps': stats.failed,
-            'state age [s]': age,
-            'enabled': self._watchdog.enabled,
-        }
-        return level, '; '.join(warnings), values
-
     def _publish_diagnostics(self):
         """Publish the aggregate status and start a new statistics window."""
-        level, message, values = self.health()
-        status = DiagnosticStatus(level=level, name=f'{self.get_fully_qualified_name()}: NMPC',
-                                  message=message, hardware_id=self._model.name)
-        status.values = [KeyValue(key=key, value='n/a' if value is None else
-                                  (f'{value:.6g}' if isinstance(value, float) else str(value)))
+        level, message, values = self._supervisor.report()
+        status = DiagnosticStatus(level=bytes([level]), message=message,
+                                  name=f'{self.get_fully_qualified_name()}: NMPC',
+                                  hardware_id=self._model.name)
+        status.values = [KeyValue(key=key, value=diagnostic_text(value))
                          for key, value in values.items()]
         array = DiagnosticArray(status=[status])
         array.header.stamp = self.get_clock().now().to_msg()
         self._diag_pub.publish(array)
-        self._stats.new_window()
 
     def final_report(self):
         """
