@@ -9,34 +9,27 @@ import math
 import sys
 import time
 
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from geometry_msgs.msg import PoseStamped, Twist, TwistStamped
+from geometry_msgs.msg import PoseStamped
 from gradnmpc_ros import get_model, GradientNMPC
 from gradnmpc_ros.core import kernels
-from gradnmpc_ros.core.diagnostics import diagnostic_text
 from gradnmpc_ros.core.models import describe_error
 from gradnmpc_ros.core.supervisor import Clocks, SUPERVISION_SETTINGS, Supervisor
 from gradnmpc_ros.processes import end_program
-from gradnmpc_ros.ros import cli, COMMAND_QOS, conversions, OUTPUT_DEPTH, OUTPUT_QOS
-from gradnmpc_ros.ros import PREDICTED_QOS
+from gradnmpc_ros.ros import cli, conversions, OUTPUT_DEPTH
+from gradnmpc_ros.ros.controller_outputs import ControllerOutputs, ODOM_FRAME
 from gradnmpc_ros.ros.params import CONTROLLER_PARAMS, SENSIBLE_MAGNITUDE
 from gradnmpc_ros.ros.spin import run_node
-from nav_msgs.msg import Odometry, Path
-import numpy as np
+from nav_msgs.msg import Odometry
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Bool, Float64, Float64MultiArray
+from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import SetBool, Trigger
 
 # Applied through the core's setters at the next tick (the others are read-only or node-level).
 CORE_PARAMETERS = ('horizon', 'u_max', 'goal', 'h0', 'h_min', 'error_tolerance', 'refinement',
                    'reseed', 'reseed_threshold', 'reseed_candidates')
-METRICS = ('predicted_error', 'predicted_error_before', 'state_error', 'step_size', 'sigma_min',
-           'compute_time')
-ODOM_FRAME = 'odom'
-BASE_FRAME = 'base_link'
 RECORDER_WAIT = 5.0  # [s, wall] longest wait for the announced readers before the first act
 CLOCK_CHECK_PERIOD = 0.25  # [s, wall] how often the node clock is looked at (clock_timeout)
 
@@ -69,6 +62,29 @@ def _core_settings(values):
     }
 
 
+def _load_model(values):
+    """Return the model the parameter values name (ValueError saying why it cannot load)."""
+    try:
+        return get_model(values['model'], ts=values['ts'])
+    except Exception as error:  # a user import string can fail in any way
+        raise ValueError(f"model: cannot load {values['model']!r}: "
+                         f'{describe_error(error)}') from None
+
+
+def _build(model, values):
+    """Make a controller from parameter values (raises ValueError with the core's reason)."""
+    return GradientNMPC(model, initial_sequence=values['initial_sequence'],
+                        seed=int(values['seed']), **_core_settings(values))
+
+
+def _pose_goal(msg):
+    """Return the unicycle goal of a geometry_msgs/PoseStamped in the odometry frame."""
+    frame = msg.header.frame_id
+    if frame not in ('', ODOM_FRAME):
+        raise ValueError(f"frame '{frame}' is not '{ODOM_FRAME}' (no tf lookup here)")
+    return conversions.pose_to_goal(msg)
+
+
 class ControllerNode(Node):
     """
     Gradient-based NMPC of Wen & Jung as a ROS 2 node.
@@ -91,11 +107,7 @@ class ControllerNode(Node):
     def __init__(self, **kwargs):
         super().__init__('controller', **kwargs)
         values = CONTROLLER_PARAMS.declare(self)
-        try:
-            self._model = get_model(values['model'], ts=values['ts'])
-        except Exception as error:  # a user import string can fail in any way
-            raise ValueError(f"model: cannot load {values['model']!r}: "
-                             f'{describe_error(error)}') from None
+        self._model = _load_model(values)
         self._dims = {'n': self._model.state_dim, 'm': self._model.input_dim}
         problem = CONTROLLER_PARAMS.check_values(values, self._dims, self._check_combination)
         if problem is not None:
@@ -105,7 +117,7 @@ class ControllerNode(Node):
         if self._interface == 'diff_drive' and self._model.name != 'unicycle':
             raise ValueError(f"interface 'diff_drive' needs the unicycle model "
                              f'(got {self._model.name!r})')
-        controller = self._build(values)
+        controller = _build(self._model, values)
         # Compile (or load) the numba kernels now, before any tick: never in the control loop.
         self.get_logger().info(kernels.warm_up(self._model))
         self._tick_on_state = bool(values['tick_on_state'])
@@ -114,7 +126,6 @@ class ControllerNode(Node):
         self._publish_predicted = bool(values['publish_predicted'])
         self._pending = {}
         self._reset_requested = False
-        self._is_unicycle = self._model.name == 'unicycle'
         self._last_yaw = None
         clocks = Clocks(now=lambda: self._now(), wall=lambda: time.monotonic(),
                         stopwatch=lambda: time.perf_counter(),
@@ -127,25 +138,15 @@ class ControllerNode(Node):
         # tick_on_state answers every state, so a burst (a replayed lockstep log, slow first
         # ticks) must queue, not drop; on a timer only the latest state matters.
         state_depth = OUTPUT_DEPTH if values['tick_on_state'] else 10
+        self._outputs = ControllerOutputs(self, self._model, self._interface,
+                                          values['stamped_cmd_vel'])
         if self._interface == 'vector':
-            self._cmd_bytes = conversions.VectorWriter(self._model.input_dim)
-            self._cmd_pub = self.create_publisher(Float64MultiArray, 'cmd', COMMAND_QOS)
             self._state_reader = conversions.JointStateReader(self._model.state_labels)
             self.create_subscription(JointState, 'state', self._on_state, state_depth, raw=True)
         else:
-            cmd_type = TwistStamped if values['stamped_cmd_vel'] else Twist
-            self._cmd_pub = self.create_publisher(cmd_type, 'cmd_vel', COMMAND_QOS)
             self.create_subscription(Odometry, 'odom', self._on_odom, state_depth)
-        self._metric_pubs = {name: self.create_publisher(Float64, '~/' + name, OUTPUT_QOS)
-                             for name in METRICS}
-        self._open_loop_pub = self.create_publisher(Bool, '~/open_loop', OUTPUT_QOS)
-        self._states_pub = self.create_publisher(Float64MultiArray, '~/predicted_states',
-                                                 PREDICTED_QOS)
-        self._path_pub = (self.create_publisher(Path, '~/predicted_path', PREDICTED_QOS)
-                          if self._is_unicycle else None)
-        self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self.create_subscription(Float64MultiArray, 'goal', self._on_goal, 10)
-        if self._is_unicycle:
+        if self._model.name == 'unicycle':
             self.create_subscription(PoseStamped, 'goal_pose', self._on_goal_pose, 10)
         self.create_service(Trigger, '~/reset', self._on_reset)
         self.create_service(SetBool, '~/enable', self._on_enable)
@@ -168,15 +169,10 @@ class ControllerNode(Node):
 
     # -- configuration -------------------------------------------------------------------------
 
-    def _build(self, values):
-        """Make a controller from parameter values (raises ValueError with the core's reason)."""
-        return GradientNMPC(self._model, initial_sequence=values['initial_sequence'],
-                            seed=int(values['seed']), **_core_settings(values))
-
     def _check_combination(self, values):
         """Cross-parameter rules (e.g. the goal in the model's domain): the core accepts all."""
         try:
-            self._build(values)
+            _build(self._model, values)
         except (ValueError, TypeError) as error:
             return str(error)
         except Exception as error:  # the model's (maybe user) code failed
@@ -196,7 +192,7 @@ class ControllerNode(Node):
     def _apply_pending(self):
         """Hand staged parameter changes and a requested reset to the core."""
         if self._reset_requested:
-            self._supervisor.restart(self._build(CONTROLLER_PARAMS.values(self)))
+            self._supervisor.restart(_build(self._model, CONTROLLER_PARAMS.values(self)))
             self._pending.clear()
             self._reset_requested = False
         if not self._pending:
@@ -236,7 +232,7 @@ class ControllerNode(Node):
 
     def _skip(self, stamp_ns, values):
         """tick_on_state: whether not to answer this state (:meth:`Supervisor.answers`)."""
-        readers = self._cmd_pub.get_subscription_count()
+        readers = self._outputs.command.get_subscription_count()
         return not self._supervisor.answers(stamp_ns, values, readers)
 
     def _not_followed(self):
@@ -252,11 +248,12 @@ class ControllerNode(Node):
         never matches) are not waited for any longer (with a warning).
         """
         readers = self._wait_for_readers
-        outputs = [self._cmd_pub, self._open_loop_pub, *self._metric_pubs.values()]
+        command = self._outputs.command
+        outputs = [command, self._outputs.open_loop, *self._outputs.metrics.values()]
         if not all(pub.get_subscription_count() >= readers for pub in outputs):
             return (f'waiting for {readers} subscriber(s) on every output topic '
                     '(wait_for_readers)')
-        topic = self._cmd_pub.topic_name
+        topic = command.topic_name
         infos = self.get_subscriptions_info_by_topic(topic)
         namespace = self.get_namespace()
         recorders = {name for name, ns in self.get_node_names_and_namespaces()
@@ -264,7 +261,7 @@ class ControllerNode(Node):
         if recorders - {i.node_name for i in infos if i.node_namespace == namespace}:
             waiting = (f'waiting for the recorder to subscribe to {topic} (commands are '
                        'volatile: it would miss the first ones)')
-        elif self._cmd_pub.get_subscription_count() < len(infos):
+        elif command.get_subscription_count() < len(infos):
             waiting = f'waiting for the {len(infos)} subscriber(s) of {topic} to match'
         else:
             return None
@@ -305,42 +302,31 @@ class ControllerNode(Node):
         """List the commands already sent that the plant applies before this tick's."""
         return self._supervisor.pending_inputs(sent)
 
-    def _request_goal(self, goal, source):
-        """Set the ``goal`` parameter (so it is validated once and visible to ros2 param)."""
-        goal = [float(v) for v in goal]
-        if len(goal) != self._model.state_dim:
-            self.get_logger().warning(
-                f'{source} refused: goal must have {self._model.state_dim} values '
-                f'{list(self._model.state_labels)} (got {len(goal)})')
+    def _on_goal(self, msg):
+        """Take a goal x_d (std_msgs/Float64MultiArray of n values)."""
+        self._request_goal('goal', conversions.from_float64_array, msg, self._model.state_dim,
+                           'goal')
+
+    def _on_goal_pose(self, msg):
+        """Take a unicycle goal (geometry_msgs/PoseStamped, e.g. RViz's 2D Goal Pose)."""
+        self._request_goal('goal_pose', _pose_goal, msg)
+
+    def _request_goal(self, source, read, *message):
+        """Set the ``goal`` parameter read from a message (validated once, seen by ros2 param)."""
+        n = self._model.state_dim
+        try:
+            goal = [float(v) for v in read(*message)]
+            if len(goal) != n:
+                raise ValueError(f'goal must have {n} values {list(self._model.state_labels)} '
+                                 f'(got {len(goal)})')
+        except ValueError as error:
+            self.get_logger().warning(f'{source} refused: {error}')
             return
         result = self.set_parameters([Parameter('goal', Parameter.Type.DOUBLE_ARRAY, goal)])[0]
         if result.successful:
             self.get_logger().info(f'{source}: new goal {goal}')
         else:
             self.get_logger().warning(f'{source} refused: {result.reason}')
-
-    def _on_goal(self, msg):
-        """Take a goal x_d (std_msgs/Float64MultiArray of n values)."""
-        try:
-            goal = conversions.from_float64_array(msg, self._model.state_dim, 'goal')
-        except ValueError as error:
-            self.get_logger().warning(f'goal refused: {error}')
-            return
-        self._request_goal(goal, 'goal')
-
-    def _on_goal_pose(self, msg):
-        """Take a unicycle goal (geometry_msgs/PoseStamped, e.g. RViz's 2D Goal Pose)."""
-        frame = msg.header.frame_id
-        if frame not in ('', ODOM_FRAME):
-            self.get_logger().warning(
-                f"goal_pose refused: frame '{frame}' is not '{ODOM_FRAME}' (no tf lookup here)")
-            return
-        try:
-            goal = conversions.pose_to_goal(msg)
-        except ValueError as error:
-            self.get_logger().warning(f'goal_pose refused: {error}')
-            return
-        self._request_goal(goal, 'goal_pose')
 
     def _on_reset(self, request, response):
         """Forget the plan: the next tick starts from a fresh initial sequence."""
@@ -381,7 +367,7 @@ class ControllerNode(Node):
             verdict = supervisor.step(verdict, self._pending_inputs(verdict.sent))
         self._send(verdict)
         if verdict.acts:
-            self._publish_outputs()
+            self._outputs.tick(supervisor.controller, self._publish_predicted, self._ts)
             supervisor.end_tick(verdict)
 
     def _send(self, verdict):
@@ -391,64 +377,23 @@ class ControllerNode(Node):
         self._supervisor.announce(verdict)
 
     def _publish_command(self, u, sent=None):
-        """Publish u on ``cmd`` (vector) or as a twist on ``cmd_vel`` (diff_drive)."""
+        """Publish the command ``u`` of time ``sent`` [s] (None: now)."""
         self._supervisor.record(u, sent)
-        if self._interface == 'vector':
-            self._cmd_pub.publish(self._cmd_bytes(u))
-        elif self._cmd_pub.msg_type is Twist:
-            self._cmd_pub.publish(conversions.input_to_twist(u))
-        else:
-            self._cmd_pub.publish(conversions.input_to_twist_stamped(
-                u, self.get_clock().now().nanoseconds, BASE_FRAME))
-
-    def _publish_outputs(self):
-        """
-        Per-tick metrics, and the predicted trajectory only if someone subscribes to it.
-
-        The metrics always go out: their transient-local history gives a recorder that starts
-        late the run from its first tick. The predicted trajectories (M+1 states a tick) are
-        built only for a reader, with a short volatile history (``PREDICTED_QOS``: 2000 kept
-        paths of M = 2000 would be 320 MB), and the path goes out pre-serialized
-        (:func:`conversions.serialized_path`) so that it costs little at any horizon.
-        """
-        controller = self._supervisor.controller
-        diag = controller.last
-        for name, pub in self._metric_pubs.items():
-            pub.publish(conversions.serialized_float64(getattr(diag, name)))
-        self._open_loop_pub.publish(conversions.serialized_bool(diag.open_loop))
-        if not self._publish_predicted:
-            return
-        states = None
-        if self._states_pub.get_subscription_count():
-            states = np.asarray(controller.predicted_states, dtype=float)
-            self._states_pub.publish(conversions.to_float64_array(states))
-        if self._path_pub is not None and self._path_pub.get_subscription_count():
-            if states is None:
-                states = np.asarray(controller.predicted_states, dtype=float)
-            self._path_pub.publish(conversions.serialized_path(
-                states, self.get_clock().now().nanoseconds, self._ts, ODOM_FRAME))
+        self._outputs.send(u)
 
     # -- diagnostics ---------------------------------------------------------------------------
 
     def _publish_diagnostics(self):
         """Publish the aggregate status and start a new statistics window."""
-        level, message, values = self._supervisor.report()
-        status = DiagnosticStatus(level=bytes([level]), message=message,
-                                  name=f'{self.get_fully_qualified_name()}: NMPC',
-                                  hardware_id=self._model.name)
-        status.values = [KeyValue(key=key, value=diagnostic_text(value))
-                         for key, value in values.items()]
-        array = DiagnosticArray(status=[status])
-        array.header.stamp = self.get_clock().now().to_msg()
-        self._diag_pub.publish(array)
+        self._outputs.diagnostics(*self._supervisor.report())
 
     def final_report(self):
         """
         On stopping: publish /diagnostics once more, the whole run's totals up to the last tick.
 
         Its readers (an experiment, a recorder stopped after the node) take it while the node
-        flushes its publishers (:func:`gradnmpc_ros.ros.spin.run_nodes`); nothing is published
-        with ``diagnostics_period`` 0.
+        flushes its publishers (:func:`gradnmpc_ros.ros.spin.run_nodes`); not with
+        ``diagnostics_period`` 0.
         """
         if self.get_parameter('diagnostics_period').value > 0.0:
             self._publish_diagnostics()

@@ -8,8 +8,8 @@ from gradnmpc_ros.core.delay import DelayWindow
 from gradnmpc_ros.core.diagnostics import (diagnostic_text, ERROR, OK, RECENT_TICKS,
                                            TickStatistics, WARN)
 from gradnmpc_ros.core.nmpc import TickDiagnostics
-from gradnmpc_ros.core.supervisor import (Clocks, HOLD_LOG_PERIOD, Supervisor,
-                                          SUPERVISION_SETTINGS, TickSchedule, Verdict)
+from gradnmpc_ros.core.supervisor import (Clocks, HOLD_LOG_PERIOD, SUPERVISION_SETTINGS,
+                                          Supervisor, TickSchedule, Verdict)
 import numpy as np
 import pytest
 
@@ -21,9 +21,9 @@ U = np.array([3.0, -4.0])
 
 def diagnostics(**values):
     """Return a TickDiagnostics of a plain tick, with ``values`` replaced."""
-    plain = dict(predicted_error_before=0.5, predicted_error=0.25, state_error=2.0,
-                 step_size=1.0, halvings=3, sigma_min=0.5, open_loop=False, skipped=False,
-                 compute_time=1e-3, reseeded='', delay_steps=0)
+    plain = {'predicted_error_before': 0.5, 'predicted_error': 0.25, 'state_error': 2.0,
+             'step_size': 1.0, 'halvings': 3, 'sigma_min': 0.5, 'open_loop': False,
+             'skipped': False, 'compute_time': 1e-3, 'reseeded': '', 'delay_steps': 0}
     return TickDiagnostics(**{**plain, **values})
 
 
@@ -146,6 +146,7 @@ def test_each_watchdog_rule_holds_u_d_with_its_reason(setup, rule, reason):
 
 def test_a_state_outside_the_model_domain_is_malformed():
     class Bounded(type(UNICYCLE)):
+
         def in_domain(self, x):
             return x[0] < 10.0
     controller = StubController()
@@ -221,6 +222,9 @@ def test_a_hold_is_said_at_once_then_once_per_period_of_its_rule_and_acting_agai
     tick(supervisor)
     assert logger.said('info') == ['acting again after: publishing u_d: state is stale: last '
                                    'received 0.700 s ago (state_timeout 0.5 s)']
+    clocks.now += 0.6                         # stale again at once: said at once
+    tick(supervisor)
+    assert logger.said()[-1] == stale and len(logger.said()) == 4
 
 
 def test_a_verdict_without_a_command_is_only_said():
@@ -497,6 +501,16 @@ def test_the_status_says_what_is_wrong_and_else_controlling():
     assert supervisor.health()[:2] == (ERROR, 'disabled: publishing u_d; node clock stopped '
                                               'for 1.5 s (wall): publishing u_d')
     assert supervisor.health()[2]['enabled'] is False
+
+
+def test_a_tick_longer_than_ts_is_an_overrun():
+    supervisor, clocks, _ = make()
+    supervisor.offer(X, 0)
+    tick(supervisor, clocks, took=0.01)
+    assert supervisor.report()[:2] == (OK, 'controlling: predicted error 0.25')
+    tick(supervisor, clocks, took=0.0105)
+    assert supervisor.report()[:2] == (WARN, '1 tick(s) overran the period 0.01 s')
+    assert supervisor.health()[2]['overruns'] == 1
 
 
 def test_the_statistics_count_an_empty_command_and_a_nan_sigma():
