@@ -5,6 +5,7 @@
 #       -p tick_on_state:=true
 """The controller node: one pass of Algorithm 1 (Wen & Jung) per tick, over ROS 2 topics."""
 
+import functools
 import math
 import sys
 import time
@@ -30,7 +31,6 @@ from std_srvs.srv import SetBool, Trigger
 # Applied through the core's setters at the next tick (the others are read-only or node-level).
 CORE_PARAMETERS = ('horizon', 'u_max', 'goal', 'h0', 'h_min', 'error_tolerance', 'refinement',
                    'reseed', 'reseed_threshold', 'reseed_candidates')
-RECORDER_WAIT = 5.0  # [s, wall] longest wait for the announced readers before the first act
 CLOCK_CHECK_PERIOD = 0.25  # [s, wall] how often the node clock is looked at (clock_timeout)
 
 
@@ -77,6 +77,17 @@ def _build(model, values):
                         seed=int(values['seed']), **_core_settings(values))
 
 
+def _combination_problem(model, values):
+    """Cross-parameter rules (e.g. the goal in the model's domain): the core accepts all."""
+    try:
+        _build(model, values)
+    except (ValueError, TypeError) as error:
+        return str(error)
+    except Exception as error:  # the model's (maybe user) code failed
+        return f'model {model.name!r}: {describe_error(error)}'
+    return None
+
+
 def _pose_goal(msg):
     """Return the unicycle goal of a geometry_msgs/PoseStamped in the odometry frame."""
     frame = msg.header.frame_id
@@ -96,12 +107,8 @@ class ControllerNode(Node):
     ``u_max``, ``goal``, ``h0``, ``h_min``, ``error_tolerance`` and ``refinement`` apply at the
     next tick, ``model``, ``ts``, ``interface``, ``stamped_cmd_vel`` and ``tick_on_state`` are
     read-only (restart the node), ``initial_sequence`` and ``seed`` apply at the next
-    ``~/reset``.
-
-    With ``tick_on_state`` (the simulator in lockstep) a tick runs when a state arrives, so
-    each state is answered exactly once with the command computed from it; a state is not
-    answered while the command topic has no subscriber, nor when it repeats the state
-    answered last (the simulator re-publishes state 0 until its first command arrives).
+    ``~/reset``. With ``tick_on_state`` (the simulator in lockstep) a tick runs when a state
+    arrives, so each state is answered exactly once (:meth:`Supervisor.answers`).
     """
 
     def __init__(self, **kwargs):
@@ -109,11 +116,11 @@ class ControllerNode(Node):
         values = CONTROLLER_PARAMS.declare(self)
         self._model = _load_model(values)
         self._dims = {'n': self._model.state_dim, 'm': self._model.input_dim}
+        self._check_combination = functools.partial(_combination_problem, self._model)
         problem = CONTROLLER_PARAMS.check_values(values, self._dims, self._check_combination)
         if problem is not None:
             raise ValueError(f'bad controller parameters: {problem}')
-        self._ts = float(values['ts'])
-        self._interface = values['interface']
+        self._ts, self._interface = float(values['ts']), values['interface']
         if self._interface == 'diff_drive' and self._model.name != 'unicycle':
             raise ValueError(f"interface 'diff_drive' needs the unicycle model "
                              f'(got {self._model.name!r})')
@@ -121,18 +128,16 @@ class ControllerNode(Node):
         # Compile (or load) the numba kernels now, before any tick: never in the control loop.
         self.get_logger().info(kernels.warm_up(self._model))
         self._tick_on_state = bool(values['tick_on_state'])
-        self._wait_for_readers = int(values['wait_for_readers'])
-        self._recorder_wait_since = None  # when an announced reader was first waited for
+        wanted = int(values['wait_for_readers'])
         self._publish_predicted = bool(values['publish_predicted'])
-        self._pending = {}
-        self._reset_requested = False
+        self._pending, self._reset_requested = {}, False
         self._last_yaw = None
         clocks = Clocks(now=lambda: self._now(), wall=lambda: time.monotonic(),
                         stopwatch=lambda: time.perf_counter(),
                         simulated=lambda: self.get_parameter('use_sim_time').value)
         self._supervisor = Supervisor(
-            controller, clocks, self.get_logger(), self._ts, readers=self._not_followed,
-            lockstep=self._tick_on_state, magnitude=SENSIBLE_MAGNITUDE,
+            controller, clocks, self.get_logger(), self._ts, lockstep=self._tick_on_state,
+            readers=lambda: self._outputs.missing_readers(wanted), magnitude=SENSIBLE_MAGNITUDE,
             **{name: values[name] for name in SUPERVISION_SETTINGS})
 
         # tick_on_state answers every state, so a burst (a replayed lockstep log, slow first
@@ -162,22 +167,11 @@ class ControllerNode(Node):
         if values['diagnostics_period'] > 0.0:
             self.create_timer(values['diagnostics_period'], self._publish_diagnostics)
         mode = 'on every state' if self._tick_on_state else f'every {self._ts:g} s'
-        self.get_logger().info(
-            f'{self._model.name}: horizon {controller.horizon}, '
-            f'u_max {values["u_max"] or "none"}, '
-            f'interface {self._interface}, ticking {mode}')
+        self.get_logger().info(f'{self._model.name}: horizon {controller.horizon}, u_max '
+                               f'{values["u_max"] or "none"}, interface {self._interface}, '
+                               f'ticking {mode}')
 
     # -- configuration -------------------------------------------------------------------------
-
-    def _check_combination(self, values):
-        """Cross-parameter rules (e.g. the goal in the model's domain): the core accepts all."""
-        try:
-            _build(self._model, values)
-        except (ValueError, TypeError) as error:
-            return str(error)
-        except Exception as error:  # the model's (maybe user) code failed
-            return f'model {self._model.name!r}: {describe_error(error)}'
-        return None
 
     def _after_set_parameters(self, parameters):
         """Stage accepted changes; the core ones are applied at the start of the next tick."""
@@ -209,12 +203,7 @@ class ControllerNode(Node):
         return self.get_clock().now().nanoseconds * 1e-9
 
     def _on_state(self, raw):
-        """
-        Take a sensor_msgs/JointState (position = x, names = the model's state labels).
-
-        The subscription is raw: the simulator's layout is read in place, any other is
-        deserialized (:class:`~gradnmpc_ros.ros.conversions.JointStateReader`).
-        """
+        """Take a sensor_msgs/JointState, raw (position = x, names = the model's labels)."""
         try:
             stamp_ns, position, msg = self._state_reader.read(raw)
         except Exception as error:  # bytes that do not deserialize
@@ -234,46 +223,6 @@ class ControllerNode(Node):
         """tick_on_state: whether not to answer this state (:meth:`Supervisor.answers`)."""
         readers = self._outputs.command.get_subscription_count()
         return not self._supervisor.answers(stamp_ns, values, readers)
-
-    def _not_followed(self):
-        """
-        Return what the first tick waits for (None: it may act): its announced readers.
-
-        The command and every per-tick output need ``wait_for_readers`` matched readers; the
-        command also every reader the graph shows (discovered, so its match is moments away),
-        and a subscription of every recorder in the graph (a node ``recorder`` of this
-        namespace, as ``record`` names itself): the commands are volatile, so what goes out
-        before a recorder matched is not in its log. Announced readers that have not
-        subscribed or matched within ``RECORDER_WAIT`` s (a reader of an incompatible QoS
-        never matches) are not waited for any longer (with a warning).
-        """
-        readers = self._wait_for_readers
-        command = self._outputs.command
-        outputs = [command, self._outputs.open_loop, *self._outputs.metrics.values()]
-        if not all(pub.get_subscription_count() >= readers for pub in outputs):
-            return (f'waiting for {readers} subscriber(s) on every output topic '
-                    '(wait_for_readers)')
-        topic = command.topic_name
-        infos = self.get_subscriptions_info_by_topic(topic)
-        namespace = self.get_namespace()
-        recorders = {name for name, ns in self.get_node_names_and_namespaces()
-                     if name == 'recorder' and ns == namespace}
-        if recorders - {i.node_name for i in infos if i.node_namespace == namespace}:
-            waiting = (f'waiting for the recorder to subscribe to {topic} (commands are '
-                       'volatile: it would miss the first ones)')
-        elif command.get_subscription_count() < len(infos):
-            waiting = f'waiting for the {len(infos)} subscriber(s) of {topic} to match'
-        else:
-            return None
-        if self._recorder_wait_since is None:
-            self._recorder_wait_since = time.monotonic()
-        if time.monotonic() - self._recorder_wait_since < RECORDER_WAIT:
-            return waiting
-        if self._recorder_wait_since > 0.0:
-            self._recorder_wait_since = -math.inf  # said once
-            self.get_logger().warning(f'{waiting}: given up after {RECORDER_WAIT:g} s, '
-                                      'acting without it')
-        return None
 
     def _on_odom(self, msg):
         """Take a nav_msgs/Odometry: x, y and the yaw of the orientation (unwrapped)."""
@@ -330,15 +279,13 @@ class ControllerNode(Node):
 
     def _on_reset(self, request, response):
         """Forget the plan: the next tick starts from a fresh initial sequence."""
-        self._reset_requested = True
-        response.success = True
+        self._reset_requested = response.success = True
         response.message = 'plan forgotten; a new initial sequence is used at the next tick'
         return response
 
     def _on_enable(self, request, response):
         """Enable (true) or disable (false: publish u_d) the controller."""
-        response.message = self._supervisor.enable(request.data)
-        response.success = True
+        response.success, response.message = True, self._supervisor.enable(request.data)
         return response
 
     # -- the tick ------------------------------------------------------------------------------
@@ -392,8 +339,7 @@ class ControllerNode(Node):
         On stopping: publish /diagnostics once more, the whole run's totals up to the last tick.
 
         Its readers (an experiment, a recorder stopped after the node) take it while the node
-        flushes its publishers (:func:`gradnmpc_ros.ros.spin.run_nodes`); not with
-        ``diagnostics_period`` 0.
+        flushes its publishers (:func:`gradnmpc_ros.ros.spin.run_nodes`); not if disabled.
         """
         if self.get_parameter('diagnostics_period').value > 0.0:
             self._publish_diagnostics()

@@ -565,27 +565,33 @@ def _max_input(log, ns):
     return found
 
 
-@pytest.mark.parametrize('start', ['first', 'together', 'late'])
+#: The late cases: the recorder starts after 100 ticks, with the default topics or only with
+#: the volatile commands (no ``controller/command``, the commands' latched history).
+LATE = {'late': [], 'late_cmd_only': ['--topics', 'cmd', 'controller/state_error', '/diagnostics']}
+
+
+@pytest.mark.parametrize('start', ['first', 'together', *LATE])
 def test_a_recorder_keeps_every_command_from_the_first(probe, tmp_path, ns, start):
     # The documented manual path (README): `record`, then sim and controller, in real time.
-    # The log holds the run's biggest command (the first ticks') whenever the recorder was
-    # started before or with the nodes; started late, it says how many commands it missed.
+    # The log holds the run's biggest command (the first ticks') in controller/command whether
+    # the recorder started before, with or after the nodes, whatever discovery told the
+    # controller first; with only cmd, a late recorder says how many commands it missed.
     from ros_harness import package_prefix
     config = package_prefix() / 'share' / 'gradnmpc_ros' / 'config' / 'unicycle.yaml'
     path = tmp_path / 'run.mcap'
     errors = probe.collect(f'{ns}/controller/state_error', Float64)
-    rec = NodeProcess('record', args=['-o', str(path)], namespace=ns)
+    rec = NodeProcess('record', args=['-o', str(path), *LATE.get(start, [])], namespace=ns)
     nodes = [NodeProcess(exe, ros_args=['--params-file', config], namespace=ns)
              for exe in ('sim', 'controller')]
     try:
-        if start != 'late':
+        if start not in LATE:
             rec.start()
         if start == 'first':
             probe.wait_for(lambda: 'recording to' in rec.output(), 30, 'the recorder',
                            alive=[rec])
         for node in nodes:
             node.start()
-        if start == 'late':
+        if start in LATE:
             probe.wait_for(lambda: len(errors) > 100, 60, 'the run', alive=nodes)
             rec.start()
         probe.wait_for(lambda: _count(path) > 0, 60, 'a log', alive=nodes + [rec])
@@ -603,38 +609,17 @@ def test_a_recorder_keeps_every_command_from_the_first(probe, tmp_path, ns, star
     with open(path, 'rb') as stream:
         records = {m.name: dict(m.metadata) for m in make_reader(stream).iter_metadata()}
     lost = int(records[mcap_io.LOST_METADATA].get(f'{ns}/cmd', 0))
-    logged = max(np.abs(m.msg.data).max() for m in log.messages([f'{ns}/cmd']))
     biggest = _max_input(log, ns)
     assert biggest is not None and biggest > 10.0, rec.output()
-    if start == 'late' and lost:
-        assert 'before the recorder matched' in rec.output(), rec.output()
-    else:
-        assert lost == 0 and logged == pytest.approx(biggest, rel=1e-4), (lost, logged, biggest)
-
-
-def test_the_first_command_waits_for_an_announced_recorder(probe, ns):
-    # A node `recorder` in the namespace that has not subscribed to cmd yet (a recorder still
-    # matching): the controller does not act until it has, so its first command is received.
-    import rclpy
-    from ros_harness import package_prefix
-    config = package_prefix() / 'share' / 'gradnmpc_ros' / 'config' / 'unicycle.yaml'
-    errors = probe.collect(f'{ns}/controller/state_error', Float64)
-    recorder = rclpy.create_node('recorder', namespace=ns)
-    probe.executor.add_node(recorder)
-    commands = []
-    try:
-        with NodeProcess('sim', ros_args=['--params-file', config], namespace=ns) as sim, \
-                NodeProcess('controller', ros_args=['--params-file', config],
-                            namespace=ns) as ctrl:
-            probe.wait_for(lambda: 'waiting for the recorder to subscribe' in ctrl.output(),
-                           60, 'the controller holding for the recorder', alive=[sim, ctrl])
-            assert not errors, 'the controller acted before the recorder subscribed'
-            recorder.create_subscription(
-                Float64MultiArray, 'cmd', lambda m: commands.append(np.abs(m.data).max()),
-                QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE))
-            probe.wait_for(lambda: len(errors) > 50, 60, 'the run', alive=[sim, ctrl])
-    finally:
-        probe.executor.remove_node(recorder)
-        recorder.destroy_node()
-    acting = [u for u in commands if u > 0.0]
-    assert acting and max(acting[:3]) > 10.0, commands[:20]
+    if start == 'late_cmd_only':
+        assert lost > 0 and 'before the recorder matched' in rec.output(), rec.output()
+        return
+    # (a late recorder taking in the histories in a burst may lose some of the volatile cmd,
+    # which keeps 10: COMMAND_QOS; said and counted)
+    assert start == 'late' or lost == 0, (lost, rec.output())
+    assert f'{ns}/controller/command' not in records[mcap_io.LOST_METADATA], records
+    history = [(m.publish_time_ns, log.decode(m).data)
+               for m in log.raw_messages([f'{ns}/controller/command'])]
+    ticks = [m.publish_time_ns for m in log.raw_messages([f'{ns}/controller/state_error'])]
+    assert history and history[0][0] <= ticks[0], 'the command history starts after the run'
+    assert max(np.abs(u).max() for _t, u in history) == pytest.approx(biggest, rel=1e-4)

@@ -8,8 +8,9 @@ from gradnmpc_ros.core.delay import DelayWindow
 from gradnmpc_ros.core.diagnostics import (diagnostic_text, ERROR, OK, RECENT_TICKS,
                                            TickStatistics, WARN)
 from gradnmpc_ros.core.nmpc import TickDiagnostics
-from gradnmpc_ros.core.supervisor import (Clocks, HOLD_LOG_PERIOD, SUPERVISION_SETTINGS,
-                                          Supervisor, TickSchedule, Verdict)
+from gradnmpc_ros.core.supervisor import (Clocks, HOLD_LOG_PERIOD, READER_WAIT,
+                                          SUPERVISION_SETTINGS, Supervisor, TickSchedule,
+                                          Verdict)
 import numpy as np
 import pytest
 
@@ -107,7 +108,7 @@ def tick(supervisor, clocks=None, took=0.0):
 
 def test_the_readers_hold_before_every_watchdog_rule_and_are_asked_until_the_first_act():
     asked, waiting = [], ['waiting for 1 subscriber(s) on every output topic (wait_for_readers)']
-    supervisor, clocks, _ = make(readers=lambda: asked.append(1) or waiting[0])
+    supervisor, clocks, _ = make(readers=lambda: asked.append(1) or (waiting[0], None))
     supervisor.enable(False)                 # disabled and no state: the readers still first
     verdict = supervisor.decide()
     assert (verdict.rule, verdict.reason) == ('readers', f'{waiting[0]} before acting')
@@ -118,10 +119,24 @@ def test_the_readers_hold_before_every_watchdog_rule_and_are_asked_until_the_fir
     assert len(asked) == 2                   # acting once: the readers are not asked again
 
 
-def test_a_wait_for_the_recorder_is_its_own_rule():
-    text = 'waiting for the recorder to subscribe to /cmd'
-    supervisor, _, _ = make(readers=lambda: text)
-    assert supervisor.decide().rule == 'recorder'
+def test_discovered_readers_are_waited_for_a_while_then_given_up_once():
+    text = 'waiting for the 2 subscriber(s) of /cmd to match'
+    supervisor, clocks, logger = make(readers=lambda: (None, text))
+    assert supervisor.decide().reason == f'{text} before acting'
+    clocks.wall += READER_WAIT / 2
+    assert not supervisor.answers(1, (0.0,), command_readers=1)
+    assert logger.said() == [f'{text} before the first answer']
+    clocks.wall += READER_WAIT / 2
+    assert supervisor.answers(1, (0.0,), 1) and supervisor.answers(2, (0.0,), 1)
+    assert supervisor.decide().rule == 'no_state'
+    assert logger.said()[1:] == [f'{text}: given up after 5 s, acting without it']
+
+
+def test_required_readers_are_waited_for_as_long_as_it_takes():
+    text = 'waiting for 1 subscriber(s) on every output topic (wait_for_readers)'
+    supervisor, clocks, _ = make(readers=lambda: (text, 'waiting for the 2 subscriber(s)'))
+    clocks.wall += 1000 * READER_WAIT
+    assert supervisor.decide().reason == f'{text} before acting'
 
 
 @pytest.mark.parametrize('setup,rule,reason', [
@@ -235,7 +250,7 @@ def test_a_verdict_without_a_command_is_only_said():
 
 def test_lockstep_answers_each_new_state_once_and_only_with_its_readers():
     waiting = ['waiting for 1 subscriber(s) on every output topic (wait_for_readers)']
-    supervisor, _, logger = make(readers=lambda: waiting[0], lockstep=True)
+    supervisor, _, logger = make(readers=lambda: (waiting[0], None), lockstep=True)
     assert not supervisor.answers(5, (1.0, 2.0), command_readers=0)
     assert logger.said() == ['waiting for a subscriber on the command topic before answering']
     assert not supervisor.answers(5, (1.0, 2.0), command_readers=1)

@@ -15,8 +15,8 @@ and :class:`~.diagnostics.TickStatistics` (the counters behind /diagnostics).
 
 A tick holds (publishes u_d) by the first rule that applies, in this order:
 
-1. ``readers`` / ``recorder``: before its first act, while the announced readers of the outputs
-   are missing (the node's graph query, :class:`Supervisor`'s ``readers``);
+1. ``readers``: before its first act, while readers of the outputs are missing (the node's
+   graph query, :class:`Supervisor`'s ``readers``);
 2. the :class:`~.watchdog.StateWatchdog`'s rules: ``disabled``, ``malformed``, ``no_state``,
    ``stale`` (``state_timeout``);
 3. ``step_failed``: Algorithm 1 raised (the plan is reset);
@@ -37,12 +37,13 @@ import numpy as np
 from .delay import DelayWindow
 from .diagnostics import diagnostic_values, ERROR, OK, TickStatistics, WARN
 from .models import describe_error
-from .watchdog import ClockMonitor, DivergenceMonitor, StateWatchdog, Throttle
+from .watchdog import ClockMonitor, DivergenceMonitor, StateCheck, StateWatchdog, Throttle
 
-__all__ = ['Clocks', 'HOLD_LOG_PERIOD', 'reader_rule', 'Supervisor', 'SUPERVISION_SETTINGS',
+__all__ = ['Clocks', 'HOLD_LOG_PERIOD', 'READER_WAIT', 'Supervisor', 'SUPERVISION_SETTINGS',
            'TickSchedule', 'Verdict']
 
 HOLD_LOG_PERIOD = 5.0  # [s, wall] between repeated warnings for the same reason
+READER_WAIT = 5.0  # [s, wall] longest wait for the discovered readers before the first act
 #: The settings of the supervision that change at once (the controller's parameters of the name).
 SUPERVISION_SETTINGS = ('state_timeout', 'sigma_min_warn', 'divergence_time', 'clock_timeout',
                         'delay_compensation', 'actuation_delay')
@@ -108,11 +109,6 @@ class Verdict:
         return not self.rule
 
 
-def reader_rule(waiting):
-    """Return the hold rule of a wait for readers: the recorder's is said on its own."""
-    return 'recorder' if 'the recorder' in waiting else 'readers'
-
-
 class TickSchedule:
     """
     Ticks on simulated time: run on the states while they come, the timer otherwise.
@@ -173,12 +169,14 @@ class Supervisor:
     ts : float
         The sampling period [s] (an overrun is a tick longer than ts).
     readers : callable, optional
-        ``readers() -> str or None``: what the first act still waits for (missing readers of
-        the outputs), None when it may act; asked until the first act.
+        ``readers() -> (required, discovered)``: the readers of the outputs the first act
+        still waits for, each a text or None: ``required`` ones (``wait_for_readers``) are
+        waited for as long as it takes, ``discovered`` ones ``READER_WAIT`` s at most; asked
+        until the first act.
     lockstep : bool
         Ticks answer states (``tick_on_state``).
     magnitude : float
-        A state with a component beyond +-magnitude is malformed.
+        A state with a component beyond +-magnitude is malformed (:class:`StateCheck`).
     state_timeout, sigma_min_warn, divergence_time, clock_timeout : float
         The controller's parameters of these names (0 disables each).
     delay_compensation : bool
@@ -194,9 +192,8 @@ class Supervisor:
         self.model = controller.model
         self.u_d = np.asarray(self.model.equilibrium_input, dtype=float)
         self.ts = float(ts)
-        self.magnitude = float(magnitude)
         self.stats = TickStatistics()
-        self.watchdog = StateWatchdog(self._checked_state)
+        self.watchdog = StateWatchdog(StateCheck(self.model, magnitude))
         self.divergence = DivergenceMonitor(0.0)
         self.clock_monitor = ClockMonitor(0.0)
         self.clock_stopped = 0.0          # wall seconds the node clock has stood still
@@ -206,7 +203,8 @@ class Supervisor:
         self.lockstep = bool(lockstep)
         self._clocks = clocks
         self._logger = logger
-        self._readers = readers or (lambda: None)
+        self._readers = readers or (lambda: (None, None))
+        self._reader_wait_since = None    # when a discovered reader was first waited for
         self._throttle = Throttle(HOLD_LOG_PERIOD)
         self._hold_reason = None          # (rule, text) of the hold in force, None when acting
         self._acting = False              # the outputs had their readers once: act from now
@@ -254,17 +252,6 @@ class Supervisor:
 
     # -- states --------------------------------------------------------------------------------
 
-    def _checked_state(self, x):
-        """Return ``x`` as a valid state or raise ValueError naming the problem."""
-        x = self.model.check_state(x)
-        if np.max(np.abs(x)) > self.magnitude:
-            raise ValueError(f'state {np.array2string(np.asarray(x), precision=4)} has a '
-                             f'component beyond +-{self.magnitude:g}')
-        if not self.model.in_domain(x):
-            raise ValueError(f'state {np.array2string(np.asarray(x), precision=4)} is outside '
-                             f'the domain of model {self.model.name!r}')
-        return x
-
     def offer(self, x, stamp_ns):
         """Take a state stamped ``stamp_ns`` [ns]; return whether it was good (else dropped)."""
         now = self._clocks.now()
@@ -293,15 +280,31 @@ class Supervisor:
             self.say('no_reader', 'waiting for a subscriber on the command topic before '
                      'answering')
             return False
-        waiting = None if self._acting else self._readers()
+        waiting = None if self._acting else self._waiting()
         if waiting is not None:
-            self.say(reader_rule(waiting), f'{waiting} before the first answer')
+            self.say('readers', f'{waiting} before the first answer')
             return False
         key = (stamp_ns, tuple(values))
         if key == self._answered_key:
             return False
         self._answered_key = key
         return True
+
+    def _waiting(self):
+        """Return what the first act waits for, None when it may act (given up, said once)."""
+        required, discovered = self._readers()
+        if required is not None or discovered is None:
+            return required
+        wall = self._clocks.wall()
+        if self._reader_wait_since is None:
+            self._reader_wait_since = wall
+        if wall - self._reader_wait_since < READER_WAIT:
+            return discovered
+        if self._reader_wait_since > -math.inf:
+            self._reader_wait_since = -math.inf  # said once
+            self._logger.warning(f'{discovered}: given up after {READER_WAIT:g} s, '
+                                 'acting without it')
+        return None
 
     def timer_ticks(self):
         """Return whether a timer wake ticks: always on wall time, by the schedule on sim time."""
@@ -325,9 +328,9 @@ class Supervisor:
     def decide(self):
         """Return the tick's :class:`Verdict` by the first rule that holds, or to act."""
         if not self._acting:
-            waiting = self._readers()
+            waiting = self._waiting()
             if waiting is not None:
-                return Verdict(reader_rule(waiting), f'{waiting} before acting', self.u_d)
+                return Verdict('readers', f'{waiting} before acting', self.u_d)
             self._acting = True
         now = self._clocks.now()
         state, reason = self.watchdog.decide(now)

@@ -44,8 +44,8 @@ class ControllerOutputs:
     def __init__(self, node, model, interface, stamped_cmd_vel):
         self._node = node
         self._model = model
-        self._vector = conversions.VectorWriter(model.input_dim) if interface == 'vector' else None
-        if self._vector is not None:
+        self._vector = conversions.VectorWriter(model.input_dim)
+        if interface == 'vector':
             self.command = node.create_publisher(Float64MultiArray, 'cmd', COMMAND_QOS)
         else:
             cmd_type = TwistStamped if stamped_cmd_vel else Twist
@@ -53,6 +53,8 @@ class ControllerOutputs:
         self.metrics = {name: node.create_publisher(Float64, '~/' + name, OUTPUT_QOS)
                         for name in METRICS}
         self.open_loop = node.create_publisher(Bool, '~/open_loop', OUTPUT_QOS)
+        # The commands' latched history (cmd is volatile: COMMAND_QOS), for late recorders.
+        self._history = node.create_publisher(Float64MultiArray, '~/command', OUTPUT_QOS)
         self._states = node.create_publisher(Float64MultiArray, '~/predicted_states',
                                              PREDICTED_QOS)
         self._path = (node.create_publisher(Path, '~/predicted_path', PREDICTED_QOS)
@@ -60,9 +62,11 @@ class ControllerOutputs:
         self._diagnostics = node.create_publisher(DiagnosticArray, '/diagnostics', 10)
 
     def send(self, u):
-        """Publish u on ``cmd`` (vector) or as a twist on ``cmd_vel`` (diff_drive)."""
-        if self._vector is not None:
-            self.command.publish(self._vector(u))
+        """Publish u on ``cmd`` (vector) or as a twist on ``cmd_vel``, and on ``~/command``."""
+        command = self._vector(u)
+        self._history.publish(command)
+        if self.command.msg_type is Float64MultiArray:
+            self.command.publish(command)
         elif self.command.msg_type is Twist:
             self.command.publish(conversions.input_to_twist(u))
         else:
@@ -95,6 +99,26 @@ class ControllerOutputs:
                 states = np.asarray(controller.predicted_states, dtype=float)
             self._path.publish(conversions.serialized_path(
                 states, self._node.get_clock().now().nanoseconds, ts, ODOM_FRAME))
+
+    def missing_readers(self, wanted):
+        """
+        Return what the first act waits for: (required, discovered), each a text or None.
+
+        Required: ``wanted`` (``wait_for_readers``) matched readers on the command and every
+        per-tick output. Discovered: every reader of the command the graph shows (so its match
+        is moments away); the supervisor stops waiting for those after a while (a reader of an
+        incompatible QoS never matches). A recorder needs no wait: it reads the latched
+        ``~/command``.
+        """
+        outputs = [self.command, self.open_loop, *self.metrics.values()]
+        if not all(pub.get_subscription_count() >= wanted for pub in outputs):
+            return (f'waiting for {wanted} subscriber(s) on every output topic '
+                    '(wait_for_readers)'), None
+        topic = self.command.topic_name
+        infos = self._node.get_subscriptions_info_by_topic(topic)
+        if self.command.get_subscription_count() >= len(infos):
+            return None, None
+        return None, f'waiting for the {len(infos)} subscriber(s) of {topic} to match'
 
     def diagnostics(self, level, message, values):
         """Publish /diagnostics: the status (level 0 OK, 1 WARN, 2 ERROR) and its key-values."""
