@@ -54,7 +54,7 @@ class Clocks:
     """
     The clocks the supervision reads, injected (a test passes its own).
 
-    Attributes
+    Parameters
     ----------
     now : callable
         ``now() -> float``: the node clock [s] (simulated time under ``use_sim_time``).
@@ -78,7 +78,7 @@ class Verdict:
     """
     What a tick does: act (send ``command`` at ``sent``) or hold by ``rule``.
 
-    Attributes
+    Parameters
     ----------
     rule : str
         The rule that holds (``''`` when acting): the key warnings are throttled by.
