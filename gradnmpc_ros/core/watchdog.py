@@ -2,6 +2,7 @@
 The nodes' safety rules and health checks, in small ROS-free classes.
 
 * :class:`StateWatchdog`: may the controller act on the latest state, and if not, why;
+* :class:`StateCheck`: is a state sample well formed for the model (its check);
 * :class:`DivergenceMonitor`: has the state error been growing for a while;
 * :class:`ClockMonitor`: has the node clock (simulated time) stopped;
 * :class:`Throttle`: say a repeated warning once per period and reason, not per text.
@@ -16,7 +17,8 @@ import math
 
 import numpy as np
 
-__all__ = ['ClockMonitor', 'DivergenceMonitor', 'StateWatchdog', 'Throttle', 'WATCHDOG_RULES']
+__all__ = ['ClockMonitor', 'DivergenceMonitor', 'StateCheck', 'StateWatchdog', 'Throttle',
+           'WATCHDOG_RULES']
 
 WATCHDOG_RULES = (
     'disabled through ~/enable -> publish u_d',
@@ -146,6 +148,35 @@ class StateWatchdog:
         """Record a sample that could not even be read (e.g. wrong state names)."""
         self._problem = f'dropped a malformed state: {problem}'
         return self._problem
+
+
+class StateCheck:
+    """
+    The check of a state sample for :class:`StateWatchdog`: the model's, a magnitude, its domain.
+
+    Parameters
+    ----------
+    model : Model
+        Its ``check_state`` (shape, finite values) and ``in_domain``.
+    magnitude : float
+        A state with a component beyond +-magnitude is malformed (no robot's units need it).
+
+    """
+
+    def __init__(self, model, magnitude=math.inf):
+        self.model = model
+        self.magnitude = float(magnitude)
+
+    def __call__(self, x):
+        """Return ``x`` as a valid state or raise ValueError naming the problem."""
+        x = self.model.check_state(x)
+        if np.max(np.abs(x)) > self.magnitude:
+            raise ValueError(f'state {np.array2string(np.asarray(x), precision=4)} has a '
+                             f'component beyond +-{self.magnitude:g}')
+        if not self.model.in_domain(x):
+            raise ValueError(f'state {np.array2string(np.asarray(x), precision=4)} is outside '
+                             f'the domain of model {self.model.name!r}')
+        return x
 
 
 class Throttle:
