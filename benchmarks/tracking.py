@@ -46,7 +46,7 @@ BOUNDS = {
 def load(name):
     """Return (model, x0, controller parameters, reference section) of a config."""
     from gradnmpc_ros import get_model
-    data = yaml.safe_load((REPO / 'config' / f'{name}.yaml').read_text())
+    data = yaml.safe_load((REPO / 'config' / 'tracking' / f'{name}.yaml').read_text())
     controller = data['/**/controller']['ros__parameters']
     model = get_model(controller['model'], ts=controller['ts'])
     return model, data['/**/sim']['ros__parameters']['x0'], controller, data['reference']

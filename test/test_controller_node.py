@@ -85,7 +85,7 @@ def test_bytes_that_are_no_state_are_named_once_and_hold_u_d(ros_env, raw):
                           start_parameter_services=False)
     try:
         node._on_state(raw)  # what the raw subscription hands over
-        state, reason = node._watchdog.decide(0.0)
+        state, reason = node._supervisor.watchdog.decide(0.0)
     finally:
         node.destroy_node()
     assert state is None and reason.startswith('dropped a malformed state: state: cannot read '

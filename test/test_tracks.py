@@ -10,7 +10,7 @@ import pytest
 import yaml
 
 REPO = pathlib.Path(__file__).resolve().parents[1]
-TRACKING = sorted(p for p in (REPO / 'config').glob('*.yaml')
+TRACKING = sorted(p for p in (REPO / 'config' / 'tracking').glob('*.yaml')
                   if 'reference' in yaml.safe_load(p.read_text()))
 
 
@@ -34,7 +34,7 @@ def test_a_tracking_config_starts_on_its_reference_within_its_bounds(path):
 
 
 def test_the_figure_8_is_2_by_1_m_closed_with_peak_speed_and_the_omega_bound():
-    path = REPO / 'config' / 'unicycle_figure8.yaml'
+    path = REPO / 'config' / 'tracking' / 'unicycle_figure8.yaml'
     data = yaml.safe_load(path.read_text())
     reference = reference_from_config(get_model('unicycle'), data['reference'], [1.0, 2.0])
     xy = reference.states[:, :2]

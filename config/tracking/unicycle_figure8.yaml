@@ -3,7 +3,7 @@
 # pi / 4). The lobes' curvature reaches 4.8 /m, where 0.5 m/s would need 2.4 rad/s: the
 # reference slows there to 0.8 * 2 / 4.8 = 0.33 m/s (0.8: bound_fraction).
 # The reference section is data for gradnmpc_ros.core.tracks.reference_from_config; the nodes
-# do not read it yet. Measured by benchmarks/tracking.py.
+# do not read it yet (so it is not installed). Measured by benchmarks/tracking.py.
 /**/sim:
   ros__parameters:
     model: unicycle

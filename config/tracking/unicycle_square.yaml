@@ -2,7 +2,7 @@
 # sides (accelerating and braking at 0.5 m/s^2), stopping to turn in place at 1.6 rad/s
 # (0.8 of |omega| <= 2) at each corner; |v| <= 1, M = 10.
 # The reference section is data for gradnmpc_ros.core.tracks.reference_from_config; the nodes
-# do not read it yet. Measured by benchmarks/tracking.py.
+# do not read it yet (so it is not installed). Measured by benchmarks/tracking.py.
 /**/sim:
   ros__parameters:
     model: unicycle

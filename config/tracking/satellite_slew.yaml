@@ -3,7 +3,7 @@
 # the vector quaternion interpolated linearly, inputs by least squares on g(x) (the third
 # axis has no actuator: g(x) reaches q3 only through q1, q2), M = 10, |w| <= 20.
 # The reference section is data for gradnmpc_ros.core.tracks.reference_from_config; the nodes
-# do not read it yet. Measured by benchmarks/tracking.py.
+# do not read it yet (so it is not installed). Measured by benchmarks/tracking.py.
 /**/sim:
   ros__parameters:
     model: satellite
