@@ -10,6 +10,7 @@ sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
 sys.path.insert(1, str(pathlib.Path(__file__).resolve().parents[1]))
 
 import ros_harness  # noqa: E402
+import shared_runs  # noqa: E402
 
 
 def _is_worker(config):
@@ -28,6 +29,9 @@ def pytest_configure(config):
     for marker in ('flake8: style check', 'linter: linter test',
                    'pep257: docstring check', 'slow: takes more than a few seconds'):
         config.addinivalue_line('markers', marker)
+    cache = getattr(config, 'cache', None)
+    if cache is not None:   # the long closed loops the tests share (shared_runs.py)
+        shared_runs.DIRECTORY = cache.mkdir('gradnmpc_core_runs')
     if _is_worker(config):
         return
     workers = len(getattr(config.option, 'tx', None) or ()) or 1

@@ -1,7 +1,6 @@
 """The paper's claims in closed loop (Section III) and the Plant the simulator shares."""
 
 import collections
-import functools
 import re
 
 import docs_text
@@ -11,6 +10,7 @@ from gradnmpc_ros.core.models import Model
 from gradnmpc_ros.paper import ROUNDING_SPREAD
 import numpy as np
 import pytest
+import shared_runs
 
 README = docs_text.DOCS  # the front page and doc/
 
@@ -28,24 +28,29 @@ def readme_convergence_rows():
 README_ROWS = readme_convergence_rows()
 
 
-def run(name, u_max=None, steps=300, horizon=None, x0=None, noise=0.0, seed=0, **kwargs):
-    """Run a paper example with the paper's Algorithm 1 as printed (no re-seeding)."""
+def run(name, u_max=None, steps=300, horizon=None, x0=None, noise=0.0, seed=0, shared=False,
+        **kwargs):
+    """
+    Run a paper example with the paper's Algorithm 1 as printed (no re-seeding).
+
+    ``shared``: the run as other tests compute it too (shared_runs.py; the core unpatched).
+    """
     kwargs.setdefault('reseed', 'off')
     example = PAPER_EXAMPLES[name]
     model = get_model(name)
     ctrl = GradientNMPC(model, horizon or example.horizon, u_max=u_max,
                         initial_sequence=example.initial_sequence, seed=seed, **kwargs)
-    return closed_loop(model, ctrl, example.x0 if x0 is None else x0, steps,
-                       process_noise=noise, seed=seed)
+    loop = shared_runs.closed_loop if shared else closed_loop
+    return loop(model, ctrl, example.x0 if x0 is None else x0, steps, process_noise=noise,
+                seed=seed)
 
 
-@functools.lru_cache(maxsize=None)
-def run_readme_row(stem, steps):
+def run_readme_row(stem, steps, **kwargs):
     """Run the core on a README row's model, M, u_max and noise (seed 0, as the configs)."""
     row = README_ROWS[stem]
     u_max = None if row['u_max'] == 'none' else tuple(float(u) for u in row['u_max'].split(','))
     return run(row['example'], u_max=u_max, steps=steps, horizon=int(row['M']),
-               noise=float(row['noise']))
+               noise=float(row['noise']), shared=True, **kwargs)
 
 
 def stated_ticks(stem):
@@ -129,7 +134,7 @@ def test_constrained_chain_converges_within_its_bound_in_two_to_three_minutes():
 
 
 def test_constrained_unicycle_at_m_10_respects_the_bound_and_never_increases_the_error():
-    traj = run('unicycle', u_max=(0.3, 0.3), steps=2000)
+    traj = run('unicycle', u_max=(0.3, 0.3), steps=2000, shared=True)
     assert np.all(np.abs(traj.inputs) <= 0.3)
     assert_predicted_error_never_increases(traj)
     assert traj.predicted_error[-1] < traj.predicted_error_before[0]
@@ -161,7 +166,7 @@ def test_grimm_at_horizon_2_with_the_full_step_stalls_under_noise():
 def test_constrained_unicycle_at_the_papers_horizon_is_still_far_after_100_s():
     # README: |x| is 3.8 at 100 s (it parks only after 2137 s; too long to run here); 3.70
     # to 3.73 under other BLAS kernels
-    traj = run('unicycle', u_max=(0.3, 0.3), steps=10000)
+    traj = run('unicycle', u_max=(0.3, 0.3), steps=10000, shared=True)
     assert 3.5 < traj.errors()[-1] < 4.1
 
 
@@ -360,11 +365,8 @@ def test_truncating_the_pseudo_inverse_at_1e_6_slows_the_constrained_chain(monke
 def test_re_seeding_may_change_only_the_constrained_chain_of_the_shipped_examples(stem):
     # README: only the constrained double chain may change (up to two stalls re-seeded, as
     # rounding has it; it still converges within its spread)
-    row = README_ROWS[stem]
     paper = run_readme_row(stem, README_STEPS[stem])
-    u_max = None if row['u_max'] == 'none' else tuple(float(u) for u in row['u_max'].split(','))
-    auto = run(row['example'], u_max=u_max, steps=README_STEPS[stem], horizon=int(row['M']),
-               noise=float(row['noise']), reseed='auto')
+    auto = run_readme_row(stem, README_STEPS[stem], reseed='auto')
     if stem == 'double_chain_constrained':
         assert np.count_nonzero(auto.reseeded != '') <= 2  # measured: 2, 1, 1, 0, 0, 0
         tick = auto.converged_tick(1e-3)

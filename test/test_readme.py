@@ -159,11 +159,16 @@ def core_run(stem, ticks=None, as_shipped=False):
     As `paper` does (the printed algorithm, reseed off), or ``as_shipped`` (the config's own
     settings, reseed auto), for ``ticks`` up to the config's max_time.
     """
+    from gradnmpc_ros import paper
     from gradnmpc_ros.experiment import Config
-    from gradnmpc_ros.paper import core_loop
+    import shared_runs
     config = Config(REPO / 'config' / f'{stem}.yaml')
     limit = int(round(config.experiment['max_time'] / config.controller['ts']))
-    traj, _ = core_loop(config, limit if ticks is None else min(ticks, limit), shipped=as_shipped)
+    # paper's own core_loop, its closed loop shared with the other tests that run it
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(paper, 'closed_loop', shared_runs.closed_loop)
+        traj, _ = paper.core_loop(config, limit if ticks is None else min(ticks, limit),
+                                  shipped=as_shipped)
     return config, traj.errors(), traj.inputs
 
 
@@ -285,11 +290,12 @@ def test_the_constrained_unicycle_at_the_papers_horizon_is_far_from_parked_at_10
                       r'([\d.]+)-([\d.]+) at 1000 s\)', README)
     assert found, 'the README no longer states the M = 10 figures'
     bounds = [float(b) for b in found.groups()]
-    from gradnmpc_ros import closed_loop, get_model, GradientNMPC
+    from gradnmpc_ros import get_model, GradientNMPC
+    import shared_runs
     model = get_model('unicycle', ts=0.01)
     ctrl = GradientNMPC(model, 10, u_max=(0.3, 0.3), initial_sequence='random', seed=0,
                         reseed='off')
-    errors = closed_loop(model, ctrl, (0.0, 5.0, 0.0), 100000).errors()
+    errors = shared_runs.closed_loop(model, ctrl, (0.0, 5.0, 0.0), 100000).errors()
     assert bounds[0] <= errors[10000] <= bounds[1], f'|x| at 100 s is {errors[10000]:.3g}'
     assert bounds[2] <= errors[100000] <= bounds[3], f'|x| at 1000 s is {errors[100000]:.3g}'
 
