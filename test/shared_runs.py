@@ -171,7 +171,7 @@ def joined(first, then, ts):
 
 def closed_loop(model, controller, x0, steps, process_noise=0.0, seed=0):
     """
-    Return ``core_closed_loop(model, controller, x0, steps, process_noise, seed)``, shared.
+    Return the core's closed loop of these arguments, shared with other tests that run it.
 
     A run that cannot be shared (see :func:`run_key`) is computed as it is. A shared one is
     read from the cache if a run at least this long is there, else computed (a noise-free one
