@@ -491,14 +491,16 @@ class Probe:
         self._lock = threading.Lock()
         self._subscriptions = []
         self._clients = {}
+        self._stopping = threading.Event()
         self._thread = threading.Thread(target=self._spin, name='probe-spin', daemon=True)
         self._thread.start()
 
     def _spin(self):
-        """Spin until the executor or the context shuts down."""
+        """Spin until :meth:`destroy` or the context's shutdown."""
         from rclpy.executors import ExternalShutdownException
         try:
-            self.executor.spin()
+            while not self._stopping.is_set() and self.executor.context.ok():
+                self.executor.spin_once(timeout_sec=0.1)
         except ExternalShutdownException:
             pass
 
@@ -689,9 +691,13 @@ class Probe:
         return list(response.results)
 
     def destroy(self):
-        """Stop the spin thread and destroy the node."""
-        self.executor.shutdown(timeout_sec=30)
+        """Stop the spin thread, then the executor, and destroy the node."""
+        # The thread ends first: an executor shut down under a spin that is still waking up
+        # raised in that thread (its guard condition gone: "'NoneType' object has no attribute
+        # 'trigger'", seen at load 12).
+        self._stopping.set()
         self._thread.join(30)   # a loaded machine may take a while to run the last callback
+        self.executor.shutdown(timeout_sec=30)
         self.node.destroy_node()
 
 

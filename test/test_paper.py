@@ -21,7 +21,7 @@ def test_paper_runs_grimm_over_ros_and_tabulates_what_the_core_predicts(ros_env,
     exe = str(ros_harness.executable('paper'))
     done = subprocess.run([exe, '--only', 'grimm', '--output', str(tmp_path / 'docs'),
                            '--runs', str(tmp_path / 'runs')], capture_output=True, text=True,
-                          timeout=300)
+                          timeout=600)
     assert done.returncode == 0, done.stdout + done.stderr
     assert 'grimm: converged in' in done.stdout
     assert 'grimm_disturbed: not converged to 0.001, as expected: state noise 0.01 keeps the ' \
@@ -43,7 +43,7 @@ def test_paper_runs_grimm_over_ros_and_tabulates_what_the_core_predicts(ros_env,
         assert sorted(p.name for p in (figures / run).iterdir()) == expected
     again = subprocess.run([exe, '--only', 'grimm', '--no-run', '--output',
                             str(tmp_path / 'again'), '--runs', str(tmp_path / 'runs')],
-                           capture_output=True, text=True, timeout=120)
+                           capture_output=True, text=True, timeout=600)
     assert again.returncode == 0, again.stdout + again.stderr
     assert (tmp_path / 'again' / 'convergence.md').read_text() == table
 
