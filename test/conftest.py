@@ -1,5 +1,6 @@
 """Pytest fixtures of the test suite: the isolated ROS environment and a probe node."""
 
+import json
 import os
 import pathlib
 import sys
@@ -98,6 +99,9 @@ def probe(ros_env):
 
 # Seconds each test took in the last run (pytest's cache): parallel workers start the longest.
 DURATIONS = 'gradnmpc_ros/durations'
+# The longest tests' seconds as measured once (scripts/test --durations=60 on a loaded 2-core
+# machine), for a fresh clone, which has no last run: its longest tests start first too.
+SHIPPED_DURATIONS = pathlib.Path(__file__).resolve().parent / 'durations.json'
 _durations = {}
 _last_durations = []
 
@@ -107,7 +111,9 @@ def pytest_configure_node(node):
     """Hand every pytest-xdist worker one copy of the last run's durations (read once)."""
     if not _last_durations:
         cache = getattr(node.config, 'cache', None)
-        _last_durations.append(cache.get(DURATIONS, {}) if cache is not None else {})
+        last = cache.get(DURATIONS, {}) if cache is not None else {}
+        shipped = json.loads(SHIPPED_DURATIONS.read_text()) if SHIPPED_DURATIONS.is_file() else {}
+        _last_durations.append({**shipped, **last})
     node.workerinput[DURATIONS] = _last_durations[0]
 
 
@@ -115,13 +121,13 @@ def pytest_collection_modifyitems(config, items):
     """
     In pytest-xdist workers, order the tests longest first, so that the workers finish together.
 
-    The durations are the last run's; a test without one counts as long if marked slow. All
+    The durations are the last run's; a test without one counts as a minute if marked slow. All
     workers get one copy of them and sort stably: they collect the same order (xdist checks).
     """
     if not _is_worker(config):
         return
     last = config.workerinput.get(DURATIONS, {})
-    slow = max(last.values(), default=60.0)
+    slow = 60.0
 
     def expected(item):
         if item.nodeid in last:
