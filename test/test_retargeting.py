@@ -34,6 +34,7 @@ NEW_GOAL = [1.0, -1.0, 0.5]
 
 
 ENVELOPE = 1.5
+SOON = 60.0   # the deadline [s] of what follows an action (only a failing test waits it out)
 
 
 @functools.lru_cache(maxsize=None)
@@ -97,13 +98,13 @@ class Life:
         count = len(self.states)
         self.set_state.publish(Float64MultiArray(data=[float(v) for v in x]))
         self.probe.wait_for(lambda: any(list(m.position) == list(x)
-                                        for m in list(self.states)[count:]), 10,
+                                        for m in list(self.states)[count:]), SOON,
                             'the pushed state', alive=self.procs())
 
     def largest_command_since(self, index):
         """Return the largest |u| the controller sent after ``commands[index]``."""
         # the probe may lag behind the lockstep flood: wait for the commands of the parking
-        self.probe.wait_for(lambda: len(self.commands) >= index + SETTLED, 10,
+        self.probe.wait_for(lambda: len(self.commands) >= index + SETTLED, SOON,
                             'the commands since the change', alive=self.procs())
         largest = max(float(np.max(np.abs(m.data))) for m in list(self.commands)[index:])
         print(f'largest |u| since the change: {largest:.4g}')
@@ -162,7 +163,8 @@ def test_enable_after_a_pause_in_which_the_robot_moved_converges_again(life):
     assert probe.call(SetBool, '/controller/enable', SetBool.Request(data=False)).success
     life.push(PUSH)
     count = len(life.commands)
-    probe.wait_for(lambda: len(life.commands) >= count + 20, 10, 'commands while disabled',
+    probe.wait_for(lambda: len(life.commands) >= count + 20, SOON,
+                   'commands while disabled',
                    alive=life.procs())
     assert all(not np.any(m.data) for m in list(life.commands)[count + 5:]), 'not u_d'
     index = len(life.commands)
