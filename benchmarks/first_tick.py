@@ -19,6 +19,7 @@ import threading
 import time
 
 from gradnmpc_ros.ros.isolation import private_domain
+import machine
 
 
 def first_ticks(config_path, cache_dir, work_dir, ticks=5):
@@ -27,7 +28,7 @@ def first_ticks(config_path, cache_dir, work_dir, ticks=5):
     from rclpy.executors import SingleThreadedExecutor
     from std_msgs.msg import Float64
 
-    from gradnmpc_ros.experiment import Child, executable
+    from gradnmpc_ros.processes import Child, executable
     from gradnmpc_ros.ros import OUTPUT_QOS
 
     seen = []
@@ -82,4 +83,4 @@ def main(argv=None):
 
 
 if __name__ == '__main__':
-    sys.exit(main())
+    sys.exit(machine.measured(main))

@@ -29,6 +29,7 @@ import tempfile
 import time
 
 from gradnmpc_ros.ros.isolation import private_domain
+import machine
 
 REPO = pathlib.Path(__file__).resolve().parents[1]
 CLOCK_TICKS = os.sysconf('SC_CLK_TCK')
@@ -141,7 +142,7 @@ class Watcher:
 
 def _start(layout, robots, processes, config, overrides, work_dir):
     """Start the fleet; return (list of Child, namespaces)."""
-    from gradnmpc_ros.experiment import Child, executable
+    from gradnmpc_ros.processes import Child, executable
     ros = ['--ros-args', '--params-file', str(config)]
     for item in overrides:
         ros += ['-p', item]
@@ -291,4 +292,4 @@ def main(argv=None):
 
 
 if __name__ == '__main__':
-    sys.exit(main())
+    sys.exit(machine.measured(main))

@@ -31,6 +31,7 @@ import time
 
 from fleet_rate import cpu_seconds, descendants
 from gradnmpc_ros.ros.isolation import private_domain
+import machine
 import yaml
 
 
@@ -42,7 +43,8 @@ def measure(config_path, steps, skip, work_dir, tick=('-p', 'tick_on_state:=true
     from rclpy.qos import QoSProfile
     from sensor_msgs.msg import JointState
 
-    from gradnmpc_ros.experiment import Child, Config, executable
+    from gradnmpc_ros.experiment import Config
+    from gradnmpc_ros.processes import Child, executable
     from gradnmpc_ros.ros.spin import make_executor
 
     namespace = '/robot1' if fleet else ''
@@ -184,4 +186,4 @@ def main(argv=None):
 
 
 if __name__ == '__main__':
-    sys.exit(main())
+    sys.exit(machine.measured(main))

@@ -13,6 +13,7 @@ import pathlib
 from gradnmpc_ros import get_model, PAPER_EXAMPLES
 from gradnmpc_ros.experiment import Config, EXPERIMENT_DEFAULTS
 from gradnmpc_ros.ros.params import CONTROLLER_PARAMS, SIM_PARAMS
+import gradnmpc_ros_entry
 import pytest
 import yaml
 
@@ -20,17 +21,14 @@ REPO = pathlib.Path(__file__).resolve().parents[1]
 LAUNCH_FILES = sorted((REPO / 'launch').glob('*.launch.py'))
 SHARED = REPO / 'gradnmpc_ros' / 'launch_description.py'
 CONFIGS = sorted((REPO / 'config').glob('*.yaml'))
+# Tracking configs (issue 20) carry a reference section; test_tracks checks them.
+PAPER_CONFIGS = [p for p in CONFIGS if 'reference' not in yaml.safe_load(p.read_text())]
 TABLES = {'sim': SIM_PARAMS, 'controller': CONTROLLER_PARAMS}
 
 
 def entry_points():
-    """Return the executable names of setup.py's ENTRY_POINTS (read, not executed)."""
-    tree = ast.parse((REPO / 'setup.py').read_text())
-    for node in ast.walk(tree):
-        if isinstance(node, ast.Assign) and any(
-                isinstance(t, ast.Name) and t.id == 'ENTRY_POINTS' for t in node.targets):
-            return set(ast.literal_eval(node.value))
-    raise AssertionError('setup.py has no ENTRY_POINTS')
+    """Return the names of every executable (setup.py installs these)."""
+    return set(gradnmpc_ros_entry.TOOLS)
 
 
 def keyword_strings(tree, call, keyword):
@@ -84,7 +82,7 @@ def test_launch_file_describes_its_example_with_an_existing_config(path):
 @pytest.mark.parametrize('path', CONFIGS, ids=lambda p: p.name)
 def test_config_keys_are_declared_parameters_with_values_in_range(path):
     data = yaml.safe_load(path.read_text())
-    assert set(data) == {'/**/sim', '/**/controller', 'experiment'}
+    assert set(data) - {'reference'} == {'/**/sim', '/**/controller', 'experiment'}
     assert set(data['experiment']['ros__parameters']) <= set(EXPERIMENT_DEFAULTS)
     model = get_model(data['/**/controller']['ros__parameters']['model'])
     dims = {'n': model.state_dim, 'm': model.input_dim}
@@ -124,7 +122,7 @@ def _paper(stem):
     return PAPER_EXAMPLES[stem.replace('_constrained', '').replace('_disturbed', '')]
 
 
-@pytest.mark.parametrize('path', CONFIGS, ids=lambda p: p.name)
+@pytest.mark.parametrize('path', PAPER_CONFIGS, ids=lambda p: p.name)
 def test_configs_carry_the_paper_settings(path):
     config = Config(path)
     example = _paper(path.stem)
