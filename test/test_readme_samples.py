@@ -97,6 +97,11 @@ def test_record_replay_plot_prints_what_the_readme_shows(tmp_path):
         (seen, replayed, answered, len(stamps))
 
 
+def test_the_front_page_is_read_in_five_minutes():
+    # issue 19: at most 250 lines; the reference lives in doc/
+    assert len(README.splitlines()) <= 250, len(README.splitlines())
+
+
 def test_the_demo_prints_what_the_readme_shows():
     # The demo runs in real time: its convergence tick and timings vary from run to run (masked),
     # the rest of its summary is what the lockstep sample prints for the same config.

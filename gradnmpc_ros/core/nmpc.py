@@ -13,13 +13,10 @@ Each tick, from the measured state x_k and the M-step-ahead input sequence u_{k,
 4. apply the first block u_k = Lambda v_{k,M} (8);
 5. shift, u_{k+1,M} = Gamma v_{k,M} + Phi u~_k (9), with u~_k = u_d.
 
-Tracking (:mod:`~gradnmpc_ros.core.reference`): with a reference r(t) the target of the
-predicted error (6) is the reference where the horizon ends, x_d -> r(t_k + M ts) (and with d
-pending inputs, r(t_k + (d + M) ts)); the angle states of the error are taken modulo 2 pi.
-When the reference gives a feedforward input, u~_k of the shift (9) is the reference's input
-at the horizon's end (the input that keeps the predicted state on r, as u_d keeps it on x_d)
-and the initial sequence u_{0,M} starts from the reference's inputs. Newton step, Armijo rule,
-shift and saturation are unchanged; after the reference's last time its last point is the goal.
+Tracking (:mod:`~gradnmpc_ros.core.reference`): the target of the predicted error (6) is the
+reference where the horizon ends, r(t_k + (d + M) ts), angles modulo 2 pi; a feedforward input
+of the reference replaces u_d in u~_k of (9) and in u_{0,M}. The rest is unchanged; after its
+last time the reference's last point is the goal.
 
 Two additions keep a robot's controller alive after its first parking (both documented in
 :class:`GradientNMPC`, both off with ``reseed='off'`` and no ``pending``, the paper-exact rule):
@@ -37,68 +34,19 @@ plant sees s(v) (see :mod:`gradnmpc_ros.core.saturation`).
 
 import math
 import time
-from typing import NamedTuple
 
 import numpy as np
 
-from .reference import wrap_angles
-from .sensitivity import sensitivity_matrix, solve_min_norm
+from .reference import advance_clock, wrap_angles
+from .sensitivity import refinement_step, sensitivity_matrix
 from .settings import (  # noqa: F401 (re-exported: the public names of Algorithm 1)
     _positive, BACKENDS, ControllerSettings, INITIAL_SEQUENCES, MAGNITUDE_LIMIT,
     MAX_RESEED_CANDIDATES, REFINEMENTS, RESEED_LOOP_BUDGET, RESEEDS)
+from .tick import TickDiagnostics
 
 __all__ = ['BACKENDS', 'GradientNMPC', 'MAGNITUDE_LIMIT', 'MAX_RESEED_CANDIDATES',
            'REFINEMENTS', 'RESEED_LOOP_BUDGET', 'RESEEDS',
            'TickDiagnostics', 'sensitivity_matrix']
-
-
-class TickDiagnostics(NamedTuple):
-    """
-    What one pass of Algorithm 1 did.
-
-    Attributes
-    ----------
-    predicted_error_before : float
-        |e_{k,M}| under the sequence u_{k,M} the tick started from, eq. (6).
-    predicted_error : float
-        |phi_M(x_k, v_{k,M}) - x_d| under the refined sequence (the left side of (21)).
-    state_error : float
-        |x_k - x_d|; tracking, |x_k - r(t_k)| (angles modulo 2 pi), the tracking error.
-    step_size : float
-        h, the Armijo step; 0 when the search failed (open loop) or was skipped.
-    halvings : int
-        How many times h was halved.
-    sigma_min : float
-        Smallest singular value of D_k among its n rows (0 when n > mM); NaN when skipped.
-    open_loop : bool
-        True when no step decreased the predicted error (h = 0).
-    skipped : bool
-        True when |e_{k,M}| was at or below ``error_tolerance`` and the search was not run.
-    compute_time : float
-        Wall time of the tick in seconds.
-    reseeded : str
-        Why the plan was replaced by a fresh random sequence this tick ('' when it was not):
-        ``'spent plan'`` (the plan had decayed to u_d while the state error was above
-        ``reseed_threshold``) or ``'stall'`` (the search failed on such a plan).
-    delay_steps : int
-        d, the number of pending inputs applied to the measured state before planning.
-    reference_time : float
-        t_k on the reference's clock; NaN without a reference.
-
-    """
-
-    predicted_error_before: float
-    predicted_error: float
-    state_error: float
-    step_size: float
-    halvings: int
-    sigma_min: float
-    open_loop: bool
-    skipped: bool
-    compute_time: float
-    reseeded: str = ''
-    delay_steps: int = 0
-    reference_time: float = math.nan
 
 
 class GradientNMPC(ControllerSettings):
@@ -303,44 +251,26 @@ class GradientNMPC(ControllerSettings):
         return u_now
 
     def _reference_time(self, t):
-        """
-        Return t_k on the reference's clock (None without a reference) and advance the clock.
-
-        The clock is (t_0, j): t_k = t_0 + j ts after j ticks without a time since t_0 (the
-        reference's start, or the last ``t`` given), counted so that it does not drift.
-        """
+        """Return t_k on the reference's clock (None without one) and advance the clock."""
         if self._reference is None:
             return None
-        if t is not None:
-            t = float(t)
-            if not math.isfinite(t):
-                raise ValueError(f'reference time t must be finite (got {t})')
-            self._clock = (t, 0)
-        origin, ticks = self._clock
-        self._clock = (origin, ticks + 1)
-        return origin + ticks * self.model.ts
+        now, self._clock = advance_clock(self._clock, t, self.model.ts)
+        return now
 
     def _targets(self, now, delay):
         """
         Return the predicted error's target (6), r(t_k), u~_k of (9) and the base of u_{0,M}.
 
-        Without a reference: x_d, x_d, u_d and None (u_d everywhere). Tracking from t_k = ``now``
-        with d pending inputs: r(t_k + (d + M) ts), r(t_k), the reference's input at
-        t_k + (d + M) ts (u_d where it has none), and its inputs at t_k + (d + j) ts,
-        j = 0 .. M - 1 (None where it has none); the first two in the planning variable.
+        Without a reference: x_d, x_d, u_d and None (u_d everywhere); tracking, those of
+        :meth:`Reference.horizon_targets`, u~_k in the planning variable (u_d where the
+        reference has no input).
         """
         if now is None:
             return self._goal, self._goal, self._hold, None
-        reference, ts, horizon = self._reference, self.model.ts, self._horizon
-        end = now + (delay + horizon) * ts
-        feedforward = reference.feedforward(end)
+        end, current, feedforward, base = self._reference.horizon_targets(
+            now, delay, self._horizon, self.model.ts, self.model.equilibrium_input)
         hold = self._hold if feedforward is None else self._planning(feedforward)
-        base = None
-        if reference.inputs is not None:
-            u_d = self.model.equilibrium_input
-            rows = [reference.feedforward(now + (delay + j) * ts) for j in range(horizon)]
-            base = np.array([u_d if row is None else row for row in rows])
-        return reference.state(end), reference.state(now), hold, base
+        return end, current, hold, base
 
     def _planning(self, inputs):
         """Physical inputs in the planning variable v of the transform (28)."""
@@ -513,20 +443,8 @@ class GradientNMPC(ControllerSettings):
         if self._sat is not None:
             jac_b = jac_b * self._sat.derivative(sequence)[:, None, :]
         jac = self._sensitivity(jac_a, jac_b)
-        gram = jac @ jac.T
-        if self._refinement == 'newton':
-            step, sigma_min = solve_min_norm(jac, error, gram, self.rcond)
-        else:
-            eigvals = np.linalg.eigvalsh(gram)
-            sigma_min = math.sqrt(max(eigvals[0], 0.0)) if jac.shape[0] <= jac.shape[1] else 0.0
-            if self._refinement == 'steepest_descent':
-                gradient = jac.T @ error
-                curvature = _norm(jac @ gradient) ** 2
-                scale = _norm(gradient) ** 2 / curvature if curvature > 0.0 else 0.0
-                step = -scale * gradient
-            else:
-                damping = self._lm_damping * max(eigvals[-1], np.finfo(float).tiny)
-                step = -(jac.T @ np.linalg.solve(gram + damping * np.eye(len(error)), error))
+        step, sigma_min = refinement_step(jac, error, self._refinement, self.rcond,
+                                          self._lm_damping)
         return step.reshape(sequence.shape), sigma_min
 
     def _candidate_count(self):

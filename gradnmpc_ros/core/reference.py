@@ -168,6 +168,22 @@ class Reference:
         i = max(int(np.searchsorted(self.times, t, side='right')) - 1, 0)
         return self.inputs[i].copy()
 
+    def horizon_targets(self, now, delay, horizon, ts, u_d):
+        """
+        Return what a tick at t_k = ``now`` with d = ``delay`` pending inputs aims at.
+
+        r(t_k + (d + M) ts) (the predicted error's target, eq. (6)), r(t_k), the feedforward
+        input at t_k + (d + M) ts (None where there is none) and the inputs at
+        t_k + (d + j) ts, j = 0 .. M - 1, with ``u_d`` where there is none (None without
+        inputs): the base of the initial sequence.
+        """
+        end = now + (delay + horizon) * ts
+        base = None
+        if self.inputs is not None:
+            rows = [self.feedforward(now + (delay + j) * ts) for j in range(horizon)]
+            base = np.array([u_d if row is None else row for row in rows])
+        return self.state(end), self.state(now), self.feedforward(end), base
+
     def index(self, t):
         """Return how many points lie at or before ``t`` (the progress along the reference)."""
         return int(np.searchsorted(self.times, t, side='right'))
@@ -183,6 +199,22 @@ class Reference:
         """Size and time span."""
         return (f'<Reference {self.model_name!r} {len(self)} points, t = {self.start_time:g} .. '
                 f'{self.end_time:g} s{", with inputs" if self.inputs is not None else ""}>')
+
+
+def advance_clock(clock, t, ts):
+    """
+    Return (t_k, the clock for the next tick) of the reference clock ``clock`` = (t_0, j).
+
+    t_k = t_0 + j ts after j ticks without a time since t_0 (the reference's start, or the
+    last ``t`` given), counted so that it does not drift; a given ``t`` restarts it there.
+    """
+    if t is not None:
+        t = float(t)
+        if not math.isfinite(t):
+            raise ValueError(f'reference time t must be finite (got {t})')
+        clock = (t, 0)
+    origin, ticks = clock
+    return origin + ticks * ts, (origin, ticks + 1)
 
 
 def path_reference(model, poses, speed, u_max=None, bound_fraction=0.8, corner_angle=0.5,

@@ -62,3 +62,29 @@ def solve_min_norm(jac, error, gram, rcond):
         return -(jac.T @ (eigvecs @ ((eigvecs.T @ error) / eigvals))), sigma_min
     step = small_linalg.lstsq(jac, -error)
     return step, sigma_min
+
+
+def refinement_step(jac, error, refinement, rcond, lm_damping):
+    """
+    Return Delta u for h = 1 (flat, length mM) and sigma_min(D_k), by the refinement chosen.
+
+    ``'newton'``: the minimum-norm solution of D_k Delta u = -e_{k,M}, eqs. (10)-(12);
+    ``'steepest_descent'``: -s D_k^T e_{k,M} at the minimum s along it; otherwise
+    Levenberg-Marquardt, damped by ``lm_damping`` times the largest eigenvalue of D_k D_k^T.
+    """
+    gram = jac @ jac.T
+    if refinement == 'newton':
+        return solve_min_norm(jac, error, gram, rcond)
+    eigvals = np.linalg.eigvalsh(gram)
+    sigma_min = math.sqrt(max(eigvals[0], 0.0)) if jac.shape[0] <= jac.shape[1] else 0.0
+    if refinement == 'steepest_descent':
+        gradient = jac.T @ error
+        curvature = _norm(jac @ gradient) ** 2
+        scale = _norm(gradient) ** 2 / curvature if curvature > 0.0 else 0.0
+        return -scale * gradient, sigma_min
+    damping = lm_damping * max(eigvals[-1], np.finfo(float).tiny)
+    return -(jac.T @ np.linalg.solve(gram + damping * np.eye(len(error)), error)), sigma_min
+
+
+def _norm(vector):
+    return float(np.sqrt(np.dot(vector, vector)))
