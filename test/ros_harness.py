@@ -327,12 +327,9 @@ class NodeProcess:
         fd, path = tempfile.mkstemp(prefix='gradnmpc_proc_', suffix='.log')
         self.log_path = pathlib.Path(path)
         self._log = os.fdopen(fd, 'wb')
-        # its own session, and stopped by the kernel (SIGTERM) if this test process dies: a
-        # killed or crashed pytest worker leaves no node running on (and loading) the machine
-        from gradnmpc_ros import processes
-        self.proc = processes.start(
+        self.proc = subprocess.Popen(
             self.command, stdin=subprocess.DEVNULL, stdout=self._log, stderr=subprocess.STDOUT,
-            env=self.env)
+            env=self.env, start_new_session=True)
         _processes.add(self)
         return self
 

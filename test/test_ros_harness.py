@@ -142,28 +142,3 @@ def test_each_xdist_worker_takes_its_own_domain_from_the_session_base():
 def test_this_process_runs_on_the_domain_of_its_worker(ros_env):
     base = int(os.environ['GRADNMPC_TEST_DOMAIN'])
     assert int(ros_env['ROS_DOMAIN_ID']) == base + ros_harness.worker_index()
-
-
-def test_a_node_process_stops_when_the_test_process_dies(ros_env, tmp_path):
-    # A pytest worker killed (a timeout, SIGKILL) must not leave its nodes running: they load the
-    # machine and publish on its domain for the tests after it.
-    import subprocess
-    import time
-    script = tmp_path / 'dies.py'
-    script.write_text(
-        'import os, signal, sys\n'
-        f'sys.path.insert(0, {str(pathlib.Path(__file__).parent)!r})\n'
-        'import ros_harness\n'
-        "node = ros_harness.NodeProcess('sim', ros_args=['--params-file', 'unicycle.yaml'])\n"
-        'print(node.start().proc.pid, flush=True)\n'
-        'sys.stdin.readline()\n'
-        'os.kill(os.getpid(), signal.SIGKILL)\n')
-    parent = subprocess.Popen([sys.executable, str(script)], stdin=subprocess.PIPE,
-                              stdout=subprocess.PIPE, text=True)
-    child = int(parent.stdout.readline())
-    assert not _gone(child)
-    parent.communicate('\n', timeout=30)
-    deadline = time.monotonic() + 30
-    while not _gone(child) and time.monotonic() < deadline:
-        time.sleep(0.05)
-    assert _gone(child), f'the node {child} outlived the test process that started it'

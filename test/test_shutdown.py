@@ -130,9 +130,9 @@ def _config(stem='unicycle'):
 
 
 def _whatif_input(tmp_path):
-    from test_replay_node import _log_with_changes
+    from replay_samples import log_with_changes
     path = tmp_path / 'run.mcap'
-    _log_with_changes(path)
+    log_with_changes(path)
     return path
 
 
