@@ -188,6 +188,15 @@ def restore_environ(previous):
             os.environ[key] = value
 
 
+def process_gone(pid):
+    """Return whether no process with this pid runs any more (a zombie counts as gone)."""
+    try:
+        state = pathlib.Path(f'/proc/{pid}/stat').read_text().rsplit(')', 1)[1].split()[0]
+    except OSError:
+        return True
+    return state == 'Z'
+
+
 def package_prefix(env=None):
     """
     Return the first ``AMENT_PREFIX_PATH`` prefix holding the package marker, like ``ros2 run``.

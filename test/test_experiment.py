@@ -173,14 +173,6 @@ def _children(pid):
     return found
 
 
-def _gone(pid):
-    try:
-        state = pathlib.Path(f'/proc/{pid}/stat').read_text().rsplit(')', 1)[1].split()[0]
-    except OSError:
-        return True
-    return state == 'Z'
-
-
 @pytest.mark.slow
 def test_ctrl_c_stops_every_child_within_2_s_and_exits_130(probe, tmp_path):
     env = dict(os.environ)
@@ -217,7 +209,7 @@ def test_ctrl_c_stops_every_child_within_2_s_and_exits_130(probe, tmp_path):
     assert proc.returncode == 130, text
     assert 'INTERRUPTED' in text and 'NOT CONVERGED' not in text, text
     assert took < 2.5, f'{took:.2f} s to stop'
-    assert all(_gone(pid) for pid in children)
+    assert all(ros_harness.process_gone(pid) for pid in children)
     assert LogReader(output, allow_truncated=True).message_count > 0
 
 

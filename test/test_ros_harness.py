@@ -15,15 +15,6 @@ from std_srvs.srv import Trigger
 TALKER = [sys.executable, str(pathlib.Path(__file__).with_name('harness_talker.py'))]
 
 
-def _gone(pid):
-    """Return whether no process with this pid exists any more (zombies count as gone)."""
-    try:
-        with open('/proc/%d/stat' % pid) as stat:
-            return stat.read().split(')')[-1].split()[0] == 'Z'
-    except FileNotFoundError:
-        return True
-
-
 def test_ros_env_isolates_the_graph(ros_env):
     assert 1 <= int(os.environ['ROS_DOMAIN_ID']) <= 232
     assert os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] == 'LOCALHOST'
@@ -77,7 +68,7 @@ def test_node_process_runs_in_isolated_env_and_stops_by_group(probe, ros_env):
         assert talker.stop() == 0
     assert not talker.alive()
     assert 'talker interrupted' in talker.output()
-    assert _gone(grandchild)
+    assert ros_harness.process_gone(grandchild)
 
 
 def test_node_process_reports_an_early_death(probe):

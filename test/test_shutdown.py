@@ -13,7 +13,7 @@ import time
 
 import pytest
 import ros_harness
-from ros_harness import NodeProcess
+from ros_harness import NodeProcess, process_gone
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
@@ -109,14 +109,6 @@ def _descendants(pid):
     return found
 
 
-def _alive(pid):
-    try:
-        state = pathlib.Path(f'/proc/{pid}/stat').read_text().rsplit(')', 1)[1].split()[0]
-    except OSError:
-        return False
-    return state != 'Z'
-
-
 def _has(*names):
     """Return a test of the descendants: each of ``names`` runs below the tool."""
     def under_way(tmp, output, below):
@@ -197,12 +189,13 @@ def test_a_signal_stops_every_child_of_a_tool_within_2_s(ros_env, tmp_path, tool
             signalled = time.monotonic()
             os.kill(run.pid, sig)
             code = run.proc.wait(30)
-            while any(_alive(pid) for pid in below) and time.monotonic() < signalled + 2.0:
+            while not all(process_gone(pid) for pid in below) and \
+                    time.monotonic() < signalled + 2.0:
                 time.sleep(0.02)
-            left = {pid: name for pid, name in below.items() if _alive(pid)}
+            left = {pid: name for pid, name in below.items() if not process_gone(pid)}
         finally:
             for pid in below:
-                if _alive(pid):
+                if not process_gone(pid):
                     os.kill(pid, signal.SIGKILL)
     output = run.output()
     assert code == {signal.SIGINT: codes[0], signal.SIGTERM: codes[1]}.get(sig, -sig), output
