@@ -340,7 +340,8 @@ class Recorder(Node):
                 f'{topic}: the commands of the first {missed} controller ticks were sent '
                 'before the recorder matched (commands are volatile; start the recorder '
                 f'before the controller, or record {history}, to keep them)')
-        elif self._first_command.get(topic, math.inf) > self._first_command.get(history, 0):
+        elif history in self._first_command and \
+                self._first_command.get(topic, math.inf) > self._first_command[history]:
             self.get_logger().info(
                 f'{topic}: the first commands were sent before the recorder matched; '
                 f'{history} holds them all')
