@@ -149,8 +149,10 @@ def test_state_timeout_set_live_holds_a_stale_state_and_0_lets_it_act_again(prob
             count = len(commands)
             probe.wait_for(lambda: rule(commands, count), 10,
                            f'{rule.__name__} with state_timeout {timeout}', alive=[ctrl])
-        text = ctrl.output()
-    assert 'publishing u_d: state is stale' in text and 'acting again' in text
+        # Each verdict is logged after its command went out: wait for the lines too.
+        said = ('publishing u_d: state is stale', 'acting again')
+        probe.wait_for(lambda: all(line in ctrl.output() for line in said), 10,
+                       'the hold and the release to be logged', alive=[ctrl])
 
 
 def test_divergence_time_set_live_starts_watching_the_state_error(probe):

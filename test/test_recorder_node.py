@@ -470,6 +470,13 @@ def test_a_recorder_keeps_every_command_from_the_first(probe, tmp_path, ns, star
             probe.wait_for(lambda: len(errors) > 100, 60, 'the run', alive=nodes)
             rec.start()
         probe.wait_for(lambda: message_count(path) > 0, 60, 'a log', alive=nodes + [rec])
+        # The run goes on 200 ticks after the recorder subscribed to the controller's topics
+        # (a loaded machine can discover the plant's seconds before the controller's).
+        subscribed = ['cmd [' if start == 'late_cmd_only' else 'controller/command [',
+                      '/diagnostics [']
+        probe.wait_for(lambda: all(f'recording {t}' in rec.output() or
+                                   f'recording {ns}/{t}' in rec.output() for t in subscribed),
+                       60, 'the recorder to subscribe to the controller', alive=nodes + [rec])
         begun = len(errors)
         probe.wait_for(lambda: len(errors) > begun + 200, 60, 'the run going on',
                        alive=nodes + [rec])
