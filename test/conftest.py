@@ -3,6 +3,7 @@
 import json
 import os
 import pathlib
+import resource
 import sys
 
 import pytest
@@ -134,6 +135,32 @@ def pytest_collection_modifyitems(config, items):
             return last[item.nodeid]
         return slow if item.get_closest_marker('slow') else 0.0
     items.sort(key=expected, reverse=True)
+
+
+#: Where to write each test's CPU seconds (its process's and the children it reaped), if set:
+#: ``GRADNMPC_TEST_CPU=cpu.json scripts/test`` (one file a worker, ``cpu.json.gwN``), then
+#: ``scripts/cpu_report cpu.json*``. CPU is what a 2-core machine's wall time is made of.
+CPU_LOG = os.environ.get('GRADNMPC_TEST_CPU')
+
+
+def _cpu_seconds():
+    """Return the user + system CPU of this process and of its reaped children."""
+    own = resource.getrusage(resource.RUSAGE_SELF)
+    children = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return own.ru_utime + own.ru_stime + children.ru_utime + children.ru_stime
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_protocol(item, nextitem):
+    """With ``GRADNMPC_TEST_CPU`` set, add this test's CPU seconds to its worker's file."""
+    if not CPU_LOG:
+        yield
+        return
+    before = _cpu_seconds()
+    yield
+    worker = os.environ.get('PYTEST_XDIST_WORKER', 'main')
+    with open(f'{CPU_LOG}.{worker}', 'a') as stream:
+        stream.write(json.dumps([item.nodeid, round(_cpu_seconds() - before, 3)]) + '\n')
 
 
 def pytest_runtest_logreport(report):

@@ -70,10 +70,16 @@ def make_log(path, ns, count=50, spacing=SPACING, jitter=False):
 
 
 def timed(probe, topic, msg_type, qos=10):
-    """Subscribe and return a list of (receive time [s], message): the middleware's stamp."""
+    """
+    Subscribe and return a list of (publish time [s], message).
+
+    The time is the middleware's source timestamp, taken when the replay wrote the message:
+    the spacing the replay made, without the delivery's jitter on a loaded machine (where the
+    probe receives some messages in bursts microseconds apart).
+    """
     got = []
     probe.node.create_subscription(
-        msg_type, topic, lambda m, info: got.append((info['received_timestamp'] * 1e-9, m)),
+        msg_type, topic, lambda m, info: got.append((info['source_timestamp'] * 1e-9, m)),
         qos)
     return got
 
