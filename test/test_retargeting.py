@@ -115,8 +115,20 @@ class Life:
         stop(*self.procs())
 
 
+@pytest.fixture(scope='module')
+def envelopes():
+    """
+    Compute the fresh envelopes the tests compare with before any node starts.
+
+    A lockstep pair steps as fast as the CPU lets it for as long as its test runs: 200 offline
+    runs computed beside it would share the CPU with it for seconds (minutes under load).
+    """
+    fresh_envelope(tuple(PUSH), None)
+    fresh_envelope((0.0, 0.0, 0.0), tuple(NEW_GOAL))
+
+
 @pytest.fixture(params=[True, False], ids=['lockstep', 'real_time'])
-def life(request, probe):
+def life(request, probe, envelopes):
     """Return a parked robot: sim and controller from the unicycle config, at the origin."""
     world = Life(probe, request.param)
     try:
