@@ -19,6 +19,7 @@ from gradnmpc_ros.processes import end_program
 from gradnmpc_ros.ros import cli, conversions, OUTPUT_DEPTH
 from gradnmpc_ros.ros.controller_outputs import ControllerOutputs, ODOM_FRAME
 from gradnmpc_ros.ros.params import CONTROLLER_PARAMS, SENSIBLE_MAGNITUDE
+from gradnmpc_ros.ros.reference_input import ReferenceInput
 from gradnmpc_ros.ros.spin import run_node
 from nav_msgs.msg import Odometry
 from rclpy.clock import Clock, ClockType
@@ -153,6 +154,9 @@ class ControllerNode(Node):
         self.create_subscription(Float64MultiArray, 'goal', self._on_goal, 10)
         if self._model.name == 'unicycle':
             self.create_subscription(PoseStamped, 'goal_pose', self._on_goal_pose, 10)
+        self._references = ReferenceInput(
+            self, self._model, self._ts, self._tick_on_state,
+            lambda source, goal: self._request_goal(source, list, goal), ODOM_FRAME)
         self.create_service(Trigger, '~/reset', self._on_reset)
         self.create_service(SetBool, '~/enable', self._on_enable)
 
@@ -182,6 +186,8 @@ class ControllerNode(Node):
                 self._supervisor.apply(param.name, param.value)
             elif param.name == 'publish_predicted':
                 self._publish_predicted = bool(param.value)
+            if param.name == 'goal':
+                self._references.cancel()  # a new goal ends the tracking
 
     def _apply_pending(self):
         """Hand staged parameter changes and a requested reset to the core."""
@@ -312,10 +318,12 @@ class ControllerNode(Node):
         self._apply_pending()
         verdict = supervisor.decide()
         if verdict.acts:
-            verdict = supervisor.step(verdict, self._pending_inputs(verdict.sent))
+            t = self._references.tick_time(supervisor.controller, supervisor.state_time())
+            verdict = supervisor.step(verdict, self._pending_inputs(verdict.sent), t)
         self._send(verdict)
         if verdict.acts:
             self._outputs.tick(supervisor.controller, self._publish_predicted, self._ts)
+            self._references.ticked(supervisor.controller, verdict.state)
             supervisor.end_tick(verdict)
 
     def _send(self, verdict):
@@ -333,7 +341,7 @@ class ControllerNode(Node):
 
     def _publish_diagnostics(self):
         """Publish the aggregate status and start a new statistics window."""
-        self._outputs.diagnostics(*self._supervisor.report())
+        self._outputs.diagnostics(*self._references.annotate(*self._supervisor.report()))
 
     def final_report(self):
         """
@@ -356,9 +364,11 @@ def build_parser():
          "-p u_max:='[1.0, 1.0, 1.0]'",
          'ros2 param set /controller horizon 50     # on the running node, at the next tick'],
         topics='  sub state (sensor_msgs/JointState) or odom (interface diff_drive), goal, '
-        'goal_pose\n  pub cmd (std_msgs/Float64MultiArray) or cmd_vel, ~/predicted_error, '
+        'goal_pose,\n      plan (nav_msgs/Path), reference (trajectory_msgs/JointTrajectory)\n'
+        '  pub cmd (std_msgs/Float64MultiArray) or cmd_vel, ~/predicted_error, '
         '~/state_error, ~/step_size,\n      ~/sigma_min, ~/compute_time, ~/open_loop, '
-        '~/predicted_states, ~/predicted_path, /diagnostics\n  srv ~/reset '
+        '~/predicted_states, ~/predicted_path,\n      ~/tracking_error, ~/reference_path, '
+        '/diagnostics\n  srv ~/reset '
         '(std_srvs/Trigger), ~/enable (std_srvs/SetBool)')
 
 

@@ -178,19 +178,24 @@ LOCKSTEP_RUNS = {
 }
 
 
-def core_closed_loop(stem, ctrl_params, ticks):
-    """Run the offline core on a config's settings: what a lockstep run must equal."""
-    cfg = Config(config(stem))
-    sim, ctrl = cfg.sim, {**cfg.controller, **ctrl_params}
+def core_controller(cfg, ctrl_params):
+    """Return the GradientNMPC of a config's controller section (with overrides)."""
+    ctrl = {**cfg.controller, **ctrl_params}
     model = get_model(ctrl['model'], ts=ctrl['ts'])
-    controller = GradientNMPC(
+    return GradientNMPC(
         model, ctrl['horizon'], u_max=ctrl['u_max'] or None, goal=ctrl['goal'] or None,
         h0=ctrl['h0'], h_min=ctrl['h_min'], refinement=ctrl['refinement'],
         initial_sequence=ctrl['initial_sequence'], seed=ctrl['seed'],
         error_tolerance=ctrl['error_tolerance'], reseed=ctrl['reseed'],
         reseed_threshold=ctrl['reseed_threshold'], reseed_candidates=ctrl['reseed_candidates'])
-    return closed_loop(model, controller, sim['x0'], ticks, process_noise=sim['process_noise'],
-                       seed=sim['seed'])
+
+
+def core_closed_loop(stem, ctrl_params, ticks):
+    """Run the offline core on a config's settings: what a lockstep run must equal."""
+    cfg = Config(config(stem))
+    controller = core_controller(cfg, ctrl_params)
+    return closed_loop(controller.model, controller, cfg.sim['x0'], ticks,
+                       process_noise=cfg.sim['process_noise'], seed=cfg.sim['seed'])
 
 
 def test_every_shipped_config_is_checked_in_lockstep():

@@ -211,6 +211,7 @@ class Supervisor:
         self._answered_key = None         # lockstep: the state answered last
         self._started = None              # the stopwatch at the start of the tick
         self._diagnostics_wall = -math.inf  # when the clock watch last published /diagnostics
+        self._state_stamp = None          # the latest good state's stamp [s]
         for name, value in settings.items():
             self.apply(name, value)
 
@@ -258,7 +259,20 @@ class Supervisor:
         if self.watchdog.offer(x, now) is not None:
             return False
         self.delay.measured(stamp_ns, now)
+        self._state_stamp = stamp_ns * 1e-9
         return True
+
+    def state_time(self):
+        """
+        Return the time of the latest good state [s]: the clock a reference is followed on.
+
+        In lockstep its stamp (the simulator's time, whatever the node clock); otherwise when
+        the plant measured it on the node clock (:meth:`DelayWindow.measured`: the stamp when
+        plausible, else its receipt). None before the first state.
+        """
+        if self.lockstep and self._state_stamp is not None:
+            return self._state_stamp
+        return self.delay.measured_at
 
     def reject(self, problem):
         """Drop a state message that could not even be read: hold until a good one."""
@@ -338,15 +352,17 @@ class Supervisor:
             return Verdict(self.watchdog.held_by, reason, self.u_d, now=now)
         return Verdict(sent=self.delay.send_time(now), state=state, now=now)
 
-    def step(self, verdict, pending=None):
+    def step(self, verdict, pending=None, t=None):
         """
         Run Algorithm 1 on the verdict's state; return it with the command (or a hold).
 
-        ``pending``: the inputs the plant applies first (:meth:`pending_inputs`). The model may
-        be user code: any failure holds u_d, and a plan that made the step fail is not kept.
+        ``pending``: the inputs the plant applies first (:meth:`pending_inputs`); ``t``: the
+        state's time on the reference's clock while tracking (``GradientNMPC.step``). The model
+        may be user code: any failure holds u_d, and a plan that made the step fail is not kept.
         """
         try:
-            u = self.controller.step(verdict.state, pending)
+            u = (self.controller.step(verdict.state, pending) if t is None else
+                 self.controller.step(verdict.state, pending, t))
         except Exception as error:
             reason = (f'the controller step failed (model {self.model.name!r}): '
                       f'{describe_error(error)}; the plan is reset')
@@ -397,7 +413,12 @@ class Supervisor:
                 f'{last.state_error:.3g}, a fresh random sequence (reseed: auto)')
         tick_time = self._clocks.stopwatch() - self._started
         self.stats.add(last, tick_time, self.ts, verdict.command)
-        self.divergence.add(verdict.now, last.state_error)
+        reference = getattr(self.controller, 'reference', None)
+        if reference is None or last.reference_time >= reference.end_time:
+            # a set-point's error (or a reference's last point): along a path, the tracking
+            # error rises and falls with the curvature (0.001 to 2.5 mm on the figure-8), no
+            # divergence
+            self.divergence.add(verdict.now, last.state_error)
 
     # -- the clock watch -----------------------------------------------------------------------
 

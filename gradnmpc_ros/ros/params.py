@@ -89,6 +89,11 @@ CONTROLLER_PARAMS = ParamTable('controller', (
     Param('goal', 'double_array', (),
           "desired state x_d; empty = the model's default goal; effective at the next tick",
           min=-SENSIBLE_MAGNITUDE, max=SENSIBLE_MAGNITUDE, length='n', empty_ok=True),
+    Param('path_speed', 'double', 0.5,
+          'cruise speed [m/s] along a `plan` (unicycle) whose poses are not stamped in '
+          'increasing time: the path is timed along its length at this speed, slower where its '
+          'curvature and `u_max` demand; read when a plan arrives', min=0.0,
+          min_exclusive=True, max=1000.0),
     Param('h0', 'double', 1.0, 'initial step size h of the update (10)/(12), per tick',
           min=0.0, min_exclusive=True),
     Param('h_min', 'double', 1e-6,

@@ -48,20 +48,26 @@ def _pose_stamped_dtype(start: int, frame_size: int) -> np.dtype:
                      'offsets': [0, 4, 8, 12, pose], 'itemsize': pose + 56})
 
 
-def serialized_path(states, stamp_ns: int, ts: float, frame_id: str = 'odom') -> bytes:
+def serialized_path(states, stamp_ns: int, ts: float, frame_id: str = 'odom',
+                    offsets_ns=None) -> bytes:
     """
     Return :func:`trajectory_to_path` already serialized (CDR, little endian), for publishing.
 
     ``Publisher.publish`` takes these bytes as the message; building them with numpy costs
     well under a microsecond per pose where building the Python message costs about 15, so
     the predicted path stays cheap at any horizon M. Same arguments and values as
-    :func:`trajectory_to_path`.
+    :func:`trajectory_to_path`; ``offsets_ns`` (int64, one per pose), when given, stamps pose k
+    at ``stamp_ns + offsets_ns[k]`` instead of ``stamp_ns + k ts`` (a reference's own times).
     """
     arr = trajectory_array(states)
     count = arr.shape[0]
     frame = frame_id.encode() + b'\0'
     stamp = ns_to_stamp(stamp_ns)
-    stamps = int(stamp_ns) + int(round(float(ts) * NS_PER_S)) * np.arange(count, dtype=np.int64)
+    if offsets_ns is None:
+        offsets_ns = int(round(float(ts) * NS_PER_S)) * np.arange(count, dtype=np.int64)
+    stamps = int(stamp_ns) + np.asarray(offsets_ns, dtype=np.int64)
+    if count and stamps.min() < 0:
+        stamp_parts(int(stamps.min()))  # the ValueError of a negative stamp
     # The 4-byte encapsulation header (CDR_LE), then the body; offsets count from the body.
     head = bytearray(struct.pack('<iII', stamp.sec, stamp.nanosec, len(frame)))
     head += frame

@@ -1,0 +1,251 @@
+"""The controller follows a reference from `plan` and `reference`, through real DDS (issue 20)."""
+
+import math
+import pathlib
+
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import PoseStamped
+from gradnmpc_ros import closed_loop, get_model
+from gradnmpc_ros.core.tracks import lemniscate, reference_from_config
+from gradnmpc_ros.experiment import Config
+from nav_msgs.msg import Path
+import numpy as np
+import pytest
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from ros_harness import NodeProcess
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64
+from test_controller_node import (config, core_closed_loop, core_controller, overrides, stamp_s,
+                                  STATES_QOS, stop)
+from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+import yaml
+
+REPO = pathlib.Path(__file__).resolve().parents[1]
+TRACKING = REPO / 'config' / 'tracking'
+TS = 0.01
+LATCHED = QoSProfile(depth=5000, reliability=ReliabilityPolicy.RELIABLE,
+                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+def trajectory(names, times, states, frame=''):
+    """Return a trajectory_msgs/JointTrajectory of ``states`` at ``times`` [s] after its stamp."""
+    msg = JointTrajectory(joint_names=list(names))
+    msg.header.frame_id = frame
+    for t, state in zip(times, states):
+        point = JointTrajectoryPoint(positions=[float(v) for v in state])
+        point.time_from_start.sec, point.time_from_start.nanosec = divmod(round(t * 1e9), 10**9)
+        msg.points.append(point)
+    return msg
+
+
+def plan(xy, frame='', stamps=None):
+    """Return a nav_msgs/Path through ``xy`` (identity orientations; stamps [ns] or 0)."""
+    msg = Path()
+    msg.header.frame_id = frame
+    for i, (x, y) in enumerate(xy):
+        pose = PoseStamped()
+        pose.pose.position.x, pose.pose.position.y = float(x), float(y)
+        if stamps is not None:
+            pose.header.stamp.sec, pose.header.stamp.nanosec = divmod(int(stamps[i]), 10**9)
+        msg.poses.append(pose)
+    return msg
+
+
+def said(proc, text, count=1):
+    """Return whether ``text`` occurs ``count`` times in the output of ``proc``."""
+    return proc.output().count(text) >= count
+
+
+def start_following(probe, cfg, topic, msg, ctrl_params=None, sim_params=None, states=None):
+    """
+    Start the controller (tick_on_state), hand it ``msg`` on ``topic``, then the lockstep sim.
+
+    The reference is taken before state 0: the run starts on it at t = 0, as ``closed_loop``.
+    """
+    states = probe.collect('state', JointState, STATES_QOS) if states is None else states
+    ctrl = NodeProcess('controller', ros_args=['--params-file', cfg] + overrides(
+        {'tick_on_state': True, **(ctrl_params or {})})).start()
+    publisher = probe.publisher(topic, type(msg))
+    probe.wait_for(lambda: publisher.get_subscription_count() >= 1, 30,
+                   f'the controller subscribing {topic}', alive=[ctrl])
+    publisher.publish(msg)
+    probe.wait_for(lambda: said(ctrl, f'{topic}: tracking '), 30, f'{topic} taken',
+                   alive=[ctrl])
+    sim = NodeProcess('sim', ros_args=['--params-file', cfg] + overrides(
+        {'lockstep': True, 'lockstep_timeout': 30.0, 'wait_for_readers': 2,  # and the probe
+         **(sim_params or {})})).start()
+    return sim, ctrl, states
+
+
+def lockstep_states(probe, states, ticks, procs):
+    """Wait for states 0..ticks of a lockstep run; return them by tick, (ticks + 1, n)."""
+    probe.wait_for(lambda: states and stamp_s(states[-1]) >= ticks * TS - 1e-9, 120,
+                   f'{ticks} lockstep steps', alive=procs)
+    seen = {}
+    for msg in list(states):
+        seen.setdefault(int(round(stamp_s(msg) / TS)), np.asarray(msg.position))
+    missing = sorted(set(range(ticks + 1)) - set(seen))
+    assert not missing, f'states {missing[:10]}... of 0..{ticks} never arrived'
+    return np.array([seen[k] for k in range(ticks + 1)])
+
+
+def assert_same_run(got, expected, what):
+    """Assert that the lockstep states equal the core's bit for bit (same code, same numbers)."""
+    for k, (a, b) in enumerate(zip(got, expected)):
+        assert np.array_equal(a, b), (f'{what}: lockstep state {k} differs from closed_loop by '
+                                      f'{float(np.max(np.abs(a - b)))}: {a.tolist()} vs '
+                                      f'{b.tolist()}')
+
+
+def test_a_constant_joint_trajectory_gives_the_set_point_commands(probe):
+    # The double chain (any model, not only the unicycle) follows a reference that stays at
+    # c: tick for tick the run with the set-point goal c, bit for bit.
+    goal = [0.5, 0.0, 0.2, 0.0, -0.1]
+    labels = get_model('double_chain').state_labels
+    msg = trajectory(list(labels)[::-1], [0.0, 0.5, 1.0], [goal[::-1]] * 3)  # names reordered
+    ticks = 150
+    sim, ctrl, states = start_following(probe, config('double_chain'), 'reference', msg)
+    try:
+        got = lockstep_states(probe, states, ticks, [sim, ctrl])
+    finally:
+        stop(ctrl, sim)
+    expected = core_closed_loop('double_chain', {'goal': goal}, ticks).states
+    assert_same_run(got, expected, 'constant reference')
+    assert np.linalg.norm(expected[ticks] - goal) < 1e-3 < np.linalg.norm(expected[0] - goal)
+
+
+def figure8():
+    """Return the figure-8 config: its file, sections, model and the core's reference."""
+    path = TRACKING / 'unicycle_figure8.yaml'
+    cfg = Config(path)
+    section = yaml.safe_load(path.read_text())['reference']['ros__parameters']
+    model = get_model('unicycle', ts=TS)
+    return path, cfg, section, model, reference_from_config(model, section,
+                                                            cfg.controller['u_max'])
+
+
+def test_a_lockstep_run_following_the_figure8_plan_is_the_core_closed_loop(probe):
+    # The figure-8 config's path as a nav_msgs/Path (unstamped poses: timed at path_speed
+    # within u_max): every state of the lockstep run to the end of the second lap and after
+    # is closed_loop(reference=...)'s, each ~/tracking_error is the core's |x_k - r(t_k)|,
+    # and the end is said in the log and on /diagnostics.
+    path, cfg, section, model, reference = figure8()
+    poses = lemniscate(section['width'], section['height'], section['points'])
+    poses = np.vstack([poses, poses[1:]])                              # laps: 2
+    ticks = int(round(reference.end_time / TS)) + 20
+    errors = probe.collect('/controller/tracking_error', Float64, LATCHED)
+    diagnostics = probe.collect('/diagnostics', DiagnosticArray)
+    sim, ctrl, states = start_following(probe, path, 'plan', plan(poses),
+                                        {'path_speed': section['speed']})
+    try:
+        got = lockstep_states(probe, states, ticks, [sim, ctrl])
+        probe.wait_for(lambda: said(ctrl, 'reached the end of the reference'), 30,
+                       'the end said', alive=[sim, ctrl])
+        probe.wait_for(lambda: any('reached end of the' in m.status[0].message
+                                   for m in diagnostics), 30, '/diagnostics at the end',
+                       alive=[sim, ctrl])
+        probe.wait_for(lambda: len(errors) >= ticks, 30, 'the tracking errors', alive=[ctrl])
+    finally:
+        stop(ctrl, sim)
+    controller = core_controller(cfg, {})
+    run = closed_loop(model, controller, cfg.sim['x0'], ticks, reference=reference)
+    assert_same_run(got, run.states, 'figure-8')
+    np.testing.assert_array_equal([m.data for m in errors[:ticks]], run.state_error)
+    assert len(reference) > 2000 and run.tracking_errors()[-1] < 1e-2
+    progress = [m.status[0].message for m in diagnostics]
+    assert any(f'of {len(reference)} points, error' in text for text in progress), progress
+    assert not any('diverging' in text for text in progress), progress
+
+
+SQUARE = TRACKING / 'unicycle_square.yaml'     # x0 = 0, u_max = (1, 2)
+LINE = [[0.0, 0.0], [40.0, 0.0]]               # 80 s at 0.5 m/s: never over within a test
+LABELS = ['x', 'y', 'theta']
+NAN = math.nan
+
+
+def line_reference():
+    """Return the core's reference of the plan LINE on the square config (path_speed 0.5)."""
+    from gradnmpc_ros.core.reference import path_reference
+    return path_reference(get_model('unicycle', ts=TS), LINE, 0.5, u_max=[1.0, 2.0])
+
+
+def many_points(count):
+    """Return a JointTrajectory of ``count`` points (more than a reference may have)."""
+    msg = JointTrajectory(joint_names=LABELS)
+    msg.points = [JointTrajectoryPoint(positions=[0.0, 0.0, 0.0]) for _ in range(count)]
+    for i, point in enumerate(msg.points):
+        point.time_from_start.nanosec = i
+    return msg
+
+
+def stamped_in_part():
+    """Return a plan whose pose stamps increase, then stand still."""
+    return plan([[0, 0], [1, 0], [2, 0]], stamps=[10**9, 2 * 10**9, 2 * 10**9])
+
+
+# topic, message, the line the controller says (after "<topic> refused: ")
+REFUSED = [
+    ('reference', lambda: trajectory(LABELS, [0, 1], [[NAN, 0, 0], [1, 0, 0]]),
+     'states contain NaN or infinite values'),
+    ('reference', lambda: trajectory(LABELS, [0, 1], [[0, 0, 0], [2e9, 0, 0]]),
+     'states have values beyond +-1e+09'),
+    ('reference', lambda: trajectory(['x', 'y', 'phi'], [0, 1], [[0, 0, 0]] * 2),
+     "joint_names ['x', 'y', 'phi'] are not the state labels ['x', 'y', 'theta']"),
+    ('reference', lambda: trajectory(LABELS, [0, 1], [[0, 0, 0], [1, 0]]),
+     'point 1 has 2 positions, expected 3'),
+    ('reference', lambda: trajectory(LABELS, [0, 1, 1], [[0, 0, 0]] * 3),
+     'times must increase, but times[2] = 1 follows times[1] = 1'),
+    ('reference', lambda: trajectory(LABELS, [0, 1], [[0, 0, 0]] * 2, frame='map'),
+     "the trajectory is in frame 'map', the controller's is 'odom'"),
+    ('reference', lambda: many_points(100_001), '100001 points, at most 100000 are accepted'),
+    ('plan', lambda: plan([[0, 0], [NAN, 1]]), 'plan positions: non-finite value nan'),
+    ('plan', lambda: plan([[0, 0], [1, 3e9]]), 'poses have values beyond +-1e+09'),
+    ('plan', lambda: plan([[0, 0], [1, 0]], frame='map'),
+     "the plan is in frame 'map', the controller's is 'odom'"),
+    ('plan', stamped_in_part, 'pose stamps must all increase or all be equal, but pose 2 '
+     '(2 s) follows pose 1 (2 s)'),
+]
+
+
+@pytest.mark.parametrize('topic, make, text', REFUSED)
+def test_each_bad_reference_message_is_refused_with_a_line_naming_the_problem(topic, make, text):
+    # the bytes a raw subscription hands over, read without ROS
+    from gradnmpc_ros.ros import conversions
+    from rclpy.serialization import serialize_message
+    model = get_model('unicycle', ts=TS)
+    raw = serialize_message(make())
+    with pytest.raises(ValueError) as refused:
+        if topic == 'plan':
+            conversions.plan_to_reference(raw, model, 0.5, [1.0, 2.0])
+        else:
+            conversions.trajectory_to_reference(raw, model)
+    assert text in str(refused.value) and '\n' not in str(refused.value)
+
+
+def test_each_bad_reference_is_refused_in_one_line_and_the_old_one_kept(probe):
+    # While the robot follows LINE, every bad message is refused with its line (a warning)
+    # and nothing else: the run stays, state for state, closed_loop on LINE alone.
+    sim, ctrl, states = start_following(probe, SQUARE, 'plan', plan(LINE))
+    publishers = {topic: probe.publisher(topic, kind, 10)
+                  for topic, kind in (('plan', Path), ('reference', JointTrajectory))}
+    try:
+        for topic, make, text in REFUSED:
+            probe.wait_for(lambda: publishers[topic].get_subscription_count() >= 1, 30,
+                           f'{topic} subscribed', alive=[sim, ctrl])
+            publishers[topic].publish(make())
+            line = f'{topic} refused: {text}'
+            probe.wait_for(lambda: said(ctrl, line), 30, line, alive=[sim, ctrl])
+        ticks = int(round(stamp_s(states[-1]) / TS)) + 20
+        got = lockstep_states(probe, states, ticks, [sim, ctrl])
+    finally:
+        stop(ctrl, sim)
+    output = ctrl.output()
+    warned = [line for line in output.splitlines() if line.startswith('[WARN]')]
+    for topic, _, text in REFUSED:
+        assert sum(f'{topic} refused: {text}' in line for line in warned) == 1, text
+    assert output.count('still tracking the previous plan') == len(REFUSED)
+    assert output.count(': tracking ') == 1 and 'Traceback' not in output, output
+    model = get_model('unicycle', ts=TS)
+    run = closed_loop(model, core_controller(Config(SQUARE), {}), [0.0, 0.0, 0.0], ticks,
+                      reference=line_reference())
+    assert_same_run(got, run.states, 'LINE with refusals')
