@@ -249,3 +249,93 @@ def test_each_bad_reference_is_refused_in_one_line_and_the_old_one_kept(probe):
     run = closed_loop(model, core_controller(Config(SQUARE), {}), [0.0, 0.0, 0.0], ticks,
                       reference=line_reference())
     assert_same_run(got, run.states, 'LINE with refusals')
+
+
+def parameter(probe, name):
+    """Return the controller's parameter ``name``."""
+    return probe.get_parameters('controller', [name])[name]
+
+
+def sim_time(states):
+    """Return the stamp of the latest state [s] (-1 before the first)."""
+    return stamp_s(states[-1]) if states else -1.0
+
+
+def near(states, target, tolerance):
+    """Return whether the latest state is within ``tolerance`` of ``target`` (and still)."""
+    if len(states) < 2:
+        return False
+    last, before = np.asarray(states[-1].position), np.asarray(states[-2].position)
+    return (np.linalg.norm(last - target) < tolerance and
+            np.linalg.norm(last - before) < 1e-9)
+
+
+def test_a_plan_of_one_pose_is_a_goal_a_new_plan_replaces_and_an_empty_one_parks(probe):
+    sim, ctrl, states = start_following(probe, SQUARE, 'plan', plan(LINE))
+    plans = probe.publisher('plan', Path)
+    references = probe.publisher('reference', JointTrajectory)
+    procs = [sim, ctrl]
+    try:
+        probe.wait_for(lambda: sim_time(states) >= 1.0, 60, '1 s along LINE', alive=procs)
+        plans.publish(plan([[2.0, 1.0]]))
+        probe.wait_for(lambda: said(ctrl, 'plan has one pose: taken as a goal'), 30,
+                       'the one-pose plan taken as a goal', alive=procs)
+        probe.wait_for(lambda: parameter(probe, 'goal') == [2.0, 1.0, 0.0], 30,
+                       'goal [2, 1, 0]', alive=procs)
+        probe.wait_for(lambda: near(states, [2.0, 1.0, 0.0], 1e-3), 60, 'parked at the pose',
+                       alive=procs)
+        # path_speed is live (and checked): the next plan is timed at 0.25 m/s, 4 m in 16 s
+        assert not probe.set_parameters('controller', {'path_speed': 0.0})[0].successful
+        assert probe.set_parameters('controller', {'path_speed': 0.25})[0].successful
+        probe.wait_for(lambda: references.get_subscription_count() >= 1, 30, 'reference sub')
+        plans.publish(plan([[2.0, 1.0], [2.0, 5.0]]))
+        probe.wait_for(lambda: said(ctrl, 'plan: tracking 401 points over 16 s'), 30,
+                       'the new plan at 0.25 m/s', alive=procs)
+        probe.wait_for(lambda: states[-1].position[1] > 2.0, 60, 'y > 2 along the new plan',
+                       alive=procs)
+        references.publish(JointTrajectory())
+        probe.wait_for(lambda: said(ctrl, 'reference is empty: tracking stopped, parking '
+                                    'where the robot is'), 30, 'parking', alive=procs)
+        goal = probe.wait_for(lambda: (lambda g: g if g[1] > 2.0 else None)(
+            parameter(probe, 'goal')), 30, 'the goal where the robot was', alive=procs)
+        probe.wait_for(lambda: near(states, goal, 1e-3), 60, 'parked there', alive=procs)
+    finally:
+        stop(ctrl, sim)
+    assert 2.0 < goal[1] < 4.0 and abs(goal[0] - 2.0) < 0.05, goal
+    assert 'Traceback' not in ctrl.output()
+
+
+def test_the_reference_path_is_built_only_while_read_and_cleared_when_tracking_stops(probe):
+    from gradnmpc_ros.core.reference import path_reference
+    sim, ctrl, states = start_following(probe, SQUARE, 'plan', plan(LINE))
+    plans = probe.publisher('plan', Path)
+    procs = [sim, ctrl]
+    try:
+        for count, end in enumerate((10.0, 20.0), start=2):   # nobody reads ~/reference_path
+            since = sim_time(states)
+            probe.wait_for(lambda: sim_time(states) > since + 0.1, 30, 'ticks on the last',
+                           alive=procs)
+            plans.publish(plan([[0.0, 0.0], [end, 0.0]]))
+            probe.wait_for(lambda: said(ctrl, 'plan: tracking ', count), 30, f'plan to {end}',
+                           alive=procs)
+        since = sim_time(states)
+        probe.wait_for(lambda: sim_time(states) > since + 0.1, 30, 'ticks on it', alive=procs)
+        paths = probe.collect('/controller/reference_path', Path, LATCHED, with_info=True)
+        probe.wait_for(lambda: paths, 30, 'the reference path', alive=procs)
+        references = probe.publisher('reference', JointTrajectory)
+        probe.wait_for(lambda: references.get_subscription_count() >= 1, 30, 'reference sub')
+        references.publish(JointTrajectory())
+        probe.wait_for(lambda: len(paths) >= 2, 30, 'the cleared path', alive=procs)
+    finally:
+        stop(ctrl, sim)
+    (shown, info), (cleared, _) = paths[:2]
+    assert info['publication_sequence_number'] == 1, 'built before anyone read it'
+    expected = path_reference(get_model('unicycle', ts=TS), [[0.0, 0.0], [20.0, 0.0]], 0.5,
+                              u_max=[1.0, 2.0])
+    assert shown.header.frame_id == 'odom' and len(shown.poses) == len(expected)
+    xy = np.array([[p.pose.position.x, p.pose.position.y] for p in shown.poses])
+    np.testing.assert_array_equal(xy, expected.states[:, :2])
+    start = stamp_s(shown)
+    offsets = np.array([stamp_s(p) - start for p in shown.poses])
+    np.testing.assert_allclose(offsets, expected.times, rtol=0, atol=2e-9)
+    assert cleared.poses == []
