@@ -14,9 +14,9 @@ from rclpy.parameter import Parameter
 SIM_NAMES = {'model', 'ts', 'x0', 'integrator', 'substeps', 'process_noise', 'seed',
              'cmd_timeout', 'lockstep', 'wait_for_readers', 'lockstep_timeout',
              'wait_for_recorder', 'publish_clock', 'stamped_cmd_vel', 'odom_frame', 'base_frame'}
-CONTROLLER_NAMES = {'model', 'ts', 'horizon', 'u_max', 'goal', 'path_speed', 'h0', 'h_min', 'refinement',
-                    'error_tolerance', 'initial_sequence', 'seed', 'state_timeout', 'interface',
-                    'stamped_cmd_vel', 'publish_predicted', 'diagnostics_period',
+CONTROLLER_NAMES = {'model', 'ts', 'horizon', 'u_max', 'goal', 'path_speed', 'h0', 'h_min',
+                    'refinement', 'error_tolerance', 'initial_sequence', 'seed', 'state_timeout',
+                    'interface', 'stamped_cmd_vel', 'publish_predicted', 'diagnostics_period',
                     'tick_on_state', 'wait_for_readers', 'sigma_min_warn', 'reseed',
                     'reseed_threshold', 'reseed_candidates', 'delay_compensation',
                     'actuation_delay', 'divergence_time', 'clock_timeout'}
