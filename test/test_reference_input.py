@@ -222,6 +222,47 @@ def test_each_bad_reference_message_is_refused_with_a_line_naming_the_problem(to
     assert text in str(refused.value) and '\n' not in str(refused.value)
 
 
+def test_too_many_points_are_refused_from_their_count_before_any_is_read():
+    from gradnmpc_ros.ros import conversions
+    from rclpy.serialization import serialize_message
+    model = get_model('unicycle', ts=TS)
+    count = (100_001).to_bytes(4, 'little')      # an empty message claiming 100,001 points
+    head = serialize_message(JointTrajectory(joint_names=LABELS))[:-4] + count
+    with pytest.raises(ValueError, match='^100001 points, at most 100000 are accepted$'):
+        conversions.trajectory_to_reference(head, model)
+    head = serialize_message(Path())[:-4] + count
+    with pytest.raises(ValueError, match='^100001 poses, at most 100000 are accepted$'):
+        conversions.plan_to_reference(head, model, 0.5)
+    with pytest.raises(ValueError, match=r'^plan: cannot read the message \(it ends at byte'):
+        conversions.plan_to_reference(serialize_message(plan([[0.0, 0.0]] * 3))[:60], model, 0.5)
+    with pytest.raises(ValueError, match=r'^reference: cannot read the message \(not CDR\)'):
+        conversions.trajectory_to_reference(b'not cdr', model)
+
+
+def test_a_plan_stamped_in_increasing_time_is_timed_by_its_stamps_and_headings():
+    from gradnmpc_ros.core.tracks import model_inputs
+    from gradnmpc_ros.ros import conversions
+    from rclpy.serialization import serialize_message
+    model = get_model('unicycle', ts=TS)
+    msg = plan([[0.0, 0.0], [0.5, 0.0], [0.5, 0.5]], stamps=[3 * 10**9, 4 * 10**9, 6 * 10**9])
+    msg.poses[2].pose.orientation.z, msg.poses[2].pose.orientation.w = math.sin(0.5), \
+        math.cos(0.5)                                           # yaw 1 at the last pose
+    msg.header.stamp.sec = 2
+    got = conversions.plan_to_reference(serialize_message(msg), model, 0.5)
+    assert got.start_ns == 2 * 10**9 and got.goal is None
+    np.testing.assert_array_equal(got.reference.times, [1.0, 2.0, 4.0])   # after the header
+    np.testing.assert_allclose(got.reference.states[:, 2], [0.0, 0.0, 1.0], atol=1e-15)
+    np.testing.assert_array_equal(got.reference.inputs, model_inputs(
+        model, got.reference.times, got.reference.states))
+    # unstamped, the same poses are timed at the speed, ending with a turn to yaw 1
+    msg.header.stamp.sec = 0
+    for pose in msg.poses:
+        pose.header.stamp.sec = 0
+    untimed = conversions.plan_to_reference(serialize_message(msg), model, 0.5).reference
+    assert untimed.start_time == 0.0 and untimed.states[-1, 2] == pytest.approx(1.0)
+    assert untimed.states[-2, 2] == pytest.approx(math.pi / 2)
+
+
 def test_each_bad_reference_is_refused_in_one_line_and_the_old_one_kept(probe):
     # While the robot follows LINE, every bad message is refused with its line (a warning)
     # and nothing else: the run stays, state for state, closed_loop on LINE alone.
@@ -229,13 +270,15 @@ def test_each_bad_reference_is_refused_in_one_line_and_the_old_one_kept(probe):
     publishers = {topic: probe.publisher(topic, kind, 10)
                   for topic, kind in (('plan', Path), ('reference', JointTrajectory))}
     try:
+        probe.wait_for(lambda: sim_time(states) >= 0.5, 60, '0.5 s along LINE',
+                       alive=[sim, ctrl])
         for topic, make, text in REFUSED:
             probe.wait_for(lambda: publishers[topic].get_subscription_count() >= 1, 30,
                            f'{topic} subscribed', alive=[sim, ctrl])
             publishers[topic].publish(make())
             line = f'{topic} refused: {text}'
             probe.wait_for(lambda: said(ctrl, line), 30, line, alive=[sim, ctrl])
-        ticks = int(round(stamp_s(states[-1]) / TS)) + 20
+        ticks = int(round(sim_time(states) / TS)) + 20
         got = lockstep_states(probe, states, ticks, [sim, ctrl])
     finally:
         stop(ctrl, sim)
@@ -299,6 +342,17 @@ def test_a_plan_of_one_pose_is_a_goal_a_new_plan_replaces_and_an_empty_one_parks
         goal = probe.wait_for(lambda: (lambda g: g if g[1] > 2.0 else None)(
             parameter(probe, 'goal')), 30, 'the goal where the robot was', alive=procs)
         probe.wait_for(lambda: near(states, goal, 1e-3), 60, 'parked there', alive=procs)
+        # a new goal (the parameter, as goal and goal_pose set it) stops following too
+        plans.publish(plan([goal[:2], [goal[0] + 4.0, goal[1]]]))
+        probe.wait_for(lambda: said(ctrl, 'plan: tracking ', 3), 30, 'a third plan',
+                       alive=procs)
+        probe.wait_for(lambda: states[-1].position[0] > goal[0] + 0.5, 60, 'on the way',
+                       alive=procs)
+        assert probe.set_parameters('controller', {'goal': [1.0, 1.0, 0.0]})[0].successful
+        probe.wait_for(lambda: said(ctrl, ': tracking stopped\n', 3), 30, 'stopped by the goal',
+                       alive=procs)
+        probe.wait_for(lambda: near(states, [1.0, 1.0, 0.0], 1e-3), 60, 'at the new goal',
+                       alive=procs)
     finally:
         stop(ctrl, sim)
     assert 2.0 < goal[1] < 4.0 and abs(goal[0] - 2.0) < 0.05, goal
@@ -339,3 +393,30 @@ def test_the_reference_path_is_built_only_while_read_and_cleared_when_tracking_s
     offsets = np.array([stamp_s(p) - start for p in shown.poses])
     np.testing.assert_allclose(offsets, expected.times, rtol=0, atol=2e-9)
     assert cleared.poses == []
+
+
+def test_a_stamped_trajectory_starts_at_its_stamp_on_the_clock_of_the_states(probe):
+    # Stamped at 0.5 s of the lockstep simulator's time: the double chain holds the first
+    # point until then, then follows a to b in 1 s; closed_loop of that reference starting
+    # at 0 agrees (to rounding: the node takes t - 0.5 on the message's times).
+    a, b = [0.5, 0.0, 0.2, 0.0, -0.1], [1.0, 0.0, 0.0, 0.0, 0.0]
+    labels = get_model('double_chain').state_labels
+    msg = trajectory(labels, [0.0, 1.0], [a, b])
+    msg.header.stamp.nanosec = 500_000_000
+    ticks = 200
+    sim, ctrl, states = start_following(probe, config('double_chain'), 'reference', msg)
+    try:
+        got = lockstep_states(probe, states, ticks, [sim, ctrl])
+    finally:
+        stop(ctrl, sim)
+    assert said(ctrl, 'from t = 0.5 s')
+    cfg = Config(config('double_chain'))
+    model = get_model('double_chain', ts=TS)
+    from gradnmpc_ros.core.reference import Reference
+    shifted = Reference(model, [0.0, 0.5, 1.5], [a, a, b])
+    run = closed_loop(model, core_controller(cfg, {}), cfg.sim['x0'], ticks, reference=shifted)
+    np.testing.assert_allclose(got, run.states, rtol=0, atol=1e-9)
+    unstamped = closed_loop(model, core_controller(cfg, {}), cfg.sim['x0'], ticks,
+                            reference=Reference(model, [0.0, 1.0], [a, b]))
+    assert np.max(np.abs(unstamped.states - got)) > 0.1     # the stamp made the difference
+    assert np.linalg.norm(got[-1] - b) < 1e-6

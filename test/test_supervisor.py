@@ -432,6 +432,27 @@ def test_a_new_goal_a_reset_or_enable_restart_the_divergence_watch(change):
     assert supervisor.health()[0] == OK
 
 
+def test_the_divergence_watch_skips_the_error_along_a_reference_and_watches_its_last_point():
+    # along a path the tracking error rises and falls with the curvature (a thousandfold on
+    # the figure-8), which is no divergence; past the reference's end it is a set-point's
+    from gradnmpc_ros.core.reference import Reference
+    controller = StubController()
+    controller.reference = Reference(UNICYCLE, [0.0, 10.0], [[0.0, 0.0, 0.0], [5.0, 0.0, 0.0]])
+    supervisor, clocks, _ = make(controller, divergence_time=2.0)
+    for error in np.geomspace(1e-6, 1e-3, 21):
+        controller.tick = diagnostics(state_error=error, reference_time=clocks.now - 100.0)
+        supervisor.offer(X, 0)
+        tick(supervisor)
+        clocks.now += 0.1
+    assert supervisor.health()[0] == OK
+    for error in np.geomspace(1e-6, 1e-3, 21):
+        controller.tick = diagnostics(state_error=error, reference_time=10.0)
+        supervisor.offer(X, 0)
+        tick(supervisor)
+        clocks.now += 0.1
+    assert supervisor.health()[0] == ERROR
+
+
 def test_only_a_goal_change_restarts_the_divergence_watch_and_the_settings_reach_the_core():
     controller = StubController()
     supervisor, clocks, _ = make(controller, divergence_time=2.0)

@@ -5,7 +5,8 @@ rclpy glue beside :class:`~gradnmpc_ros.controller_node.ControllerNode`: the mes
 into a core Reference by :mod:`~gradnmpc_ros.ros.conversions` (``plan_to_reference``,
 ``trajectory_to_reference``), followed by a :class:`~gradnmpc_ros.core.tracking.Tracking`
 (time zero, the tick times, progress), and the tracking is reported on ``~/tracking_error``,
-``~/reference_path`` (unicycle, while read) and in the /diagnostics message.
+``~/reference_path`` (unicycle, while read; both made at the first reference, so a run that
+follows none has neither) and in the /diagnostics message.
 
 A new message replaces the reference at once; one without poses or points stops the tracking
 and parks the robot where it is (the ``goal`` parameter is set to the last state acted on); a
@@ -61,13 +62,11 @@ class ReferenceInput:
         self.tracking = Tracking(ts, counted)
         self._last_state = None            # the state of the last acting tick (parking)
         self._shown = None                 # what ~/reference_path shows: (reference,) or None
+        self._error = self._path = None    # the outputs, made at the first reference
         node.create_subscription(JointTrajectory, 'reference', self._on_reference, 10,
                                  raw=True)
-        self._error = node.create_publisher(Float64, '~/tracking_error', OUTPUT_QOS)
-        self._path = None
         if model.name == 'unicycle':
             node.create_subscription(Path, 'plan', self._on_plan, 10, raw=True)
-            self._path = node.create_publisher(Path, '~/reference_path', REFERENCE_PATH_QOS)
 
     # -- messages ------------------------------------------------------------------------------
 
@@ -109,6 +108,16 @@ class ReferenceInput:
         else:
             start = None if incoming.start_ns is None else incoming.start_ns * 1e-9
             logger.info(self.tracking.follow(incoming.reference, source, start))
+            self._make_outputs()
+
+    def _make_outputs(self):
+        """Create ``~/tracking_error`` and ``~/reference_path`` once something is followed."""
+        if self._error is not None:
+            return
+        node = self._node
+        self._error = node.create_publisher(Float64, '~/tracking_error', OUTPUT_QOS)
+        if self._model.name == 'unicycle':
+            self._path = node.create_publisher(Path, '~/reference_path', REFERENCE_PATH_QOS)
 
     def cancel(self):
         """Stop tracking (a new goal, an empty message); say so if it was tracking."""
