@@ -420,3 +420,22 @@ def test_a_stamped_trajectory_starts_at_its_stamp_on_the_clock_of_the_states(pro
                             reference=Reference(model, [0.0, 1.0], [a, b]))
     assert np.max(np.abs(unstamped.states - got)) > 0.1     # the stamp made the difference
     assert np.linalg.norm(got[-1] - b) < 1e-6
+
+
+def test_a_timer_controller_on_simulated_time_follows_the_figure8_as_the_core_does(probe):
+    # use_sim_time: the ticks are timed by the states' stamps on the simulator's clock
+    # (k * 10 ms read as k * 1e7 * 1e-9 s, within rounding of closed_loop's k * 0.01)
+    path, cfg, section, model, reference = figure8()
+    poses = lemniscate(section['width'], section['height'], section['points'])
+    ticks = 600
+    sim, ctrl, states = start_following(
+        probe, path, 'plan', plan(np.vstack([poses, poses[1:]])),
+        {'path_speed': section['speed'], 'tick_on_state': False, 'use_sim_time': True,
+         'clock_timeout': 0.0})  # /clock stands still until the simulator starts, later
+    try:
+        got = lockstep_states(probe, states, ticks, [sim, ctrl])
+    finally:
+        stop(ctrl, sim)
+    run = closed_loop(model, core_controller(cfg, {}), cfg.sim['x0'], ticks, reference=reference)
+    np.testing.assert_allclose(got, run.states, rtol=0, atol=1e-9)
+    assert np.max(np.linalg.norm(run.states[:, :2], axis=1)) > 0.5      # along a lobe

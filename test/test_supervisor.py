@@ -335,6 +335,18 @@ def test_on_simulated_time_the_states_tick_and_the_timer_stands_in_when_they_sto
     assert supervisor.state_ticks(100_206_000_000)
 
 
+def test_a_state_before_its_clock_is_not_ticked_again_by_the_timer_at_the_next_clock():
+    # the lockstep simulator sends /clock k ts and state k; taken in the order state k,
+    # then (after the command) /clock (k + 1) ts before state k + 1, the timer's wake must not
+    # tick on state k again: one period has passed since its time, not 1.5 since its arrival
+    supervisor, clocks, _ = make(simulated=True)
+    clocks.now = 5.86
+    assert supervisor.state_ticks(5_870_000_000)          # state 587 before /clock 5.87
+    clocks.now = 5.88                                     # /clock 5.88 before state 588
+    assert not supervisor.timer_ticks()
+    assert supervisor.state_ticks(5_880_000_000)
+
+
 def test_the_schedule_starts_by_ticking():
     schedule = TickSchedule(TS)
     assert schedule.timer_due(-1e9) and schedule.state_due(-1e9, -1e9)

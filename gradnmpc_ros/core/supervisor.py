@@ -145,7 +145,9 @@ class TickSchedule:
         """Return whether a state of time ``state_time`` [s], taken at ``now`` [s], ticks."""
         if state_time >= self._next_due - 0.5 * self.ts:
             self._next_due = state_time + self.ts
-            self._last_tick = now
+            # from the state's time: one taken before its /clock must not leave the timer due
+            # at the next /clock, before the next state arrives (it would tick on this one again)
+            self._last_tick = max(state_time, now)
             return True
         return False
 
