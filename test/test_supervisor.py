@@ -335,6 +335,18 @@ def test_on_simulated_time_the_states_tick_and_the_timer_stands_in_when_they_sto
     assert supervisor.state_ticks(100_206_000_000)
 
 
+def test_a_state_before_its_clock_is_not_ticked_again_by_the_timer_at_the_next_clock():
+    # the lockstep simulator sends /clock k ts and state k; taken in the order state k,
+    # then (after the command) /clock (k + 1) ts before state k + 1, the timer's wake must not
+    # tick on state k again: one period has passed since its time, not 1.5 since its arrival
+    supervisor, clocks, _ = make(simulated=True)
+    clocks.now = 5.86
+    assert supervisor.state_ticks(5_870_000_000)          # state 587 before /clock 5.87
+    clocks.now = 5.88                                     # /clock 5.88 before state 588
+    assert not supervisor.timer_ticks()
+    assert supervisor.state_ticks(5_880_000_000)
+
+
 def test_the_schedule_starts_by_ticking():
     schedule = TickSchedule(TS)
     assert schedule.timer_due(-1e9) and schedule.state_due(-1e9, -1e9)
@@ -430,6 +442,27 @@ def test_a_new_goal_a_reset_or_enable_restart_the_divergence_watch(change):
     change(supervisor)
     grow(supervisor, clocks, [12.0], controller)
     assert supervisor.health()[0] == OK
+
+
+def test_the_divergence_watch_skips_the_error_along_a_reference_and_watches_its_last_point():
+    # along a path the tracking error rises and falls with the curvature (a thousandfold on
+    # the figure-8), which is no divergence; past the reference's end it is a set-point's
+    from gradnmpc_ros.core.reference import Reference
+    controller = StubController()
+    controller.reference = Reference(UNICYCLE, [0.0, 10.0], [[0.0, 0.0, 0.0], [5.0, 0.0, 0.0]])
+    supervisor, clocks, _ = make(controller, divergence_time=2.0)
+    for error in np.geomspace(1e-6, 1e-3, 21):
+        controller.tick = diagnostics(state_error=error, reference_time=clocks.now - 100.0)
+        supervisor.offer(X, 0)
+        tick(supervisor)
+        clocks.now += 0.1
+    assert supervisor.health()[0] == OK
+    for error in np.geomspace(1e-6, 1e-3, 21):
+        controller.tick = diagnostics(state_error=error, reference_time=10.0)
+        supervisor.offer(X, 0)
+        tick(supervisor)
+        clocks.now += 0.1
+    assert supervisor.health()[0] == ERROR
 
 
 def test_only_a_goal_change_restarts_the_divergence_watch_and_the_settings_reach_the_core():
