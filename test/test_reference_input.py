@@ -16,7 +16,7 @@ from ros_harness import NodeProcess
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 from test_controller_node import (config, core_closed_loop, core_controller, overrides, stamp_s,
-                                  STATES_QOS, stop)
+                                  stop)
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 import yaml
 
@@ -56,13 +56,20 @@ def said(proc, text, count=1):
     return proc.output().count(text) >= count
 
 
+#: The probe's history of states for a test that checks every state of a lockstep run: a probe
+#: that falls behind the flood on a loaded machine must not lose them (1000 deep, it did).
+WHOLE_RUN = 20000
+
+
 def start_following(probe, cfg, topic, msg, ctrl_params=None, sim_params=None, states=None):
     """
     Start the controller (tick_on_state), hand it ``msg`` on ``topic``, then the lockstep sim.
 
     The reference is taken before state 0: the run starts on it at t = 0, as ``closed_loop``.
+    A test that reacts to the latest state passes its own ``states`` (the default history,
+    which drops what a lagging probe has not taken: its latest state stays recent).
     """
-    states = probe.collect('state', JointState, STATES_QOS) if states is None else states
+    states = probe.collect('state', JointState, WHOLE_RUN) if states is None else states
     ctrl = NodeProcess('controller', ros_args=['--params-file', cfg] + overrides(
         {'tick_on_state': True, **(ctrl_params or {})})).start()
     publisher = probe.publisher(topic, type(msg))
@@ -148,9 +155,15 @@ def test_a_lockstep_run_following_the_figure8_plan_is_the_core_closed_loop(probe
     finally:
         stop(ctrl, sim)
     controller = core_controller(cfg, {})
-    run = closed_loop(model, controller, cfg.sim['x0'], ticks, reference=reference)
-    assert_same_run(got, run.states, 'figure-8')
-    np.testing.assert_array_equal([m.data for m in errors[:ticks]], run.state_error)
+    # (run on past the end: the loop went on while the probe took the errors)
+    run = closed_loop(model, controller, cfg.sim['x0'], 2 * ticks, reference=reference)
+    assert_same_run(got, run.states[:ticks + 1], 'figure-8')
+    # Each error the probe took is the core's, in order; a writer 2000 deep drops the oldest
+    # for a probe that lags behind the lockstep flood by more, so a few may be missing.
+    received = [m.data for m in errors[:ticks]]
+    expected = iter(run.state_error)
+    assert all(any(value == e for e in expected) for value in received), "not the core's"
+    assert len(received) == ticks and received[0] == run.state_error[0]
     assert len(reference) > 2000 and run.tracking_errors()[-1] < 1e-2
     progress = [m.status[0].message for m in diagnostics]
     assert any(f'of {len(reference)} points, error' in text for text in progress), progress
@@ -314,7 +327,8 @@ def near(states, target, tolerance):
 
 
 def test_a_plan_of_one_pose_is_a_goal_a_new_plan_replaces_and_an_empty_one_parks(probe):
-    sim, ctrl, states = start_following(probe, SQUARE, 'plan', plan(LINE))
+    sim, ctrl, states = start_following(probe, SQUARE, 'plan', plan(LINE),
+                                        states=probe.collect('state', JointState))
     plans = probe.publisher('plan', Path)
     references = probe.publisher('reference', JointTrajectory)
     procs = [sim, ctrl]
@@ -355,13 +369,17 @@ def test_a_plan_of_one_pose_is_a_goal_a_new_plan_replaces_and_an_empty_one_parks
                        alive=procs)
     finally:
         stop(ctrl, sim)
-    assert 2.0 < goal[1] < 4.0 and abs(goal[0] - 2.0) < 0.05, goal
+    # where the robot was when the empty reference came: a state on the new plan's segment
+    # (how far along depends on how soon the probe reacted to y > 2, at lockstep speed)
+    assert 2.0 < goal[1] <= 5.0 and abs(goal[0] - 2.0) < 0.05, goal
+    assert any(list(m.position) == goal for m in states), 'the goal is no state of the run'
     assert 'Traceback' not in ctrl.output()
 
 
 def test_the_reference_path_is_built_only_while_read_and_cleared_when_tracking_stops(probe):
     from gradnmpc_ros.core.reference import path_reference
-    sim, ctrl, states = start_following(probe, SQUARE, 'plan', plan(LINE))
+    sim, ctrl, states = start_following(probe, SQUARE, 'plan', plan(LINE),
+                                        states=probe.collect('state', JointState))
     plans = probe.publisher('plan', Path)
     procs = [sim, ctrl]
     try:
