@@ -113,17 +113,44 @@ class ControllerNode(Node):
 
     def __init__(self, **kwargs):
         super().__init__('controller', **kwargs)
-        values = CONTROLLER_PARAMS.declare(self)
-        self._model = _load_model(values)
-        self._dims = {'n': self._model.state_dim, 'm': self._model.input_dim}
-        self._check_combination = functools.partial(_combination_problem, self._model)
-        problem = CONTROLLER_PARAMS.check_values(values, self._dims, self._check_combination)
+        self._declare()
+        self._bring_up()
+
+    # -- set-up: declare, configure, activate (a managed node runs them as its transitions) -----
+
+    def _declare(self):
+        """Declare the parameters and their checks; nothing is loaded yet."""
+        CONTROLLER_PARAMS.declare(self)
+        self._model = self._dims = self._supervisor = self._outputs = None
+        self._check_combination = None
+        self._ticking = False
+        CONTROLLER_PARAMS.install(self, lambda: CONTROLLER_PARAMS.values(self),
+                                  lambda: self._dims, self._combination_hook)
+        self.add_post_set_parameters_callback(self._after_set_parameters)
+
+    def _bring_up(self):
+        """Configure and activate at once (the managed node waits for its transitions)."""
+        self._configure()
+        self._activate()
+
+    def _combination_hook(self, values):
+        """Check the cross-parameter rules once a model is loaded (none before)."""
+        return None if self._check_combination is None else self._check_combination(values)
+
+    def _configure(self):
+        """Check the parameters, load the model, warm the kernels, make topics and services."""
+        values = CONTROLLER_PARAMS.values(self)
+        model = _load_model(values)
+        dims = {'n': model.state_dim, 'm': model.input_dim}
+        check = functools.partial(_combination_problem, model)
+        problem = CONTROLLER_PARAMS.check_values(values, dims, check)
         if problem is not None:
             raise ValueError(f'bad controller parameters: {problem}')
-        self._ts, self._interface = float(values['ts']), values['interface']
-        if self._interface == 'diff_drive' and self._model.name != 'unicycle':
+        if values['interface'] == 'diff_drive' and model.name != 'unicycle':
             raise ValueError(f"interface 'diff_drive' needs the unicycle model "
-                             f'(got {self._model.name!r})')
+                             f'(got {model.name!r})')
+        self._model, self._dims, self._check_combination = model, dims, check
+        self._ts, self._interface = float(values['ts']), values['interface']
         controller = _build(self._model, values)
         # Compile (or load) the numba kernels now, before any tick: never in the control loop.
         self.get_logger().info(kernels.warm_up(self._model))
@@ -155,26 +182,42 @@ class ControllerNode(Node):
             self.create_subscription(PoseStamped, 'goal_pose', self._on_goal_pose, 10)
         self.create_service(Trigger, '~/reset', self._on_reset)
         self.create_service(SetBool, '~/enable', self._on_enable)
-
-        CONTROLLER_PARAMS.install(self, lambda: CONTROLLER_PARAMS.values(self), self._dims,
-                                  self._check_combination)
-        self.add_post_set_parameters_callback(self._after_set_parameters)
-
-        if not self._tick_on_state:
-            self.create_timer(self._ts, self._on_timer)
-            self.create_timer(CLOCK_CHECK_PERIOD, self._watch_clock,
-                              clock=Clock(clock_type=ClockType.STEADY_TIME))
-        if values['diagnostics_period'] > 0.0:
-            self.create_timer(values['diagnostics_period'], self._publish_diagnostics)
         mode = 'on every state' if self._tick_on_state else f'every {self._ts:g} s'
         self.get_logger().info(f'{self._model.name}: horizon {controller.horizon}, u_max '
                                f'{values["u_max"] or "none"}, interface {self._interface}, '
                                f'ticking {mode}')
 
+    def _activate(self):
+        """Start ticking; after a :meth:`_deactivate`, act again as ``~/enable`` true does."""
+        if not self._supervisor.watchdog.enabled:
+            self._supervisor.enable(True)
+        self._ticking = True
+        if not self._tick_on_state:
+            self.create_timer(self._ts, self._on_timer)
+            self.create_timer(CLOCK_CHECK_PERIOD, self._watch_clock,
+                              clock=Clock(clock_type=ClockType.STEADY_TIME))
+        period = self.get_parameter('diagnostics_period').value
+        if period > 0.0:
+            self.create_timer(period, self._publish_diagnostics)
+
+    def _deactivate(self):
+        """Publish u_d once and stop ticking (the caller removes the timers); keep the plan."""
+        self._ticking = False
+        self._supervisor.enable(False)
+        self._publish_command(self._supervisor.u_d)
+
+    def _release(self):
+        """Forget the model, the plan and the outputs (the caller destroys the entities)."""
+        self._model = self._dims = self._supervisor = self._outputs = None
+        self._check_combination = None
+        self._ticking = False
+
     # -- configuration -------------------------------------------------------------------------
 
     def _after_set_parameters(self, parameters):
         """Stage accepted changes; the core ones are applied at the start of the next tick."""
+        if self._supervisor is None:  # not configured: configure reads the values
+            return
         for param in parameters:
             if param.name in CORE_PARAMETERS:
                 self._pending[param.name] = CONTROLLER_PARAMS.values(self)[param.name]
@@ -221,7 +264,9 @@ class ControllerNode(Node):
         self._after_state(stamp_ns)
 
     def _skip(self, stamp_ns, values):
-        """tick_on_state: whether not to answer this state (:meth:`Supervisor.answers`)."""
+        """tick_on_state: whether not to answer this state (inactive, or by ``answers``)."""
+        if not self._ticking:
+            return True
         readers = self._outputs.command.get_subscription_count()
         return not self._supervisor.answers(stamp_ns, values, readers)
 
@@ -245,7 +290,7 @@ class ControllerNode(Node):
 
     def _after_state(self, stamp_ns):
         """Tick now if this state is awaited: tick_on_state, or a sim-time tick waiting."""
-        if self._supervisor.state_ticks(stamp_ns):
+        if self._ticking and self._supervisor.state_ticks(stamp_ns):
             self._tick()
 
     def _pending_inputs(self, sent):
@@ -342,7 +387,7 @@ class ControllerNode(Node):
         Its readers (an experiment, a recorder stopped after the node) take it while the node
         flushes its publishers (:func:`gradnmpc_ros.ros.spin.run_nodes`); not if disabled.
         """
-        if self.get_parameter('diagnostics_period').value > 0.0:
+        if self._outputs is not None and self.get_parameter('diagnostics_period').value > 0.0:
             self._publish_diagnostics()
 
 
@@ -359,7 +404,7 @@ def build_parser():
         'goal_pose\n  pub cmd (std_msgs/Float64MultiArray) or cmd_vel, ~/predicted_error, '
         '~/state_error, ~/step_size,\n      ~/sigma_min, ~/compute_time, ~/open_loop, '
         '~/predicted_states, ~/predicted_path, /diagnostics\n  srv ~/reset '
-        '(std_srvs/Trigger), ~/enable (std_srvs/SetBool)')
+        '(std_srvs/Trigger), ~/enable (std_srvs/SetBool)', managed=True)
 
 
 def main(args=None):

@@ -106,28 +106,51 @@ class Simulator(Node):
 
     def __init__(self, **kwargs):
         super().__init__('sim', **kwargs)
+        self._declare()
+        self._bring_up()
+
+    # -- set-up: declare, configure, activate (a managed node runs them as its transitions) -----
+
+    def _declare(self):
+        """Declare the parameters and their checks; nothing is loaded yet."""
         try:
-            values = SIM_PARAMS.declare(self)
+            self._values = SIM_PARAMS.declare(self)
         except ParameterException as error:
             raise ConfigurationError(str(error)) from None
+        self._model = self._dims = self._plant = None
+        self._stepping = False
+        SIM_PARAMS.install(self, lambda: SIM_PARAMS.values(self), lambda: self._dims,
+                           self._check_combination)
+        self.add_post_set_parameters_callback(self._after_set_parameters)
+
+    def _bring_up(self):
+        """Configure and activate at once (the managed node waits for its transitions)."""
+        self._configure()
+        self._activate()
+
+    def _configure(self):
+        """Check the parameters, load the model, make the plant, its topics and services."""
+        values = SIM_PARAMS.values(self)
         try:
-            self._model = get_model(values['model'], ts=values['ts'])
+            model = get_model(values['model'], ts=values['ts'])
         except ModelError as error:  # names the model already
             raise ConfigurationError(str(error)) from None
         except Exception as error:  # a user import string can fail in any way
             raise ConfigurationError(f"model: cannot load {values['model']!r}: "
                                      f'{describe_error(error)}') from None
-        model = self._model
-        self._dims = {'n': model.state_dim, 'm': model.input_dim}
-        reason = SIM_PARAMS.check_values(values, self._dims, self._check_combination)
+        self._model = model
+        dims = {'n': model.state_dim, 'm': model.input_dim}
+        reason = SIM_PARAMS.check_values(values, dims, self._check_combination)
         if reason is not None:
+            self._model = None
             raise ConfigurationError(reason)
         if (values['publish_clock'] and not values['lockstep']
                 and self.get_parameter('use_sim_time').value):
+            self._model = None
             raise ConfigurationError(
                 'use_sim_time: a real-time sim cannot follow the /clock it publishes itself '
                 '(publish_clock true); use lockstep, or publish_clock false (got true)')
-        self._values = values
+        self._values, self._dims = values, dims
         self._ts_ns = int(round(values['ts'] * _NS))
         self._lockstep = values['lockstep']
         self._sim_clock = self._lockstep or values['publish_clock']
@@ -137,6 +160,7 @@ class Simulator(Node):
             self._plant = Plant(model, self._initial_state(values['x0']), values['integrator'],
                                 values['substeps'], values['process_noise'], values['seed'])
         except Exception as error:  # the model's (maybe user) code
+            self._model = self._dims = None
             raise ConfigurationError(describe_error(error)) from None
         self._k = 0                      # steps taken; simulated time is k * ts
         self._u_applied = self._u_d.copy()
@@ -171,19 +195,31 @@ class Simulator(Node):
             if self._lockstep else None)
         self.create_service(Trigger, '~/reset', self._on_reset)
         self.create_subscription(Float64MultiArray, '~/set_state', self._on_set_state, 10)
-
-        SIM_PARAMS.install(self, lambda: dict(self._values), self._dims, self._check_combination)
-        self.add_post_set_parameters_callback(self._after_set_parameters)
-
-        if self._lockstep:
-            self._wall = Clock(clock_type=ClockType.STEADY_TIME)
-            self.create_timer(0.05, self._lockstep_watch, clock=self._wall)
-        else:
-            self.create_timer(values['ts'], self._tick)
         mode = 'lockstep' if self._lockstep else f'real time at {1.0 / values["ts"]:g} Hz'
         self.get_logger().info(
             f'{model.name} ({values["integrator"]}), {mode}, x0 = '
             f'{np.array2string(self._plant.state, precision=6)}')
+
+    def _activate(self):
+        """Start stepping (after a :meth:`_deactivate`: from where the plant was held)."""
+        self._stepping = True
+        if self._lockstep:
+            self._wall = Clock(clock_type=ClockType.STEADY_TIME)
+            self.create_timer(0.05, self._lockstep_watch, clock=self._wall)
+            if self._offered:  # resumed: the held state awaits its answer (a command held
+                self._published_wall = time.monotonic()  # while inactive steps now)
+                self._step_when_stored()
+        else:
+            self.create_timer(self._values['ts'], self._tick)
+
+    def _deactivate(self):
+        """Hold: no step until activated again (the caller removes the timers)."""
+        self._stepping = False
+
+    def _release(self):
+        """Forget the model and the plant (the caller destroys the entities)."""
+        self._model = self._dims = self._plant = None
+        self._stepping = False
 
     # -- configuration -------------------------------------------------------------------------
 
@@ -198,6 +234,8 @@ class Simulator(Node):
 
     def _check_combination(self, values):
         """Cross-parameter rules that need the model; return the refusal reason or None."""
+        if self._model is None:  # not configured: checked by configure
+            return None
         if values['integrator'] == 'rk4' and not self._model.has_continuous:
             return (f"integrator: 'rk4' needs a continuous-time model, {self._model.name} is "
                     "discrete (got 'rk4')")
@@ -220,7 +258,7 @@ class Simulator(Node):
             if param.name not in SIM_PARAMS.by_name:
                 continue
             self._values = SIM_PARAMS.values(self)
-            if param.name == 'process_noise':
+            if param.name == 'process_noise' and self._plant is not None:
                 self._plant.process_noise = self._values['process_noise']
         self.get_logger().info('parameters set: ' + ', '.join(
             f'{p.name}={p.value!r}' for p in parameters))
@@ -292,7 +330,8 @@ class Simulator(Node):
 
     def _step_when_stored(self, timed_out=False):
         """Step with the pending command once the recorder has stored the last step."""
-        if self._pending is None or not (timed_out or self._recorder_has_stored()):
+        if not self._stepping or self._pending is None or not (
+                timed_out or self._recorder_has_stored()):
             return
         u, self._pending = self._pending, None
         if self._commands_needed is not None:
@@ -472,7 +511,8 @@ def build_parser():
          "ros2 run gradnmpc_ros sim --ros-args -p model:=mypkg.models:bicycle -p x0:='[0, 1, 0]'"],
         topics='  pub state (sensor_msgs/JointState), odom (nav_msgs/Odometry, unicycle), '
         '/clock (lockstep)\n  sub cmd (std_msgs/Float64MultiArray), cmd_vel '
-        '(geometry_msgs/TwistStamped, unicycle), ~/set_state\n  srv ~/reset (std_srvs/Trigger)')
+        '(geometry_msgs/TwistStamped, unicycle), ~/set_state\n  srv ~/reset (std_srvs/Trigger)',
+        managed=True)
 
 
 def main(args=None):

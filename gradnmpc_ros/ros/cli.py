@@ -287,14 +287,20 @@ def help_parser(prog: str, description: str, examples: Sequence[str],
         formatter_class=argparse.RawDescriptionHelpFormatter, **kwargs)
 
 
+#: The help of ``--managed`` (the nodes that have it, and ``fleet``, ``experiment``).
+MANAGED_HELP = ('run as a managed (lifecycle) node: unconfigured at start, then `ros2 lifecycle '
+                'set <node> configure` and `activate` (doc/nodes.md, Managed nodes)')
+
+
 def node_parser(prog: str, description: str, table, examples: Sequence[str],
-                topics: str = '') -> argparse.ArgumentParser:
+                topics: str = '', managed: bool = False) -> argparse.ArgumentParser:
     """
-    Return the command line of a node whose only options are ROS arguments.
+    Return the command line of a node whose only options are ROS arguments (and ``--managed``).
 
     ``--help`` lists the node's parameters from ``table``, the shipped params files and the
     examples (``{config}`` in them is the installed config folder); any other non-ROS argument
-    is refused (argparse: one line, exit 2).
+    is refused (argparse: one line, exit 2). With ``managed`` the node takes ``--managed``
+    (:mod:`gradnmpc_ros.ros.lifecycle`).
     """
     examples = [line.format(config=config_dir()) for line in examples]
     sections = [(f'parameters (set with -p NAME:=VALUE or --params-file; '
@@ -306,5 +312,9 @@ def node_parser(prog: str, description: str, table, examples: Sequence[str],
         sections.append((f'shipped params files ({config_dir()})',
                          textwrap.fill(', '.join(configs), 92, initial_indent='  ',
                                        subsequent_indent='  ')))
-    return help_parser(prog, textwrap.fill(description, 92), examples, sections,
-                       usage=f'ros2 run {PACKAGE} {prog} [-h] {ROS_USAGE}')
+    flag = ' [--managed]' if managed else ''
+    parser = help_parser(prog, textwrap.fill(description, 92), examples, sections,
+                         usage=f'ros2 run {PACKAGE} {prog} [-h]{flag} {ROS_USAGE}')
+    if managed:
+        parser.add_argument('--managed', action='store_true', help=MANAGED_HELP)
+    return parser

@@ -411,7 +411,8 @@ class ParamTable:
         get_current : callable
             Returns the current values (name -> plain Python).
         dims, hook
-            As in :meth:`validate`.
+            As in :meth:`validate`; ``dims`` may also be a callable returning them (or None),
+            looked up at each change (a managed node knows its model only once configured).
 
         """
         refused: Dict[str, str] = {}
@@ -432,7 +433,8 @@ class ParamTable:
             for param in parameters:
                 if param.name in refused:
                     return SetParametersResult(successful=False, reason=refused[param.name])
-            return self.validate(parameters, get_current(), dims, hook)
+            return self.validate(parameters, get_current(), dims() if callable(dims) else dims,
+                                 hook)
 
         node.add_pre_set_parameters_callback(pre_set)
         node.add_on_set_parameters_callback(on_set)

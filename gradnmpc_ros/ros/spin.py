@@ -28,7 +28,7 @@ import sys
 import tempfile
 import time
 
-from gradnmpc_ros.ros import cli
+from gradnmpc_ros.ros import cli, lifecycle
 from gradnmpc_ros.ros.params import ParameterError
 import rclpy
 from rclpy.duration import Duration
@@ -187,8 +187,25 @@ def _final_reports(nodes, timeout=FLUSH_TIMEOUT):
 
 
 def run_node(factory, args=None, name='node', config_errors=(ValueError,), parser=None):
-    """Build one node with ``factory()`` and spin it (see :func:`run_nodes`)."""
-    return run_nodes(lambda nodes: nodes.append(factory()), args, name, config_errors, parser)
+    """
+    Build one node with ``factory()`` and spin it (see :func:`run_nodes`).
+
+    With ``--managed`` (a parser that has it, :func:`gradnmpc_ros.ros.cli.node_parser`) the
+    node class ``factory`` runs as a lifecycle node (:func:`gradnmpc_ros.ros.lifecycle.managed`).
+    """
+    argv = list(sys.argv if args is None else args)
+    if parser is not None:
+        try:
+            options = parser.parse_args(cli.split_ros_args(argv[1:])[0])
+        except SystemExit as done:  # --help (0) or a bad argument (2, argparse printed it)
+            return done.code if isinstance(done.code, int) else cli.EXIT_BAD_ARGUMENTS
+        if getattr(options, 'managed', False):
+            try:
+                factory = lifecycle.managed(factory)
+            except ImportError as error:
+                print(f'{name}: {error}', file=sys.stderr)
+                return cli.EXIT_BAD_ARGUMENTS
+    return run_nodes(lambda nodes: nodes.append(factory()), argv, name, config_errors)
 
 
 def run_nodes(factory, args=None, name='node', config_errors=(ValueError,), parser=None):

@@ -1,0 +1,180 @@
+"""
+Managed (lifecycle) nodes: the ROS 2 node lifecycle run over the set-up pieces of a node.
+
+A node class that is built in pieces -- ``_declare()`` (parameters only), ``_configure()``
+(check them, load the model, make the publishers, subscriptions and services; a bad
+configuration is a ValueError naming it), ``_activate()`` (timers: tick, step),
+``_deactivate()`` (what a stopping node says last), ``_release()`` (forget what configure
+loaded) -- and that calls ``_bring_up()`` at the end of its ``__init__`` (configure and
+activate at once) becomes a managed node with :func:`managed`:
+
+=================  ==========================================================================
+transition         what runs
+=================  ==========================================================================
+(start)            ``_declare()`` only: the node is *unconfigured*, nothing loaded or sent
+configure          ``_configure()``; a ValueError is FAILURE with its one line logged, and the
+                   node stays up, unconfigured (another error: ERROR, then error processing)
+activate           the publishers are enabled, then ``_activate()``
+deactivate         ``_deactivate()``, the timers made by activate are destroyed, the
+                   publishers disabled (a lifecycle publisher drops what it is given)
+cleanup            everything configure and activate made is destroyed, ``_release()``
+shutdown           as deactivate (from active) and cleanup
+error processing   as cleanup, then back to unconfigured (the node stays up)
+=================  ==========================================================================
+
+Every publisher the node makes after ``__init__`` is a lifecycle publisher, so no message
+leaves a node that is not active. rclpy's own entities (parameter services, /parameter_events,
+the lifecycle services) are made before and are never destroyed here.
+"""
+
+from gradnmpc_ros.core.models import describe_error
+
+__all__ = ['lifecycle_available', 'managed', 'ManagedNode', 'MISSING']
+
+#: The one line said when rclpy's lifecycle support is not installed.
+MISSING = ('--managed needs rclpy.lifecycle (pip install ros-jazzy-rcl-lifecycle '
+           'ros-jazzy-lifecycle-msgs, or apt install ros-jazzy-rclpy)')
+
+
+def lifecycle_available():
+    """Return whether rclpy's lifecycle support imports (rcl_lifecycle and lifecycle_msgs)."""
+    try:
+        import lifecycle_msgs.msg  # noqa: F401
+        import rclpy.lifecycle  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def _entities(node):
+    """Return every publisher, subscription, service, client and timer the node has now."""
+    return {*node.publishers, *node.subscriptions, *node.services, *node.clients, *node.timers}
+
+
+class ManagedNode:
+    """
+    The lifecycle transitions over a node's set-up pieces (see the module docstring).
+
+    Placed before the node class and ``rclpy.lifecycle.LifecycleNode`` in the bases
+    (:func:`managed` does it).
+    """
+
+    def _bring_up(self):
+        """Stay unconfigured: note rclpy's own entities, which are kept through every state."""
+        self._declared = _entities(self)
+        self._configured = self._declared
+        self._lifecycle_publishers = True
+
+    def create_publisher(self, *args, **kwargs):
+        """Make a lifecycle publisher (a plain one while rclpy builds the node)."""
+        if getattr(self, '_lifecycle_publishers', False):
+            return self.create_lifecycle_publisher(*args, **kwargs)
+        return super().create_publisher(*args, **kwargs)
+
+    def _free(self, keep):
+        """Destroy every entity not in ``keep``: what a transition's set-up piece made."""
+        for publisher in [p for p in self.publishers if p not in keep]:
+            self.destroy_lifecycle_publisher(publisher)
+        for timer in [t for t in self.timers if t not in keep]:
+            self.destroy_timer(timer)
+        for subscription in [s for s in self.subscriptions if s not in keep]:
+            self.destroy_subscription(subscription)
+        for service in [s for s in self.services if s not in keep]:
+            self.destroy_service(service)
+        for client in [c for c in self.clients if c not in keep]:
+            self.destroy_client(client)
+
+    def _clean(self):
+        """Destroy what configure and activate made and forget what configure loaded."""
+        self._free(self._declared)
+        self._configured = self._declared
+        self._release()
+
+    def _failed(self, transition, error):
+        """Log a transition's failure in one line; return FAILURE (ValueError) or ERROR."""
+        from rclpy.lifecycle import TransitionCallbackReturn
+        reason = str(error) if isinstance(error, ValueError) else describe_error(error)
+        self.get_logger().error(f'{transition} failed: {reason}')
+        if isinstance(error, ValueError):
+            return TransitionCallbackReturn.FAILURE
+        return TransitionCallbackReturn.ERROR
+
+    def on_configure(self, state):
+        """Configure: check, load, warm up, make the topics and services; no tick yet."""
+        try:
+            self._configure()
+        except Exception as error:  # a user model fails in any way: the node stays up
+            self._clean()
+            return self._failed('configure', error)
+        self._configured = _entities(self)
+        self.get_logger().info('configured (inactive): activate to tick')
+        return super().on_configure(state)
+
+    def on_activate(self, state):
+        """Activate: enable the publishers, then tick (and step)."""
+        result = super().on_activate(state)
+        try:
+            self._activate()
+        except Exception as error:  # nothing is known to fail here: error processing cleans
+            return self._failed('activate', error)
+        self.get_logger().info('active')
+        return result
+
+    def _stop_activity(self):
+        """Say the last word (the controller's u_d), destroy the timers made by activate."""
+        self._deactivate()
+        self._free(self._configured)
+
+    def on_deactivate(self, state):
+        """Deactivate: the node's last word, no more ticks, then the publishers disabled."""
+        try:
+            self._stop_activity()
+        except Exception as error:  # as in activate
+            return self._failed('deactivate', error)
+        self.get_logger().info('inactive')
+        return super().on_deactivate(state)
+
+    def on_cleanup(self, state):
+        """Cleanup: destroy everything configure made, back to unconfigured."""
+        self._clean()
+        self.get_logger().info('cleaned up (unconfigured)')
+        return super().on_cleanup(state)
+
+    def on_shutdown(self, state):
+        """Shutdown (from any primary state): stop as deactivate does, then clean up."""
+        if state.label == 'active':
+            self._stop_activity()
+        self._clean()
+        return super().on_shutdown(state)
+
+    def on_error(self, state):
+        """Error processing: clean up and go back to unconfigured; the node stays up."""
+        self._clean()
+        self.get_logger().warning(f'error processing (from {state.label}): cleaned up, '
+                                  'unconfigured')
+        return super().on_error(state)
+
+    def final_report(self):
+        """Say the node's last word on stopping, only while active (nothing else goes out)."""
+        report = getattr(super(), 'final_report', None)
+        if report is not None and self._state_machine.current_state[1] == 'active':
+            report()
+
+
+def managed(node_class):
+    """
+    Return the lifecycle-node variant of a node class (see the module docstring).
+
+    Raises
+    ------
+    ImportError
+        If rclpy's lifecycle support is not installed (:data:`MISSING` says what to install).
+
+    """
+    try:
+        from rclpy.lifecycle import LifecycleNode
+    except ImportError:
+        raise ImportError(MISSING) from None
+    return type(f'Managed{node_class.__name__}', (ManagedNode, node_class, LifecycleNode),
+                {'__doc__': f'{node_class.__name__} as a managed (lifecycle) node.',
+                 '__module__': __name__})
