@@ -54,8 +54,13 @@ def robot_namespaces(robots, prefix='robot', processes=1, slot=0, namespace=''):
     return [f'{base}/{prefix}{i}' for i in range(1 + slot, robots + 1, processes)]
 
 
-def _make_nodes(namespaces, kinds):
-    """Return a ``factory(nodes)`` for :func:`run_nodes` that builds every robot's nodes."""
+def _make_nodes(namespaces, kinds, managed=False):
+    """
+    Return a ``factory(nodes)`` for :func:`run_nodes` that builds every robot's nodes.
+
+    ``managed``: each node a lifecycle node (:func:`gradnmpc_ros.ros.lifecycle.managed`), with
+    its own ``/robot1/controller/change_state`` and the other lifecycle services.
+    """
     def factory(nodes):
         # Imported here: a fleet of controllers only does not load the simulator, and back.
         makers = []
@@ -65,6 +70,9 @@ def _make_nodes(namespaces, kinds):
         if 'controller' in kinds:
             from gradnmpc_ros.controller_node import ControllerNode
             makers.append(ControllerNode)
+        if managed:
+            from gradnmpc_ros.ros.lifecycle import managed as lifecycle_node
+            makers = [lifecycle_node(make) for make in makers]
         for namespace in namespaces:
             for make in makers:
                 nodes.append(make(namespace=namespace))
@@ -88,7 +96,7 @@ def parse_args(argv):
         [('parameters', "  those of `sim --help` and `controller --help`; a params file's "
           '/**/sim and /**/controller\n  sections reach every robot, /robot2/sim only robot 2')],
         usage=f'ros2 run {cli.PACKAGE} fleet [-h] [--robots N] [--processes P] [--nodes NODES] '
-              f'[--prefix PREFIX] {cli.ROS_USAGE}')
+              f'[--prefix PREFIX] [--managed] {cli.ROS_USAGE}')
     parser.add_argument('--robots', type=int, default=1, help='number of robots N (>= 1)')
     parser.add_argument('--prefix', default='robot',
                         help='namespace prefix: robot i lives in /<prefix><i> (default robot); '
@@ -100,6 +108,9 @@ def parse_args(argv):
     parser.add_argument('--processes', type=int, default=None,
                         help='spread the robots over this many processes (default: one per '
                         f'{ROBOTS_PER_PROCESS} robots, at most one per core)')
+    parser.add_argument('--managed', action='store_true',
+                        help='every node a managed (lifecycle) node, unconfigured at start: '
+                        '`ros2 lifecycle set /robot1/controller configure`, ... (doc/nodes.md)')
     parser.add_argument('--slot', type=int, default=None, help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     if args.robots < 1:
@@ -264,7 +275,12 @@ def main(argv=None):
         processes = args.processes if args.slot is not None else 1
         kinds = NODE_KINDS if args.nodes == 'both' else (args.nodes,)
         namespaces = robot_namespaces(args.robots, args.prefix, processes, slot, args.namespace)
-        code = run_nodes(_make_nodes(namespaces, kinds), argv, 'fleet', ValueError)
+        if args.managed:
+            from gradnmpc_ros.ros.lifecycle import lifecycle_available, MISSING
+            if not lifecycle_available():
+                print(f'fleet: {MISSING}', file=sys.stderr)
+                return end_program(cli.EXIT_BAD_ARGUMENTS, as_program)
+        code = run_nodes(_make_nodes(namespaces, kinds, args.managed), argv, 'fleet', ValueError)
     return end_program(code, as_program)
 
 

@@ -98,12 +98,19 @@ def _main(argv):
     parser.add_argument('--one-process', action='store_true',
                         help='run sim and controller in one `fleet` process (same topics; '
                         'lockstep about twice as fast; with --no-record)')
+    parser.add_argument('--managed', action='store_true',
+                        help='run the nodes as managed (lifecycle) nodes and bring each up '
+                        'through its lifecycle services (configure, activate)')
     parser.add_argument('--domain', type=int, metavar='ID',
                         help='run on this ROS_DOMAIN_ID (e.g. yours, to watch the run live) '
                         'instead of a private one; refused if another node publishes state, '
                         'cmd or /clock there')
     args = parser.parse_args(argv)
     try:
+        if args.managed:
+            from gradnmpc_ros.ros.lifecycle import lifecycle_available, MISSING
+            if not lifecycle_available():
+                raise ConfigError(MISSING)
         if args.domain is not None and not 0 <= args.domain <= 232:
             raise ConfigError(f'--domain must be a ROS domain ID 0..232 (got {args.domain})')
         config = Config(cli.resolve_config(args.config))
@@ -135,7 +142,7 @@ def _main(argv):
         record_path.unlink()
     with tempfile.TemporaryDirectory(prefix='experiment-') as work_dir:
         return run(config, mode, record_path, work_dir, one_process=args.one_process,
-                   domain_id=args.domain)
+                   domain_id=args.domain, managed=args.managed)
 
 
 if __name__ == '__main__':

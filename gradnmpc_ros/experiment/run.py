@@ -71,7 +71,7 @@ def _join_domain(domain_id):
 
 
 def run(config, mode, record_path, work_dir, out=sys.stdout, one_process=False,
-        domain_id=None):
+        domain_id=None, managed=False):
     """
     Bring the nodes up, watch to convergence or the limit, stop them; return the exit code.
 
@@ -82,6 +82,10 @@ def run(config, mode, record_path, work_dir, out=sys.stdout, one_process=False,
     The run is on a private domain of its own (printed first), or on ``domain_id`` if given;
     either way a second publisher of ``state``, ``cmd`` or ``/clock`` (another run's node)
     stops it, refused with the reason (exit 2).
+
+    ``managed`` runs the nodes as lifecycle nodes (``--managed``) and brings each up through
+    its lifecycle services, as a lifecycle manager would: the controller configured and
+    active before the simulator starts, as the plain nodes are.
     """
     from gradnmpc_ros.ros.isolation import NoFreeDomain
     try:
@@ -91,15 +95,16 @@ def run(config, mode, record_path, work_dir, out=sys.stdout, one_process=False,
         return EXIT_BAD_CONFIG
     print(f'experiment: running on {where}', file=out, flush=True)
     try:
-        return _run_nodes(config, mode, record_path, work_dir, out, one_process)
+        return _run_nodes(config, mode, record_path, work_dir, out, one_process, managed)
     finally:
         restore_domain()
 
 
-def _run_nodes(config, mode, record_path, work_dir, out, one_process):
+def _run_nodes(config, mode, record_path, work_dir, out, one_process, managed):
     """Run the experiment on the domain joined (:func:`run`); return the exit code."""
     import rclpy
     from rclpy.signals import SignalHandlerOptions
+    from gradnmpc_ros.ros.lifecycle import request_transition
 
     lockstep = mode == 'lockstep'
     exp = config.experiment
@@ -119,6 +124,7 @@ def _run_nodes(config, mode, record_path, work_dir, out, one_process):
     catch_up = bool(record_path) and not lockstep
     node, drain = watcher(watch, config.model.state_labels, config_name=config.model.name,
                           follow_recorder=catch_up)
+    manager = rclpy.create_node('experiment_lifecycle') if managed else None
     children = {}
     reason = 'time limit'
     converged = False
@@ -149,7 +155,17 @@ def _run_nodes(config, mode, record_path, work_dir, out, one_process):
                 time.sleep(0.02)
 
         def start(name, argv):
-            children[name] = Child(name, argv, work_dir)
+            flag = ['--managed'] if managed and name != 'recorder' else []
+            children[name] = Child(name, argv[:1] + flag + argv[1:], work_dir)
+
+        def bring_up(process, *names):  # managed: configure and activate, each in turn
+            for name in names if managed else ():
+                for label in ('configure', 'activate'):
+                    alive = children[process].alive
+                    if not request_transition(manager, f'/{name}', label,
+                                              exp['startup_timeout'], alive):
+                        raise RuntimeError(f'{name}: {label} failed: '
+                                           f'{children[process].tail()}')
 
         if record_path:
             record_path.parent.mkdir(parents=True, exist_ok=True)
@@ -166,14 +182,17 @@ def _run_nodes(config, mode, record_path, work_dir, out, one_process):
             start('fleet', [exes['fleet'], '--robots', '1', '--prefix', ''] + params
                   + ['--params-file', _pair_parameters(work_dir, lockstep, readers,
                                                        int(bool(record_path)))])
+            bring_up('fleet', 'controller', 'sim')
         else:
             start('controller', [exes['controller']] + ctrl_args
                   + ['-p', f'wait_for_readers:={int(bool(record_path))}'])
+            bring_up('controller', 'controller')
             wait(lambda: node.count_subscribers('state') >= readers, exp['startup_timeout'],
                  'the controller')
             start('sim', [exes['sim']] + sim_args + ['-p', f'wait_for_readers:={readers}',
                                                      '-p', 'wait_for_recorder:='
                                                      f'{str(bool(record_path)).lower()}'])
+            bring_up('sim', 'sim')
         wait(lambda: watch.states > 0, exp['startup_timeout'], 'the first state of the run')
         while True:
             time.sleep(0.02)
@@ -204,7 +223,7 @@ def _run_nodes(config, mode, record_path, work_dir, out, one_process):
                       f'{RECORDER_CATCH_UP:g} s)', file=out, flush=True)
             time.sleep(0.02)
             drain()
-    except RuntimeError as error:  # Refused too
+    except (RuntimeError, TimeoutError) as error:  # Refused too
         reason = str(error)
     except KeyboardInterrupt as stop:
         reason = 'interrupted'
@@ -223,6 +242,8 @@ def _run_nodes(config, mode, record_path, work_dir, out, one_process):
             recorded = stop_children(recorder)
         drain()  # what came before and as the nodes stopped (the controller's final report)
         node.destroy_node()
+        if manager is not None:
+            manager.destroy_node()
         rclpy.try_shutdown()
         processes.restore_signals(previous)
     lost = None

@@ -27,9 +27,11 @@ leaves a node that is not active. rclpy's own entities (parameter services, /par
 the lifecycle services) are made before and are never destroyed here.
 """
 
+import time
+
 from gradnmpc_ros.core.models import describe_error
 
-__all__ = ['lifecycle_available', 'managed', 'ManagedNode', 'MISSING']
+__all__ = ['lifecycle_available', 'managed', 'ManagedNode', 'MISSING', 'request_transition']
 
 #: The one line said when rclpy's lifecycle support is not installed.
 MISSING = ('--managed needs rclpy.lifecycle (pip install ros-jazzy-rcl-lifecycle '
@@ -107,7 +109,7 @@ class ManagedNode:
             self._clean()
             return self._failed('configure', error)
         self._configured = _entities(self)
-        self.get_logger().info('configured (inactive): activate to tick')
+        self.get_logger().info('configured (inactive): activate to start')
         return super().on_configure(state)
 
     def on_activate(self, state):
@@ -178,3 +180,58 @@ def managed(node_class):
     return type(f'Managed{node_class.__name__}', (ManagedNode, node_class, LifecycleNode),
                 {'__doc__': f'{node_class.__name__} as a managed (lifecycle) node.',
                  '__module__': __name__})
+
+
+def request_transition(node, target, label, timeout, alive=None):
+    """
+    Ask the managed node ``target`` for a transition, as ``ros2 lifecycle set`` does.
+
+    Parameters
+    ----------
+    node : rclpy.node.Node
+        A node of the caller's that nothing else spins (it is spun here until the answer).
+    target : str
+        The managed node's full name (``/controller``, ``/robot1/sim``).
+    label : str
+        The transition: ``configure``, ``activate``, ``deactivate``, ``cleanup``, ``shutdown``.
+    timeout : float
+        Wall seconds for the service to appear and answer.
+    alive : callable, optional
+        ``alive()`` false (the node's process exited) ends the wait at once.
+
+    Returns
+    -------
+    bool
+        Whether the transition succeeded (the reason of a failure is in the node's log).
+
+    Raises
+    ------
+    TimeoutError
+        No answer within ``timeout`` (or ``alive()`` became false), naming the service.
+
+    """
+    from lifecycle_msgs.msg import Transition
+    from lifecycle_msgs.srv import ChangeState
+    from rclpy.executors import SingleThreadedExecutor
+    service = f'{target.rstrip("/")}/change_state'
+    deadline = time.monotonic() + timeout
+    client = node.create_client(ChangeState, service)
+    executor = SingleThreadedExecutor(context=node.context)
+    executor.add_node(node)
+
+    def waiting(what):
+        if time.monotonic() > deadline or (alive is not None and not alive()):
+            raise TimeoutError(f'{service}: no answer to {label} ({what}) within {timeout:g} s')
+        return True
+
+    try:
+        while not client.wait_for_service(timeout_sec=0.05) and waiting('no service'):
+            pass
+        future = client.call_async(ChangeState.Request(transition=Transition(label=label)))
+        while not future.done() and waiting('no reply'):
+            executor.spin_once(timeout_sec=0.05)
+        return bool(future.result().success)
+    finally:
+        executor.remove_node(node)
+        executor.shutdown(timeout_sec=1.0)
+        node.destroy_client(client)
