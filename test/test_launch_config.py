@@ -61,7 +61,8 @@ def test_the_shared_launch_description_starts_installed_executables():
     assert set(keyword_strings(tree, 'Node', 'package')) == {'gradnmpc_ros'}
     arguments = [n.args[0].value for n in ast.walk(tree) if isinstance(n, ast.Call)
                  and getattr(n.func, 'id', None) == 'DeclareLaunchArgument']
-    assert set(arguments) == {'config', 'namespace', 'robots', 'processes', 'record', 'output'}
+    assert set(arguments) == {'config', 'namespace', 'robots', 'processes', 'record', 'output',
+                              'managed', 'autostart'}
 
 
 @pytest.mark.parametrize('path', LAUNCH_FILES, ids=lambda p: p.name)
@@ -77,6 +78,125 @@ def test_launch_file_describes_its_example_with_an_existing_config(path):
                and getattr(n.targets[0], 'id', None) == 'EXAMPLE']
     assert example == [path.name[:-len('.launch.py')]]
     assert (REPO / 'config' / f'{example[0]}.yaml').is_file()
+
+
+# -- the launch description run on stand-ins of launch and launch_ros (not installable) -------
+
+class Action:
+    """A stand-in of any launch or launch_ros class: it keeps what it was made with."""
+
+    def __init__(self, *args, **kwargs):
+        self.args, self.kwargs = args, kwargs
+
+
+class LaunchConfiguration(Action):
+    """The stand-in of launch's substitution: performs to the context's value."""
+
+    def perform(self, context):
+        return context[self.args[0]]
+
+
+def stand_ins(lifecycle=True):
+    """Return the modules of launch (and, if ``lifecycle``, launch_ros' lifecycle parts)."""
+    import types
+    kinds = {
+        'launch': ['LaunchDescription'],
+        'launch.actions': ['DeclareLaunchArgument', 'OpaqueFunction', 'EmitEvent',
+                           'RegisterEventHandler', 'LogInfo'],
+        'launch.conditions': ['IfCondition'],
+        'launch.substitutions': [],
+        'launch.events': [],
+        'launch_ros': [],
+        'launch_ros.actions': ['Node', 'LifecycleNode'],
+    }
+    if lifecycle:
+        kinds.update({'launch_ros.event_handlers': ['OnStateTransition'],
+                      'launch_ros.events': [], 'launch_ros.events.lifecycle': ['ChangeState']})
+    modules = {}
+    for name, classes in kinds.items():
+        module = types.ModuleType(name)
+        for cls in classes:
+            setattr(module, cls, type(cls, (Action,), {}))
+        modules[name] = module
+    modules['launch.substitutions'].LaunchConfiguration = LaunchConfiguration
+    modules['launch.events'].matches_action = lambda action: ('matches', action)
+    if not lifecycle:
+        modules['launch_ros.actions'].LifecycleNode = None  # no lifecycle part to use
+    return modules
+
+
+def launched(monkeypatch, lifecycle=True, **arguments):
+    """Run the unicycle example's launch description with ``arguments``; return its actions."""
+    import importlib
+    import sys
+    for name, module in stand_ins(lifecycle).items():
+        monkeypatch.setitem(sys.modules, name, module)
+    monkeypatch.delitem(sys.modules, 'gradnmpc_ros.launch_description', raising=False)
+    shared = importlib.import_module('gradnmpc_ros.launch_description')
+    monkeypatch.setitem(sys.modules, shared.__name__, shared)  # gone again after the test
+    description = shared.example_launch_description('unicycle')
+    declared = [a for a in description.args[0] if type(a).__name__ == 'DeclareLaunchArgument']
+    context = {a.args[0]: a.kwargs['default_value'] for a in declared}
+    context.update({key: str(value) for key, value in arguments.items()})
+    opaque = [a for a in description.args[0] if type(a).__name__ == 'OpaqueFunction']
+    return opaque[0].kwargs['function'](context)
+
+
+def by_kind(actions, kind):
+    """Return the actions of one stand-in class."""
+    return [a for a in actions if type(a).__name__ == kind]
+
+
+def test_plain_launch_needs_no_lifecycle_part_of_launch_ros(monkeypatch):
+    actions = launched(monkeypatch, lifecycle=False)
+    assert [a.kwargs['executable'] for a in by_kind(actions, 'Node')] == [
+        'sim', 'controller', 'record']
+    assert not by_kind(actions, 'EmitEvent') and not by_kind(actions, 'RegisterEventHandler')
+
+
+def test_managed_launch_brings_the_simulator_up_then_the_controller(monkeypatch):
+    from lifecycle_msgs.msg import Transition
+    actions = launched(monkeypatch, managed='true')
+    nodes = {a.kwargs['executable']: a for a in by_kind(actions, 'LifecycleNode')}
+    assert set(nodes) == {'sim', 'controller'}
+    assert all(node.kwargs['arguments'] == ['--managed'] for node in nodes.values())
+    assert [a.kwargs['executable'] for a in by_kind(actions, 'Node')] == ['record']
+
+    def request(emit):
+        event = emit.kwargs['event'].kwargs
+        return event['lifecycle_node_matcher'][1], event['transition_id']
+
+    first = [request(e) for e in by_kind(actions, 'EmitEvent')]
+    assert first == [(nodes['sim'], Transition.TRANSITION_CONFIGURE)]
+    chain = []
+    for register in by_kind(actions, 'RegisterEventHandler'):
+        handler = register.args[0].kwargs
+        chain.append((handler['target_lifecycle_node'], handler['start_state'],
+                      handler['goal_state'], *request(handler['entities'][0])))
+    assert chain == [
+        (nodes['sim'], 'configuring', 'inactive', nodes['sim'], Transition.TRANSITION_ACTIVATE),
+        (nodes['sim'], 'activating', 'active', nodes['controller'],
+         Transition.TRANSITION_CONFIGURE),
+        (nodes['controller'], 'configuring', 'inactive', nodes['controller'],
+         Transition.TRANSITION_ACTIVATE),
+    ]
+
+
+def test_managed_launch_without_autostart_leaves_them_unconfigured(monkeypatch):
+    actions = launched(monkeypatch, managed='true', autostart='false')
+    assert len(by_kind(actions, 'LifecycleNode')) == 2
+    assert not by_kind(actions, 'EmitEvent') and not by_kind(actions, 'RegisterEventHandler')
+
+
+def test_a_managed_fleet_is_started_with_the_flag(monkeypatch):
+    actions = launched(monkeypatch, managed='true', robots=3)
+    (fleet,) = by_kind(actions, 'Node')
+    assert fleet.kwargs['executable'] == 'fleet' and '--managed' in fleet.kwargs['arguments']
+
+
+def test_a_managed_value_that_is_no_boolean_is_named(monkeypatch):
+    with pytest.raises(RuntimeError, match="launch argument managed must be true or false"):
+        launched(monkeypatch, managed='yes please')
 
 
 @pytest.mark.parametrize('path', CONFIGS, ids=lambda p: p.name)
