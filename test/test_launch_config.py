@@ -195,7 +195,7 @@ def test_a_managed_fleet_is_started_with_the_flag(monkeypatch):
 
 
 def test_a_managed_value_that_is_no_boolean_is_named(monkeypatch):
-    with pytest.raises(RuntimeError, match="launch argument managed must be true or false"):
+    with pytest.raises(RuntimeError, match='launch argument managed must be true or false'):
         launched(monkeypatch, managed='yes please')
 
 
