@@ -3,6 +3,7 @@
 import os
 import threading
 
+from gradnmpc_ros import closed_loop, get_model, GradientNMPC
 from gradnmpc_ros.ros import lifecycle
 from lifecycle_msgs.msg import Transition
 from lifecycle_msgs.srv import ChangeState, GetAvailableTransitions, GetState
@@ -13,6 +14,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from test_controller_node import (config, CONTROLLER_ALONE, core_closed_loop, LABELS, overrides,
                                   stamp_s, stop)
+from test_experiment import _summary_convergence, run_experiment
 
 U_D = [0.0, 0.0]
 #: The transitions rcl_lifecycle offers in each primary state (its state machine).
@@ -239,3 +241,25 @@ def test_the_simulator_steps_only_while_active_and_holds_its_state_when_deactiva
             assert x_held < resumed <= x_held + 0.5 * 0.02 + 1e-9, 'not from the held state'
     finally:
         push.close()
+
+
+def test_a_managed_fleet_has_a_lifecycle_per_node(probe):
+    states = {ns: probe.collect(f'/{ns}/state', JointState, 1000) for ns in ('robot1', 'robot2')}
+    with NodeProcess('fleet', args=['--robots', '2', '--managed'],
+                     params={'model': 'unicycle', 'ts': 0.02}) as fleet:
+        for node in ('/robot1/sim', '/robot1/controller', '/robot2/sim', '/robot2/controller'):
+            expect_state(probe, node, 'unconfigured')
+        for label in ('configure', 'activate'):
+            assert change_state(probe, '/robot1/sim', label)
+        probe.wait_for(lambda: len(states['robot1']) >= 3, 20, 'robot1 stepping', alive=[fleet])
+        expect_state(probe, '/robot2/sim', 'unconfigured')
+        assert probe.node.count_publishers('/robot2/state') == 0 and not states['robot2']
+
+
+def test_experiment_managed_brings_the_nodes_up_and_runs_the_same_lockstep_run(ros_env):
+    done = run_experiment([str(config('unicycle')), '--lockstep', '--managed', '--no-record'])
+    assert done.returncode == 0, done.stdout + done.stderr
+    model = get_model('unicycle')
+    reference = closed_loop(model, GradientNMPC(model, 10, initial_sequence='random', seed=0),
+                            (0.0, 5.0, 0.0), 50)
+    assert _summary_convergence(done.stdout)[0] == reference.converged_tick(1e-2)
