@@ -12,6 +12,7 @@ import pytest
 from ros_harness import isolated_environ, NodeProcess
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
+from std_srvs.srv import Trigger
 from test_controller_node import (config, CONTROLLER_ALONE, core_closed_loop, LABELS, overrides,
                                   stamp_s, stop)
 from test_experiment import _summary_convergence, run_experiment
@@ -223,7 +224,9 @@ def test_the_simulator_steps_only_while_active_and_holds_its_state_when_deactiva
             assert change_state(probe, '/sim', 'configure')
             probe.wait_for_publisher('/state')
             push.window(probe, 25, sim)
-            assert not states, 'an inactive simulator published a state'
+            assert probe.call(Trigger, '/sim/reset', Trigger.Request()).success
+            push.window(probe, 5, sim)
+            assert not states, 'an inactive simulator published a state (lifecycle publishers)'
 
             assert change_state(probe, '/sim', 'activate')
             probe.wait_for(lambda: states and states[-1].position[0] > 0.05, 20,
