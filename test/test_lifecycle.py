@@ -27,6 +27,15 @@ OFFERED = {
 }
 
 
+def test_the_states_table_of_the_reference_lists_what_each_state_offers():
+    import docs_text
+    part = docs_text.PAGES['nodes'].split('## Managed (lifecycle) nodes')[1]
+    rows = [line.split('|')[1:-1] for line in part.splitlines() if line.startswith('| ')]
+    table = {cells[0].strip(): cells[3].strip() for cells in rows[2:]}
+    assert table == {state: ', '.join(sorted(labels)) or 'none'
+                     for state, labels in OFFERED.items()}
+
+
 def change_state(probe, node, label):
     """Ask ``node`` for a transition by label (as `ros2 lifecycle set`); return its success."""
     request = ChangeState.Request(transition=Transition(label=label))
