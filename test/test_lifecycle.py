@@ -275,3 +275,135 @@ def test_experiment_managed_brings_the_nodes_up_and_runs_the_same_lockstep_run(r
     reference = closed_loop(model, GradientNMPC(model, 10, initial_sequence='random', seed=0),
                             (0.0, 5.0, 0.0), 50)
     assert _summary_convergence(done.stdout)[0] == reference.converged_tick(1e-2)
+
+
+# -- the lifecycle part alone, in this process: a toy node built in the same pieces ----------
+
+class Toy:
+    """A node class in the pieces :func:`lifecycle.managed` wants; ``fail`` names one to break."""
+
+    def __init__(self, fail=None, **kwargs):
+        super().__init__('toy', **kwargs)
+        self.fail, self.said = fail, []
+        self._declare()
+        self._bring_up()
+
+    def _declare(self):
+        self.declare_parameter('rate', 10.0)
+
+    def _bring_up(self):
+        raise AssertionError('a managed toy is not brought up at start')
+
+    def _step(self, piece):
+        if self.fail == piece:
+            raise (ValueError if piece == 'configure' else RuntimeError)(f'{piece} broke')
+        self.said.append(piece)
+
+    def _configure(self):
+        self.pub = self.create_publisher(Float64MultiArray, 'toy_out', 10)
+        self.create_subscription(JointState, 'toy_in', lambda msg: None, 10)
+        self._step('configure')
+
+    def _activate(self):
+        self.create_timer(1.0, lambda: None)
+        self._step('activate')
+
+    def _deactivate(self):
+        self.pub.publish(Float64MultiArray(data=[0.0]))
+        self._step('deactivate')
+
+    def _release(self):
+        self.said.append('release')
+
+
+@pytest.fixture
+def toy(ros_env):
+    """Make a managed toy node (destroyed after the test)."""
+    from rclpy.node import Node
+    made = []
+
+    def make(**kwargs):
+        made.append(lifecycle.managed(type('ToyNode', (Toy, Node), {}))(**kwargs))
+        return made[-1]
+    yield make
+    for node in made:
+        node.destroy_node()
+
+
+def test_each_transition_runs_its_piece_and_frees_what_the_piece_made(toy):
+    from rclpy.lifecycle import TransitionCallbackReturn as Return
+    from rclpy.lifecycle.publisher import LifecyclePublisher
+    node = toy()
+    kept = {len(list(node.publishers)), len(list(node.subscriptions)), len(list(node.timers))}
+    assert node.trigger_configure() == Return.SUCCESS
+    assert isinstance(node.pub, LifecyclePublisher) and not node.pub.is_activated
+    assert node.trigger_activate() == Return.SUCCESS and node.pub.is_activated
+    timers = len(list(node.timers))
+    assert node.trigger_deactivate() == Return.SUCCESS
+    assert len(list(node.timers)) == timers - 1 and not node.pub.is_activated
+    assert node.trigger_cleanup() == Return.SUCCESS
+    assert {len(list(node.publishers)), len(list(node.subscriptions)),
+            len(list(node.timers))} == kept
+    assert node.said == ['configure', 'activate', 'deactivate', 'release']
+
+
+def test_a_configure_that_fails_is_failure_and_a_broken_activate_goes_to_error_processing(toy):
+    from rclpy.lifecycle import TransitionCallbackReturn as Return
+    node = toy(fail='configure')
+    assert node.trigger_configure() == Return.FAILURE
+    assert node._state_machine.current_state[1] == 'unconfigured'
+    assert not any(p.topic_name == '/toy_out' for p in node.publishers), 'left behind'
+    node = toy(fail='activate')
+    assert node.trigger_configure() == Return.SUCCESS
+    assert node.trigger_activate() == Return.ERROR
+    assert node._state_machine.current_state[1] == 'unconfigured', 'error processing'
+    assert not any(p.topic_name == '/toy_out' for p in node.publishers)
+    assert node.said[-1] == 'release'
+
+
+def test_shutdown_from_active_says_the_last_word_first(toy):
+    node = toy()
+    node.trigger_configure()
+    node.trigger_activate()
+    node.trigger_shutdown()
+    assert node._state_machine.current_state[1] == 'finalized'
+    assert node.said == ['configure', 'activate', 'deactivate', 'release']
+
+
+def test_a_tick_that_fails_leaves_a_managed_controller_active_and_holding_u_d(probe, feed,
+                                                                              tmp_path):
+    (tmp_path / 'lifecycle_flaky.py').write_text(
+        'import os\n\nfrom gradnmpc_ros import get_model\n\n\n'
+        'class Flaky:\n'
+        '    def __init__(self, ts):\n'
+        '        self.inner = get_model("unicycle", ts=ts)\n'
+        '        self.state_dim, self.input_dim, self.ts = 3, 2, ts\n'
+        '        self.state_labels = self.inner.state_labels\n\n'
+        '    def f(self, x, u):\n'
+        '        return self.inner.f(x, u)\n\n'
+        '    def jacobians(self, x, u):\n'
+        '        if os.path.exists(os.environ["LIFECYCLE_TRIGGER"]):\n'
+        '            raise RuntimeError("no jacobians today")\n'
+        '        return self.inner.jacobians(x, u)\n\n\n'
+        'def flaky(ts=0.01):\n'
+        '    return Flaky(ts)\n')
+    trigger = tmp_path / 'trigger'
+    env = {'PYTHONPATH': os.pathsep.join([str(tmp_path), isolated_environ()['PYTHONPATH']]),
+           'LIFECYCLE_TRIGGER': str(trigger)}
+    commands = probe.collect('cmd', Float64MultiArray)
+    params = {**CONTROLLER_ALONE, 'model': 'lifecycle_flaky:flaky', 'u_max': []}
+    with NodeProcess('controller', args=['--managed'], params=params, env=env) as ctrl:
+        for label in ('configure', 'activate'):
+            assert change_state(probe, '/controller', label), ctrl.output()
+        probe.wait_for(lambda: moving(commands), 20, 'commands that act', alive=[ctrl])
+        trigger.write_text('now')
+        probe.wait_for(lambda: 'no jacobians today' in ctrl.output(), 20, 'the failed tick',
+                       alive=[ctrl])
+        feed.window(probe, 5, ctrl)  # the commands of the last good ticks have come
+        failing = len(commands)
+        feed.window(probe, 25, ctrl)
+        expect_state(probe, '/controller', 'active')
+        held = [list(m.data) for m in commands[failing:]]
+        assert held and all(u == U_D for u in held), held[:3]
+        text = ctrl.output()
+    assert 'the controller step failed' in text and 'Traceback' not in text
