@@ -266,7 +266,7 @@ class ControllerNode(Node):
     def _skip(self, stamp_ns, values):
         """tick_on_state: whether not to answer this state (inactive, or by ``answers``)."""
         if not self._ticking:
-            return not self._supervisor.answers(stamp_ns, values, 1)
+            return True
         readers = self._outputs.command.get_subscription_count()
         return not self._supervisor.answers(stamp_ns, values, readers)
 
