@@ -21,7 +21,7 @@
   <exec_depend>rosgraph_msgs</exec_depend>
   <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>builtin_interfaces</exec_depend>
-  <!-- rclpy's lifecycle support (rclpy.lifecycle), for the nodes' --managed -->
+  <!-- rclpy's lifecycle support (rclpy.lifecycle): the nodes as managed (lifecycle) nodes -->
   <exec_depend>lifecycle_msgs</exec_depend>
   <exec_depend>ament_index_python</exec_depend>
   <exec_depend>launch</exec_depend>
