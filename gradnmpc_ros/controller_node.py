@@ -3,6 +3,9 @@
 # Lockstep with the simulator (answer every state exactly once, deterministic):
 #   ros2 run gradnmpc_ros controller --ros-args --params-file config/unicycle.yaml \
 #       -p tick_on_state:=true
+# As a managed (lifecycle) node, unconfigured until a bringup configures and activates it:
+#   ros2 run gradnmpc_ros controller --managed --ros-args --params-file config/unicycle.yaml
+#   ros2 lifecycle set /controller configure && ros2 lifecycle set /controller activate
 """The controller node: one pass of Algorithm 1 (Wen & Jung) per tick, over ROS 2 topics."""
 
 import functools
@@ -399,7 +402,9 @@ def build_parser():
         ['ros2 run gradnmpc_ros controller --ros-args --params-file {config}/unicycle.yaml',
          'ros2 run gradnmpc_ros controller --ros-args -p model:=double_chain -p horizon:=20 '
          "-p u_max:='[1.0, 1.0, 1.0]'",
-         'ros2 param set /controller horizon 50     # on the running node, at the next tick'],
+         'ros2 param set /controller horizon 50     # on the running node, at the next tick',
+         'ros2 run gradnmpc_ros controller --managed --ros-args --params-file '
+         '{config}/unicycle.yaml   # then: ros2 lifecycle set /controller configure, activate'],
         topics='  sub state (sensor_msgs/JointState) or odom (interface diff_drive), goal, '
         'goal_pose\n  pub cmd (std_msgs/Float64MultiArray) or cmd_vel, ~/predicted_error, '
         '~/state_error, ~/step_size,\n      ~/sigma_min, ~/compute_time, ~/open_loop, '

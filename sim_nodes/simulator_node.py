@@ -6,6 +6,10 @@ Run it (after ``colcon build`` and ``source install/setup.bash``)::
     ros2 run gradnmpc_ros sim --ros-args -p model:=unicycle -p ts:=0.01 -p x0:='[0.0, 5.0, 0.0]'
     ros2 run gradnmpc_ros sim --ros-args --params-file config/unicycle.yaml -p lockstep:=true
     ros2 run gradnmpc_ros sim --ros-args -r __ns:=/robot1 -p model:=grimm -p process_noise:=0.1
+    ros2 run gradnmpc_ros sim --managed --ros-args --params-file config/unicycle.yaml
+
+With ``--managed`` it is a lifecycle node (:mod:`gradnmpc_ros.ros.lifecycle`): unconfigured at
+start, it steps only while active and holds its state while inactive.
 
 Interface (all names relative, so a namespace or a remap moves them):
 
