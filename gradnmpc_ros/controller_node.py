@@ -161,7 +161,7 @@ class ControllerNode(Node):
         wanted = int(values['wait_for_readers'])
         self._publish_predicted = bool(values['publish_predicted'])
         self._pending, self._reset_requested = {}, False
-        self._last_yaw = None
+        self._last_yaw = self._unanswered = None
         clocks = Clocks(now=lambda: self._now(), wall=lambda: time.monotonic(),
                         stopwatch=lambda: time.perf_counter(),
                         simulated=lambda: self.get_parameter('use_sim_time').value)
@@ -195,6 +195,9 @@ class ControllerNode(Node):
         if not self._supervisor.watchdog.enabled:
             self._supervisor.enable(True)
         self._ticking = True
+        unanswered, self._unanswered = self._unanswered, None
+        if unanswered is not None:  # the state that came while inactive (tick_on_state)
+            unanswered()
         if not self._tick_on_state:
             self.create_timer(self._ts, self._on_timer)
             self.create_timer(CLOCK_CHECK_PERIOD, self._watch_clock,
@@ -212,7 +215,7 @@ class ControllerNode(Node):
     def _release(self):
         """Forget the model, the plan and the outputs (the caller destroys the entities)."""
         self._model = self._dims = self._supervisor = self._outputs = None
-        self._check_combination = None
+        self._check_combination = self._unanswered = None
         self._ticking = False
 
     # -- configuration -------------------------------------------------------------------------
@@ -250,6 +253,8 @@ class ControllerNode(Node):
 
     def _on_state(self, raw):
         """Take a sensor_msgs/JointState, raw (position = x, names = the model's labels)."""
+        if self._held_back(self._on_state, raw):
+            return
         try:
             stamp_ns, position, msg = self._state_reader.read(raw)
         except Exception as error:  # bytes that do not deserialize: the reader's ValueError
@@ -267,14 +272,14 @@ class ControllerNode(Node):
         self._after_state(stamp_ns)
 
     def _skip(self, stamp_ns, values):
-        """tick_on_state: whether not to answer this state (inactive, or by ``answers``)."""
-        if not self._ticking:
-            return True
+        """tick_on_state: whether not to answer this state (:meth:`Supervisor.answers`)."""
         readers = self._outputs.command.get_subscription_count()
         return not self._supervisor.answers(stamp_ns, values, readers)
 
     def _on_odom(self, msg):
         """Take a nav_msgs/Odometry: x, y and the yaw of the orientation (unwrapped)."""
+        if self._held_back(self._on_odom, msg):
+            return
         pose = msg.pose.pose
         raw = (pose.position.x, pose.position.y, pose.orientation.x, pose.orientation.y,
                pose.orientation.z, pose.orientation.w)
@@ -290,6 +295,18 @@ class ControllerNode(Node):
             if self._supervisor.offer(x, stamp_ns):
                 self._last_yaw = float(x[2])
         self._after_state(stamp_ns)
+
+    def _held_back(self, take, message):
+        """
+        Inactive with tick_on_state: keep the latest state for activate, which answers it.
+
+        The lockstep simulator publishes its next state once it has the answer to the last:
+        answered on activate, the loop goes on at once (not after the sim's lockstep_timeout).
+        """
+        if self._ticking or not self._tick_on_state:
+            return False
+        self._unanswered = functools.partial(take, message)
+        return True
 
     def _after_state(self, stamp_ns):
         """Tick now if this state is awaited: tick_on_state, or a sim-time tick waiting."""

@@ -209,6 +209,13 @@ def test_a_managed_lockstep_run_equals_the_core_closed_loop(probe):
         assert change_state(probe, '/controller', 'activate')
         probe.wait_for(lambda: states and stamp_s(states[-1]) >= ticks * ts - 1e-9, 60,
                        f'{ticks} lockstep steps', alive=[sim, ctrl])
+        # paused and resumed: the state that came meanwhile is answered on activate, so the
+        # loop goes on at once, not after the simulator's lockstep_timeout (30 s here)
+        assert change_state(probe, '/controller', 'deactivate')
+        assert change_state(probe, '/controller', 'activate')
+        resumed = stamp_s(states[-1])
+        probe.wait_for(lambda: stamp_s(states[-1]) >= resumed + 20 * ts - 1e-9, 10,
+                       'the lockstep loop going on after activate', alive=[sim, ctrl])
     finally:
         stop(ctrl, sim)
     reference = core_closed_loop(stem, {}, ticks)
