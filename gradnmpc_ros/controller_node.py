@@ -22,6 +22,7 @@ from gradnmpc_ros.processes import end_program
 from gradnmpc_ros.ros import cli, conversions, OUTPUT_DEPTH
 from gradnmpc_ros.ros.controller_outputs import ControllerOutputs, ODOM_FRAME
 from gradnmpc_ros.ros.params import CONTROLLER_PARAMS, SENSIBLE_MAGNITUDE
+from gradnmpc_ros.ros.reference_input import ReferenceInput
 from gradnmpc_ros.ros.spin import run_node
 from nav_msgs.msg import Odometry
 from rclpy.clock import Clock, ClockType
@@ -183,6 +184,9 @@ class ControllerNode(Node):
         self.create_subscription(Float64MultiArray, 'goal', self._on_goal, 10)
         if self._model.name == 'unicycle':
             self.create_subscription(PoseStamped, 'goal_pose', self._on_goal_pose, 10)
+        self._references = ReferenceInput(
+            self, self._model, self._ts, self._tick_on_state,
+            lambda source, goal: self._request_goal(source, list, goal), ODOM_FRAME)
         self.create_service(Trigger, '~/reset', self._on_reset)
         self.create_service(SetBool, '~/enable', self._on_enable)
         mode = 'on every state' if self._tick_on_state else f'every {self._ts:g} s'
@@ -215,7 +219,7 @@ class ControllerNode(Node):
     def _release(self):
         """Forget the model, the plan and the outputs (the caller destroys the entities)."""
         self._model = self._dims = self._supervisor = self._outputs = None
-        self._check_combination = self._unanswered = None
+        self._check_combination = self._unanswered = self._references = None
         self._ticking = False
 
     # -- configuration -------------------------------------------------------------------------
@@ -231,6 +235,8 @@ class ControllerNode(Node):
                 self._supervisor.apply(param.name, param.value)
             elif param.name == 'publish_predicted':
                 self._publish_predicted = bool(param.value)
+            if param.name == 'goal':
+                self._references.cancel()  # a new goal ends the tracking
 
     def _apply_pending(self):
         """Hand staged parameter changes and a requested reset to the core."""
@@ -377,10 +383,12 @@ class ControllerNode(Node):
         self._apply_pending()
         verdict = supervisor.decide()
         if verdict.acts:
-            verdict = supervisor.step(verdict, self._pending_inputs(verdict.sent))
+            t = self._references.tick_time(supervisor.controller, supervisor.state_time())
+            verdict = supervisor.step(verdict, self._pending_inputs(verdict.sent), t)
         self._send(verdict)
         if verdict.acts:
             self._outputs.tick(supervisor.controller, self._publish_predicted, self._ts)
+            self._references.ticked(supervisor.controller, verdict.state)
             supervisor.end_tick(verdict)
 
     def _send(self, verdict):
@@ -398,7 +406,7 @@ class ControllerNode(Node):
 
     def _publish_diagnostics(self):
         """Publish the aggregate status and start a new statistics window."""
-        self._outputs.diagnostics(*self._supervisor.report())
+        self._outputs.diagnostics(*self._references.annotate(*self._supervisor.report()))
 
     def final_report(self):
         """
@@ -423,9 +431,11 @@ def build_parser():
          'ros2 run gradnmpc_ros controller --managed --ros-args --params-file '
          '{config}/unicycle.yaml   # then: ros2 lifecycle set /controller configure, activate'],
         topics='  sub state (sensor_msgs/JointState) or odom (interface diff_drive), goal, '
-        'goal_pose\n  pub cmd (std_msgs/Float64MultiArray) or cmd_vel, ~/predicted_error, '
+        'goal_pose,\n      plan (nav_msgs/Path), reference (trajectory_msgs/JointTrajectory)\n'
+        '  pub cmd (std_msgs/Float64MultiArray) or cmd_vel, ~/predicted_error, '
         '~/state_error, ~/step_size,\n      ~/sigma_min, ~/compute_time, ~/open_loop, '
-        '~/predicted_states, ~/predicted_path, /diagnostics\n  srv ~/reset '
+        '~/predicted_states, ~/predicted_path,\n      ~/tracking_error, ~/reference_path, '
+        '/diagnostics\n  srv ~/reset '
         '(std_srvs/Trigger), ~/enable (std_srvs/SetBool)', managed=True)
 
 

@@ -345,9 +345,12 @@ def test_each_transition_runs_its_piece_and_frees_what_the_piece_made(toy):
     assert node.trigger_configure() == Return.SUCCESS
     assert isinstance(node.pub, LifecyclePublisher) and not node.pub.is_activated
     assert node.trigger_activate() == Return.SUCCESS and node.pub.is_activated
+    late = node.create_publisher(Float64MultiArray, 'toy_late', 10)  # made at its first use
+    assert late.is_activated, 'a publisher made while active sends at once'
     timers = len(list(node.timers))
     assert node.trigger_deactivate() == Return.SUCCESS
     assert len(list(node.timers)) == timers - 1 and not node.pub.is_activated
+    assert late in list(node.publishers) and not late.is_activated, 'kept, silent'
     assert node.trigger_cleanup() == Return.SUCCESS
     assert {len(list(node.publishers)), len(list(node.subscriptions)),
             len(list(node.timers))} == kept

@@ -68,17 +68,27 @@ class ManagedNode:
         self._lifecycle_publishers = True
 
     def create_publisher(self, *args, **kwargs):
-        """Make a lifecycle publisher (a plain one while rclpy builds the node)."""
-        if getattr(self, '_lifecycle_publishers', False):
-            return self.create_lifecycle_publisher(*args, **kwargs)
-        return super().create_publisher(*args, **kwargs)
+        """
+        Make a lifecycle publisher (a plain one while rclpy builds the node).
 
-    def _free(self, keep):
-        """Destroy every entity not in ``keep``: what a transition's set-up piece made."""
-        for publisher in [p for p in self.publishers if p not in keep]:
-            self.destroy_lifecycle_publisher(publisher)
+        One made while active (an output made at its first use) sends at once; it is kept
+        until cleanup, as those of configure are.
+        """
+        if not getattr(self, '_lifecycle_publishers', False):
+            return super().create_publisher(*args, **kwargs)
+        publisher = self.create_lifecycle_publisher(*args, **kwargs)
+        if self._state_machine.current_state[1] in ('activating', 'active'):
+            publisher.on_activate(None)
+        return publisher
+
+    def _free(self, keep, timers_only=False):
+        """Destroy every entity not in ``keep`` (or every such timer): what a piece made."""
         for timer in [t for t in self.timers if t not in keep]:
             self.destroy_timer(timer)
+        if timers_only:
+            return
+        for publisher in [p for p in self.publishers if p not in keep]:
+            self.destroy_lifecycle_publisher(publisher)
         for subscription in [s for s in self.subscriptions if s not in keep]:
             self.destroy_subscription(subscription)
         for service in [s for s in self.services if s not in keep]:
@@ -123,9 +133,9 @@ class ManagedNode:
         return result
 
     def _stop_activity(self):
-        """Say the last word (the controller's u_d), destroy the timers made by activate."""
+        """Say the last word (the controller's u_d), destroy the timers made since configure."""
         self._deactivate()
-        self._free(self._configured)
+        self._free(self._configured, timers_only=True)
 
     def on_deactivate(self, state):
         """Deactivate: the node's last word, no more ticks, then the publishers disabled."""
