@@ -1,6 +1,7 @@
 """Managed (lifecycle) nodes, driven through their real lifecycle services over DDS."""
 
 import os
+import sys
 import threading
 
 from gradnmpc_ros import closed_loop, get_model, GradientNMPC
@@ -417,3 +418,49 @@ def test_a_tick_that_fails_leaves_a_managed_controller_active_and_holding_u_d(pr
         assert held and all(u == U_D for u in held), held[:3]
         text = ctrl.output()
     assert 'the controller step failed' in text and 'Traceback' not in text
+
+
+class StandInBond:
+    """ROS' bondpy.bondpy.Bond as far as a node uses it (no wheel of it here): what it was told."""
+
+    made = []
+
+    def __init__(self, topic, bond_id, node):
+        self.topic, self.id, self.node, self.events = topic, bond_id, node, []
+        self.pub = node.create_publisher(Float64MultiArray, topic, 1)  # bond/Status in ROS
+        self.heartbeat_period = self.heartbeat_timeout = None
+        self.made.append(self)
+
+    def start(self):
+        self.sub = self.node.create_subscription(Float64MultiArray, self.topic, print, 1)
+        self.events.append(('start', self.heartbeat_period, self.heartbeat_timeout))
+
+    def shutdown(self):
+        self.events.append('shutdown')
+
+
+def test_an_active_node_holds_the_bond_nav2s_manager_watches_where_bondpy_is(toy, monkeypatch):
+    import types
+    from rclpy.lifecycle.publisher import LifecyclePublisher
+    assert lifecycle.bond_class() is None, 'no ROS bondpy in this venv'
+    StandInBond.made.clear()
+    monkeypatch.setitem(sys.modules, 'bond', types.ModuleType('bond'))
+    monkeypatch.setitem(sys.modules, 'bond.msg', types.ModuleType('bond.msg'))
+    monkeypatch.setitem(sys.modules, 'bondpy', types.ModuleType('bondpy'))
+    monkeypatch.setitem(sys.modules, 'bondpy.bondpy',
+                        types.SimpleNamespace(Bond=StandInBond))
+    node = toy()
+    node.trigger_configure()
+    assert not StandInBond.made, 'a bond before activate'
+    node.trigger_activate()
+    bond, = StandInBond.made
+    assert (bond.topic, bond.id) == ('bond', 'toy')
+    assert bond.events == [('start', lifecycle.BOND_PERIOD, lifecycle.BOND_TIMEOUT)]
+    assert not isinstance(bond.pub, LifecyclePublisher), 'the heartbeat is no node output'
+    node.trigger_deactivate()
+    assert bond.events[-1] == 'shutdown' and bond.pub not in list(node.publishers)
+    assert bond.sub not in list(node.subscriptions)
+    node.trigger_activate()
+    assert len(StandInBond.made) == 2, 'a new bond on each activate'
+    node.trigger_shutdown()
+    assert StandInBond.made[1].events[-1] == 'shutdown'

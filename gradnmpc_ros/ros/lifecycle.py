@@ -22,6 +22,12 @@ shutdown           as deactivate (from active) and cleanup
 error processing   as cleanup, then back to unconfigured (the node stays up)
 =================  ==========================================================================
 
+Where ROS' ``bondpy`` is installed (``ros-jazzy-bondpy``; the PyPI package of that name is
+another thing), an active node also holds the bond Nav2's lifecycle manager watches: topic
+``bond`` (in the node's namespace), id the node's name, formed on activate and broken on
+deactivate, cleanup and shutdown, as ``nav2_util``'s nodes do. Without it the manager needs
+``bond_timeout: 0.0`` (doc/nodes.md).
+
 Every publisher the node makes after ``__init__`` is a lifecycle publisher, so no message
 leaves a node that is not active. rclpy's own entities (parameter services, /parameter_events,
 the lifecycle services) are made before and are never destroyed here.
@@ -48,6 +54,21 @@ def lifecycle_available():
     return True
 
 
+#: The bond Nav2's lifecycle manager expects: its heartbeat period and timeout [s]
+#: (nav2_util's). The manager's own ``bond_timeout`` decides how long it waits for the bond.
+BOND_PERIOD, BOND_TIMEOUT = 0.1, 4.0
+
+
+def bond_class():
+    """Return ROS' ``bondpy.bondpy.Bond`` if it imports (with ``bond.msg``), else None."""
+    try:
+        import bond.msg  # noqa: F401
+        from bondpy.bondpy import Bond
+    except ImportError:
+        return None
+    return Bond
+
+
 def _entities(node):
     """Return every publisher, subscription, service, client and timer the node has now."""
     return {*node.publishers, *node.subscriptions, *node.services, *node.clients, *node.timers}
@@ -66,6 +87,29 @@ class ManagedNode:
         self._declared = _entities(self)
         self._configured = self._declared
         self._lifecycle_publishers = True
+        self._bond = None
+
+    def _form_bond(self):
+        """Start the bond Nav2's lifecycle manager watches, where bondpy is installed."""
+        bond = bond_class()
+        if bond is None or self._bond is not None:
+            return
+        self._lifecycle_publishers = False  # its heartbeat is not the node's output
+        try:
+            self._bond = bond('bond', self.get_name(), self)
+        finally:
+            self._lifecycle_publishers = True
+        self._bond.heartbeat_period = BOND_PERIOD
+        self._bond.heartbeat_timeout = BOND_TIMEOUT
+        self._bond.start()
+
+    def _break_bond(self):
+        """Break the bond (the manager then knows this node is no longer active)."""
+        bond, self._bond = self._bond, None
+        if bond is not None:
+            bond.shutdown()
+            self.destroy_subscription(bond.sub)
+            self.destroy_publisher(bond.pub)
 
     def create_publisher(self, *args, **kwargs):
         """
@@ -98,6 +142,7 @@ class ManagedNode:
 
     def _clean(self):
         """Destroy what configure and activate made and forget what configure loaded."""
+        self._break_bond()
         self._free(self._declared)
         self._configured = self._declared
         self._release()
@@ -129,11 +174,13 @@ class ManagedNode:
             self._activate()
         except Exception as error:  # nothing is known to fail here: error processing cleans
             return self._failed('activate', error)
+        self._form_bond()
         self.get_logger().info('active')
         return result
 
     def _stop_activity(self):
         """Say the last word (the controller's u_d), destroy the timers made since configure."""
+        self._break_bond()
         self._deactivate()
         self._free(self._configured, timers_only=True)
 
