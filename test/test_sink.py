@@ -69,7 +69,12 @@ def test_a_lockstep_loop_waits_for_its_recorder(probe, tmp_path, ns):
     log = LogReader(path)
     with open(path, 'rb') as stream:
         records = {m.name: dict(m.metadata) for m in make_reader(stream).iter_metadata()}
-    assert records[mcap_io.LOST_METADATA] == {}, records
+    # Nothing of the loop is lost. The predictions are volatile and built once the controller
+    # sees a reader: under load its reader can match the recorder a moment before the
+    # recorder's matches it, and the first one or two are lost (and counted as such).
+    lost = records[mcap_io.LOST_METADATA]
+    predictions = {f'{ns}/controller/predicted_path', f'{ns}/controller/predicted_states'}
+    assert set(lost) <= predictions and all(int(n) <= 2 for n in lost.values()), records
     stamps = sorted({m.msg.header.stamp.sec * 10**9 + m.msg.header.stamp.nanosec
                      for m in log.messages([f'{ns}/state'])})
     ticks = [round(s / 1e7) for s in stamps]
