@@ -24,6 +24,9 @@
   <exec_depend>builtin_interfaces</exec_depend>
   <!-- rclpy's lifecycle support (rclpy.lifecycle): the nodes as managed (lifecycle) nodes -->
   <exec_depend>lifecycle_msgs</exec_depend>
+  <!-- the bond Nav2's lifecycle manager watches (ros/lifecycle.py; optional: no wheel) -->
+  <exec_depend>bond</exec_depend>
+  <exec_depend>bondpy</exec_depend>
   <exec_depend>ament_index_python</exec_depend>
   <exec_depend>launch</exec_depend>
   <exec_depend>launch_ros</exec_depend>
