@@ -30,6 +30,7 @@ setup(
         ('share/ament_index/resource_index/packages', ['resource/' + PACKAGE]),
         ('share/' + PACKAGE, ['package.xml']),
         ('share/' + PACKAGE + '/config', _share('config/*.yaml')),
+        ('share/' + PACKAGE + '/config/tracking', _share('config/tracking/*.yaml')),
         ('share/' + PACKAGE + '/launch', _share('launch/*.launch.py')),
         ('share/' + PACKAGE + '/sweeps', _share('sweeps/*.yaml')),
     ],

@@ -155,6 +155,8 @@ def test_shipped_configs_resolve_by_name_from_any_directory(tmp_path, monkeypatc
     shipped = cli.config_dir()
     assert cli.resolve_config('unicycle.yaml') == shipped / 'unicycle.yaml'
     assert cli.resolve_config('grimm') == shipped / 'grimm.yaml'
+    figure8 = shipped / 'tracking' / 'unicycle_figure8.yaml'
+    assert cli.resolve_config(os.path.join('tracking', 'unicycle_figure8')) == figure8
     (tmp_path / 'unicycle.yaml').write_text('mine')
     assert cli.resolve_config('unicycle.yaml') == pathlib.Path('unicycle.yaml')
     with pytest.raises(cli.StartupError, match='sub/unicycle.yaml: no such file; for the shipped '

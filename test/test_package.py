@@ -139,8 +139,8 @@ def test_ament_index_finds_the_package_like_ros2_run(ros_env):
     assert pathlib.Path(share) == pathlib.Path(prefix) / 'share' / 'gradnmpc_ros'
 
 
-@pytest.mark.parametrize('folder,pattern', [('config', '*.yaml'), ('launch', '*.launch.py'),
-                                            ('sweeps', '*.yaml')])
+@pytest.mark.parametrize('folder,pattern', [('config', '*.yaml'), ('config/tracking', '*.yaml'),
+                                            ('launch', '*.launch.py'), ('sweeps', '*.yaml')])
 def test_config_and_launch_files_are_installed(folder, pattern):
     sources = sorted(p.name for p in (REPO / folder).glob(pattern))
     assert sources, f'no {folder}/{pattern}'

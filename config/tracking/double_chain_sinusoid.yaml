@@ -1,8 +1,8 @@
 # Double chain (30) following a sinusoid (issue 20), the chained form of a car on a wave:
 # x1 = 0.5 t, x3 = 0.2 sin(pi x1 / 2) with its slope x2 = dx3/dx1, x5 = 0.1 cos(pi x1 / 2) with
 # x4 = dx5/dx1; two periods (16 s), inputs by least squares on g(x) (feedforward: model), M = 10.
-# The reference section is data for gradnmpc_ros.core.tracks.reference_from_config; the nodes
-# do not read it yet (so it is not installed). Measured by benchmarks/tracking.py.
+# The reference section is data for gradnmpc_ros.core.tracks.reference_from_config (no node
+# reads it): `experiment` sends it on plan or reference. Measured by benchmarks/tracking.py.
 /**/sim:
   ros__parameters:
     model: double_chain

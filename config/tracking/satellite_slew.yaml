@@ -2,8 +2,8 @@
 # q = (0.2, 0, 0) in 2 s, hold 1 s, to (0.2, 0.2, 0) in 2 s, hold, to (0, 0, 0.2) in 2 s, hold;
 # the vector quaternion interpolated linearly, inputs by least squares on g(x) (the third
 # axis has no actuator: g(x) reaches q3 only through q1, q2), M = 10, |w| <= 20.
-# The reference section is data for gradnmpc_ros.core.tracks.reference_from_config; the nodes
-# do not read it yet (so it is not installed). Measured by benchmarks/tracking.py.
+# The reference section is data for gradnmpc_ros.core.tracks.reference_from_config (no node
+# reads it): `experiment` sends it on plan or reference. Measured by benchmarks/tracking.py.
 /**/sim:
   ros__parameters:
     model: satellite

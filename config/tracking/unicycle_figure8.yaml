@@ -2,8 +2,8 @@
 # 0.5 m/s peak, |v| <= 1, |omega| <= 2, M = 10, from the path's start (the centre, heading
 # pi / 4). The lobes' curvature reaches 4.8 /m, where 0.5 m/s would need 2.4 rad/s: the
 # reference slows there to 0.8 * 2 / 4.8 = 0.33 m/s (0.8: bound_fraction).
-# The reference section is data for gradnmpc_ros.core.tracks.reference_from_config; the nodes
-# do not read it yet (so it is not installed). Measured by benchmarks/tracking.py.
+# The reference section is data for gradnmpc_ros.core.tracks.reference_from_config (no node
+# reads it): `experiment` sends it on plan or reference. Measured by benchmarks/tracking.py.
 /**/sim:
   ros__parameters:
     model: unicycle

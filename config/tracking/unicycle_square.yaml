@@ -1,8 +1,8 @@
 # Unicycle (29) following a 1 m square path with corners (issue 20), twice: 0.5 m/s on the
 # sides (accelerating and braking at 0.5 m/s^2), stopping to turn in place at 1.6 rad/s
 # (0.8 of |omega| <= 2) at each corner; |v| <= 1, M = 10.
-# The reference section is data for gradnmpc_ros.core.tracks.reference_from_config; the nodes
-# do not read it yet (so it is not installed). Measured by benchmarks/tracking.py.
+# The reference section is data for gradnmpc_ros.core.tracks.reference_from_config (no node
+# reads it): `experiment` sends it on plan or reference. Measured by benchmarks/tracking.py.
 /**/sim:
   ros__parameters:
     model: unicycle

@@ -214,13 +214,16 @@ def find_params_file(name: str) -> Optional[pathlib.Path]:
 
     A name without a folder that is not a file here (``unicycle.yaml``, ``unicycle``) is looked
     up in the installed ``share/gradnmpc_ros/config`` (:func:`config_dir`), as ``experiment``
-    and launch's ``config:=`` do; a path that exists is always taken as it is.
+    and launch's ``config:=`` do, and so is one in ``tracking/`` (``tracking/unicycle_figure8``,
+    the tracking configs); a path that exists is always taken as it is.
     """
     path = pathlib.Path(name)
-    if path.exists() or not name or os.sep in name or (os.altsep and os.altsep in name):
+    folder = path.parent if path.parent.parts == ('tracking',) else pathlib.Path()
+    if path.exists() or not name or (folder == pathlib.Path() and (
+            os.sep in name or (os.altsep and os.altsep in name))):
         return path if path.exists() else None
-    stem = name if name.endswith(('.yaml', '.yml')) else name + '.yaml'
-    shipped = config_dir() / stem
+    stem = path.name if path.name.endswith(('.yaml', '.yml')) else path.name + '.yaml'
+    shipped = config_dir() / folder / stem
     return shipped if shipped.is_file() else None
 
 
