@@ -52,21 +52,10 @@ def load(name):
     return model, data['/**/sim']['ros__parameters']['x0'], controller, data['reference']
 
 
-def settled_from(reference, section):
-    """Return the time from which the error counts: after the first lap, period or segment."""
-    section = section.get('ros__parameters', section)
-    if section['kind'] in ('path', 'lemniscate') and section.get('laps', 1) > 1:
-        return reference.start_time + (reference.end_time - reference.start_time) / \
-            section['laps']
-    if section['kind'] == 'sinusoid':
-        return reference.start_time + 1.0 / section['frequency']
-    return float(reference.times[min(1, len(reference) - 1)])
-
-
 def measure(name, horizon, u_max, timed_for, after, tolerance):
     """Run one config at one M and bound (path timed for ``timed_for``); return the figures."""
     from gradnmpc_ros import closed_loop, GradientNMPC
-    from gradnmpc_ros.core.tracks import reference_from_config
+    from gradnmpc_ros.core.tracks import first_lap_end, reference_from_config, tracking_error
     model, x0, controller, section = load(name)
     reference = reference_from_config(model, section, timed_for)
     ctrl = GradientNMPC(model, horizon, u_max=u_max,
@@ -75,9 +64,8 @@ def measure(name, horizon, u_max, timed_for, after, tolerance):
     start = time.perf_counter()
     run = closed_loop(model, ctrl, x0, steps, reference=reference)
     wall = time.perf_counter() - start
-    columns = slice(0, 2) if model.name == 'unicycle' else slice(None)
-    errors = np.linalg.norm(run.states[:, columns] - run.reference[:, columns], axis=1)
-    window = errors[run.times >= settled_from(reference, section)]
+    errors = tracking_error(model, run.states, run.reference)
+    window = errors[run.times >= first_lap_end(reference, section)]
     to_goal = np.linalg.norm(run.states - reference.goal, axis=1)
     outside = np.flatnonzero(to_goal >= tolerance)
     end_tick = 0 if not outside.size else int(outside[-1]) + 1

@@ -22,15 +22,21 @@ parsed here without ROS by :func:`reference_from_config`. ``kind`` says what fol
 ``states`` and ``sinusoid`` accept ``feedforward: model``: the inputs are then the least-squares
 solution of g(x_i) u_i = (x_{i+1} - x_i) / (t_{i+1} - t_i) on the model's continuous-time
 g(x) of eq. (1) (:func:`model_inputs`).
+
+How well a run tracked is measured the same way by ``experiment`` and
+``benchmarks/tracking.py``: :func:`tracking_error` (the position for the unicycle, the whole
+state otherwise) after :func:`first_lap_end` (the first lap, period or segment, while the
+robot catches the reference from its start).
 """
 
 import math
 
 import numpy as np
 
-from .reference import path_reference, Reference
+from .reference import path_reference, Reference, wrap_angles
 
-__all__ = ['KINDS', 'lemniscate', 'model_inputs', 'reference_from_config']
+__all__ = ['first_lap_end', 'KINDS', 'lemniscate', 'model_inputs', 'path_poses',
+           'reference_from_config', 'tracking_error']
 
 KINDS = ('path', 'lemniscate', 'states', 'sinusoid')
 
@@ -112,15 +118,7 @@ def reference_from_config(model, section, u_max=None, ts=None):
                          f'{sorted(_KEYS[kind])})')
     n, m = model.state_dim, model.input_dim
     if kind in ('path', 'lemniscate'):
-        if kind == 'path':
-            poses = _rows(section, 'poses', 2)
-        else:
-            poses = lemniscate(_get(section, 'width'), _get(section, 'height'),
-                               section.get('points', 2001))
-        laps = int(section.get('laps', 1))
-        if laps < 1:
-            raise ValueError(f'reference ({kind}): laps must be >= 1 (got {laps})')
-        poses = np.vstack([poses] + [poses[1:]] * (laps - 1))
+        poses = path_poses(section)
         accel = section.get('accel', 0.0)
         return path_reference(model, poses, _get(section, 'speed'), u_max=u_max,
                               bound_fraction=section.get('bound_fraction', 0.8),
@@ -149,6 +147,54 @@ def reference_from_config(model, section, u_max=None, ts=None):
         unwrapped = Reference(model, times, states)  # checked and unwrapped first
         inputs = model_inputs(model, unwrapped.times, unwrapped.states)
     return Reference(model, times, states, inputs)
+
+
+def path_poses(section):
+    """
+    Return the (x, y) poses of a ``path`` or ``lemniscate`` section, its ``laps`` in a row.
+
+    Raises ValueError (one line) for missing keys, poses not in pairs, laps < 1.
+    """
+    section = section.get('ros__parameters', section)
+    if section['kind'] == 'path':
+        poses = _rows(section, 'poses', 2)
+    else:
+        poses = lemniscate(_get(section, 'width'), _get(section, 'height'),
+                           section.get('points', 2001))
+    laps = int(section.get('laps', 1))
+    if laps < 1:
+        raise ValueError(f"reference ({section['kind']}): laps must be >= 1 (got {laps})")
+    return np.vstack([poses] + [poses[1:]] * (laps - 1))
+
+
+def first_lap_end(reference, section):
+    """
+    Return the time from which a run's tracking error counts: after the first lap or segment.
+
+    A path of several ``laps``: from ``end_time / laps`` (the second lap on); a ``sinusoid``:
+    after its first period (1 / ``frequency``); otherwise (one lap, a ``states`` reference)
+    from the reference's second time (after its first segment).
+    """
+    section = section.get('ros__parameters', section)
+    if section['kind'] in ('path', 'lemniscate') and int(section.get('laps', 1)) > 1:
+        return reference.start_time + (reference.end_time - reference.start_time) / \
+            int(section['laps'])
+    if section['kind'] == 'sinusoid':
+        return reference.start_time + 1.0 / float(section['frequency'])
+    return float(reference.times[min(1, len(reference) - 1)])
+
+
+def tracking_error(model, states, targets):
+    """
+    Return |x - r| per row of ``states`` and ``targets`` (..., n).
+
+    The position (x, y) for the unicycle (its heading follows from the path), the whole state
+    otherwise, angles modulo 2 pi (``Model.angular_states``).
+    """
+    difference = wrap_angles(np.asarray(states, dtype=float) - targets, model.angular_states)
+    if model.name == 'unicycle':
+        difference = difference[..., :2]
+    return np.linalg.norm(difference, axis=-1)
 
 
 def _get(section, key):

@@ -120,6 +120,10 @@ def _main(argv):
         print(f'experiment: {error}', file=sys.stderr)
         return EXIT_BAD_CONFIG
     mode = args.mode or ('lockstep' if config.sim['lockstep'] else 'real time')
+    if args.one_process and config.reference is not None:
+        print('experiment: --one-process does not send a reference (the simulator starts with '
+              'the controller); run a tracking config without it', file=sys.stderr)
+        return EXIT_BAD_CONFIG
     if args.one_process and not args.no_record:
         # measured: a one-process lockstep loop of the satellite ran 847 steps while the
         # recorder kept 688 commands and 450 of the per-tick outputs

@@ -3,7 +3,9 @@ The parts of a params file an experiment needs: the nodes' sections and its own.
 
 A config is a ROS params file with ``/**/sim`` and ``/**/controller`` sections (checked against
 the nodes' one table, :mod:`gradnmpc_ros.ros.params`, as the nodes would check them) and an
-optional ``experiment`` section: the stop rule of the run (:data:`EXPERIMENT_DEFAULTS`).
+optional ``experiment`` section: the stop rule of the run (:data:`EXPERIMENT_DEFAULTS`). An
+optional ``reference`` section makes it a tracking run (:mod:`.track`): the reference is built
+here (:func:`~gradnmpc_ros.core.tracks.reference_from_config`), its last point is the goal.
 """
 
 import pathlib
@@ -81,6 +83,16 @@ class Config:
         self._check({'n': self.model.state_dim, 'm': self.model.input_dim})
         goal = self.controller['goal']
         self.goal = np.asarray(goal, dtype=float) if goal else self.model.default_goal
+        self.reference_section = data.get('reference')
+        self.reference = None
+        if self.reference_section is not None:
+            from gradnmpc_ros.core.tracks import reference_from_config
+            try:
+                self.reference = reference_from_config(
+                    self.model, self.reference_section, list(self.controller['u_max']) or None)
+            except ValueError as error:
+                raise ConfigError(f'{self.path}: {error}') from None
+            self.goal = self.reference.goal
 
     def _check(self, dims):
         """Raise ConfigError for the first value the shared table refuses (lengths with dims)."""

@@ -6,6 +6,7 @@ group with the config as ``--params-file``: :class:`gradnmpc_ros.processes.Child
 (:mod:`.watch`) stops the run, and :mod:`.verdict` says what it came to.
 """
 
+import math
 import os
 import pathlib
 import signal
@@ -37,6 +38,36 @@ def _pair_parameters(work_dir, lockstep, sim_readers, controller_readers):
         '/controller': {'ros__parameters': {'tick_on_state': lockstep,
                                             'wait_for_readers': controller_readers}}}))
     return str(path)
+
+
+def _send_reference(node, sent, controller, readers, wait, timeout):
+    """
+    Send the run's reference to the controller before the first state; wait until it took it.
+
+    Latched, to the controller and the recorder (``readers`` subscribers), sent again every
+    2 s until the controller says it follows it (before state 0 a new one only replaces it);
+    a refusal stops the run with the controller's line.
+    """
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+    qos = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    publisher = node.create_publisher(type(sent.message), sent.topic, qos)
+    wait(lambda: publisher.get_subscription_count() >= readers, timeout,
+         f'the controller subscribing {sent.topic}')
+    sent_at = [-math.inf]
+
+    def taken():
+        text = controller.log_path.read_text(errors='replace')
+        refused = [line for line in text.splitlines() if f'{sent.topic} refused' in line]
+        if refused:
+            raise RuntimeError(f'the controller refused the reference: {refused[0]}')
+        if f'{sent.topic}: tracking ' in text:
+            return True
+        if time.monotonic() > sent_at[0] + 2.0:
+            publisher.publish(sent.message)
+            sent_at[0] = time.monotonic()
+        return False
+    wait(taken, timeout, f'the controller taking the reference on {sent.topic}')
 
 
 def _join_domain(domain_id):
@@ -106,10 +137,20 @@ def _run_nodes(config, mode, record_path, work_dir, out, one_process):
     params = ['--ros-args', '--params-file', config.path.resolve()]
     sim_args = params + ['-p', f'lockstep:={str(lockstep).lower()}']
     ctrl_args = params + ['-p', f'tick_on_state:={str(lockstep).lower()}']
+    sent = None
+    if config.reference is not None:
+        from gradnmpc_ros.core.tracks import first_lap_end
+        from gradnmpc_ros.experiment.track import message
+        sent = message(config, config.reference_section)
+        if sent.path_speed is not None:
+            ctrl_args += ['-p', f'path_speed:={sent.path_speed!r}']
     exes = {name: executable(name) for name in ('sim', 'controller')
             + (('fleet',) if one_process else ()) + (('record',) if record_path else ())}
     watch = Watch(config.goal, config.controller['ts'], exp['tolerance'], exp['settle_time'],
                   exp['max_time'])
+    if sent is not None:
+        watch.follow(config.model, sent.reference,
+                     first_lap_end(sent.reference, config.reference_section))
     # Our own handlers: Ctrl-C (or SIGTERM) interrupts the main thread, which stops the
     # children; rclpy's handler would only shut the watcher down and leave them running.
     rclpy.init(args=[], signal_handler_options=SignalHandlerOptions.NO)
@@ -171,6 +212,9 @@ def _run_nodes(config, mode, record_path, work_dir, out, one_process):
                   + ['-p', f'wait_for_readers:={int(bool(record_path))}'])
             wait(lambda: node.count_subscribers('state') >= readers, exp['startup_timeout'],
                  'the controller')
+            if sent is not None:
+                _send_reference(node, sent, children['controller'], 1 + bool(record_path),
+                                wait, exp['startup_timeout'])
             start('sim', [exes['sim']] + sim_args + ['-p', f'wait_for_readers:={readers}',
                                                      '-p', 'wait_for_recorder:='
                                                      f'{str(bool(record_path)).lower()}'])
@@ -231,7 +275,8 @@ def _run_nodes(config, mode, record_path, work_dir, out, one_process):
                           watch if converged else None)
         if recorded and recorded[0] != 0:
             lost.insert(0, f'the recorder exited {recorded[0]}')
-    print(summary(config, mode, watch, converged, record_path, reason, lost), file=out)
+    print(summary(config, mode, watch, converged, record_path, reason, lost,
+                  sent and sent.how), file=out)
     if signum is not None:
         return processes.exit_code(signum)
     if reason.startswith(REFUSED):

@@ -14,13 +14,14 @@ EXIT_INCOMPLETE = 3  # the run's log lost part of it, or does not show what the 
 REFUSED = 'refused: '  # how the reason of a refused run starts (exit 2)
 
 
-def summary(config, mode, watch, converged, log_path, reason, lost=None):
+def summary(config, mode, watch, converged, log_path, reason, lost=None, sent=None):
     """
     Format the one-screen summary.
 
     ``lost`` is what the log lost (:func:`log_losses`; None: not checked): anything in it but
     commands kept in the controller's history makes the verdict INCOMPLETE LOG, whatever the
-    watcher saw.
+    watcher saw. A tracking run (``watch.tracked``) adds the reference (``sent``: how it was
+    sent) and its tracking error after the first lap; its convergence is the end reached.
     """
     ctrl = config.controller
     found = watch.convergence() if converged else None
@@ -39,6 +40,18 @@ def summary(config, mode, watch, converged, log_path, reason, lost=None):
     if reason.startswith(REFUSED):  # what was seen may be the other run's: not shown
         return f'experiment {config.path.name}: {verdict}\n  log              ' + (
             f'{log_path} (not this run alone)' if log_path else 'not recorded')
+    ending, tracking = '', []
+    if watch.tracked is not None:
+        model, reference, counted_from = watch.tracked
+        ending = f' (the reference ends at {reference.end_time:.2f} s)'
+        measured = watch.tracking()
+        what = 'x, y' if model.name == 'unicycle' else 'x'
+        tracking = [f'  reference        {len(reference)} points over {reference.end_time:.2f} s: '
+                    f'{sent or "sent"}',
+                    '  tracking error   ' + ('- (no state after the first lap)' if measured is None
+                                             else f'RMS {measured[0]:.3g}, max {measured[1]:.3g} '
+                                             f'after the first lap (|{what} - r(t)| from t = '
+                                             f'{counted_from:.2f} s, {measured[2]} states)')]
     lines = [
         f'experiment {config.path.name}: {verdict}',
         f'  model            {config.model.name} (n={config.model.state_dim}, '
@@ -48,7 +61,7 @@ def summary(config, mode, watch, converged, log_path, reason, lost=None):
         f'  u_max            {ctrl["u_max"] or "unconstrained"}',
         f'  tolerance        |x - x_d| < {watch.tolerance:g} for {watch.settle_time:g} s',
         '  convergence      ' + ('-' if found is None else
-                                 f'tick {found[0]}, t = {found[1]:.2f} s'),
+                                 f'tick {found[0]}, t = {found[1]:.2f} s') + ending,
         f'  final error      {watch.error:.3g} at t = {(watch.time or 0.0):.2f} s '
         f'({watch.states} states seen)',
         f'  max |u|          {watch.stat("max |u|")}',
@@ -57,6 +70,7 @@ def summary(config, mode, watch, converged, log_path, reason, lost=None):
         f'({watch.stat("overruns")} overran ts, {watch.stat("halvings")} halvings)',
         f'  log              {log_path or "not recorded"}',
     ]
+    lines[7:7] = tracking
     if lost is not None:
         lines.append(f'  log lost         {"; ".join(lost) or "nothing"}')
     return '\n'.join(lines)

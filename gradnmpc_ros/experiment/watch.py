@@ -29,6 +29,18 @@ class Watch:
         self.stored_stamp_ns = -1  # the last state's stamp the recorder has stored [ns]
         self.diagnostics = {}
         self.foreign = None  # why a state seen is not the run's (another model's)
+        self.tracked = None  # (model, reference, counted from [s]) of a tracking run
+        self.not_before = -math.inf  # the stop rule waits for this time [s] (a reference's end)
+
+    def follow(self, model, reference, counted_from):
+        """
+        Measure the tracking error of each state against ``reference`` (its time 0: state 0).
+
+        The stop rule then waits for the reference's end plus ``settle_time``; the error counts
+        from ``counted_from`` [s] (:func:`~gradnmpc_ros.core.tracks.first_lap_end`).
+        """
+        self.tracked = (model, reference, float(counted_from))
+        self.not_before = reference.end_time + self.settle_time
 
     def restart(self):
         """Start the run afresh: the next state is tick 0."""
@@ -39,6 +51,7 @@ class Watch:
         self.below_since = None
         self.times = []
         self.errors = []
+        self.tracking_errors = []
 
     def on_state(self, stamp_s, x):
         """
@@ -63,6 +76,10 @@ class Watch:
         self.error = float(np.linalg.norm(np.asarray(x, dtype=float) - self.goal))
         self.times.append(stamp_s)
         self.errors.append(self.error)
+        if self.tracked is not None:
+            from gradnmpc_ros.core.tracks import tracking_error
+            model, reference, _ = self.tracked
+            self.tracking_errors.append(float(tracking_error(model, x, reference.state(stamp_s))))
         if self.error < self.tolerance:
             if self.below_since is None:
                 self.below_since = stamp_s
@@ -84,7 +101,21 @@ class Watch:
     def converged(self):
         """Whether the error has stayed below the tolerance for ``settle_time`` (stop rule)."""
         return (self.below_since is not None
-                and self.time - self.below_since >= self.settle_time - 1e-9)
+                and self.time - self.below_since >= self.settle_time - 1e-9
+                and self.time >= self.not_before - 1e-9)
+
+    def tracking(self):
+        """
+        Return (RMS, max, states counted) of the tracking error after the first lap, or None.
+
+        None when not tracking or no state came after the first lap.
+        """
+        if self.tracked is None:
+            return None
+        window = np.asarray(self.tracking_errors)[np.asarray(self.times) >= self.tracked[2]]
+        if not window.size:
+            return None
+        return float(np.sqrt(np.mean(window ** 2))), float(window.max()), int(window.size)
 
     def convergence(self):
         """

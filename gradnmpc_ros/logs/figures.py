@@ -4,7 +4,9 @@ The figures of ``plot``, each built by a function that returns its matplotlib Fi
 ``errors`` (predicted error ``e_{k,M}`` vs actual state error on a log scale, the paper's Figs. 2
 and 4-6), ``inputs`` (each input over time with its bounds ``u_max`` when the run was
 constrained, Fig. 3), ``states`` (each state, labelled by the JointState names), ``path`` (x-y
-path, unicycle only) and ``step`` (step size and sigma_min(D_k)). Tests and ``paper`` check what
+path, unicycle only) and ``step`` (step size and sigma_min(D_k)); a tracking run adds its
+reference (dashed, black: on ``path`` for the unicycle, on ``states`` when the reference is
+timed) and ``tracking`` (the controller's ``|x_k - r(t_k)|``). Tests and ``paper`` check what
 was drawn on the returned figures.
 """
 
@@ -23,6 +25,8 @@ import numpy as np
 #: line on top of it, so that both show where they coincide (a constrained run).
 PREDICTED = {'linestyle': '-', 'linewidth': 1.2, 'zorder': 3}
 ACTUAL = {'linestyle': '--', 'linewidth': 2.6, 'zorder': 2}
+#: How a reference r(t) is drawn under the runs that follow it.
+REFERENCE = {'color': 'black', 'linestyle': '--', 'linewidth': 1.0, 'zorder': 1}
 
 
 def error_figure(runs: Sequence[Run]) -> Figure:
@@ -144,12 +148,20 @@ def state_figure(runs: Sequence[Run]) -> Figure:
         if len(run.state_t) and i < run.states.shape[1]:
             t, v = broken(run.state_t, run.states[:, i], GAP_PERIODS * run_period(run))
             ax.plot(t, v, color=color, label=run.name)
+            reference = run.reference
+            if reference is not None and reference.t is not None and \
+                    i < len(run.state_names) and run.state_names[i] in reference.names:
+                column = reference.names.index(run.state_names[i])
+                ax.plot(reference.t, reference.states[:, column], **REFERENCE, label='reference')
 
     def ylabel(i):
         return axis_label(names[i] if i < len(names) else f'x{i + 1}',
                           units[i] if i < len(units) else None)
 
-    fig, axes = _component_figure(runs, 'States', n, draw, ylabel)
+    from matplotlib.lines import Line2D
+    extra = [Line2D([], [], **REFERENCE, label='reference')] if any(
+        r.reference is not None and r.reference.t is not None for r in runs) else []
+    fig, axes = _component_figure(runs, 'States', n, draw, ylabel, extra)
     for i in range(n):
         if i < len(units) and units[i] == 'rad':
             for ax in axes[i]:
@@ -199,6 +211,10 @@ def path_figure(runs: Sequence[Run]) -> Optional[Figure]:
     fig, axes = grid(1, 1, height=5.0)
     ax = axes[0, 0]
     goals = 0
+    references = [run.reference for run, _ in paths if run.reference is not None
+                  and run.reference.names[:2] == ('x', 'y')]
+    for reference in references[:1]:
+        ax.plot(reference.states[:, 0], reference.states[:, 1], **REFERENCE, label='reference')
     for run, (x, y) in paths:
         ax.plot(x, y, color=colors[id(run)], label=run.name)
         ax.plot(x[:1], y[:1], marker='o', color=colors[id(run)], linestyle='none')
@@ -215,6 +231,8 @@ def path_figure(runs: Sequence[Run]) -> Optional[Figure]:
     handles = [Line2D([], [], color=colors[id(run)], label=run.name) for run, _ in paths] \
         if len(paths) > 1 else []
     handles.append(Line2D([], [], color='0.3', marker='o', linestyle='none', label='start'))
+    if references:
+        handles.append(Line2D([], [], **REFERENCE, label='reference'))
     if goals:
         handles.append(Line2D([], [], color='0.7', marker='*', markersize=12,
                               markeredgecolor='black', linestyle='none', label='goal'))
@@ -269,12 +287,38 @@ def step_figure(runs: Sequence[Run]) -> Figure:
     return fig
 
 
+def tracking_figure(runs: Sequence[Run]) -> Optional[Figure]:
+    """
+    Return the tracking error ``|x_k - r(t_k)|`` per tick of the runs that followed a reference.
+
+    The controller's ``tracking_error`` (angles modulo 2 pi, the whole state), on a linear axis
+    (it is zero where a run sits on its reference); None if no run has it.
+    """
+    tracked = [run for run in runs if 'tracking_error' in run.metrics]
+    if not tracked:
+        return None
+
+    def draw(ax, run, row, color):
+        if run in tracked:
+            t, v = broken(*run.metrics['tracking_error'], GAP_PERIODS * run_period(run))
+            ax.plot(t, v, color=color, label=run.name)
+
+    fig, _ = _component_figure(runs, 'Tracking error', 1, draw,
+                               lambda row: '|x_k - r(t_k)|')
+    return fig
+
+
 def make_figures(runs: Sequence[Run]) -> Dict[str, Figure]:
-    """Return every figure for the runs, by name (``path`` only for runs with x, y)."""
+    """
+    Return every figure for the runs, by name.
+
+    ``path`` only for runs with x, y; ``tracking`` only for runs that followed a reference.
+    """
     runs = distinct(runs)
     figures = {'errors': error_figure(runs), 'inputs': input_figure(runs),
                'states': state_figure(runs), 'step': step_figure(runs)}
-    path = path_figure(runs)
-    if path is not None:
-        figures['path'] = path
+    for name, make in (('path', path_figure), ('tracking', tracking_figure)):
+        figure = make(runs)
+        if figure is not None:
+            figures[name] = figure
     return figures

@@ -26,8 +26,9 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 
 #: Topics of a run (relative names resolve in the recorder's namespace).
 DEFAULT_TOPICS = (
-    'state', 'cmd', 'odom', 'cmd_vel', 'goal', 'goal_pose',
+    'state', 'cmd', 'odom', 'cmd_vel', 'goal', 'goal_pose', 'plan', 'reference',
     'controller/predicted_error', 'controller/predicted_error_before', 'controller/state_error',
+    'controller/tracking_error',
     'controller/step_size', 'controller/sigma_min', 'controller/compute_time',
     'controller/open_loop', 'controller/command', 'controller/predicted_path',
     'controller/predicted_states', '/diagnostics', '/parameter_events', '/clock',
@@ -38,7 +39,9 @@ DEFAULT_TOPICS = (
 KNOWN_TYPES = {
     'state': 'sensor_msgs/msg/JointState', 'cmd': 'std_msgs/msg/Float64MultiArray',
     'odom': 'nav_msgs/msg/Odometry', 'goal': 'std_msgs/msg/Float64MultiArray',
-    'goal_pose': 'geometry_msgs/msg/PoseStamped',
+    'goal_pose': 'geometry_msgs/msg/PoseStamped', 'plan': 'nav_msgs/msg/Path',
+    'reference': 'trajectory_msgs/msg/JointTrajectory',
+    'controller/tracking_error': 'std_msgs/msg/Float64',
     'controller/predicted_error': 'std_msgs/msg/Float64',
     'controller/predicted_error_before': 'std_msgs/msg/Float64',
     'controller/state_error': 'std_msgs/msg/Float64',

@@ -17,7 +17,7 @@ import numpy as np
 
 
 METRICS = ('predicted_error', 'predicted_error_before', 'state_error', 'step_size', 'sigma_min',
-           'compute_time', 'open_loop')
+           'compute_time', 'open_loop', 'tracking_error')
 WHATIF = 'whatif'
 
 Series = Tuple[np.ndarray, np.ndarray]
@@ -34,8 +34,9 @@ class Run:
 
     Times are seconds since the log's first state message (else its first message). ``states``
     is (K, n) with ``state_names`` (n,); ``inputs`` is (L, m); ``metrics`` maps a controller
-    metric name (``predicted_error``, ``state_error``, ...) to ``(t, values)``; ``u_max`` is
-    (m,) or None when unconstrained.
+    metric name (``predicted_error``, ``state_error``, ``tracking_error``, ...) to ``(t,
+    values)``; ``u_max`` is (m,) or None when unconstrained. ``reference`` is the last reference
+    sent to the controller (:class:`LoggedReference`), or None.
     """
 
     path: Path
@@ -53,6 +54,7 @@ class Run:
     truncated: bool = False
     odom_t: np.ndarray = field(default_factory=lambda: np.zeros(0))
     window: Optional[Tuple[float, float]] = None
+    reference: Optional['LoggedReference'] = None
 
     def within(self, start: float, end: float) -> 'Run':
         """
@@ -100,6 +102,49 @@ class Run:
         return self.state_t, np.linalg.norm(self.states - goal, axis=1)
 
 
+@dataclass
+class LoggedReference:
+    """
+    A reference a run's controller was sent, as the log holds it (``plan`` or ``reference``).
+
+    ``names`` label the columns of ``states`` (x, y for a plan); ``t`` [s of the run] are the
+    points' times, None for a plan without stamps (timed by the controller at ``path_speed``).
+    Time zero is the message's header stamp, else the state the log holds before it (the
+    controller's is the next tick's: the same when it came before the first state, as an
+    experiment sends it, else one tick earlier).
+    """
+
+    names: Tuple[str, ...]
+    states: np.ndarray
+    t: Optional[np.ndarray] = None
+
+
+def _stamp_ns(stamp: Any) -> int:
+    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+
+
+def _logged_reference(role: str, msg: Any, zero: float, state_zero_ns: int,
+                      names: Sequence[str]) -> Optional[LoggedReference]:
+    """Return the reference of a plan or trajectory message (None if empty or not states)."""
+    header = _stamp_ns(msg.header.stamp)
+    if header:
+        zero = (header - state_zero_ns) * 1e-9
+    if role == 'plan':
+        if not msg.poses:
+            return None
+        xy = np.array([[p.pose.position.x, p.pose.position.y] for p in msg.poses])
+        stamps = np.array([_stamp_ns(p.header.stamp) for p in msg.poses], dtype=np.int64)
+        timed = len(stamps) > 1 and bool(np.all(np.diff(stamps) > 0))
+        base = header or int(stamps[0])
+        return LoggedReference(('x', 'y'), xy, zero + (stamps - base) * 1e-9 if timed else None)
+    if not msg.points or sorted(msg.joint_names) != sorted(names):
+        return None
+    order = [list(msg.joint_names).index(name) for name in names]
+    states = np.array([list(point.positions) for point in msg.points])[:, order]
+    return LoggedReference(tuple(names), states, zero + np.array(
+        [_stamp_ns(point.time_from_start) for point in msg.points]) * 1e-9)
+
+
 def _role(topic: str, whatif: bool) -> Optional[str]:
     """Return what a topic is for a run (``state``, ``cmd``, a metric, ...), or None."""
     parts = [p for p in topic.split('/') if p]
@@ -108,7 +153,7 @@ def _role(topic: str, whatif: bool) -> Optional[str]:
     if len(parts) >= 2 and parts[-2] in ('controller', 'whatif_controller') and \
             parts[-1] in METRICS + ('command',):
         return parts[-1]
-    if parts and parts[-1] in ('state', 'cmd', 'odom', 'goal') and \
+    if parts and parts[-1] in ('state', 'cmd', 'odom', 'goal', 'plan', 'reference') and \
             (len(parts) < 2 or parts[-2] != 'controller'):
         return parts[-1]
     return None
@@ -226,6 +271,16 @@ def load_runs(path, allow_truncated: bool = False) -> List[Run]:
         else:
             run.goal = _param_goal(parameters, whatif)
         run.u_max = _u_max(parameters, whatif)
+        sent = found.get('plan', []) + found.get('reference', [])
+        if sent:
+            role = 'plan' if 'plan' in found and (
+                'reference' not in found or found['plan'][-1][0] >= found['reference'][-1][0]) \
+                else 'reference'
+            at, msg = found[role][-1]
+            first = found.get('state', [(0, None)])[0][1]
+            run.reference = _logged_reference(
+                role, msg, float(clock(np.array([at]), t0)[0]),
+                _stamp_ns(first.header.stamp) if first is not None else 0, run.state_names)
         runs.append(run)
     return runs
 
