@@ -30,3 +30,21 @@ def test_a_state_offered_again_is_not_another_tick():
                 watch.on_state(0.01 * k, [error, 0.0])
         ticks.append((watch.convergence(), watch.states))
     assert ticks[0] == ticks[1] == ((2, pytest.approx(0.02)), 5), ticks
+
+
+def test_a_tracking_run_stops_after_the_reference_end_and_measures_after_the_first_lap():
+    # A reference that stays at its last point from t = 0.03 s: the robot sits there from the
+    # start, but the run waits for the end plus settle_time; the tracking error counts from
+    # the time given (the first lap), the position only for the unicycle.
+    from gradnmpc_ros import get_model, Reference
+    model = get_model('unicycle', ts=0.01)
+    reference = Reference(model, [0.0, 0.03], [[0.0, 0.0, 0.0], [0.3, 0.4, 0.0]])
+    watch = Watch(reference.goal, 0.01, tolerance=0.1, settle_time=0.02)
+    watch.follow(model, reference, counted_from=0.015)
+    for k in range(8):
+        watch.on_state(5.0 + 0.01 * k, [0.3, 0.4, 0.05])
+        assert watch.converged == (k >= 5), k
+    errors = [0.5, 1 / 3, 1 / 6] + [0.0] * 5              # |(0.3, 0.4) - r(t)| from t = 0
+    assert watch.tracking_errors == pytest.approx(errors)
+    rms, peak, count = watch.tracking()
+    assert count == 6 and peak == pytest.approx(1 / 6) and rms == pytest.approx(1 / 6 / 6 ** 0.5)
