@@ -13,6 +13,8 @@ from gradnmpc_ros.logs.mcap_io import LogReader
 from gradnmpc_ros.logs.runs import load_runs
 import numpy as np
 import pytest
+from replay_samples import ament_prefix  # noqa: F401 - autouse: the venv's interfaces
+from ros_harness import NodeProcess
 from test_experiment import run_experiment
 import yaml
 
@@ -97,14 +99,21 @@ def short_sinusoid(tmp_path):
     return path
 
 
+@pytest.fixture(scope='module')
+def sinusoid_run(ros_env, tmp_path_factory):
+    """Run the double chain's short sinusoid in lockstep, recorded; return (path, log, done)."""
+    folder = tmp_path_factory.mktemp('sinusoid')
+    path = short_sinusoid(folder)
+    output = folder / 'run.mcap'
+    return path, output, run_experiment([str(path), '--lockstep', '--output', str(output)])
+
+
 def test_a_lockstep_trajectory_run_is_the_core_closed_loop_and_its_summary_says_how_well(
-        ros_env, tmp_path):
+        sinusoid_run):
     # Any model but the unicycle: the reference's states on `reference` (no feedforward), so
     # the run is closed_loop on those states; it stops at the end plus settle_time, and the
     # summary's RMS and max after the first period are the core run's.
-    path = short_sinusoid(tmp_path)
-    output = tmp_path / 'run.mcap'
-    done = run_experiment([str(path), '--lockstep', '--output', str(output)])
+    path, output, done = sinusoid_run
     assert done.returncode == 0, done.stdout + done.stderr
     config = Config(path)
     sent = message(config, config.reference_section)
@@ -134,3 +143,20 @@ def test_a_lockstep_trajectory_run_is_the_core_closed_loop_and_its_summary_says_
         t, v = reference[0].get_data()
         np.testing.assert_allclose(v, sent.reference.states[:, i], rtol=0, atol=1e-12)
         np.testing.assert_allclose(t, sent.reference.times, rtol=0, atol=1e-6)
+
+
+def test_whatif_of_a_tracking_log_replays_its_reference_and_answers_as_the_run_did(
+        sinusoid_run, tmp_path):
+    # The what-if controller is sent the recorded reference before the first state, as the
+    # run's was: with the recorded parameters it answers each state with the run's command.
+    _, output, done = sinusoid_run
+    assert done.returncode == 0, done.stdout
+    out = tmp_path / 'whatif.mcap'
+    with NodeProcess('replay', args=[output, '--what-if', '-o', out]) as rep:
+        assert rep.wait(90) == 0, rep.output()
+    log = LogReader(out)
+    assert log.channels['/whatif/controller/tracking_error'].message_count > 100
+    original = [list(m.msg.data) for m in log.messages(['/cmd'])]
+    answers = [list(m.msg.data) for m in log.messages(['/whatif/cmd'])]
+    assert len(answers) >= len(original) - 1 > 100
+    assert answers[:len(original)] == original[:len(answers)]

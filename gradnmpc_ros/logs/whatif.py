@@ -3,7 +3,8 @@ The what-if mode of ``replay``: a new controller fed the recorded states, record
 
 :func:`run_whatif` starts the ``controller`` executable in ``/whatif`` with the recorded
 controller parameters (and the ``--set`` overrides, and every recorded parameter change at its
-time), replays only its inputs (``state`` or ``odom``, ``goal``) and writes a new log holding
+time), replays only its inputs (``state`` or ``odom``, ``goal``; ``plan`` and ``reference``, the
+references a tracking run was sent, at their log times) and writes a new log holding
 every original message plus the what-if controller's topics under ``/whatif/`` on the original
 time line, so that ``plot`` overlays the two runs.
 """
@@ -345,6 +346,7 @@ class ParameterChanger:
 def whatif_inputs(log: LogReader, interface: str) -> List[str]:
     """Return the recorded topics the what-if controller subscribes to (state first)."""
     wanted = ('state', 'goal') if interface == 'vector' else ('odom', 'goal', 'goal_pose')
+    wanted += ('plan', 'reference')  # the references it was sent (a tracking run)
     found = [t for t in log.channels if t.rstrip('/').split('/')[-1] in wanted and
              WHATIF_NAMESPACE.strip('/') not in t.split('/')]
     if not any(t.rstrip('/').split('/')[-1] == wanted[0] for t in found):
