@@ -8,6 +8,7 @@ import pytest
 
 REPO = pathlib.Path(__file__).resolve().parents[1]
 GOOD = (REPO / 'config' / 'unicycle.yaml').read_text()
+FIGURE8 = (REPO / 'config' / 'tracking' / 'unicycle_figure8.yaml').read_text()
 
 
 def write(tmp_path, text, name='case.yaml'):
@@ -33,6 +34,8 @@ BAD_CONFIGS = [
      'unknown experiment keys'),
     ('bad experiment value', GOOD.replace('    tolerance: 0.01', '    tolerance: -1'),
      'tolerance must be a number > 0'),
+    ('bad reference', FIGURE8.replace('    speed: 0.5', '    sped: 0.5'),
+     r"case.yaml: reference \(lemniscate\): unknown keys \['sped'\]"),
 ]
 
 
@@ -48,6 +51,15 @@ def test_every_shipped_config_is_accepted():
         config = Config(path)
         assert config.experiment['max_time'] > 0 and config.goal.shape == (
             config.model.state_dim,)
+        assert config.reference is None
+
+
+def test_a_tracking_config_holds_its_reference_and_parks_at_its_end():
+    for path in sorted((REPO / 'config' / 'tracking').glob('*.yaml')):
+        config = Config(path)
+        assert config.reference is not None, path
+        assert config.goal.tolist() == config.reference.goal.tolist(), path
+        assert config.experiment['max_time'] > config.reference.end_time, path
 
 
 def test_a_bad_config_exits_2_with_one_line(tmp_path, capsys):

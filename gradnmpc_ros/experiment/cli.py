@@ -14,6 +14,12 @@ index the way ``ros2 run`` finds them), each in its own process group with the c
 tolerance for ``settle_time`` simulated seconds, or when ``max_time`` simulated seconds passed.
 The recorder is stopped last, with SIGINT, so it finalizes its file.
 
+A config with a ``reference`` section (``tracking/unicycle_figure8`` and the other shipped
+``config/tracking`` files) is a tracking run (:mod:`.track`): the reference is sent to the
+controller on ``plan`` (unicycle) or ``reference`` before the first state, the run stops no
+earlier than the reference's end plus ``settle_time``, and the summary adds the RMS and max
+tracking error after the first lap and the reference's end (doc/tracking.md).
+
 Every run is on a private ROS domain of its own (:mod:`gradnmpc_ros.ros.isolation`, printed
 first), or on ``--domain ID``, where a second publisher of ``state``, ``cmd`` or ``/clock`` (a
 node of another run) stops it, refused. A recorded run's log is checked after it
