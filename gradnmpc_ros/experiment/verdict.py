@@ -14,7 +14,7 @@ EXIT_INCOMPLETE = 3  # the run's log lost part of it, or does not show what the 
 REFUSED = 'refused: '  # how the reason of a refused run starts (exit 2)
 
 
-def summary(config, mode, watch, converged, log_path, reason, lost=None, sent=None):
+def summary(config, mode, watch, converged, log_path, reason, lost=None, sent=''):
     """
     Format the one-screen summary.
 
@@ -47,7 +47,7 @@ def summary(config, mode, watch, converged, log_path, reason, lost=None, sent=No
         measured = watch.tracking()
         what = 'x, y' if model.name == 'unicycle' else 'x'
         tracking = [f'  reference        {len(reference)} points over {reference.end_time:.2f} s: '
-                    f'{sent or "sent"}',
+                    f'{sent}',
                     '  tracking error   ' + ('- (no state after the first lap)' if measured is None
                                              else f'RMS {measured[0]:.3g}, max {measured[1]:.3g} '
                                              f'after the first lap (|{what} - r(t)| from t = '

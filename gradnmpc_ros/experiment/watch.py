@@ -9,6 +9,7 @@ publisher that is not the run's.
 import math
 import time
 
+from gradnmpc_ros.core.tracks import tracking_error
 import numpy as np
 
 WATCH_DEPTH = 10000  # states the watcher's reader holds between two drains
@@ -77,7 +78,6 @@ class Watch:
         self.times.append(stamp_s)
         self.errors.append(self.error)
         if self.tracked is not None:
-            from gradnmpc_ros.core.tracks import tracking_error
             model, reference, _ = self.tracked
             self.tracking_errors.append(float(tracking_error(model, x, reference.state(stamp_s))))
         if self.error < self.tolerance:
