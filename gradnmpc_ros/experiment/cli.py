@@ -58,6 +58,12 @@ def default_output(config_path, output=None, now=None):
     return output if output.suffix == '.mcap' else output / name
 
 
+def _tracking_configs():
+    """Return the shipped tracking configs by the names that find them (tracking/NAME)."""
+    from gradnmpc_ros.ros import cli
+    return sorted(f'tracking/{p.stem}' for p in (cli.config_dir() / 'tracking').glob('*.yaml'))
+
+
 def main(argv=None):
     """Parse the command line, run the experiment and exit with its status."""
     # (an interrupt during the run is the run's own: it stops the nodes and prints the summary)
@@ -76,12 +82,15 @@ def _main(argv):
         '--output or a refused --domain, 3 an incomplete log, 130 interrupted (143: SIGTERM).',
         ['ros2 run gradnmpc_ros experiment unicycle.yaml            # a shipped config, by name',
          'ros2 run gradnmpc_ros experiment double_chain --lockstep --output runs/',
-         'ros2 run gradnmpc_ros experiment my_robot.yaml --realtime --duration 60 --no-record'],
+         'ros2 run gradnmpc_ros experiment my_robot.yaml --realtime --duration 60 --no-record',
+         'ros2 run gradnmpc_ros experiment tracking/unicycle_figure8 --lockstep  # follows a path'],
         [('config', '  a params file with /**/sim and /**/controller sections (their parameters: '
                     '`sim --help`,\n  `controller --help`) and an optional experiment section; '
                     'a name that is not a file\n  is taken from the installed share/gradnmpc_ros/'
-                    "config, as launch's config:= does.\n"
-                    + textwrap.fill('Shipped: ' + ', '.join(cli.shipped_configs()), 92,
+                    "config, as launch's config:= does. A reference\n  section makes it a "
+                    'tracking run (doc/tracking.md).\n'
+                    + textwrap.fill('Shipped: ' + ', '.join(cli.shipped_configs()) + '; '
+                                    + ', '.join(_tracking_configs()), 92,
                                     initial_indent='  ', subsequent_indent='  ')),
          ('experiment section (ros__parameters)', experiment_keys)])
     parser.add_argument('config', help='params file, or the name of a shipped config '
