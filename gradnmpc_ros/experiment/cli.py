@@ -83,7 +83,7 @@ def _main(argv):
         ['ros2 run gradnmpc_ros experiment unicycle.yaml            # a shipped config, by name',
          'ros2 run gradnmpc_ros experiment double_chain --lockstep --output runs/',
          'ros2 run gradnmpc_ros experiment my_robot.yaml --realtime --duration 60 --no-record',
-         'ros2 run gradnmpc_ros experiment tracking/unicycle_figure8 --lockstep  # tracking'],,
+         'ros2 run gradnmpc_ros experiment tracking/unicycle_figure8 --lockstep  # tracking'],
         [('config', '  a params file with /**/sim and /**/controller sections (their parameters: '
                     '`sim --help`,\n  `controller --help`) and an optional experiment section; '
                     'a name that is not a file\n  is taken from the installed share/gradnmpc_ros/'
