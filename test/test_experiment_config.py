@@ -67,3 +67,11 @@ def test_a_bad_config_exits_2_with_one_line(tmp_path, capsys):
     assert main([str(path), '--no-record']) == 2
     err = capsys.readouterr().err
     assert err.startswith('experiment: ') and 'horizon' in err and err.count('\n') == 1
+
+
+def test_a_tracking_config_in_one_process_is_refused_with_one_line(capsys):
+    path = REPO / 'config' / 'tracking' / 'unicycle_figure8.yaml'
+    assert main([str(path), '--one-process', '--no-record']) == 2
+    err = capsys.readouterr().err
+    assert err.startswith('experiment: --one-process does not send a reference') and \
+        err.count('\n') == 1, err
