@@ -3,6 +3,9 @@
 # Lockstep with the simulator (answer every state exactly once, deterministic):
 #   ros2 run gradnmpc_ros controller --ros-args --params-file config/unicycle.yaml \
 #       -p tick_on_state:=true
+# As a managed (lifecycle) node, unconfigured until a bringup configures and activates it:
+#   ros2 run gradnmpc_ros controller --managed --ros-args --params-file config/unicycle.yaml
+#   ros2 lifecycle set /controller configure && ros2 lifecycle set /controller activate
 """The controller node: one pass of Algorithm 1 (Wen & Jung) per tick, over ROS 2 topics."""
 
 import functools
@@ -114,17 +117,44 @@ class ControllerNode(Node):
 
     def __init__(self, **kwargs):
         super().__init__('controller', **kwargs)
-        values = CONTROLLER_PARAMS.declare(self)
-        self._model = _load_model(values)
-        self._dims = {'n': self._model.state_dim, 'm': self._model.input_dim}
-        self._check_combination = functools.partial(_combination_problem, self._model)
-        problem = CONTROLLER_PARAMS.check_values(values, self._dims, self._check_combination)
+        self._declare()
+        self._bring_up()
+
+    # -- set-up: declare, configure, activate (a managed node runs them as its transitions) -----
+
+    def _declare(self):
+        """Declare the parameters and their checks; nothing is loaded yet."""
+        CONTROLLER_PARAMS.declare(self)
+        self._model = self._dims = self._supervisor = self._outputs = None
+        self._check_combination = None
+        self._ticking = False
+        CONTROLLER_PARAMS.install(self, lambda: CONTROLLER_PARAMS.values(self),
+                                  lambda: self._dims, self._combination_hook)
+        self.add_post_set_parameters_callback(self._after_set_parameters)
+
+    def _bring_up(self):
+        """Configure and activate at once (the managed node waits for its transitions)."""
+        self._configure()
+        self._activate()
+
+    def _combination_hook(self, values):
+        """Check the cross-parameter rules once a model is loaded (none before)."""
+        return None if self._check_combination is None else self._check_combination(values)
+
+    def _configure(self):
+        """Check the parameters, load the model, warm the kernels, make topics and services."""
+        values = CONTROLLER_PARAMS.values(self)
+        model = _load_model(values)
+        dims = {'n': model.state_dim, 'm': model.input_dim}
+        check = functools.partial(_combination_problem, model)
+        problem = CONTROLLER_PARAMS.check_values(values, dims, check)
         if problem is not None:
             raise ValueError(f'bad controller parameters: {problem}')
-        self._ts, self._interface = float(values['ts']), values['interface']
-        if self._interface == 'diff_drive' and self._model.name != 'unicycle':
+        if values['interface'] == 'diff_drive' and model.name != 'unicycle':
             raise ValueError(f"interface 'diff_drive' needs the unicycle model "
-                             f'(got {self._model.name!r})')
+                             f'(got {model.name!r})')
+        self._model, self._dims, self._check_combination = model, dims, check
+        self._ts, self._interface = float(values['ts']), values['interface']
         controller = _build(self._model, values)
         # Compile (or load) the numba kernels now, before any tick: never in the control loop.
         self.get_logger().info(kernels.warm_up(self._model))
@@ -132,7 +162,7 @@ class ControllerNode(Node):
         wanted = int(values['wait_for_readers'])
         self._publish_predicted = bool(values['publish_predicted'])
         self._pending, self._reset_requested = {}, False
-        self._last_yaw = None
+        self._last_yaw = self._unanswered = None
         clocks = Clocks(now=lambda: self._now(), wall=lambda: time.monotonic(),
                         stopwatch=lambda: time.perf_counter(),
                         simulated=lambda: self.get_parameter('use_sim_time').value)
@@ -159,26 +189,45 @@ class ControllerNode(Node):
             lambda source, goal: self._request_goal(source, list, goal), ODOM_FRAME)
         self.create_service(Trigger, '~/reset', self._on_reset)
         self.create_service(SetBool, '~/enable', self._on_enable)
-
-        CONTROLLER_PARAMS.install(self, lambda: CONTROLLER_PARAMS.values(self), self._dims,
-                                  self._check_combination)
-        self.add_post_set_parameters_callback(self._after_set_parameters)
-
-        if not self._tick_on_state:
-            self.create_timer(self._ts, self._on_timer)
-            self.create_timer(CLOCK_CHECK_PERIOD, self._watch_clock,
-                              clock=Clock(clock_type=ClockType.STEADY_TIME))
-        if values['diagnostics_period'] > 0.0:
-            self.create_timer(values['diagnostics_period'], self._publish_diagnostics)
         mode = 'on every state' if self._tick_on_state else f'every {self._ts:g} s'
         self.get_logger().info(f'{self._model.name}: horizon {controller.horizon}, u_max '
                                f'{values["u_max"] or "none"}, interface {self._interface}, '
                                f'ticking {mode}')
 
+    def _activate(self):
+        """Start ticking; after a :meth:`_deactivate`, act again as ``~/enable`` true does."""
+        if not self._supervisor.watchdog.enabled:
+            self._supervisor.enable(True)
+        self._ticking = True
+        unanswered, self._unanswered = self._unanswered, None
+        if unanswered is not None:  # the state that came while inactive (tick_on_state)
+            unanswered()
+        if not self._tick_on_state:
+            self.create_timer(self._ts, self._on_timer)
+            self.create_timer(CLOCK_CHECK_PERIOD, self._watch_clock,
+                              clock=Clock(clock_type=ClockType.STEADY_TIME))
+        period = self.get_parameter('diagnostics_period').value
+        if period > 0.0:
+            self.create_timer(period, self._publish_diagnostics)
+
+    def _deactivate(self):
+        """Publish u_d once and stop ticking (the caller removes the timers); keep the plan."""
+        self._ticking = False
+        self._supervisor.enable(False)
+        self._publish_command(self._supervisor.u_d)
+
+    def _release(self):
+        """Forget the model, the plan and the outputs (the caller destroys the entities)."""
+        self._model = self._dims = self._supervisor = self._outputs = None
+        self._check_combination = self._unanswered = self._references = None
+        self._ticking = False
+
     # -- configuration -------------------------------------------------------------------------
 
     def _after_set_parameters(self, parameters):
         """Stage accepted changes; the core ones are applied at the start of the next tick."""
+        if self._supervisor is None:  # not configured: configure reads the values
+            return
         for param in parameters:
             if param.name in CORE_PARAMETERS:
                 self._pending[param.name] = CONTROLLER_PARAMS.values(self)[param.name]
@@ -210,6 +259,8 @@ class ControllerNode(Node):
 
     def _on_state(self, raw):
         """Take a sensor_msgs/JointState, raw (position = x, names = the model's labels)."""
+        if self._held_back(self._on_state, raw):
+            return
         try:
             stamp_ns, position, msg = self._state_reader.read(raw)
         except Exception as error:  # bytes that do not deserialize: the reader's ValueError
@@ -233,6 +284,8 @@ class ControllerNode(Node):
 
     def _on_odom(self, msg):
         """Take a nav_msgs/Odometry: x, y and the yaw of the orientation (unwrapped)."""
+        if self._held_back(self._on_odom, msg):
+            return
         pose = msg.pose.pose
         raw = (pose.position.x, pose.position.y, pose.orientation.x, pose.orientation.y,
                pose.orientation.z, pose.orientation.w)
@@ -249,9 +302,21 @@ class ControllerNode(Node):
                 self._last_yaw = float(x[2])
         self._after_state(stamp_ns)
 
+    def _held_back(self, take, message):
+        """
+        Inactive with tick_on_state: keep the latest state for activate, which answers it.
+
+        The lockstep simulator publishes its next state once it has the answer to the last:
+        answered on activate, the loop goes on at once (not after the sim's lockstep_timeout).
+        """
+        if self._ticking or not self._tick_on_state:
+            return False
+        self._unanswered = functools.partial(take, message)
+        return True
+
     def _after_state(self, stamp_ns):
         """Tick now if this state is awaited: tick_on_state, or a sim-time tick waiting."""
-        if self._supervisor.state_ticks(stamp_ns):
+        if self._ticking and self._supervisor.state_ticks(stamp_ns):
             self._tick()
 
     def _pending_inputs(self, sent):
@@ -350,7 +415,7 @@ class ControllerNode(Node):
         Its readers (an experiment, a recorder stopped after the node) take it while the node
         flushes its publishers (:func:`gradnmpc_ros.ros.spin.run_nodes`); not if disabled.
         """
-        if self.get_parameter('diagnostics_period').value > 0.0:
+        if self._outputs is not None and self.get_parameter('diagnostics_period').value > 0.0:
             self._publish_diagnostics()
 
 
@@ -362,14 +427,16 @@ def build_parser():
         ['ros2 run gradnmpc_ros controller --ros-args --params-file {config}/unicycle.yaml',
          'ros2 run gradnmpc_ros controller --ros-args -p model:=double_chain -p horizon:=20 '
          "-p u_max:='[1.0, 1.0, 1.0]'",
-         'ros2 param set /controller horizon 50     # on the running node, at the next tick'],
+         'ros2 param set /controller horizon 50     # on the running node, at the next tick',
+         'ros2 run gradnmpc_ros controller --managed --ros-args --params-file '
+         '{config}/unicycle.yaml   # then: ros2 lifecycle set /controller configure, activate'],
         topics='  sub state (sensor_msgs/JointState) or odom (interface diff_drive), goal, '
         'goal_pose,\n      plan (nav_msgs/Path), reference (trajectory_msgs/JointTrajectory)\n'
         '  pub cmd (std_msgs/Float64MultiArray) or cmd_vel, ~/predicted_error, '
         '~/state_error, ~/step_size,\n      ~/sigma_min, ~/compute_time, ~/open_loop, '
         '~/predicted_states, ~/predicted_path,\n      ~/tracking_error, ~/reference_path, '
         '/diagnostics\n  srv ~/reset '
-        '(std_srvs/Trigger), ~/enable (std_srvs/SetBool)')
+        '(std_srvs/Trigger), ~/enable (std_srvs/SetBool)', managed=True)
 
 
 def main(args=None):
