@@ -14,6 +14,12 @@ index the way ``ros2 run`` finds them), each in its own process group with the c
 tolerance for ``settle_time`` simulated seconds, or when ``max_time`` simulated seconds passed.
 The recorder is stopped last, with SIGINT, so it finalizes its file.
 
+A config with a ``reference`` section (``tracking/unicycle_figure8`` and the other shipped
+``config/tracking`` files) is a tracking run (:mod:`.track`): the reference is sent to the
+controller on ``plan`` (unicycle) or ``reference`` before the first state, the run stops no
+earlier than the reference's end plus ``settle_time``, and the summary adds the RMS and max
+tracking error after the first lap and the reference's end (doc/tracking.md).
+
 Every run is on a private ROS domain of its own (:mod:`gradnmpc_ros.ros.isolation`, printed
 first), or on ``--domain ID``, where a second publisher of ``state``, ``cmd`` or ``/clock`` (a
 node of another run) stops it, refused. A recorded run's log is checked after it
@@ -52,6 +58,12 @@ def default_output(config_path, output=None, now=None):
     return output if output.suffix == '.mcap' else output / name
 
 
+def _tracking_configs():
+    """Return the shipped tracking configs by the names that find them (tracking/NAME)."""
+    from gradnmpc_ros.ros import cli
+    return sorted(f'tracking/{p.stem}' for p in (cli.config_dir() / 'tracking').glob('*.yaml'))
+
+
 def main(argv=None):
     """Parse the command line, run the experiment and exit with its status."""
     # (an interrupt during the run is the run's own: it stops the nodes and prints the summary)
@@ -70,12 +82,15 @@ def _main(argv):
         '--output or a refused --domain, 3 an incomplete log, 130 interrupted (143: SIGTERM).',
         ['ros2 run gradnmpc_ros experiment unicycle.yaml            # a shipped config, by name',
          'ros2 run gradnmpc_ros experiment double_chain --lockstep --output runs/',
-         'ros2 run gradnmpc_ros experiment my_robot.yaml --realtime --duration 60 --no-record'],
+         'ros2 run gradnmpc_ros experiment my_robot.yaml --realtime --duration 60 --no-record',
+         'ros2 run gradnmpc_ros experiment tracking/unicycle_figure8 --lockstep  # tracking'],
         [('config', '  a params file with /**/sim and /**/controller sections (their parameters: '
                     '`sim --help`,\n  `controller --help`) and an optional experiment section; '
                     'a name that is not a file\n  is taken from the installed share/gradnmpc_ros/'
-                    "config, as launch's config:= does.\n"
-                    + textwrap.fill('Shipped: ' + ', '.join(cli.shipped_configs()), 92,
+                    "config, as launch's config:= does. A reference\n  section makes it a "
+                    'tracking run (doc/tracking.md).\n'
+                    + textwrap.fill('Shipped: ' + ', '.join(cli.shipped_configs()) + '; '
+                                    + ', '.join(_tracking_configs()), 92,
                                     initial_indent='  ', subsequent_indent='  ')),
          ('experiment section (ros__parameters)', experiment_keys)])
     parser.add_argument('config', help='params file, or the name of a shipped config '
@@ -127,6 +142,10 @@ def _main(argv):
         print(f'experiment: {error}', file=sys.stderr)
         return EXIT_BAD_CONFIG
     mode = args.mode or ('lockstep' if config.sim['lockstep'] else 'real time')
+    if args.one_process and config.reference is not None:
+        print('experiment: --one-process does not send a reference (the simulator starts with '
+              'the controller); run a tracking config without it', file=sys.stderr)
+        return EXIT_BAD_CONFIG
     if args.one_process and not args.no_record:
         # measured: a one-process lockstep loop of the satellite ran 847 steps while the
         # recorder kept 688 commands and 450 of the per-tick outputs
