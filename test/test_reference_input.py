@@ -96,6 +96,15 @@ def lockstep_states(probe, states, ticks, procs):
     return np.array([seen[k] for k in range(ticks + 1)])
 
 
+def follow_in_lockstep(probe, cfg, topic, msg, ticks):
+    """Run ``ticks`` lockstep steps following ``msg``; return the states and the controller."""
+    sim, ctrl, states = start_following(probe, cfg, topic, msg)
+    try:
+        return lockstep_states(probe, states, ticks, [sim, ctrl]), ctrl
+    finally:
+        stop(ctrl, sim)
+
+
 def assert_same_run(got, expected, what):
     """Assert that the lockstep states equal the core's bit for bit (same code, same numbers)."""
     for k, (a, b) in enumerate(zip(got, expected)):
@@ -111,11 +120,7 @@ def test_a_constant_joint_trajectory_gives_the_set_point_commands(probe):
     labels = get_model('double_chain').state_labels
     msg = trajectory(list(labels)[::-1], [0.0, 0.5, 1.0], [goal[::-1]] * 3)  # names reordered
     ticks = 150
-    sim, ctrl, states = start_following(probe, config('double_chain'), 'reference', msg)
-    try:
-        got = lockstep_states(probe, states, ticks, [sim, ctrl])
-    finally:
-        stop(ctrl, sim)
+    got, _ctrl = follow_in_lockstep(probe, config('double_chain'), 'reference', msg, ticks)
     expected = core_closed_loop('double_chain', {'goal': goal}, ticks).states
     assert_same_run(got, expected, 'constant reference')
     assert np.linalg.norm(expected[ticks] - goal) < 1e-3 < np.linalg.norm(expected[0] - goal)
@@ -422,11 +427,7 @@ def test_a_stamped_trajectory_starts_at_its_stamp_on_the_clock_of_the_states(pro
     msg = trajectory(labels, [0.0, 1.0], [a, b])
     msg.header.stamp.nanosec = 500_000_000
     ticks = 200
-    sim, ctrl, states = start_following(probe, config('double_chain'), 'reference', msg)
-    try:
-        got = lockstep_states(probe, states, ticks, [sim, ctrl])
-    finally:
-        stop(ctrl, sim)
+    got, ctrl = follow_in_lockstep(probe, config('double_chain'), 'reference', msg, ticks)
     assert said(ctrl, 'from t = 0.5 s')
     cfg = Config(config('double_chain'))
     model = get_model('double_chain', ts=TS)
