@@ -108,6 +108,11 @@ def sinusoid_run(ros_env, tmp_path_factory):
     return path, output, run_experiment([str(path), '--lockstep', '--output', str(output)])
 
 
+def printed(value):
+    """Return the ways the summary can print ``value`` (3 digits, to its last bits' rounding)."""
+    return {f'{v:.3g}' for v in (value * (1 - 1e-12), value, value * (1 + 1e-12))}
+
+
 def test_a_lockstep_trajectory_run_is_the_core_closed_loop_and_its_summary_says_how_well(
         sinusoid_run):
     # Any model but the unicycle: the reference's states on `reference` (no feedforward), so
@@ -129,8 +134,9 @@ def test_a_lockstep_trajectory_run_is_the_core_closed_loop_and_its_summary_says_
                       r'\(\|x - r\(t\)\| from t = 1.00 s, (\d+) states\)', done.stdout)
     assert match, done.stdout
     assert int(match.group(3)) == len(window)
-    assert float(match.group(1)) == pytest.approx(np.sqrt(np.mean(window ** 2)), rel=2e-3)
-    assert float(match.group(2)) == pytest.approx(window.max(), rel=2e-3)
+    # as the summary prints them (3 digits), the core's figures computed here in any order
+    assert match.group(1) in printed(np.sqrt(np.mean(window ** 2))), match.group(1)
+    assert match.group(2) in printed(window.max()), match.group(2)
     # recorded by default: the trajectory and the tracking error; plot draws each state
     # against time beside its reference
     counts = collections.Counter(topic for topic, *_ in LogReader(output).messages())
