@@ -39,9 +39,13 @@ class Tracking:
     def __init__(self, ts, counted=False):
         self.ts = float(ts)
         self.counted = bool(counted)
-        self.reference = None
         self.source = ''
-        self.start = None                 # t_0 on the tick clock [s]; None: the first tick's
+        self._restart(None, None)
+
+    def _restart(self, reference, start):
+        """Take ``reference`` (None: none) from time zero ``start``, with no tick on it yet."""
+        self.reference = reference
+        self.start = start                # t_0 on the tick clock [s]; None: the first tick's
         self.error = None                 # |x - r(t_k)| of the last tick (angles wrapped)
         self.time = None                  # t_k of the last tick on the reference's clock [s]
         self.ended = False                # the last tick was at or past the reference's end
@@ -58,9 +62,8 @@ class Tracking:
 
         Returns the line to say.
         """
-        self.reference, self.source, self.start = reference, source, start
-        self.error = self.time = self._count = None
-        self.ended = False
+        self.source = source
+        self._restart(reference, start)
         first, last = reference.start_time, reference.end_time
         when = 'from the next tick' if start is None else f'from t = {start:.9g} s'
         return (f'{source}: tracking {len(reference)} points over {last - first:.6g} s '
@@ -69,8 +72,7 @@ class Tracking:
     def cancel(self):
         """Stop following; return whether a reference was followed."""
         was = self.active
-        self.reference = self.start = self.error = self.time = self._count = None
-        self.ended = False
+        self._restart(None, None)
         return was
 
     def tick_time(self, tau):
